@@ -1,0 +1,21 @@
+"""shearband: velocity profiles and wall forces of dense granular shear flows.
+
+The self-similar fracture model of Debregeas & Josserand, generalized to a density-dependent
+slip probability p0(phi(r)). Lengths are in grain diameters, velocities in wall speeds V0, times
+in tau0 = d_g / V0.
+
+The pipeline: :func:`load_case` (case file) -> :class:`Case` (model) -> :func:`solve` (solver)
+-> :class:`Solution` (result) -> ``shearband.io`` and the ``shearband`` command (outputs).
+"""
+
+from ._api import solve as solve
+from ._case import Case as Case, load_case as load_case, parse_case as parse_case
+from ._result import Solution as Solution, Stats as Stats, Status as Status
+from .errors import (
+    CaseFileError as CaseFileError,
+    ConvergenceError as ConvergenceError,
+    ShearbandError as ShearbandError,
+)
+from .solvers import METHODS as METHODS
+
+__version__ = "0.1.0"

@@ -1,0 +1,118 @@
+"""The one result type every solver returns: a frozen :class:`Solution` with a :class:`Status`."""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+__all__ = ["Solution", "Stats", "Status"]
+
+
+class Status(enum.Enum):
+    """How a solve ended. The value is the message a user reads."""
+
+    success = "The solver reached the requested tolerance."
+    max_refinements = (
+        "The error estimate did not reach the tolerance at the largest allowed resolution. "
+        "Try a looser rtol or a larger max_nodes."
+    )
+    max_iterations = (
+        "The iteration did not converge within the allowed number of iterations. "
+        "Try a larger max_iterations, a damping/mixing option or another method."
+    )
+    diverged = "The iteration diverged: its residual grew instead of shrinking."
+    nonfinite = "A non-finite value (inf or NaN) appeared in the solution."
+    unstable = "The integration is unstable on this domain: the result cannot be trusted."
+    solver_failed = "The underlying solver reported a failure; see the message."
+
+    @property
+    def success_flag(self) -> bool:
+        return self is Status.success
+
+
+@dataclass(frozen=True)
+class Stats:
+    """Machine-independent cost figures of one solve, and its wall time."""
+
+    evaluations: int = 0
+    """Evaluations of ln p0 (kernel nodes times radial nodes, summed over refinements)."""
+    nodes: int = 0
+    """Radial nodes (or grid points) of the finest discretisation used."""
+    iterations: int = 0
+    """Nonlinear iterations or refinement levels."""
+    residual: float = float("nan")
+    """Final residual of the nonlinear system (NaN where there is none)."""
+    wall_time_s: float = 0.0
+    """Wall time of the solve in seconds."""
+
+
+def _readonly(a: Any) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class Solution:
+    """A solved velocity profile.
+
+    Arrays are values at the output points ``r`` (grain diameters): V (wall speeds), P (fracture
+    rate, 1/tau0 per grain diameter), phi (packing fraction) and p0 at phi. ``velocity(r)``
+    evaluates V anywhere. A failed solve has ``status`` other than ``Status.success`` and a
+    ``message`` saying why; its arrays hold whatever the solver reached (possibly NaN).
+    """
+
+    r: np.ndarray
+    V: np.ndarray
+    P: np.ndarray
+    phi: np.ndarray
+    p0: np.ndarray
+    A: float
+    r_half: float
+    r_1e: float
+    method: str
+    status: Status
+    message: str
+    error_estimate: float
+    stats: Stats
+    method_reason: str = ""
+    _velocity: Callable[[np.ndarray], np.ndarray] | None = field(
+        default=None, repr=False, compare=False
+    )
+
+    def __post_init__(self) -> None:
+        for name in ("r", "V", "P", "phi", "p0"):
+            object.__setattr__(self, name, _readonly(getattr(self, name)))
+
+    @property
+    def success(self) -> bool:
+        return self.status is Status.success
+
+    def velocity(self, r: Any) -> np.ndarray:
+        """V(r) in wall speeds at any ``r >= 0`` (grain diameters)."""
+        if self._velocity is None:
+            raise ValueError(f"{self.method} returned no dense velocity profile")
+        return self._velocity(np.asarray(r, dtype=float))
+
+    def summary(self) -> dict[str, Any]:
+        """The scalar results as a JSON-ready mapping."""
+        return {
+            "A": self.A,
+            "r_half": self.r_half,
+            "r_1e": self.r_1e,
+            "method": self.method,
+            "method_reason": self.method_reason,
+            "status": self.status.name,
+            "message": self.message,
+            "success": self.success,
+            "error_estimate": self.error_estimate,
+            "evaluations": self.stats.evaluations,
+            "nodes": self.stats.nodes,
+            "iterations": self.stats.iterations,
+            "residual": self.stats.residual,
+            "wall_time_s": self.stats.wall_time_s,
+        }

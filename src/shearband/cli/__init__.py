@@ -1,0 +1,52 @@
+"""The ``shearband`` command. Each subcommand is a module with ``add_parser`` and ``run``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from ..errors import CaseFileError, DataFileError
+from . import _solve
+
+#: The subcommands, in the order ``--help`` lists them.
+COMMANDS = [_solve]
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error (no usage dump) and exit code 2."""
+
+    def error(self, message: str):  # type: ignore[override]
+        sys.stderr.write(f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        sys.exit(EXIT_USAGE)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .. import __version__
+
+    parser = _Parser(
+        prog="shearband",
+        description="Velocity profiles and wall forces of dense granular shear flows "
+        "(the self-similar fracture model of Debregeas & Josserand, with dilatancy).",
+    )
+    parser.add_argument("--version", action="version", version=f"shearband {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
+                                parser_class=_Parser)
+    for module in COMMANDS:
+        module.add_parser(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; return the exit code (0 ok, 1 numerical failure, 2 bad input)."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.run(args))
+    except (CaseFileError, DataFileError) as exc:
+        sys.stderr.write(f"shearband {args.command}: error: {exc}\n")
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        sys.stderr.write(f"shearband {args.command}: interrupted\n")
+        return 130

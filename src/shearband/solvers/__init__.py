@@ -1,0 +1,12 @@
+"""The solver stage: one interface (:class:`AbstractSolver`), one registry (``METHODS``)."""
+
+from ._analytic import Analytic as Analytic
+from ._base import AbstractSolver as AbstractSolver
+from ._common import OutputGrid as OutputGrid
+from ._quadrature import Quadrature as Quadrature
+from ._registry import (
+    AUTO as AUTO,
+    METHODS as METHODS,
+    make_solver as make_solver,
+    select_method as select_method,
+)

@@ -1,0 +1,43 @@
+"""The one interface every solver implements."""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass
+from typing import ClassVar
+
+from .._result import Solution
+from ..model import Model
+from ._common import OutputGrid
+
+__all__ = ["AbstractSolver"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class AbstractSolver(abc.ABC):
+    """A method that solves a :class:`~shearband.model.Model` for its velocity profile.
+
+    Subclasses are final frozen dataclasses; their fields are the method's options, keyword-only,
+    so an unknown option is a ``TypeError`` at construction. ``rtol`` and ``atol`` bound the
+    error of V (in wall speeds) and the relative error of A: a solve succeeds when its error
+    estimate is at most ``atol + rtol``.
+    """
+
+    name: ClassVar[str]
+    order: ClassVar[str]
+    """Convergence order: ``"exact"``, ``"spectral"`` (geometric in the node count) or a number."""
+
+    rtol: float = 1e-10
+    atol: float = 0.0
+
+    @classmethod
+    @abc.abstractmethod
+    def unsupported(cls, model: Model) -> str | None:
+        """Why this method cannot solve ``model``, or None when it can."""
+
+    @abc.abstractmethod
+    def solve(self, model: Model, grid: OutputGrid) -> Solution:
+        """Solve ``model`` and return the profile at the points ``grid`` chooses.
+
+        Never raises on numerical failure: the returned solution's ``status`` says what happened.
+        """

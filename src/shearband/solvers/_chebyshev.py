@@ -1,0 +1,48 @@
+"""Clenshaw-Curtis (Chebyshev extreme-point) operators on [-1, 1], built once per size.
+
+Nodes x_k = -cos(pi k / (n - 1)), k = 0..n-1, ascending. Sizes n = 2^m + 1 nest: the nodes of size
+n are every other node of size 2n - 1, which the refinement error estimates rely on.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+from numpy.polynomial import chebyshev as C
+
+__all__ = ["barycentric_weights", "cc_nodes", "tail_integration_matrix"]
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
+@functools.lru_cache(maxsize=64)
+def cc_nodes(n: int) -> np.ndarray:
+    """The n Chebyshev extreme points on [-1, 1], ascending."""
+    return _frozen(-np.cos(np.pi * np.arange(n) / (n - 1)))
+
+
+@functools.lru_cache(maxsize=64)
+def barycentric_weights(n: int) -> np.ndarray:
+    """Barycentric weights of the extreme points: (-1)^k, halved at both ends."""
+    w = (-1.0) ** np.arange(n)
+    w[[0, -1]] *= 0.5
+    return _frozen(w)
+
+
+@functools.lru_cache(maxsize=64)
+def tail_integration_matrix(n: int) -> np.ndarray:
+    """S with (S f)_k = Integral_{x_k}^{1} p(x) dx, p the interpolant of f at the nodes.
+
+    Row 0 holds the Clenshaw-Curtis weights of Integral_{-1}^{1}. Built from the Chebyshev
+    coefficients of the interpolant (``chebvander``) and their antiderivative (``chebint``).
+    """
+    x = cc_nodes(n)
+    to_coef = np.linalg.inv(C.chebvander(x, n - 1))
+    anti = C.chebint(to_coef, lbnd=-1.0, axis=0)
+    at_nodes = C.chebvander(x, n) @ anti
+    at_one = C.chebvander(np.ones(1), n) @ anti
+    return _frozen(at_one - at_nodes)
