@@ -83,6 +83,9 @@ class Solution:
     _velocity: Callable[[np.ndarray], np.ndarray] | None = field(
         default=None, repr=False, compare=False
     )
+    _rate: Callable[[np.ndarray], np.ndarray] | None = field(
+        default=None, repr=False, compare=False
+    )
 
     def __post_init__(self) -> None:
         for name in ("r", "V", "P", "phi", "p0"):
@@ -97,6 +100,12 @@ class Solution:
         if self._velocity is None:
             raise ValueError(f"{self.method} returned no dense velocity profile")
         return self._velocity(np.asarray(r, dtype=float))
+
+    def rate(self, r: Any) -> np.ndarray:
+        """P(r), the fracture rate in 1/tau0 per grain diameter, at any ``r >= 0``."""
+        if self._rate is None:
+            raise ValueError(f"{self.method} returned no dense rate profile")
+        return self._rate(np.asarray(r, dtype=float))
 
     def summary(self) -> dict[str, Any]:
         """The scalar results as a JSON-ready mapping."""

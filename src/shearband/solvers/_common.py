@@ -117,4 +117,5 @@ def finish(
         error_estimate=float(error_estimate),
         stats=stats,
         _velocity=velocity,
+        _rate=rate,
     )
