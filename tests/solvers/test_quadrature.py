@@ -1,0 +1,144 @@
+"""Quadrature: the uniform closed form to <= 1e-12, geometric convergence against mpmath."""
+
+import numpy as np
+import pytest
+from reference import exponential_phi, flat_reference, free_volume_log_p0, gaussian_phi
+from scipy.stats import linregress
+
+from shearband import Status
+from shearband.model import (
+    KERNELS,
+    ConstantP0,
+    ExponentialDensity,
+    FreeVolumeP0,
+    GaussianDensity,
+    Model,
+    UniformDensity,
+)
+from shearband.solvers import OutputGrid, Quadrature
+from shearband.solvers._quadrature import radial_power
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+@pytest.mark.parametrize("D", [1.5, 2.0, 2.5, 3.0])
+@pytest.mark.parametrize("p0", [0.3, 0.7, 0.9, 0.99])
+def test_uniform_closed_form(D, p0, kernel):
+    model = Model(D, kernel, ConstantP0(p0), UniformDensity(0.6))
+    sol = Quadrature(rtol=1e-13).solve(model, OutputGrid(n_points=101))
+    assert sol.status is Status.success
+    A_exact = -(D - 1) * np.log(p0)
+    V_exact = p0 ** (sol.r ** (D - 1))
+    assert abs(sol.A - A_exact) / A_exact <= 1e-12
+    assert np.max(np.abs(sol.V - V_exact)) <= 1e-12
+    r_half = (np.log(2) / -np.log(p0)) ** (1 / (D - 1))
+    assert abs(sol.r_half - r_half) / r_half <= 1e-12
+
+
+@pytest.mark.parametrize("D, expected", [(2.0, (1.0, 1)), (3.0, (1.0, 2)), (1.5, (2.0, 1)),
+                                         (2.5, (2.0, 3)), (2.3, (1 / 1.3, 1))])
+def test_radial_power_makes_the_integrand_analytic(D, expected):
+    assert radial_power(D) == pytest.approx(expected)
+
+
+# Prescribed profiles with the flat kernel, against mpmath at 30 digits (tests/reference.py).
+SCENES = {
+    "exponential_3d": (3.0, ExponentialDensity(0.6, 0.02, 3.0), FreeVolumeP0(0.99, 0.6, 0.64),
+                       lambda r: free_volume_log_p0(exponential_phi(r, 0.6, 0.02, 3.0), 0.99, 0.6, 0.64)),
+    "gaussian_2d": (2.0, GaussianDensity(0.8, 0.03, 2.0), FreeVolumeP0(0.7, 0.8, 0.84),
+                    lambda r: free_volume_log_p0(gaussian_phi(r, 0.8, 0.03, 2.0), 0.7, 0.8, 0.84)),
+}
+RADII = (0.5, 2.0, 5.0, 9.0, 15.0)
+
+
+@pytest.fixture(scope="module", params=sorted(SCENES))
+def scene(request):
+    D, density, law, log_p0_of_r = SCENES[request.param]
+    A, V = flat_reference(D, log_p0_of_r, RADII)
+    return Model(D, "flat", law, density), float(A), np.array(V, dtype=float)
+
+
+def test_geometric_convergence_against_mpmath(scene):
+    """The error falls geometrically in n: log(error) against n is (at least) a straight line.
+
+    Algebraic convergence e ~ n^-p would give a constant ratio e(n)/e(2n) = 2^p; geometric
+    convergence e ~ rho^-n gives log-ratios that grow with n. Both are asserted.
+    """
+    model, A_ref, V_ref = scene
+    ns = [9, 17, 33, 65, 129]
+    errors = []
+    for n in ns:
+        sol = Quadrature(nodes=n).solve(model, OutputGrid(r=RADII))
+        errors.append(max(abs(sol.A / A_ref - 1), np.max(np.abs(sol.V - V_ref))))
+    errors = np.array(errors)
+    assert errors[-1] <= 1e-10
+    usable = errors > 1e-14
+    fit = linregress(np.array(ns)[usable], np.log(errors[usable]))
+    assert fit.slope < -0.15           # at least a factor 10 every 15 nodes
+    assert fit.rvalue**2 > 0.95
+    log_ratios = np.diff(-np.log(errors[usable]))
+    assert np.all(log_ratios[1:] >= 1.5 * log_ratios[:-1])  # accelerating, not algebraic
+
+
+def test_adaptive_solve_meets_tolerance_and_estimate_is_honest(scene):
+    model, A_ref, V_ref = scene
+    for rtol in (1e-6, 1e-9, 1e-12):
+        sol = Quadrature(rtol=rtol).solve(model, OutputGrid(r=RADII))
+        assert sol.status is Status.success
+        err = max(abs(sol.A / A_ref - 1), np.max(np.abs(sol.V - V_ref)))
+        assert sol.error_estimate <= rtol
+        assert err <= max(sol.error_estimate, 5e-16)   # the estimate bounds the true error
+        assert err / rtol <= 1.0
+
+
+def test_hemisphere_kernel_agrees_with_flat_where_density_is_uniform_far_out():
+    """Flat and hemisphere kernels differ only through the dilated layer: same far field."""
+    law = FreeVolumeP0(0.99, 0.6, 0.64)
+    flat = Model(3.0, "flat", law, ExponentialDensity(0.6, 0.02, 3.0))
+    hemi = Model(3.0, "hemisphere", law, ExponentialDensity(0.6, 0.02, 3.0))
+    s_f = Quadrature(rtol=1e-12).solve(flat, OutputGrid(r=(60.0,)))
+    s_h = Quadrature(rtol=1e-12).solve(hemi, OutputGrid(r=(60.0,)))
+    assert s_f.success and s_h.success
+    assert s_f.A != pytest.approx(s_h.A, rel=1e-6)    # the kernel matters...
+    # ... yet both decay with the bulk p0 at large r: ln V / r^2 -> ln p0(phi_inf).
+    for s in (s_f, s_h):
+        assert np.log(s.V[0]) / 60.0**2 == pytest.approx(np.log(0.99), rel=0.05)
+
+
+def test_hemisphere_converges_in_two_dimensions():
+    """The 2-D hemisphere weight (2/pi)/sqrt(1 - s^2) is singular at s = 1 (Gauss-Jacobi)."""
+    model = Model(2.0, "hemisphere", FreeVolumeP0(0.7, 0.8, 0.84), GaussianDensity(0.8, 0.03, 2.0))
+    ref = Quadrature(nodes=1025, kernel_nodes=300).solve(model, OutputGrid(r=RADII))
+    errs = []
+    for n in (33, 65, 129, 257):
+        sol = Quadrature(nodes=n).solve(model, OutputGrid(r=RADII))
+        errs.append(max(abs(sol.A / ref.A - 1), np.max(np.abs(sol.V - ref.V))))
+    assert errs[-1] <= 1e-12
+    # Until the reference's own accuracy (~1e-13) is reached, each doubling gains > 50x.
+    above = [e for e in errs if e > 1e-12]
+    assert len(above) >= 3
+    assert all(b < a / 50 for a, b in zip(above[:-1], above[1:], strict=False))
+
+
+def test_max_refinements_is_reported():
+    model = Model(2.0, "hemisphere", FreeVolumeP0(0.7, 0.8, 0.84), GaussianDensity(0.8, 0.03, 2.0))
+    sol = Quadrature(rtol=1e-14, max_nodes=65).solve(model, OutputGrid(r=RADII))
+    assert sol.status is Status.max_refinements
+    assert "error estimate" in sol.message and "65 nodes" in sol.message
+    assert sol.error_estimate > 1e-14
+
+
+def test_options_are_validated():
+    with pytest.raises(TypeError):
+        Quadrature(nodez=33)
+    with pytest.raises(ValueError, match="2\\^m \\+ 1"):
+        Quadrature(nodes=32)
+
+
+def test_velocity_beyond_the_domain_follows_the_asymptote():
+    """Past the truncation radius V is below 1e-17 and still decreasing and positive."""
+    model = Model(2.0, "flat", ConstantP0(0.7), UniformDensity(0.6))
+    sol = Quadrature(rtol=1e-12).solve(model, OutputGrid(r=(1.0,)))
+    r = np.array([200.0, 400.0])
+    V = sol.velocity(r)
+    assert np.all(V > 0) and V[1] < V[0] < 1e-17
+    np.testing.assert_allclose(np.log(V), r * np.log(0.7), rtol=0.02)
