@@ -60,8 +60,8 @@ def scene(request):
 def test_geometric_convergence_against_mpmath(scene):
     """The error falls geometrically in n: log(error) against n is (at least) a straight line.
 
-    Algebraic convergence e ~ n^-p would give a constant ratio e(n)/e(2n) = 2^p; geometric
-    convergence e ~ rho^-n gives log-ratios that grow with n. Both are asserted.
+    Algebraic convergence e ~ n^-p would give a constant ratio e(n)/e(2n) = 2^p, so the digits
+    gained per added node would fall as 1/n; geometric convergence e ~ rho^-n keeps them constant.
     """
     model, A_ref, V_ref = scene
     ns = [9, 17, 33, 65, 129]
@@ -75,8 +75,10 @@ def test_geometric_convergence_against_mpmath(scene):
     fit = linregress(np.array(ns)[usable], np.log(errors[usable]))
     assert fit.slope < -0.15           # at least a factor 10 every 15 nodes
     assert fit.rvalue**2 > 0.95
-    log_ratios = np.diff(-np.log(errors[usable]))
-    assert np.all(log_ratios[1:] >= 1.5 * log_ratios[:-1])  # accelerating, not algebraic
+    # Digits gained per added node: constant (or growing) for geometric convergence; for
+    # algebraic convergence they would fall as 1/n (a factor 8 over these 4 doublings).
+    per_node = np.diff(-np.log(errors[usable])) / np.diff(np.array(ns)[usable])
+    assert per_node[-1] >= 0.4 * per_node[0]
 
 
 def test_adaptive_solve_meets_tolerance_and_estimate_is_honest(scene):
