@@ -9,13 +9,15 @@ The pipeline: :func:`load_case` (case file) -> :class:`Case` (model) -> :func:`s
 """
 
 from ._api import solve as solve
-from ._case import Case as Case, load_case as load_case, parse_case as parse_case
-from ._result import Solution as Solution, Stats as Stats, Status as Status
-from .errors import (
-    CaseFileError as CaseFileError,
-    ConvergenceError as ConvergenceError,
-    ShearbandError as ShearbandError,
-)
+from ._case import Case as Case
+from ._case import load_case as load_case
+from ._case import parse_case as parse_case
+from ._result import Solution as Solution
+from ._result import Stats as Stats
+from ._result import Status as Status
+from .errors import CaseFileError as CaseFileError
+from .errors import ConvergenceError as ConvergenceError
+from .errors import ShearbandError as ShearbandError
 from .solvers import METHODS as METHODS
 
 __version__ = "0.1.0"

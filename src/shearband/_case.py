@@ -100,7 +100,7 @@ def load_case(path: str | Path) -> Case:
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
-        raise CaseFileError(f"{path}: cannot read the case file ({exc.strerror})", file=str(path))
+        raise CaseFileError(f"{path}: cannot read the case file ({exc.strerror})", file=str(path)) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -256,11 +256,12 @@ class _Parser:
         if p0.name == "free_volume":
             inside = inside and lo > 0.0
         if not inside:
-            bound = "<=" if hi_inclusive else "<"
+            if p0.name == "free_volume":
+                need = f"0 < phi < p0.phi_max = {d_hi:g}"
+            else:
+                need = f"phi inside the table's range [{d_lo:g}, {d_hi:g}]"
             raise self.fail(
-                "density",
-                f"phi spans [{lo:g}, {hi:g}] but the {p0.name!r} p0 law needs "
-                f"{d_lo:g} <= phi {bound} {d_hi:g} everywhere",
+                "density", f"phi spans [{lo:g}, {hi:g}] but the {p0.name!r} p0 law needs {need} everywhere"
             )
 
     def csv_table(self, section: str, t: Mapping[str, Any], columns: tuple[str, str]):

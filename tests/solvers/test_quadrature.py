@@ -1,10 +1,12 @@
 """Quadrature: the uniform closed form to <= 1e-12, geometric convergence against mpmath."""
 
+import itertools
+
 import numpy as np
 import pytest
-from reference import exponential_phi, flat_reference, free_volume_log_p0, gaussian_phi
 from scipy.stats import linregress
 
+from reference import exponential_phi, flat_reference, free_volume_log_p0, gaussian_phi
 from shearband import Status
 from shearband.model import (
     KERNELS,
@@ -118,7 +120,7 @@ def test_hemisphere_converges_in_two_dimensions():
     # Until the reference's own accuracy (~1e-13) is reached, each doubling gains > 50x.
     above = [e for e in errs if e > 1e-12]
     assert len(above) >= 3
-    assert all(b < a / 50 for a, b in zip(above[:-1], above[1:], strict=False))
+    assert all(b < a / 50 for a, b in itertools.pairwise(above))
 
 
 def test_max_refinements_is_reported():

@@ -4,9 +4,7 @@ from ._analytic import Analytic as Analytic
 from ._base import AbstractSolver as AbstractSolver
 from ._common import OutputGrid as OutputGrid
 from ._quadrature import Quadrature as Quadrature
-from ._registry import (
-    AUTO as AUTO,
-    METHODS as METHODS,
-    make_solver as make_solver,
-    select_method as select_method,
-)
+from ._registry import AUTO as AUTO
+from ._registry import METHODS as METHODS
+from ._registry import make_solver as make_solver
+from ._registry import select_method as select_method
