@@ -104,7 +104,8 @@ def test_numpy_path_never_imports_jax(tmp_path, cases_dir):
         "import sys; from shearband.cli import main; "
         f"rc = main(['solve', {uniform!r}, '-o', {str(tmp_path / 'a')!r}]); "
         f"rc += main(['solve', {prescribed!r}, '-o', {str(tmp_path / 'b')!r}]); "
-        "heavy = sorted({m.split('.')[0] for m in sys.modules} & {'jax', 'diffrax', 'pde', 'xarray', 'dask', 'numba'}); "
+        "heavy = {'jax', 'diffrax', 'pde', 'xarray', 'dask', 'numba'}; "
+        "heavy = sorted({m.split('.')[0] for m in sys.modules} & heavy); "
         "print(rc, heavy)"
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
