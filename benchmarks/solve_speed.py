@@ -1,0 +1,103 @@
+"""Warm time per solve and error: ``quadrature`` against ``scipy.integrate.solve_bvp``.
+
+Scene: cases/dilatancy_exponential_3d.toml (D = 3, flat kernel, free-volume p0, exponential
+dilatancy). Reference: mpmath at 30 digits (tests/reference.py). Error = max(|A/A_ref - 1|,
+max |V - V_ref| on 5 radii across the band).
+
+The baseline solves the same problem as a two-point BVP on a truncated domain [0, R]:
+    V'(r) = -A K(r),  V(0) = 1,  V(R) = 0,   A an unknown parameter,
+with R where ln Pi = -40 (the quadrature's own bound, so both see the same domain).
+
+Run:  python benchmarks/solve_speed.py
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.integrate import solve_bvp
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(ROOT / "src"), str(ROOT / "tests")]
+
+import shearband as sb  # noqa: E402
+from reference import exponential_phi, flat_reference, free_volume_log_p0  # noqa: E402
+from shearband.solvers import OutputGrid, Quadrature  # noqa: E402
+from shearband.solvers._quadrature import radial_power, truncation_radius  # noqa: E402
+
+RADII = (0.5, 3.0, 8.0, 15.0, 25.0)
+
+
+def best_time(fn, repeats: int = 30, warmup: int = 3) -> float:
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def main() -> None:
+    case = sb.load_case(ROOT / "cases" / "dilatancy_exponential_3d.toml")
+    model = case.model
+    A_ref, V_ref = flat_reference(
+        3, lambda r: free_volume_log_p0(exponential_phi(r, 0.6, 0.02, 3.0), 0.99, 0.6, 0.64), RADII
+    )
+    A_ref, V_ref = float(A_ref), np.array(V_ref, dtype=float)
+
+    def error(A, V):
+        return max(abs(A / A_ref - 1.0), float(np.max(np.abs(V - V_ref))))
+
+    grid = OutputGrid(r=RADII)
+    rows = []
+    for rtol in (1e-6, 1e-8, 1e-10, 1e-12, 1e-13):
+        solver = Quadrature(rtol=rtol)
+        sol = solver.solve(model, grid)
+        t = best_time(lambda solver=solver: solver.solve(model, grid))
+        rows.append(("quadrature", f"rtol={rtol:.0e}", error(sol.A, sol.V), t, sol.stats.nodes))
+
+    q, a = radial_power(model.dimension)
+    R = truncation_radius(model, q, a, 1) ** q
+
+    def K(r):
+        return r * np.exp(model.log_pi(r, 1))
+
+    def fun(r, y, p):
+        return -p[0] * K(r)[None, :]
+
+    def bc(ya, yb, p):
+        return np.array([ya[0] - 1.0, yb[0]])
+
+    best_bvp = None
+    for tol in (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10):
+        def run(tol=tol):
+            r0 = np.linspace(0.0, R, 11)
+            return solve_bvp(fun, bc, r0, np.vstack([1.0 - r0 / R]), p=[0.02], tol=tol, max_nodes=100000)
+
+        res = run()
+        err = error(res.p[0], res.sol(np.array(RADII))[0]) if res.success else np.inf
+        t = best_time(run, repeats=5, warmup=1)
+        rows.append(("solve_bvp", f"tol={tol:.0e}" + ("" if res.success else f" ({res.message})"),
+                     err, t, res.x.size))
+        if res.success and (best_bvp is None or err < best_bvp[0]):
+            best_bvp = (err, t)
+
+    print(f"scene: {case.source}  (reference: mpmath, 30 digits)")
+    print(f"{'method':<11} {'setting':<28} {'error':>9} {'time/solve':>12} {'nodes':>7}")
+    for name, setting, err, t, nodes in rows:
+        print(f"{name:<11} {setting:<28} {err:9.2e} {t * 1e6:9.1f} us {nodes:7d}")
+    # The quadrature point that is at least as accurate as solve_bvp's best.
+    err_bvp, t_bvp = best_bvp
+    q_rows = [r for r in rows if r[0] == "quadrature" and r[2] <= max(err_bvp, 1e-12)]
+    q_best = min(q_rows, key=lambda r: r[3])
+    print(f"\nsolve_bvp's best accuracy {err_bvp:.2e} takes {t_bvp * 1e3:.2f} ms; quadrature reaches "
+          f"{q_best[2]:.2e} in {q_best[3] * 1e6:.1f} us: {t_bvp / q_best[3]:.0f}x faster")
+
+
+if __name__ == "__main__":
+    main()
