@@ -134,7 +134,7 @@ class TableDensity(AbstractDensity):
         if xp is not np:
             raise NotImplementedError("the table density is available on numpy solvers only")
         r = np.asarray(r, dtype=float)
-        return self._interp(np.minimum(r, self.r[-1]))
+        return np.where(r < self.r[-1], self._interp(np.minimum(r, self.r[-1])), self.values[-1])
 
     def phi_range(self) -> tuple[float, float]:
         return (min(self.values), max(self.values))
