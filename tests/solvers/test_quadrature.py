@@ -1,6 +1,8 @@
 """Quadrature: the uniform closed form to <= 1e-12, geometric convergence against mpmath."""
 
 import itertools
+import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -108,19 +110,31 @@ def test_hemisphere_kernel_agrees_with_flat_where_density_is_uniform_far_out():
         assert np.log(s.V[0]) / 60.0**2 == pytest.approx(np.log(0.99), rel=0.05)
 
 
-def test_hemisphere_converges_in_two_dimensions():
-    """The 2-D hemisphere weight (2/pi)/sqrt(1 - s^2) is singular at s = 1 (Gauss-Jacobi)."""
-    model = Model(2.0, "hemisphere", FreeVolumeP0(0.7, 0.8, 0.84), GaussianDensity(0.8, 0.03, 2.0))
-    ref = Quadrature(nodes=1025, kernel_nodes=300).solve(model, OutputGrid(r=RADII))
+HEMISPHERE = json.loads((Path(__file__).parents[1] / "data" / "hemisphere_reference.json").read_text())
+
+
+@pytest.mark.parametrize("name", sorted(HEMISPHERE))
+def test_hemisphere_converges_against_committed_mpmath(name):
+    """Hemisphere kernel (2-D weight (2/pi)/sqrt(1 - s^2) singular at s = 1: Gauss-Jacobi),
+    against tests/data/hemisphere_reference.json (mpmath, 25 digits, make_hemisphere_reference.py).
+    """
+    ref = HEMISPHERE[name]
+    kind, phi_inf, dphi, length = ref["density"]
+    density = (ExponentialDensity if kind == "exponential" else GaussianDensity)(phi_inf, dphi, length)
+    model = Model(float(ref["D"]), "hemisphere", FreeVolumeP0(*ref["law"]), density)
+    A_ref, V_ref = float(ref["A"]), np.array([float(v) for v in ref["V"]])
     errs = []
-    for n in (33, 65, 129, 257):
-        sol = Quadrature(nodes=n).solve(model, OutputGrid(r=RADII))
-        errs.append(max(abs(sol.A / ref.A - 1), np.max(np.abs(sol.V - ref.V))))
-    assert errs[-1] <= 1e-12
-    # Until the reference's own accuracy (~1e-13) is reached, each doubling gains > 50x.
-    above = [e for e in errs if e > 1e-12]
+    for n in (17, 33, 65, 129, 257):
+        sol = Quadrature(nodes=n).solve(model, OutputGrid(r=tuple(ref["r"])))
+        errs.append(max(abs(sol.A / A_ref - 1), np.max(np.abs(sol.V - V_ref))))
+        assert errs[-1] <= max(sol.error_estimate, 1e-15)   # the estimate is an upper bound
+    assert errs[-1] <= 1e-13
+    # Geometric: until round-off, every doubling of the nodes gains more than 50x.
+    above = [e for e in errs if e > 1e-14]
     assert len(above) >= 3
     assert all(b < a / 50 for a, b in itertools.pairwise(above))
+    sol = Quadrature(rtol=1e-12).solve(model, OutputGrid(r=tuple(ref["r"])))
+    assert sol.success and abs(sol.A / A_ref - 1) <= 1e-12 and np.max(np.abs(sol.V - V_ref)) <= 1e-12
 
 
 def test_max_refinements_is_reported():
