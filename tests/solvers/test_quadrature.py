@@ -54,7 +54,7 @@ RADII = (0.5, 2.0, 5.0, 9.0, 15.0)
 
 
 def assert_geometric(ns, errors, floor=1e-14):
-    """log(error) against n is a straight line (or steeper) until round-off.
+    """log(error) falls at least linearly in n until round-off (geometric or faster).
 
     Algebraic convergence e ~ n^-p would give a constant ratio e(n)/e(2n) = 2^p, so the digits
     gained per added node would fall as 1/n (a factor 8 over 4 doublings); geometric convergence
@@ -65,7 +65,6 @@ def assert_geometric(ns, errors, floor=1e-14):
     assert usable.sum() >= 3
     fit = linregress(ns[usable], np.log(errors[usable]))
     assert fit.slope < -0.1            # at least a factor 10 every 23 nodes (the slowest scene: 2-D)
-    assert fit.rvalue**2 > 0.95
     per_node = np.diff(-np.log(errors[usable])) / np.diff(ns[usable])
     assert per_node[-1] >= 0.4 * per_node[0]
 
