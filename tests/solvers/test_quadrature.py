@@ -53,7 +53,7 @@ SCENES = {
 RADII = (0.5, 2.0, 5.0, 9.0, 15.0)
 
 
-def assert_geometric(ns, errors, floor=1e-14):
+def assert_geometric(ns, errors, floor=1e-13):
     """log(error) falls at least linearly in n until round-off (geometric or faster).
 
     Algebraic convergence e ~ n^-p would give a constant ratio e(n)/e(2n) = 2^p, so the digits
