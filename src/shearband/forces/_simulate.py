@@ -52,12 +52,21 @@ import numpy as np
 from ._layers import Layers
 from ._spectrum import PULSES, paper_from_one_sided
 
-__all__ = ["Simulation", "band_edges", "default_nperseg", "sampled_spectrum", "simulate"]
+__all__ = [
+    "Simulation",
+    "band_edges",
+    "check_simulation",
+    "default_nperseg",
+    "sampled_spectrum",
+    "simulate",
+]
 
 #: Welch segments span about this many tau0 by default (frequency resolution 2 pi / 200).
 SEGMENT_TIME = 200.0
 #: Samples per chunk (about 8 MB of float64): the memory bound.
 CHUNK_SAMPLES = 1 << 20
+#: Samples kept from the start of the signal for charts.
+HEAD_SAMPLES = 1 << 13
 #: Images summed on each side in :func:`sampled_spectrum` (the error falls like ALIASES^-3).
 ALIASES = 64
 
@@ -173,7 +182,33 @@ class Simulation:
     mean_signal: float
     """Time average of the sampled signal over [0, n_samples dt) (one-grain forces)."""
     wall_time_s: float
+    head: np.ndarray
+    """The first samples of the signal (up to HEAD_SAMPLES), for charts."""
     signal: np.ndarray | None = None
+
+    @property
+    def expected_mean(self) -> float:
+        """sum_i F_i tau0 / (tau0 + tau'_i): the mean the time average estimates."""
+        return self.layers.mean_signal
+
+    @property
+    def mean_se(self) -> float:
+        """Standard error of the time average, sqrt(2 pi Q_sum(0) / duration) (long runs)."""
+        Q0 = float(self.layers.spectrum(np.array(0.0), self.pulses))
+        return float(np.sqrt(2.0 * np.pi * Q0 / (self.n_samples * self.dt)))
+
+    def summary(self) -> dict[str, Any]:
+        chi2, p, dof = self.peak_test()
+        return {
+            "duration": self.duration, "dt": self.dt, "seed": self.seed, "pulses": self.pulses,
+            "layers": self.layers.n, "n_samples": self.n_samples, "nperseg": self.nperseg,
+            "n_segments": self.n_segments, "rel_se_per_bin_gaussian": self.relative_error,
+            "mean_signal": self.mean_signal, "expected_mean": self.expected_mean,
+            "mean_se": self.mean_se, "peaks": int(self.counts.sum()),
+            "peak_chi2": chi2, "peak_chi2_dof": dof, "peak_chi2_pvalue": p,
+            "bands": self.band_table(), "wall_time_s": self.wall_time_s,
+            "throughput_tau0_per_s": self.n_samples * self.dt / self.wall_time_s,
+        }
 
     def theory(self, pulses: str | None = None) -> np.ndarray:
         """The sampled layer-sum spectrum at ``omega`` (:func:`sampled_spectrum`)."""
@@ -226,6 +261,29 @@ class Simulation:
         return float(res.statistic), float(res.pvalue), obs_a.size - 1
 
 
+def check_simulation(lay: Layers, duration: float, dt: float, pulses: str,
+                     nperseg: int | None = None, chunk: int | None = None) -> tuple[int, int, int]:
+    """Validate :func:`simulate`'s arguments: (n_samples, nperseg, chunk), or a named ValueError."""
+    if pulses not in PULSES:
+        raise ValueError(f"pulses = {pulses!r}: expected one of {', '.join(PULSES)}")
+    if not (np.isfinite(duration) and duration > 0.0):
+        raise ValueError(f"duration = {duration!r}: expected a positive number of tau0")
+    if not (np.isfinite(dt) and 0.0 < dt < duration):
+        raise ValueError(f"dt = {dt!r}: expected 0 < dt < duration = {duration!r}")
+    if not np.all((lay.P > 0.0) & np.isfinite(lay.P)):
+        raise ValueError("every layer needs a positive, finite rate P_i")
+    n_samples = int(np.floor(duration / dt + 1e-9))
+    nperseg = default_nperseg(dt) if nperseg is None else int(nperseg)
+    if not 8 <= nperseg <= n_samples:
+        raise ValueError(f"nperseg = {nperseg}: expected 8 <= nperseg <= duration / dt = "
+                         f"{n_samples} samples; use a longer duration or a smaller nperseg")
+    chunk = nperseg * max(1, CHUNK_SAMPLES // nperseg) if chunk is None else int(chunk)
+    if chunk < nperseg or chunk % nperseg:
+        raise ValueError(f"chunk = {chunk}: expected a multiple of nperseg = {nperseg}")
+
+    return n_samples, nperseg, chunk
+
+
 def simulate(
     lay: Layers,
     duration: float,
@@ -247,23 +305,7 @@ def simulate(
     """
     from scipy.signal import spectrogram
 
-    if pulses not in PULSES:
-        raise ValueError(f"pulses = {pulses!r}: expected one of {', '.join(PULSES)}")
-    if not (np.isfinite(duration) and duration > 0.0):
-        raise ValueError(f"duration = {duration!r}: expected a positive number of tau0")
-    if not (np.isfinite(dt) and 0.0 < dt < duration):
-        raise ValueError(f"dt = {dt!r}: expected 0 < dt < duration = {duration!r}")
-    if not np.all((lay.P > 0.0) & np.isfinite(lay.P)):
-        raise ValueError("every layer needs a positive, finite rate P_i")
-    n_samples = int(np.floor(duration / dt + 1e-9))
-    nperseg = default_nperseg(dt) if nperseg is None else int(nperseg)
-    if not 8 <= nperseg <= n_samples:
-        raise ValueError(f"nperseg = {nperseg}: expected 8 <= nperseg <= duration / dt = "
-                         f"{n_samples} samples; use a longer duration or a smaller nperseg")
-    chunk = nperseg * max(1, CHUNK_SAMPLES // nperseg) if chunk is None else int(chunk)
-    if chunk < nperseg or chunk % nperseg:
-        raise ValueError(f"chunk = {chunk}: expected a multiple of nperseg = {nperseg}")
-
+    n_samples, nperseg, chunk = check_simulation(lay, duration, dt, pulses, nperseg, chunk)
     started = time.perf_counter()
     streams = [np.random.Generator(np.random.PCG64(s))
                for s in np.random.SeedSequence(seed).spawn(lay.n)]
@@ -278,6 +320,7 @@ def simulate(
     b_sum, b_sq = np.zeros(len(bands)), np.zeros(len(bands))
     n_segments, total = 0, 0.0
     kept: list[np.ndarray] = []
+    head = np.empty(0)
     bounds = [*range(0, n_samples, chunk), n_samples]
     bar = None
     if progress:
@@ -298,6 +341,8 @@ def simulate(
                 b_sum += per_band.sum(axis=1)
                 b_sq += (per_band**2).sum(axis=1)
                 n_segments += G.shape[1]
+            if head.size < HEAD_SAMPLES:
+                head = np.concatenate([head, y[:HEAD_SAMPLES - head.size]])
             if sink is not None:
                 sink(y)
             if keep_signal:
@@ -316,7 +361,7 @@ def simulate(
         omega=2.0 * np.pi * f, Q_sim=paper_from_one_sided(G_sum / K), bands=bands,
         band_Q=paper_from_one_sided(band_mean),
         band_se=paper_from_one_sided(np.sqrt(band_var / K)), counts=counts,
-        mean_signal=total / n_samples, wall_time_s=time.perf_counter() - started,
+        mean_signal=total / n_samples, wall_time_s=time.perf_counter() - started, head=head,
         signal=np.concatenate(kept) if keep_signal else None,
     )
 
