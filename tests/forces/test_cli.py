@@ -5,7 +5,7 @@ import os
 
 import numpy as np
 import pytest
-from _cases import CASES, solved
+from _cases import CASES
 
 from shearband.cli import main
 
@@ -43,7 +43,6 @@ def test_simulate_writes_outputs_and_is_reproducible(tmp_path):
     header = (tmp_path / "a" / "sim_spectrum.csv").read_text().splitlines()[0]
     assert header.startswith("omega,Q_sim,Q_theory")
     info = json.loads((tmp_path / "a" / "simulation.json").read_text())
-    _, sol = solved("uniform_2d")
     assert info["layers"] == 78 and info["n_segments"] == 19
     assert abs(info["mean_signal"] - float(np.mean(a["signal"]))) < 1e-12
 

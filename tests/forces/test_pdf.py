@@ -59,7 +59,7 @@ def test_mean_force_is_the_integral_of_the_survival_function(name):
 
 def test_kl_equals_the_entropy_gap():
     # The exponential is the maximum-entropy law with mean F0: KL = ln(e F0) - h(rho).
-    case, sol = solved("dilatancy_gaussian_2d_hemisphere")
+    _, sol = solved("dilatancy_gaussian_2d_hemisphere")
     pdf = force_pdf(sol, 2.0)
     h = quad(lambda F: -float(pdf.rho(F)) * np.log(float(pdf.rho(F))), 0.0, pdf.F_end,
              epsabs=1e-15, epsrel=1e-13, limit=400)[0]

@@ -46,7 +46,7 @@ def test_fixed_pulses_are_not_lorentzian():
 
 @pytest.mark.parametrize("pulses", ["exponential", "fixed"])
 def test_peak_heights_follow_the_layer_pmf(pulses):
-    chi2, p, dof = run(pulses).peak_test()
+    _, p, dof = run(pulses).peak_test()
     assert dof >= 10
     assert p > 1e-3
 
