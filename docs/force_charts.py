@@ -119,15 +119,18 @@ def main() -> None:
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), layout="constrained")
     for ax, pulses in zip(axes, ("exponential", "fixed"), strict=True):
         sim = simulate(lay, 4e5, dt=0.05, seed=2026, pulses=pulses)
-        w = sim.omega[1:]
-        ax.loglog(w, sim.Q_sim[1:], lw=0.7, label=f"simulation, {pulses} pulses")
-        ax.loglog(w, sim.theory()[1:], "k", lw=1, label=f"layer sum, {pulses} pulses")
+        # From bin 3 on: the lowest bins carry the dip of the per-segment mean removal.
+        w = sim.omega[3:]
+        ax.loglog(w, sim.Q_sim[3:], color="C0", lw=2.5, alpha=0.5,
+                  label=f"simulation, {pulses} pulses")
+        ax.loglog(w, sim.theory()[3:], "k", lw=0.8, label=f"layer sum, {pulses} pulses")
         other = "fixed" if pulses == "exponential" else "exponential"
-        ax.loglog(w, sim.theory(other)[1:], "--", color="C3", lw=1,
+        ax.loglog(w, sim.theory(other)[3:], "--", color="C3", lw=1,
                   label=f"layer sum, {other} pulses")
-        q = sim.Q_sim[1:]
+        q = sim.Q_sim[3:]
         ax.set(xlabel="w (1/tau0)", ylabel="Q(w) (paper normalisation)",
-               title=f"uniform_2d, {sim.n_segments} Welch segments", ylim=(q.min() / 5, 3 * q.max()))
+               title=f"uniform_2d, {sim.n_segments} Welch segments",
+               ylim=(q.min() / 5, 3 * q.max()))
         ax.legend(fontsize=8)
     save(fig, "forces_simulation.png")
 

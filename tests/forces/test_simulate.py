@@ -78,8 +78,9 @@ def test_same_seed_same_signal_whatever_the_chunks():
 def test_accumulated_estimate_is_welch_of_the_whole_signal():
     sim = simulate(_small(), 3000.0, dt=0.05, seed=3, nperseg=1024, chunk=2048, keep_signal=True)
     f, G = welch(sim.signal, fs=1.0 / sim.dt, nperseg=1024, noverlap=0)
-    np.testing.assert_allclose(sim.omega, 2 * np.pi * f, rtol=1e-15)
-    np.testing.assert_allclose(sim.Q_sim, G / (4 * np.pi), rtol=1e-12)
+    # All bins but the Nyquist one (which scipy does not double: left out on purpose).
+    np.testing.assert_allclose(sim.omega, 2 * np.pi * f[:-1], rtol=1e-15)
+    np.testing.assert_allclose(sim.Q_sim, G[:-1] / (4 * np.pi), rtol=1e-12)
     assert sim.n_segments == sim.n_samples // 1024
 
 

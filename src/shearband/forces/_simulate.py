@@ -315,8 +315,11 @@ def simulate(
         layer.start()
 
     counts = np.zeros(lay.n, dtype=np.int64)
-    bands = band_edges(nperseg // 2 + 1)
-    G_sum = np.zeros(nperseg // 2 + 1)
+    # Bins 0 .. ceil(nperseg/2) - 1: scipy does not double the Nyquist bin of an even
+    # segment (it has no negative twin), so it is left out rather than mixed in.
+    nfreq = (nperseg + 1) // 2
+    bands = band_edges(nfreq)
+    G_sum = np.zeros(nfreq)
     b_sum, b_sq = np.zeros(len(bands)), np.zeros(len(bands))
     n_segments, total = 0, 0.0
     kept: list[np.ndarray] = []
@@ -336,6 +339,7 @@ def simulate(
                 f, _, G = spectrogram(y[:usable], fs=1.0 / dt, window="hann", nperseg=nperseg,
                                       noverlap=0, detrend="constant", scaling="density",
                                       mode="psd")
+                f, G = f[:nfreq], G[:nfreq]
                 G_sum += G.sum(axis=1)
                 per_band = np.stack([G[lo:hi].mean(axis=0) for lo, hi in bands])
                 b_sum += per_band.sum(axis=1)

@@ -85,13 +85,14 @@ def plot_simulation(sim: Simulation) -> bytes:
     lay = sim.layers
     other = "fixed" if sim.pulses == "exponential" else "exponential"
     fig, (ax_q, ax_h, ax_s) = plt.subplots(1, 3, figsize=(15, 4.5), layout="constrained")
-    w = sim.omega[1:]
-    ax_q.loglog(w, sim.Q_sim[1:], color="C0", lw=0.8, label=f"simulation ({sim.pulses} pulses)")
-    ax_q.loglog(w, sim.theory()[1:], "k", lw=1, label="theory: layer sum (sampled)")
-    ax_q.loglog(w, sim.theory(other)[1:], "--", color="C3", lw=1,
+    # From bin 3 on (the lowest bins carry the dip of the per-segment mean removal).
+    w, q_sim = sim.omega[3:], sim.Q_sim[3:]
+    ax_q.loglog(w, q_sim, color="C0", lw=2.5, alpha=0.5, label=f"simulation ({sim.pulses} pulses)")
+    ax_q.loglog(w, sim.theory()[3:], "k", lw=0.8, label="theory: layer sum (sampled)")
+    ax_q.loglog(w, sim.theory(other)[3:], "--", color="C3", lw=1,
                 label=f"theory for {other} pulses")
     # The fixed-pulse spectrum vanishes at w = 2 pi k: keep the axis on the simulated range.
-    q = sim.Q_sim[1:][sim.Q_sim[1:] > 0]
+    q = q_sim[q_sim > 0]
     ax_q.set(xlabel="w (1/tau0)", ylabel="Q(w) (paper normalisation)",
              title=f"Welch spectrum, K = {sim.n_segments} segments",
              ylim=(q.min() / 5, q.max() * 3))
