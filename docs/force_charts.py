@@ -8,7 +8,6 @@ docs/forces_simulation.png, and prints the tables quoted in docs/forces.md (Mark
 
 from __future__ import annotations
 
-import io
 from pathlib import Path
 
 import matplotlib
@@ -20,6 +19,7 @@ import numpy as np
 import shearband as sb
 from shearband.forces import force_statistics, simulate
 from shearband.io import write_bytes
+from shearband.io._figure import png_bytes
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
@@ -31,10 +31,7 @@ PAIRS = {"dilatancy_gaussian_2d_hemisphere": "uniform_2d",
 
 
 def save(fig, name: str) -> None:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
-    plt.close(fig)
-    write_bytes(DOCS / name, buf.getvalue())
+    write_bytes(DOCS / name, png_bytes(fig, dpi=100))
 
 
 def main() -> None:

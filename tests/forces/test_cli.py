@@ -2,6 +2,7 @@
 
 import json
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -74,3 +75,18 @@ def test_forces_bad_case_exits_2(tmp_path, capsys):
     assert main(["forces", str(bad), "-o", str(tmp_path / "o")]) == 2
     assert not (tmp_path / "o").exists()
     assert capsys.readouterr().err.count("\n") == 1
+
+
+@pytest.mark.parametrize("command", [["forces"], ["simulate", "--duration", "1000"]])
+def test_unconverged_profile_exits_1_and_writes_nothing(tmp_path, capsys, command):
+    # The 2-D dilatancy case capped at 17 quadrature nodes cannot reach rtol = 1e-14.
+    text = Path(CASES, "dilatancy_gaussian_2d_hemisphere.toml").read_text()
+    text = text.replace('method = "auto"\nrtol = 1e-10',
+                        'method = "quadrature"\nrtol = 1e-14\noptions = { max_nodes = 17 }')
+    case = tmp_path / "capped.toml"
+    case.write_text(text)
+    out = tmp_path / "out"
+    assert main([command[0], str(case), *command[1:], "-o", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert "did not converge (max_refinements)" in err and err.count("\n") == 1
+    assert not out.exists()

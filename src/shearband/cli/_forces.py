@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
+
+from ._common import add_case_arguments, solve_or_report
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -18,24 +19,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "OUTDIR/forces.png, each atomically. Exit code 0 on success, 1 when the profile did not "
         "converge (nothing written), 2 on bad input (nothing written).",
     )
-    p.add_argument("case", type=Path, help="the case file (TOML)")
-    p.add_argument("-o", "--outdir", type=Path, default=None,
-                   help="output directory (default: out/<case name>)")
-    p.add_argument("--method", default=None, help="override [solver] method (default: the case's)")
+    add_case_arguments(p, "out/<case name>")
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from .. import load_case, solve
     from ..forces import force_statistics
     from ..io import write_forces
 
-    case = load_case(args.case)
-    sol = solve(case, method=args.method, throw=False)
-    if not sol.success:
-        sys.stderr.write(f"shearband forces: {sol.method} did not converge ({sol.status.name}): "
-                         f"{sol.message}; nothing written\n")
+    solved = solve_or_report(args)
+    if solved is None:
         return 1
+    case, sol = solved
     stats = force_statistics(sol, case.model.dimension)
     outdir = args.outdir if args.outdir is not None else Path("out") / args.case.stem
     write_forces(stats, case, outdir)

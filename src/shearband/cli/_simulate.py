@@ -7,6 +7,8 @@ import math
 import sys
 from pathlib import Path
 
+from ._common import add_case_arguments, solve_or_report
+
 
 def _number(kind: str, test, expected: str):
     def parse(text: str):
@@ -35,14 +37,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "Exit code 0 on success, 1 when the profile did not converge, 2 on bad input "
         "(nothing written in either case).",
     )
-    p.add_argument("case", type=Path, help="the case file (TOML)")
+    add_case_arguments(p, "out/<case name>/simulate")
     p.add_argument("--duration", required=True,
                    type=_number(float, lambda v: v > 0.0, "a duration > 0 (tau0)"),
                    help="simulated time (tau0)")
     p.add_argument("--seed", type=_number(int, lambda v: v >= 0, "an integer >= 0"), default=0,
                    help="random seed (default 0): the same seed gives the same signal")
-    p.add_argument("-o", "--outdir", type=Path, default=None,
-                   help="output directory (default: out/<case name>/simulate)")
     p.add_argument("--dt", type=_number(float, lambda v: v > 0.0, "a sample interval > 0 (tau0)"),
                    default=0.05, help="sample interval (tau0, default 0.05)")
     p.add_argument("--pulses", choices=("exponential", "fixed"), default="exponential",
@@ -55,21 +55,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-signal", action="store_true", help="do not write signal.npz")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="show a progress bar (default: when stderr is a terminal)")
-    p.add_argument("--method", default=None, help="override [solver] method (default: the case's)")
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from .. import load_case, solve
     from ..forces import check_simulation, layers, simulate
     from ..io import npz_stream, write_simulation
 
-    case = load_case(args.case)
-    sol = solve(case, method=args.method, throw=False)
-    if not sol.success:
-        sys.stderr.write(f"shearband simulate: {sol.method} did not converge "
-                         f"({sol.status.name}): {sol.message}; nothing written\n")
+    solved = solve_or_report(args)
+    if solved is None:
         return 1
+    case, sol = solved
     try:
         lay = layers(sol, case.model.dimension, args.layers)
         n_samples, _, _ = check_simulation(lay, args.duration, args.dt, args.pulses, args.nperseg)

@@ -11,6 +11,7 @@ import numpy as np
 from .._case import Case
 from ..forces import ForceStatistics
 from ._atomic import write_bytes, write_json, write_text
+from ._figure import png_bytes
 
 __all__ = ["csv_text", "force_grid", "plot_forces", "write_forces"]
 
@@ -102,7 +103,4 @@ def plot_forces(stats: ForceStatistics, case: Case) -> bytes:
     ax_q.legend(fontsize=8)
     fig.suptitle(f"{Path(case.source).name}: D = {stats.dimension:g}, {case.model.kernel} "
                  f"kernel, {stats.solution.method}")
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    return buf.getvalue()
+    return png_bytes(fig)

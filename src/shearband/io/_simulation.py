@@ -13,6 +13,7 @@ import numpy as np
 
 from ..forces import Simulation
 from ._atomic import atomic_path, write_bytes, write_json, write_text
+from ._figure import png_bytes
 from ._forces import csv_text
 
 __all__ = ["npz_stream", "plot_simulation", "write_simulation"]
@@ -116,7 +117,4 @@ def plot_simulation(sim: Simulation) -> bytes:
     ax_s.legend(fontsize=8)
     fig.suptitle(f"{lay.n} layers, duration {sim.duration:g} tau0, dt = {sim.dt:g}, "
                  f"seed {sim.seed}")
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    return buf.getvalue()
+    return png_bytes(fig)
