@@ -5,9 +5,17 @@ import functools
 import numpy as np
 import pytest
 from _cases import solved
+from scipy.integrate import dblquad
 from scipy.signal import welch
 
-from shearband.forces import Layers, check_simulation, layers, sampled_spectrum, simulate
+from shearband.forces import (
+    Layers,
+    check_simulation,
+    layers,
+    sampled_spectrum,
+    sampled_telegraph,
+    simulate,
+)
 
 Z_MAX = 4.0  # a band may sit at most 4 standard errors from the theory
 
@@ -84,12 +92,28 @@ def test_accumulated_estimate_is_welch_of_the_whole_signal():
     assert sim.n_segments == sim.n_samples // 1024
 
 
-def test_alias_sum_has_converged():
+@pytest.mark.parametrize("dt", [0.05, 0.5])
+def test_image_sum_converges_to_the_closed_form(dt):
+    # The telegraph's sampled spectrum in closed form against the image sum, whose truncation
+    # error falls like aliases^-3: 64 images a side leave < 1e-6.
     lay = _small()
-    w = np.linspace(0.01, np.pi / 0.05, 50)
-    a = sampled_spectrum(lay, w, 0.05, aliases=64)
-    b = sampled_spectrum(lay, w, 0.05, aliases=512)
-    assert np.max(np.abs(a / b - 1.0)) < 1e-5
+    w = np.linspace(0.01, np.pi / dt, 50)
+    exact = sampled_telegraph(lay, w, dt)
+    for m, bound in [(8, 3e-4), (64, 1e-6)]:
+        err = np.max(np.abs(sampled_spectrum(lay, w, dt, aliases=m) / exact - 1.0))
+        assert err < bound
+    # Over one Nyquist band it integrates to the variance of a bin average, which is
+    # (1/dt^2) Integral Integral C(t - s) over a bin squared (scipy dblquad, per layer).
+    ws = np.linspace(-np.pi / dt, np.pi / dt, 4001)
+    var_y = np.sum(np.trapezoid(sampled_telegraph(lay, ws, dt), ws))
+    ref = 0.0
+    for F, P in zip(lay.F, lay.P, strict=True):
+        nu = P / (1 + P)
+        # Twice the half s < t (the kink of |t - s| on the diagonal stays on the boundary).
+        ref += 2.0 * dblquad(lambda s, t, F=F, nu=nu, P=P: F**2 * nu * (1 - nu)
+                             * np.exp(-(t - s) * (1 + P)) / dt**2, 0, dt, 0, lambda t: t,
+                             epsabs=0, epsrel=1e-12)[0]
+    assert abs(var_y / ref - 1.0) < 1e-9
 
 
 @pytest.mark.parametrize(("kwargs", "match"), [

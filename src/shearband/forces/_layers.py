@@ -68,8 +68,15 @@ class Layers:
     def spectrum(self, omega: Any, pulses: str = "exponential") -> np.ndarray:
         """Q_sum(w) = sum_i Q_{r_i}(w), paper normalisation; ``pulses``: 'exponential'/'fixed'."""
         omega = np.asarray(omega, dtype=float)
-        q = LAYER_SPECTRA[pulses](omega[..., None], self.F, self.P)
-        return q.sum(axis=-1)
+        flat = omega.ravel()
+        out = np.empty_like(flat)
+        # Blocks of frequencies keep the (frequency x layer) table near 32 MB however many
+        # layers a wide band needs.
+        step = max(1, (1 << 22) // self.n)
+        for i in range(0, flat.size, step):
+            block = flat[i:i + step, None]
+            out[i:i + step] = LAYER_SPECTRA[pulses](block, self.F, self.P).sum(axis=-1)
+        return out.reshape(omega.shape)
 
     def limits(self) -> tuple[float, float, float]:
         """(Q0, c_inf, variance) of the telegraph sum, as in :func:`spectrum_limits`."""

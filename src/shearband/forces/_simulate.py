@@ -58,6 +58,7 @@ __all__ = [
     "check_simulation",
     "default_nperseg",
     "sampled_spectrum",
+    "sampled_telegraph",
     "simulate",
 ]
 
@@ -82,12 +83,48 @@ def default_nperseg(dt: float) -> int:
     return 1 << int(np.ceil(np.log2(SEGMENT_TIME / dt)))
 
 
+def sampled_telegraph(lay: Layers, omega: Any, dt: float) -> np.ndarray:
+    """The exact spectrum of the bin-averaged, sampled telegraph sum (paper normalisation).
+
+    A layer's covariance C(t) = s2 exp(-|t|/T) (s2 = F^2 nu (1 - nu), 1/T = 1 + P) gives bin
+    averages with covariance c_0 = s2 2 (a - 1 + e^-a)/a^2 and c_k = s2 (1 - e^-a)^2 e^-(k-1)a / a^2
+    (k >= 1, a = dt/T); its transform (dt/2 pi) sum_k c_k exp(-i k w dt) sums in closed form:
+
+        Q_s(w) = dt/(2 pi) [c_0 + 2 c_1 ((1 - rho) - 2 sin^2(theta/2))
+                                    / ((1 - rho)^2 + 4 rho sin^2(theta/2))],
+
+    rho = e^-a, theta = w dt: all images and the bin average at once, with no truncation.
+    """
+    omega = np.asarray(omega, dtype=float)
+    flat = omega.ravel()
+    out = np.empty_like(flat)
+    nu = lay.nu
+    s2 = lay.F**2 * nu * (1.0 - nu)
+    a = dt * (1.0 + lay.P)
+    one_m_rho = -np.expm1(-a)
+    rho = 1.0 - one_m_rho
+    c0 = s2 * 2.0 * (a + np.expm1(-a)) / a**2
+    c1 = s2 * one_m_rho**2 / a**2
+    step = max(1, (1 << 22) // lay.n)
+    for i in range(0, flat.size, step):
+        s = np.sin(0.5 * flat[i:i + step, None] * dt) ** 2
+        q = c0 + 2.0 * c1 * (one_m_rho - 2.0 * s) / (one_m_rho**2 + 4.0 * rho * s)
+        out[i:i + step] = dt / (2.0 * np.pi) * q.sum(axis=-1)
+    return out.reshape(omega.shape)
+
+
 def sampled_spectrum(lay: Layers, omega: Any, dt: float, pulses: str = "exponential",
-                     aliases: int = ALIASES) -> np.ndarray:
+                     aliases: int | None = None) -> np.ndarray:
     """The layer-sum spectrum of the bin-averaged, sampled signal (paper normalisation).
 
-    Q_s(w) = sum_{|m| <= aliases} Q_sum(w + m w_s) sinc^2((w + m w_s) dt / 2),  w_s = 2 pi / dt.
+    Exponential pulses with ``aliases=None``: the closed form :func:`sampled_telegraph`.
+    Otherwise (and always for fixed pulses) the image sum, ``aliases`` (default 64) a side:
+
+        Q_s(w) = sum_{|m| <= aliases} Q_sum(w + m w_s) sinc^2((w + m w_s) dt/2),  w_s = 2 pi/dt.
     """
+    if pulses == "exponential" and aliases is None:
+        return sampled_telegraph(lay, omega, dt)
+    aliases = ALIASES if aliases is None else aliases
     omega = np.asarray(omega, dtype=float)
     ws = 2.0 * np.pi / dt
     shifted = omega[..., None] + ws * np.arange(-aliases, aliases + 1)
