@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from ._common import add_case_arguments, solve_or_report
@@ -31,7 +32,11 @@ def run(args: argparse.Namespace) -> int:
     if solved is None:
         return 1
     case, sol = solved
-    stats = force_statistics(sol, case.model.dimension)
+    try:
+        stats = force_statistics(sol, case.model.dimension)
+    except ValueError as exc:  # e.g. a profile that never decays: no finite force range
+        sys.stderr.write(f"shearband forces: {exc}; nothing written\n")
+        return 1
     outdir = args.outdir if args.outdir is not None else Path("out") / args.case.stem
     write_forces(stats, case, outdir)
     pdf, spec = stats.pdf, stats.spectrum

@@ -68,6 +68,10 @@ def run(args: argparse.Namespace) -> int:
     case, sol = solved
     try:
         lay = layers(sol, case.model.dimension, args.layers)
+    except ValueError as exc:  # e.g. a profile that never decays: no finite layer count
+        sys.stderr.write(f"shearband simulate: {exc}; nothing written\n")
+        return 1
+    try:
         n_samples, _, _ = check_simulation(lay, args.duration, args.dt, args.pulses, args.nperseg)
     except ValueError as exc:
         sys.stderr.write(f"shearband simulate: error: {exc}\n")
