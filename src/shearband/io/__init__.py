@@ -4,7 +4,7 @@ from ._atomic import atomic_path as atomic_path
 from ._atomic import write_bytes as write_bytes
 from ._atomic import write_json as write_json
 from ._atomic import write_text as write_text
-from ._profile import write_profile as write_profile
 from ._forces import write_forces as write_forces
+from ._profile import write_profile as write_profile
 from ._simulation import npz_stream as npz_stream
 from ._simulation import write_simulation as write_simulation

@@ -82,7 +82,7 @@ class Quadrature(AbstractSolver):
     def _levels(self) -> list[int]:
         if self.nodes is not None:
             return [(self.nodes + 1) // 2, self.nodes]
-        levels, n = [], _FIRST_NODES
+        levels, n = [], min(_FIRST_NODES, self.max_nodes)
         while n <= self.max_nodes:
             levels.append(n)
             n = 2 * n - 1
