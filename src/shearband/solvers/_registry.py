@@ -11,7 +11,9 @@ from typing import Any
 from ..model import Model
 from ._analytic import Analytic
 from ._base import AbstractSolver
+from ._diffrax import Diffrax
 from ._quadrature import Quadrature
+from ._scipy_ivp import ScipyIVP
 
 __all__ = ["AUTO", "METHODS", "make_solver", "select_method"]
 
@@ -20,6 +22,8 @@ AUTO = "auto"
 METHODS: dict[str, type[AbstractSolver]] = {
     "analytic": Analytic,
     "quadrature": Quadrature,
+    "scipy_ivp": ScipyIVP,
+    "diffrax": Diffrax,
 }
 
 

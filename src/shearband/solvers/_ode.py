@@ -1,0 +1,206 @@
+"""The velocity ODE of a prescribed density, shared by the ODE-integrator solvers.
+
+For a prescribed phi(r) the velocity obeys (MODEL.md)
+
+    dV/dr = -P(r) = -A K(r),   K(r) = r^(D-2) Pi(r),   V(0) = 1,   V(inf) = 0.
+
+The substitution r = t^q of :func:`~shearband.solvers._quadrature.radial_power` turns K dr into
+g(t) dt with g(t) = q t^(a-1) Pi(t^q), a = q (D-1), which is analytic at the wall even where
+K ~ r^(D-2) is singular (1 < D < 2). The integrators solve the linear ODE
+
+    dI/dt = -g(t),   I(T) = Integral_T^inf g dt  (its asymptote, about 1e-18 of I(0)),
+
+inward from the truncation bound T of the quadrature solver (where ln Pi <= -40 for any phi the
+density can reach) to the wall. Then A = 1 / I(0) and V(r) = A I(r^(1/q)): one integration
+fixes both A and V, and the integrator's dense output is V everywhere.
+
+The ODE solvers estimate their error by a comparison run: the integration is repeated with the
+tolerance divided by 16 until A (relative) and V (at 65 Chebyshev probe points in t) of two
+consecutive runs differ by at most atol + rtol. That difference bounds the error of the looser
+run; the tighter one is returned, so the estimate is conservative.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .._result import Solution, Stats, Status
+from ..model import Model
+from ._chebyshev import cc_nodes
+from ._common import OutputGrid, finish
+from ._quadrature import TRUNCATION, _max_log_p0, radial_power
+
+__all__ = ["RadialODE", "Run", "refine", "solve_ode"]
+
+#: Each comparison run divides the integrator's tolerance by this.
+TOLERANCE_STEP = 16.0
+_PROBES = 65
+
+
+@dataclass(frozen=True)
+class RadialODE:
+    """dI/dt = -g(t) on [0, T] for a prescribed density (see the module docstring)."""
+
+    model: Model
+    n_kernel: int
+    q: float
+    a: int
+    T: float
+
+    @classmethod
+    def of(cls, model: Model, n_kernel: int) -> RadialODE:
+        q, a = radial_power(model.dimension)
+        T = (TRUNCATION / -_max_log_p0(model)) ** (1.0 / a)
+        return cls(model=model, n_kernel=n_kernel, q=q, a=a, T=T)
+
+    @property
+    def r_scale(self) -> float:
+        """(-1/ln p0)^(1/(D-1)) at the least negative ln p0: the band width scale (d_g)."""
+        return self.T**self.q / TRUNCATION ** (1.0 / (self.model.dimension - 1.0))
+
+    @property
+    def i_scale(self) -> float:
+        """An upper bound on I(0) = 1/A (the uniform A at the least negative ln p0)."""
+        return 1.0 / (-(self.model.dimension - 1.0) * _max_log_p0(self.model))
+
+    def g(self, t: Any, model: Model | None = None, xp: Any = np) -> Any:
+        """The integrand g(t) = q t^(a-1) Pi(t^q); ``model`` may carry traced JAX parameters."""
+        model = self.model if model is None else model
+        return self.q * t ** (self.a - 1) * xp.exp(model.log_pi(t**self.q, self.n_kernel, xp))
+
+    def tail(self, t: Any, model: Model | None = None, xp: Any = np) -> Any:
+        """Integral_t^inf g ~ q t^a Pi(t^q) / (a |ln Pi(t^q)|), the leading asymptotic term."""
+        model = self.model if model is None else model
+        lp = model.log_pi(t**self.q, self.n_kernel, xp)
+        return self.q * t**self.a * xp.exp(lp) / (self.a * -lp)
+
+    def probes(self) -> np.ndarray:
+        """Where two runs are compared: Chebyshev points in t on [0, T]."""
+        return 0.5 * self.T * (1.0 + cc_nodes(_PROBES))
+
+    def velocity(self, A: float, I_dense: Callable[[np.ndarray], np.ndarray]):
+        """V(r) = A I(r^(1/q)) from the dense I(t); beyond T the asymptote A tail(t)."""
+
+        def velocity(r: np.ndarray) -> np.ndarray:
+            r = np.asarray(r, dtype=float)
+            t = r ** (1.0 / self.q)
+            inside = t <= self.T
+            out = np.empty_like(t)
+            if np.any(inside):
+                out[inside] = A * np.asarray(I_dense(t[inside]))
+            if not np.all(inside):
+                out[~inside] = A * self.tail(t[~inside])
+            return out
+
+        return velocity
+
+    def rate(self, A: float):
+        """P(r) = A r^(D-2) Pi(r)."""
+        dm1 = self.model.dimension - 1.0
+
+        def rate(r: np.ndarray) -> np.ndarray:
+            with np.errstate(divide="ignore"):  # P(0) is infinite for D < 2
+                return A * r ** (dm1 - 1.0) * np.exp(self.model.log_pi(r, self.n_kernel))
+
+        return rate
+
+
+@dataclass(frozen=True)
+class Run:
+    """One integration: A, the dense I(t), the integrand evaluations, and how it ended."""
+
+    A: float
+    I: Callable[[np.ndarray], np.ndarray]
+    nfev: int
+    ok: bool
+    message: str
+    tol: float
+    """The integrator tolerance of this run."""
+
+
+def refine(
+    run: Callable[[float], Run], ode: RadialODE, tol: float, floor: float
+) -> tuple[Run, float, Status, str, int, int]:
+    """Comparison runs at tolerances tol, tol/16, ... (not below ``floor``) until two agree.
+
+    Returns the last run, the error estimate (the difference of the last two runs), the status,
+    its message, the number of runs and the integrand evaluations summed over them.
+    """
+    t = ode.probes()
+    tol_k = max(tol, floor)
+    prev = run(tol_k)
+    runs, nfev = 1, prev.nfev
+    if not prev.ok:
+        return prev, np.inf, Status.solver_failed, prev.message, runs, nfev
+    while True:
+        tol_next = max(tol_k / TOLERANCE_STEP, floor)
+        cur = run(tol_next)
+        runs, nfev = runs + 1, nfev + cur.nfev
+        if not cur.ok:
+            return cur, np.inf, Status.solver_failed, cur.message, runs, nfev
+        if not (np.isfinite(cur.A) and np.isfinite(prev.A)):
+            return cur, np.inf, Status.nonfinite, Status.nonfinite.value, runs, nfev
+        dV = np.max(np.abs(cur.A * np.asarray(cur.I(t)) - prev.A * np.asarray(prev.I(t))))
+        err = max(abs(cur.A - prev.A) / abs(cur.A), float(dV))
+        if err <= tol:
+            return cur, err, Status.success, Status.success.value, runs, nfev
+        if tol_next <= floor:
+            message = (f"runs at integrator tolerances {tol_k:.3g} and {tol_next:.3g} differ by "
+                       f"{err:.3g} > atol + rtol = {tol:.3g}, and {floor:.3g} is the tightest "
+                       f"tolerance allowed. {Status.max_refinements.value}")
+            return cur, err, Status.max_refinements, message, runs, nfev
+        prev, tol_k = cur, tol_next
+
+
+def solve_ode(
+    method: str,
+    run: Callable[[RadialODE, float], Run],
+    model: Model,
+    grid: OutputGrid,
+    *,
+    rtol: float,
+    atol: float,
+    kernel_nodes: int,
+    floor: float,
+    started: float,
+) -> Solution:
+    """The ODE solvers' common driver: comparison runs, the kernel-rule check and the Solution.
+
+    ``run(ode, tol)`` integrates ``ode`` at integrator tolerance ``tol``. For a non-flat kernel
+    the error the tolerance runs cannot see (the kernel rule's) is checked by one more run with
+    twice the kernel nodes at the final tolerance.
+    """
+    n_s = 1 if model.kernel == "flat" else kernel_nodes
+    ode = RadialODE.of(model, n_s)
+    tol = atol + rtol
+    best, err, status, message, runs, nfev = refine(lambda k: run(ode, k), ode, tol, floor)
+    evaluations = nfev * n_s
+    if status is Status.success and n_s > 1:
+        fine = run(RadialODE.of(model, 2 * n_s), best.tol)
+        runs, evaluations = runs + 1, evaluations + fine.nfev * 2 * n_s
+        t = ode.probes()
+        dV = np.max(np.abs(fine.A * fine.I(t) - best.A * best.I(t))) if fine.ok else np.inf
+        err = max(err, float(dV), abs(fine.A - best.A) / abs(fine.A))
+        if not err <= tol:
+            status = Status.max_refinements
+            message = (f"the kernel rule with {n_s} nodes changes V by {err:.3g} > "
+                       f"atol + rtol = {tol:.3g}: try a larger kernel_nodes. {status.value}")
+    return finish(
+        method=method,
+        grid=grid,
+        velocity=ode.velocity(best.A, best.I),
+        rate=ode.rate(best.A),
+        phi=model.density.phi,
+        log_p0=model.p0.log_p0,
+        A=best.A,
+        r_scale=ode.r_scale,
+        status=status,
+        message=message,
+        error_estimate=err,
+        stats=Stats(evaluations=evaluations, iterations=runs),
+        started=started,
+    )
