@@ -2,6 +2,10 @@
 
 import os
 
+# One BLAS thread, set before numpy loads OpenBLAS: on the shared 2-core machine a threaded
+# dense LU of 256 x 256 (the implicit py-pde steps) is ~200x slower than a serial one.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import numpy as np
 import pytest
 

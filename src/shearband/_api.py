@@ -44,7 +44,7 @@ def solve(
         raise CaseFileError(f"atol = {atol!r}: expected a tolerance in [0, 1)", key="solver.atol")
     if name == AUTO:
         try:
-            name, reason = select_method(case.model)
+            name, reason = select_method(case.model, transient=case.transient is not None)
         except ValueError as exc:
             raise CaseFileError(f"{case.source}: solver.method = 'auto': {exc}",
                                 key="solver.method") from None

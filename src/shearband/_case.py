@@ -35,9 +35,9 @@ from .model import (
 )
 from .solvers import AUTO, METHODS, OutputGrid, make_solver
 
-__all__ = ["Case", "SolverSettings", "load_case", "parse_case"]
+__all__ = ["Case", "SolverSettings", "TransientSettings", "load_case", "parse_case"]
 
-SECTIONS = ("model", "p0", "density", "solver", "output")
+SECTIONS = ("model", "p0", "density", "solver", "output", "transient")
 P0_KEYS = {"constant": ("value",), "free_volume": ("p0_ref", "phi_ref", "phi_max"), "table": ("file",)}
 DENSITY_KEYS = {
     "uniform": ("phi_inf",),
@@ -49,6 +49,7 @@ DENSITY_KEYS = {
 OPTIONAL = {("density", "coupled", "smoothing"): 0.0}
 SOLVER_KEYS = ("method", "rtol", "atol", "options")
 OUTPUT_KEYS = ("r", "r_max", "n_points")
+TRANSIENT_KEYS = ("relaxation_time", "t_end", "n_snapshots", "snapshots", "cells")
 
 
 @dataclass(frozen=True)
@@ -62,6 +63,21 @@ class SolverSettings:
 
 
 @dataclass(frozen=True)
+class TransientSettings:
+    """``[transient]``: the scene after shearing starts from phi = phi_inf (coupled density).
+
+    ``relaxation_time`` and ``t_end`` in tau0; ``snapshots`` the recorded times (from
+    ``n_snapshots`` evenly spaced over [0, t_end], default 11, or an explicit ``snapshots``
+    list); ``cells`` the grid cells on [0, R] (default 256).
+    """
+
+    relaxation_time: float
+    t_end: float
+    snapshots: tuple[float, ...]
+    cells: int = 256
+
+
+@dataclass(frozen=True)
 class Case:
     """A validated case: the model, how to solve it and where to report it."""
 
@@ -72,6 +88,8 @@ class Case:
     """The case file's path (or a label for a case built in memory)."""
     data: Mapping[str, Any] = field(repr=False)
     """The parsed TOML tables the case was built from (relative paths already resolved)."""
+    transient: TransientSettings | None = None
+    """The ``[transient]`` scene, when the case has one."""
 
     def with_values(self, values: Mapping[str, Any]) -> Case:
         """A new case with dotted keys replaced, e.g. ``{"density.delta_phi": 0.01}``.
@@ -193,7 +211,9 @@ class _Parser:
         model = Model(dimension=dimension, kernel=kernel, p0=p0, density=density)
         solver = self.solver()
         output = self.output()
-        return Case(model=model, solver=solver, output=output, source=self.source, data=self.data)
+        transient = self.transient(density)
+        return Case(model=model, solver=solver, output=output, source=self.source, data=self.data,
+                    transient=transient)
 
     def p0_law(self) -> AbstractP0Law:
         t = self.table("p0", required=True)
@@ -339,6 +359,43 @@ class _Parser:
         if isinstance(n, bool) or not isinstance(n, int) or n < 2:
             raise self.bad("output.n_points", n, "an integer >= 2")
         return OutputGrid(r_max=r_max, n_points=n)
+
+
+    def transient(self, density: AbstractDensity) -> TransientSettings | None:
+        t = self.table("transient", required=False)
+        if "transient" not in self.data:
+            return None
+        self.check_keys("transient", t, TRANSIENT_KEYS, "[transient]")
+        if not isinstance(density, CoupledDensity):
+            raise self.fail("transient", f"the transient scene needs [density] profile = "
+                            f"'coupled' (got {density.name!r})")
+        tau = self.number("transient", t, "relaxation_time", "a time > 0 (tau0)", lambda v: v > 0.0)
+        t_end = self.number("transient", t, "t_end", "a time > 0 (tau0)", lambda v: v > 0.0)
+        cells = self.integer("transient", t, "cells", 8, 256)
+        if "snapshots" in t:
+            if "n_snapshots" in t:
+                raise self.fail("transient.snapshots", "give either snapshots or n_snapshots, "
+                                "not both")
+            times = t["snapshots"]
+            expected = (f"a non-empty list of increasing times in [0, t_end = {t_end:g}] (tau0)")
+            if (not isinstance(times, list) or not times
+                    or any(isinstance(v, bool) or not isinstance(v, int | float)
+                           or not math.isfinite(v) or not 0.0 <= v <= t_end for v in times)
+                    or any(b <= a for a, b in zip(times, times[1:], strict=False))):
+                raise self.bad("transient.snapshots", times, expected)
+            snapshots = tuple(float(v) for v in times)
+        else:
+            n = self.integer("transient", t, "n_snapshots", 2, 11)
+            snapshots = tuple(float(v) for v in np.linspace(0.0, t_end, n))
+        return TransientSettings(relaxation_time=tau, t_end=t_end, snapshots=snapshots,
+                                 cells=cells)
+
+    def integer(self, section: str, table: Mapping[str, Any], key: str, least: int,
+                default: int) -> int:
+        value = table.get(key, default)
+        if isinstance(value, bool) or not isinstance(value, int) or value < least:
+            raise self.bad(f"{section}.{key}", value, f"an integer >= {least}")
+        return value
 
 
 def _option_message(method: str, exc: Exception) -> str:

@@ -12,6 +12,7 @@ from ..model import Model
 from ._analytic import Analytic
 from ._base import AbstractSolver
 from ._diffrax import Diffrax
+from ._pypde import PyPDE
 from ._quadrature import Quadrature
 from ._scipy_ivp import ScipyIVP
 
@@ -24,11 +25,17 @@ METHODS: dict[str, type[AbstractSolver]] = {
     "quadrature": Quadrature,
     "scipy_ivp": ScipyIVP,
     "diffrax": Diffrax,
+    "pypde": PyPDE,
 }
 
 
-def select_method(model: Model) -> tuple[str, str]:
-    """The method ``auto`` runs for ``model``, and why."""
+def select_method(model: Model, transient: bool = False) -> tuple[str, str]:
+    """The method ``auto`` runs for ``model``, and why.
+
+    ``transient``: the case has a ``[transient]`` scene, whose steady state ``solve`` reports.
+    """
+    if transient:
+        return "pypde", "transient scene: its steady state by py-pde time relaxation"
     if model.uniform_log_p0 is not None:
         return "analytic", "p0 is uniform: the closed form V = p0^(r^(D-1)) is exact"
     if model.density.prescribed:

@@ -1,0 +1,161 @@
+"""The transient dilatancy equation on a py-pde grid: the machinery of ``pypde`` and ``relax``.
+
+    relaxation_time d(phi)/dt = smoothing^2 phi'' - (phi - phi_ss(P[phi](r))),
+    phi'(0) = 0,   phi(R) = phi_inf                                          (MODEL.md)
+
+Grid: a py-pde ``CartesianGrid`` of N cells on [0, R], phi at the cell centres x_i = (i + 1/2) h.
+R is the quadrature solver's truncation bound, (40 / |ln p0|_min)^(1/(D-1)) with the least
+negative ln p0 the density can reach: beyond it ln Pi <= -40 for any phi, so P and V are below
+e^-40 and phi = phi_inf there to the same accuracy. phi'' is py-pde's 3-point Laplacian with the
+Neumann and Dirichlet conditions as ghost cells (second order), built once as a sparse matrix by
+py-pde's ``scipy`` backend (no numba compile).
+
+The nonlocal rate P[phi] is recomputed at every evaluation of the evolution rate:
+ln Pi(x_i) = x_i^(D-1) sum_j w_j ln p0(phi(s_j x_i)) with the kernel's Gauss(-Jacobi) rule and phi
+interpolated linearly between cell centres (phi(0) = phi_0 by the Neumann condition, phi(R) =
+phi_inf); K = x^(D-2) Pi, A = 1 / (h sum_i K_i) (midpoint rule), P = A K. V at the cell faces
+r_k = k h is A h sum_{i >= k} K_i (so V(0) = 1 exactly). Every piece is second order in h.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..model import CoupledDensity, Model, kernel_nodes
+from ._quadrature import TRUNCATION, _max_log_p0
+
+__all__ = ["RadialGrid", "domain_radius", "make_pde"]
+
+#: Kernel rule size for the non-flat kernels (phi is only piecewise linear in s).
+KERNEL_NODES = 16
+
+
+def domain_radius(model: Model, truncation: float = TRUNCATION) -> float:
+    """R = (L / |ln p0|_min)^(1/(D-1)) grain diameters: ln Pi(R) <= -L for any phi (L = 40)."""
+    return (truncation / -_max_log_p0(model)) ** (1.0 / (model.dimension - 1.0))
+
+
+@dataclass(frozen=True, eq=False)
+class RadialGrid:
+    """The discrete rate operator P[phi] and velocity V[phi] on N cells of [0, R]."""
+
+    model: Model
+    cells: int
+    R: float
+
+    def __post_init__(self) -> None:
+        s, w = kernel_nodes(self.model.kernel, self.model.dimension, KERNEL_NODES)
+        object.__setattr__(self, "_s", s)
+        object.__setattr__(self, "_w", w)
+
+    @property
+    def density(self) -> CoupledDensity:
+        return self.model.density  # type: ignore[return-value]
+
+    @property
+    def h(self) -> float:
+        return self.R / self.cells
+
+    @property
+    def x(self) -> np.ndarray:
+        """Cell centres (grain diameters)."""
+        return (np.arange(self.cells) + 0.5) * self.h
+
+    @property
+    def faces(self) -> np.ndarray:
+        """Cell faces r_k = k h, k = 0..N (grain diameters)."""
+        return np.arange(self.cells + 1) * self.h
+
+    def phi_at(self, phi: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """phi anywhere: linear between centres, phi_0 at the wall, phi_inf from R on."""
+        xp = np.concatenate([[0.0], self.x, [self.R]])
+        fp = np.concatenate([[phi[0]], phi, [self.density.phi_inf]])
+        return np.interp(r, xp, fp, right=self.density.phi_inf)
+
+    def log_pi(self, phi: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """ln Pi(r) = r^(D-1) sum_j w_j ln p0(phi(s_j r)) for the grid profile ``phi``."""
+        r = np.asarray(r, dtype=float)
+        if self.model.kernel == "flat":
+            mean = self.model.p0.log_p0(self.phi_at(phi, r))
+        else:
+            mean = self.model.p0.log_p0(self.phi_at(phi, r[..., None] * self._s)) @ self._w
+        return self.model.n_grains(r) * mean
+
+    def kernel_rate(self, phi: np.ndarray) -> tuple[float, np.ndarray]:
+        """A and K at the cell centres for the profile ``phi``."""
+        x = self.x
+        K = x ** (self.model.dimension - 2.0) * np.exp(self.log_pi(phi, x))
+        return 1.0 / (self.h * np.sum(K)), K
+
+    def rate(self, phi: np.ndarray) -> np.ndarray:
+        """P[phi] = A K at the cell centres (1/tau0 per grain diameter)."""
+        A, K = self.kernel_rate(phi)
+        return A * K
+
+    def velocity_faces(self, phi: np.ndarray) -> tuple[float, np.ndarray]:
+        """A and V at the faces: V_k = A h sum_{i >= k} K_i; V_0 = 1, V_N = 0."""
+        A, K = self.kernel_rate(phi)
+        tail = np.concatenate([np.cumsum(K[::-1])[::-1], [0.0]])
+        return A, A * self.h * tail
+
+    def dense(self, phi: np.ndarray) -> tuple[float, Callable, Callable, Callable]:
+        """A and the dense V(r), P(r), phi(r) of the grid profile ``phi``.
+
+        V: a cubic spline through the faces (fourth order, so the midpoint rule's second
+        order dominates), zero beyond R (V(R) < e^-40).
+        """
+        from scipy.interpolate import CubicSpline
+
+        A, V = self.velocity_faces(phi)
+        spline = CubicSpline(self.faces, V)
+        dm1 = self.model.dimension - 1.0
+
+        def velocity(r: np.ndarray) -> np.ndarray:
+            r = np.asarray(r, dtype=float)
+            return np.where(r <= self.R, spline(np.minimum(r, self.R)), 0.0)
+
+        def rate(r: np.ndarray) -> np.ndarray:
+            r = np.asarray(r, dtype=float)
+            with np.errstate(divide="ignore"):  # P(0) is infinite for D < 2
+                return A * r ** (dm1 - 1.0) * np.exp(self.log_pi(phi, r))
+
+        def density(r: np.ndarray) -> np.ndarray:
+            return self.phi_at(phi, np.asarray(r, dtype=float))
+
+        return A, velocity, rate, density
+
+
+def make_pde(grid: RadialGrid, relaxation_time: float) -> tuple[Any, Any]:
+    """The py-pde ``PDEBase`` of the transient equation on ``grid``, and its initial state.
+
+    The initial state is phi = phi_inf everywhere (shearing starts from the bulk packing).
+    """
+    import pde
+
+    density = grid.density
+    cart = pde.CartesianGrid([[0.0, grid.R]], grid.cells, periodic=False)
+    bc = {"x-": {"derivative": 0.0}, "x+": {"value": density.phi_inf}}
+    smoothing2 = density.smoothing**2
+    # The Laplacian is only needed with smoothing; py-pde's scipy backend makes it a sparse
+    # matrix product (no numba compilation).
+    laplace = (cart.make_operator("laplace", bc=bc, backend="scipy")
+               if smoothing2 > 0.0 else None)
+
+    class TransientDilatancy(pde.PDEBase):
+        """tau d(phi)/dt = smoothing^2 phi'' - (phi - phi_ss(P[phi])), P recomputed each call."""
+
+        def rate_data(self, phi: np.ndarray, t: float = 0.0) -> np.ndarray:
+            out = density.phi_ss(grid.rate(phi)) - phi
+            if laplace is not None:
+                out = out + smoothing2 * laplace(phi)
+            return out / relaxation_time
+
+        def evolution_rate(self, state: Any, t: float = 0.0) -> Any:
+            return pde.ScalarField(state.grid, self.rate_data(state.data, t))
+
+    state = pde.ScalarField(cart, density.phi_inf)
+    return TransientDilatancy(), state
