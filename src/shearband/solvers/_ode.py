@@ -133,11 +133,16 @@ def refine(
     t = ode.probes()
     tol_k = max(tol, floor)
     prev = run(tol_k)
-    runs, nfev = 1, prev.nfev
+    runs, nfev, err = 1, prev.nfev, np.inf
     if not prev.ok:
         return prev, np.inf, Status.solver_failed, prev.message, runs, nfev
     while True:
         tol_next = max(tol_k / TOLERANCE_STEP, floor)
+        if tol_next >= tol_k:  # cannot tighten: no comparison run can confirm the tolerance
+            message = (f"the last runs differ by {err:.3g} > atol + rtol = {tol:.3g}, and "
+                       f"{floor:.3g} is the tightest integrator tolerance allowed. "
+                       f"{Status.max_refinements.value}")
+            return prev, err, Status.max_refinements, message, runs, nfev
         cur = run(tol_next)
         runs, nfev = runs + 1, nfev + cur.nfev
         if not cur.ok:
@@ -148,11 +153,6 @@ def refine(
         err = max(abs(cur.A - prev.A) / abs(cur.A), float(dV))
         if err <= tol:
             return cur, err, Status.success, Status.success.value, runs, nfev
-        if tol_next <= floor:
-            message = (f"runs at integrator tolerances {tol_k:.3g} and {tol_next:.3g} differ by "
-                       f"{err:.3g} > atol + rtol = {tol:.3g}, and {floor:.3g} is the tightest "
-                       f"tolerance allowed. {Status.max_refinements.value}")
-            return cur, err, Status.max_refinements, message, runs, nfev
         prev, tol_k = cur, tol_next
 
 
