@@ -138,12 +138,14 @@ def refine(
         return prev, np.inf, Status.solver_failed, prev.message, runs, nfev
     while True:
         tol_next = max(tol_k / TOLERANCE_STEP, floor)
-        if tol_next >= tol_k:  # cannot tighten: no comparison run can confirm the tolerance
+        if tol_next >= tol_k and runs > 1:  # at the floor: no tighter run can confirm tol
             message = (f"the last runs differ by {err:.3g} > atol + rtol = {tol:.3g}, and "
                        f"{floor:.3g} is the tightest integrator tolerance allowed. "
                        f"{Status.max_refinements.value}")
             return prev, err, Status.max_refinements, message, runs, nfev
-        cur = run(tol_next)
+        # Already at the floor on the first run: compare with a looser run instead; the
+        # difference then bounds the looser run's error, a fortiori the returned one's.
+        cur = run(tol_next if tol_next < tol_k else tol_k * TOLERANCE_STEP)
         runs, nfev = runs + 1, nfev + cur.nfev
         if not cur.ok:
             return cur, np.inf, Status.solver_failed, cur.message, runs, nfev
@@ -151,9 +153,11 @@ def refine(
             return cur, np.inf, Status.nonfinite, Status.nonfinite.value, runs, nfev
         dV = np.max(np.abs(cur.A * np.asarray(cur.I(t)) - prev.A * np.asarray(prev.I(t))))
         err = max(abs(cur.A - prev.A) / abs(cur.A), float(dV))
+        if cur.tol > prev.tol:
+            cur, prev = prev, cur  # keep the tighter run
         if err <= tol:
             return cur, err, Status.success, Status.success.value, runs, nfev
-        prev, tol_k = cur, tol_next
+        prev, tol_k = cur, cur.tol
 
 
 def solve_ode(
