@@ -6,11 +6,13 @@ in tau0 = d_g / V0.
 
 The pipeline: :func:`load_case` (case file) -> :class:`Case` (model) -> :func:`solve` (solver)
 -> :class:`Solution` (result) -> ``shearband.io`` and the ``shearband`` command (outputs).
+The transient scene: :func:`relax` -> :class:`Transient` (phi, V over t and r; r_half(t)).
 """
 
 from ._api import solve as solve
 from ._case import Case as Case, load_case as load_case, parse_case as parse_case
 from ._result import Solution as Solution, Stats as Stats, Status as Status
+from ._transient import Transient as Transient, relax as relax
 from .errors import (
     CaseFileError as CaseFileError,
     ConvergenceError as ConvergenceError,

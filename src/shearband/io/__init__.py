@@ -7,3 +7,4 @@ from ._atomic import (
     write_text as write_text,
 )
 from ._profile import write_profile as write_profile
+from ._relax import write_relax as write_relax

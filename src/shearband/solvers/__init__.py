@@ -3,7 +3,10 @@
 from ._analytic import Analytic as Analytic
 from ._base import AbstractSolver as AbstractSolver
 from ._common import OutputGrid as OutputGrid
+from ._diffrax import Diffrax as Diffrax
+from ._pypde import PyPDE as PyPDE
 from ._quadrature import Quadrature as Quadrature
+from ._scipy_ivp import ScipyIVP as ScipyIVP
 from ._registry import (
     AUTO as AUTO,
     METHODS as METHODS,
