@@ -4,12 +4,10 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Any
-
 import numpy as np
 
 from ._case import Case
-from ._result import Stats, Status
+from ._result import Stats, Status, _readonly
 from .errors import CaseFileError, ConvergenceError
 from .solvers._common import band_radius
 from .solvers._relaxation import RadialGrid, domain_radius, make_pde
@@ -19,12 +17,6 @@ __all__ = ["Transient", "relax"]
 #: solve_ivp (BDF) tolerances of the time integration: phi is a packing fraction of order 0.5
 #: that varies by delta_phi ~ 1e-2, so these keep the time error near 1e-8 of delta_phi.
 TIME_RTOL, TIME_ATOL = 1e-8, 1e-11
-
-
-def _readonly(a: Any) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True, eq=False)
