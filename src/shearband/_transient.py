@@ -80,7 +80,7 @@ def relax(case: Case, *, throw: bool = True) -> Transient:
     status, message = Status.success, Status.success.value
     try:
         _, info = eq.solve(state, t_range=settings.t_end, tracker=[tracker], backend="scipy",
-                           solver="scipy", method="BDF", rtol=TIME_RTOL, atol=TIME_ATOL,
+                           solver="scipy", method="BDF", jac=eq.jac, rtol=TIME_RTOL, atol=TIME_ATOL,
                            ret_info=True)
         nfev = int(info.get("solver", {}).get("steps", 0))
     except (ScipySolverError, FloatingPointError) as exc:

@@ -41,7 +41,7 @@ def relax_to_steady(grid: RadialGrid, phi0: np.ndarray, residual_tol: float, max
                                      atol=residual_tol, rtol=0.0, evolution_rate=eq.rate_data)
     try:
         final, info = eq.solve(state, t_range=max_time, tracker=[tracker], backend="scipy",
-                               solver="scipy", method=method, rtol=1e-8,
+                               solver="scipy", method=method, jac=eq.jac, rtol=1e-8,
                                atol=0.1 * residual_tol, ret_info=True)
     except (ScipySolverError, FloatingPointError) as exc:
         return state.data, np.inf, False, f"py-pde scipy solver ({method}) failed: {exc}", 0

@@ -85,6 +85,22 @@ class RadialGrid:
             mean = self.model.p0.log_p0(self.phi_at(phi, r[..., None] * self._s)) @ self._w
         return self.model.n_grains(r) * mean
 
+    def _interp_weights(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """phi at r_ij = s_j x_i as (1 - theta) phi[lo] + theta phi[hi] (+ the far value).
+
+        Returns flat (row i, lo cell, hi cell, theta) with the cell -1 standing for the fixed
+        value phi_inf beyond the last centre: the linear map behind :meth:`phi_at`.
+        """
+        x = self.x
+        r = (x[:, None] * self._s).ravel()
+        rows = np.repeat(np.arange(self.cells), self._s.size)
+        nodes = np.concatenate([[0.0], x, [self.R]])
+        m = np.clip(np.searchsorted(nodes, r, side="right") - 1, 0, self.cells)
+        theta = (r - nodes[m]) / (nodes[m + 1] - nodes[m])
+        lo = np.maximum(m - 1, 0)                       # node 0 (the wall) copies cell 0
+        hi = np.where(m + 1 <= self.cells, m, -1)       # node N + 1 (r = R) is phi_inf
+        return rows, lo, hi, theta
+
     def kernel_rate(self, phi: np.ndarray) -> tuple[float, np.ndarray]:
         """A and K at the cell centres for the profile ``phi``."""
         x = self.x
@@ -95,6 +111,32 @@ class RadialGrid:
         """P[phi] = A K at the cell centres (1/tau0 per grain diameter)."""
         A, K = self.kernel_rate(phi)
         return A * K
+
+    def rate_jacobian(self, phi: np.ndarray) -> np.ndarray:
+        """dP_i / dphi_k (N x N): the local dependence through K_i and the global one via A.
+
+        With dK_ik = K_i x_i^(D-1) d<ln p0>_i/dphi_k,  dP = A dK - P_i A h sum_m dK_mk.
+        d ln p0/dphi is a central difference of the law (the laws give values only); the
+        Jacobian only steers the implicit steps, the residual itself stays exact.
+        """
+        A, K = self.kernel_rate(phi)
+        n = self.cells
+        law = self.model.p0.log_p0
+        eps = 1e-7
+        if self.model.kernel == "flat":
+            slope = (law(phi + eps) - law(phi - eps)) / (2.0 * eps)
+            dmean = np.diag(slope)
+        else:
+            rows, lo, hi, theta = self._interp_weights()
+            q = self.phi_at(phi, (self.x[:, None] * self._s).ravel())
+            g = (law(q + eps) - law(q - eps)) / (2.0 * eps) * np.tile(self._w, n)
+            dmean = np.zeros(n * n)
+            np.add.at(dmean, rows * n + lo, g * (1.0 - theta))
+            inside = hi >= 0
+            np.add.at(dmean, rows[inside] * n + hi[inside], (g * theta)[inside])
+            dmean = dmean.reshape(n, n)
+        dK = (K * self.model.n_grains(self.x))[:, None] * dmean
+        return A * dK - (A * K)[:, None] * (A * self.h * dK.sum(axis=0))[None, :]
 
     def velocity_faces(self, phi: np.ndarray) -> tuple[float, np.ndarray]:
         """A and V at the faces: V_k = A h sum_{i >= k} K_i; V_0 = 1, V_N = 0."""
@@ -144,6 +186,11 @@ def make_pde(grid: RadialGrid, relaxation_time: float) -> tuple[Any, Any]:
     # matrix product (no numba compilation).
     laplace = (cart.make_operator("laplace", bc=bc, backend="scipy")
                if smoothing2 > 0.0 else None)
+    eye = np.eye(grid.cells)
+    # The Laplacian is affine (the Dirichlet value); its matrix is L(e_k) - L(0), built once.
+    lap_matrix = None
+    if laplace is not None:
+        lap_matrix = np.column_stack([laplace(e) for e in eye]) - laplace(0.0 * eye[0])[:, None]
 
     class TransientDilatancy(pde.PDEBase):
         """tau d(phi)/dt = smoothing^2 phi'' - (phi - phi_ss(P[phi])), P recomputed each call."""
@@ -153,6 +200,20 @@ def make_pde(grid: RadialGrid, relaxation_time: float) -> tuple[Any, Any]:
             if laplace is not None:
                 out = out + smoothing2 * laplace(phi)
             return out / relaxation_time
+
+        def jacobian(self, phi: np.ndarray, t: float = 0.0) -> np.ndarray:
+            """d(rate_data)/d(phi), for the implicit steps (solve_ivp's ``jac``)."""
+            P = grid.rate(phi)
+            e = 1e-7 * (P + density.rate_scale)
+            dss = (density.phi_ss(P + e) - density.phi_ss(P - e)) / (2.0 * e)
+            out = dss[:, None] * grid.rate_jacobian(phi) - eye
+            if lap_matrix is not None:
+                out = out + smoothing2 * lap_matrix
+            return out / relaxation_time
+
+        def jac(self, t: float, y: np.ndarray) -> np.ndarray:
+            """:meth:`jacobian` with solve_ivp's signature ``jac(t, y)``."""
+            return self.jacobian(y, t)
 
         def evolution_rate(self, state: Any, t: float = 0.0) -> Any:
             return pde.ScalarField(state.grid, self.rate_data(state.data, t))
