@@ -5,7 +5,8 @@ Reference: ``quadrature`` at atol + rtol = 1e-14 (spectrally accurate). Each met
 rtol = 1e-6 and 1e-10; the table gives the min and median wall time of ``repeats`` warm solves
 (after one warm-up), the ratio of the min to quadrature's at the same rtol, the true errors
 of V (max over the output grid, wall speeds) and A (relative), and the method's own estimate.
-diffrax's compile time (first call minus the warm median) is listed separately.
+diffrax's compile time (first call minus the warm median; JAX and diffrax already imported) is
+listed separately: at rtol 1e-10 it is ~0 because the tolerances are traced arguments.
 
     PYTHONPATH=src python benchmarks/ode_speed.py [--repeats 7]
 """
@@ -39,6 +40,13 @@ def main() -> None:
     args = parser.parse_args()
     case = load_case(CASE)
     ref = solve(case, "quadrature", 1e-14)
+    start = time.perf_counter()
+    import diffrax  # noqa: F401  (imported here so that "compile s" excludes the import)
+
+    from shearband._jax import jax_modules
+
+    jax_modules()
+    print(f"import jax + diffrax: {time.perf_counter() - start:.2f} s")
     print(f"{os.path.basename(CASE)}: reference quadrature at 1e-14 (A = {ref.A:.15g}, "
           f"estimate {ref.error_estimate:.1e}); {args.repeats} warm repeats\n")
     header = (f"{'method':<18} {'rtol':>6} {'status':<15} {'min ms':>8} {'median ms':>9} "
