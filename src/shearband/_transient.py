@@ -66,8 +66,6 @@ def relax(case: Case, *, throw: bool = True) -> Transient:
     raises ConvergenceError; a case without ``[transient]`` is a CaseFileError.
     """
     import pde
-    from pde.solvers.scipy import ScipySolverError
-
     settings = case.transient
     if settings is None:
         raise CaseFileError(f"{case.source}: transient: missing table [transient] "
@@ -83,7 +81,7 @@ def relax(case: Case, *, throw: bool = True) -> Transient:
                            solver="scipy", method="BDF", jac=eq.jac, rtol=TIME_RTOL, atol=TIME_ATOL,
                            ret_info=True)
         nfev = int(info.get("solver", {}).get("steps", 0))
-    except (ScipySolverError, FloatingPointError) as exc:
+    except (RuntimeError, FloatingPointError) as exc:  # py-pde's solver errors, NaN in the rate
         status, nfev = Status.solver_failed, 0
         message = f"py-pde scipy solver (BDF) failed: {exc}. {status.value}"
     t = np.array(storage.times, dtype=float)

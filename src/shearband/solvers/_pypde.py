@@ -33,8 +33,6 @@ def relax_to_steady(grid: RadialGrid, phi0: np.ndarray, residual_tol: float, max
     it is steady, a message and the evaluations of the evolution rate.
     """
     import pde
-    from pde.solvers.scipy import ScipySolverError
-
     eq, state = make_pde(grid, relaxation_time=1.0)
     state.data[:] = phi0
     tracker = pde.SteadyStateTracker(interrupts=pde.GeometricInterrupts(0.1, 4.0),
@@ -43,7 +41,7 @@ def relax_to_steady(grid: RadialGrid, phi0: np.ndarray, residual_tol: float, max
         final, info = eq.solve(state, t_range=max_time, tracker=[tracker], backend="scipy",
                                solver="scipy", method=method, jac=eq.jac, rtol=1e-8,
                                atol=0.1 * residual_tol, ret_info=True)
-    except (ScipySolverError, FloatingPointError) as exc:
+    except (RuntimeError, FloatingPointError) as exc:  # py-pde's solver errors, NaN in the rate
         return state.data, np.inf, False, f"py-pde scipy solver ({method}) failed: {exc}", 0
     phi = np.array(final.data)
     residual = float(np.max(np.abs(eq.rate_data(phi))))
