@@ -6,6 +6,7 @@ in tau0 = d_g / V0.
 
 The pipeline: :func:`load_case` (case file) -> :class:`Case` (model) -> :func:`solve` (solver)
 -> :class:`Solution` (result) -> ``shearband.io`` and the ``shearband`` command (outputs).
+The transient scene: :func:`relax` -> :class:`Transient` (phi, V over t and r; r_half(t)).
 """
 
 from ._api import solve as solve
@@ -15,6 +16,8 @@ from ._case import parse_case as parse_case
 from ._result import Solution as Solution
 from ._result import Stats as Stats
 from ._result import Status as Status
+from ._transient import Transient as Transient
+from ._transient import relax as relax
 from .errors import CaseFileError as CaseFileError
 from .errors import ConvergenceError as ConvergenceError
 from .errors import ShearbandError as ShearbandError

@@ -219,6 +219,13 @@ class _Profile:
         return self.q * t ** (self.a - 1) * np.exp(self.model.log_pi(t**self.q, self.n_kernel))
 
 
+def max_log_p0(model: Model) -> float:
+    """The least negative ln p0 over the density's range of phi: ln Pi(r) <= N_g(r) times this."""
+    lo, hi = model.density.phi_range()
+    phi = np.linspace(lo, hi, 65)
+    return float(np.max(model.p0.log_p0(phi)))
+
+
 def truncation_radius(model: Model, q: float, a: int, n_kernel: int, scan: int = 64) -> float:
     """The end T of the t-domain: ln Pi(t^q) <= -TRUNCATION for every t >= T.
 
@@ -228,10 +235,7 @@ def truncation_radius(model: Model, q: float, a: int, n_kernel: int, scan: int =
     set one scan step past the last point with ln Pi > -(TRUNCATION + 4) (4 is a margin for the
     scan's coarse kernel rule).
     """
-    lo, hi = model.density.phi_range()
-    phi = np.linspace(lo, hi, 65)
-    m_max = float(np.max(model.p0.log_p0(phi)))
-    T_b = (TRUNCATION / -m_max) ** (1.0 / a)
+    T_b = (TRUNCATION / -max_log_p0(model)) ** (1.0 / a)
     t = T_b * np.arange(1, scan + 1) / scan
     above = np.nonzero(model.log_pi(t**q, n_kernel) > -(TRUNCATION + 4.0))[0]
     return float(t[min(above[-1] + 1, scan - 1)]) if above.size else float(t[0])
