@@ -7,10 +7,10 @@ import sys
 from collections.abc import Sequence
 
 from ..errors import CaseFileError, DataFileError
-from . import _solve
+from . import _bench, _solve
 
 #: The subcommands, in the order ``--help`` lists them.
-COMMANDS = [_solve]
+COMMANDS = [_solve, _bench]
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 

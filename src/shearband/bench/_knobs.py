@@ -1,0 +1,114 @@
+"""What to sweep for each registered method: THE one per-method table of the benchmark stage.
+
+Every method in :data:`~shearband.solvers.METHODS` is benchmarked; a method with no entry here
+gets :data:`DEFAULT`, a tolerance sweep (rtol from 1e-3 to 1e-13, atol = 1e-3 rtol), which works
+for any solver because ``rtol``/``atol`` are fields of the base class. An entry is needed only to
+
+- sweep a resolution option instead (``resolution=...``: the option name and its values, coarse
+  to fine, and ``step`` mapping a value to the grid step h used for order fits), or
+- declare that the method's numeric ``order`` is that of a tolerance-controlled adaptive
+  integrator (``adaptive=True``): its refinement is not a step sequence, so the order test of
+  ``tests/bench/test_orders.py`` exempts it.
+
+``bench`` says which of the two the work-precision chart sweeps: ``"tolerance"`` (what a user
+normally sets) or ``"resolution"``; ``converge`` and the order tests use the resolution when there
+is one.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+__all__ = ["DEFAULT", "KNOBS", "TOLERANCES", "Knob", "Setting", "knob_for", "numeric_order"]
+
+#: The default tolerance sweep, loosest first (atol = 1e-3 rtol at every point).
+TOLERANCES = tuple(10.0**-k for k in range(3, 14))
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One point of a sweep: the options passed to the method and its x-value (a tolerance or a
+    resolution value), with a short label for tables."""
+
+    options: Mapping[str, Any]
+    value: float
+    label: str
+
+
+@dataclass(frozen=True)
+class Knob:
+    """How one method is refined. See the module docstring."""
+
+    bench: Literal["tolerance", "resolution", "none"] = "tolerance"
+    tolerances: tuple[float, ...] = TOLERANCES
+    resolution: str | None = None
+    levels: tuple[int, ...] = ()
+    step: Callable[[int], float] | None = None
+    fixed: Mapping[str, Any] = field(default_factory=dict)
+    """Options held fixed while the resolution is swept (e.g. a tight rtol, so the method does
+    not stop early on its own estimate)."""
+    adaptive: bool = False
+    """True when the declared numeric order is that of an adaptive integrator driven by rtol."""
+
+    def tolerance_settings(self, tolerances: tuple[float, ...] | None = None) -> list[Setting]:
+        return [Setting({"rtol": t, "atol": 1e-3 * t}, t, f"rtol={t:.0e}")
+                for t in (self.tolerances if tolerances is None else tolerances)]
+
+    def resolution_settings(self) -> list[Setting]:
+        if self.resolution is None:
+            raise ValueError("this method has no resolution option")
+        return [Setting({**self.fixed, self.resolution: n}, float(n), f"{self.resolution}={n}")
+                for n in self.levels]
+
+    def bench_settings(self) -> list[Setting]:
+        """The work-precision sweep."""
+        if self.bench == "none":
+            return [Setting({}, math.nan, "exact")]
+        if self.bench == "resolution":
+            return self.resolution_settings()
+        return self.tolerance_settings()
+
+    def refinement(self) -> tuple[str, list[Setting]]:
+        """What ``converge`` refines: ("resolution", ...) if the method has one, else tolerance."""
+        if self.resolution is not None:
+            return "resolution", self.resolution_settings()
+        return "tolerance", self.tolerance_settings(TOLERANCES[1:])
+
+
+DEFAULT = Knob()
+
+#: The per-method table. Methods not listed get DEFAULT.
+KNOBS: dict[str, Knob] = {
+    # Exact to round-off: one point, no refinement.
+    "analytic": Knob(bench="none"),
+    # Adaptive doubling 33, 65, 129, ... on the user's tolerance; ``nodes`` fixes n = 2^m + 1.
+    "quadrature": Knob(
+        bench="tolerance",
+        tolerances=tuple(10.0**-k for k in range(3, 15)),
+        resolution="nodes",
+        levels=(9, 17, 33, 65, 129, 257),
+        step=lambda n: 1.0 / (n - 1),
+        fixed={"rtol": 1e-13},
+    ),
+    # solve_ivp and diffrax step-size controllers: the order is that of the Runge-Kutta pair, the
+    # refinement is the tolerance (no fixed-step option), so there is no step sequence to fit.
+    "scipy_ivp": Knob(adaptive=True),
+    "diffrax": Knob(adaptive=True),
+}
+
+
+def knob_for(name: str) -> Knob:
+    """The sweep description of method ``name`` (DEFAULT when the table has no entry)."""
+    return KNOBS.get(name, DEFAULT)
+
+
+def numeric_order(order: str) -> float | None:
+    """The declared order as a number (``"2"``, ``"4.0"``), or None (``"exact"``, ``"spectral"``,
+    or a description such as ``"8 (DOP853), 5 (Radau)"``)."""
+    try:
+        return float(order)
+    except (TypeError, ValueError):
+        return None

@@ -1,0 +1,149 @@
+"""Reference solutions the benchmarks measure errors against.
+
+In order of preference:
+
+1. the closed form V = p0^(r^(D-1)), A = -(D-1) ln p0, where p0 is uniform;
+2. for a prescribed density, an independent quadrature: scipy's vectorised tanh-sinh rule
+   (:func:`scipy.integrate.tanhsinh`) in the variable u = N_g = r^(D-1), in which
+   ``A^-1 = Integral_0^inf K dr = Integral_0^inf Pi(r(u)) du / (D-1)`` has no wall singularity for
+   any D, on the segments between the 100 error points (so V at each point is a sum of positive
+   pieces), with a 160-point Gauss(-Jacobi) kernel rule. It shares only the model's formulas with
+   the solvers: not their variable, rule, truncation or refinement;
+3. otherwise (coupled densities) another registered method run at rtol = 1e-15 (or the
+   tightest it reaches), never the method being measured.
+
+Every reference is reported on ``N_POINTS`` fixed radii from the wall to where V_ref = 1e-10.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._case import Case
+from ..model import Model
+from ..solvers import METHODS, OutputGrid, make_solver
+from ..solvers._common import band_radius
+
+__all__ = ["N_POINTS", "REFERENCE_ORDER", "Reference", "closed_form", "method_reference",
+           "prescribed_reference", "reference_for"]
+
+N_POINTS = 100
+#: The band ends, for the error points, where V_ref falls to this.
+V_END = 1e-10
+#: Registered methods tried as references for coupled scenes, most trusted first (any other
+#: registered method that can solve the scene follows, in registry order).
+REFERENCE_ORDER = ("spectral", "scipy_bvp", "diffrax", "picard", "pypde", "scipy_ivp", "quadrature")
+#: Tolerances tried for a method reference, tightest first.
+REFERENCE_TOLERANCES = (1e-15, 1e-14, 1e-13, 1e-12)
+KERNEL_NODES = 160
+
+
+@dataclass(frozen=True)
+class Reference:
+    """A reference profile: A, and V at the error points r (grain diameters)."""
+
+    r: np.ndarray
+    V: np.ndarray
+    A: float
+    label: str
+    """How it was computed (written to the CSV)."""
+    method: str | None = None
+    """The registered method used, or None (closed form or tanh-sinh)."""
+    tolerance: float = 0.0
+    """The rtol it was run at (0 for the closed form)."""
+
+    def errors(self, A: float, V: np.ndarray) -> tuple[float, float]:
+        """(|A/A_ref - 1|, max |V - V_ref|); inf where the solution is not finite."""
+        err_A = abs(A / self.A - 1.0) if math.isfinite(A) else math.inf
+        V = np.asarray(V, dtype=float)
+        err_V = float(np.max(np.abs(V - self.V))) if np.all(np.isfinite(V)) else math.inf
+        return err_A, err_V
+
+
+def closed_form(model: Model) -> Reference:
+    """The paper's exact solution for a uniform p0."""
+    log_p0 = model.uniform_log_p0
+    if log_p0 is None:
+        raise ValueError("no closed form: p0 is not uniform")
+    dm1 = model.dimension - 1.0
+    r_end = (math.log(V_END) / log_p0) ** (1.0 / dm1)
+    r = np.linspace(0.0, r_end, N_POINTS)
+    return Reference(r=r, V=np.exp(r**dm1 * log_p0), A=-dm1 * log_p0, label="closed form")
+
+
+def prescribed_reference(model: Model) -> Reference:
+    """tanh-sinh quadrature in u = r^(D-1) (see the module docstring)."""
+    from scipy.integrate import tanhsinh
+
+    if not model.density.prescribed:
+        raise ValueError(f"the {model.density.name!r} density is not prescribed")
+    dm1 = model.dimension - 1.0
+    n_k = 1 if model.kernel == "flat" else KERNEL_NODES
+    lo, hi = model.density.phi_range()
+    m = model.p0.log_p0(np.linspace(lo, hi, 257))
+    m_max, m_min = float(np.max(m)), float(np.min(m))
+    # Pi(r(u)) <= exp(u m_max): beyond u_max it is below 1e-300 and contributes nothing.
+    u_max = 700.0 / -m_max
+
+    def f(u: np.ndarray) -> np.ndarray:
+        r = u ** (1.0 / dm1)
+        return np.exp(u * model.mean_log_p0(r, n_k))
+
+    def integrate(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, int]:
+        res = tanhsinh(f, a, b, rtol=1e-15, maxlevel=12)
+        return res.integral, int(np.count_nonzero(res.status != 0))
+
+    total, bad = integrate(np.zeros(1), np.full(1, u_max))
+    # The end of the band: the first of a geometric ladder of u where V <= V_END.
+    u_c = (-math.log(V_END) / -m_min) * np.geomspace(0.05, 40.0, 64)
+    u_c = u_c[u_c < u_max]
+    tails, _ = integrate(u_c, np.full_like(u_c, u_max))
+    below = np.nonzero(tails / total[0] <= V_END)[0]
+    u_end = float(u_c[below[0]] if below.size else u_c[-1])
+    r = np.linspace(0.0, u_end ** (1.0 / dm1), N_POINTS)
+    u = r**dm1
+    pieces, bad_pieces = integrate(u, np.append(u[1:], u_max))
+    V_unnorm = np.cumsum(pieces[::-1])[::-1]
+    total_all = V_unnorm[0]
+    note = "" if bad + bad_pieces == 0 else f"; {bad + bad_pieces} segments short of rtol 1e-15"
+    label = (f"tanh-sinh (scipy) in u = r^(D-1), rtol 1e-15, {n_k}-point kernel rule{note}")
+    return Reference(r=r, V=V_unnorm / total_all, A=dm1 / total_all, label=label)
+
+
+def method_reference(case: Case, exclude: Iterable[str] = ()) -> Reference | None:
+    """Another registered method at the tightest tolerance it reaches, or None when none can."""
+    excluded = set(exclude)
+    names = [n for n in REFERENCE_ORDER if n in METHODS]
+    names += [n for n in METHODS if n not in names]
+    for name in names:
+        if name in excluded or METHODS[name].unsupported(case.model) is not None:
+            continue
+        for rtol in REFERENCE_TOLERANCES:
+            try:
+                sol = make_solver(name, {"rtol": rtol, "atol": 1e-3 * rtol}).solve(
+                    case.model, OutputGrid(r=(0.0,)))
+            except Exception:  # a reference candidate that breaks is simply not used
+                break
+            if not sol.success:
+                continue
+            r_end = band_radius(sol.velocity, V_END, sol.r_1e if math.isfinite(sol.r_1e) else 1.0)
+            if not math.isfinite(r_end):
+                break
+            r = np.linspace(0.0, r_end, N_POINTS)
+            return Reference(r=r, V=sol.velocity(r), A=sol.A, method=name, tolerance=rtol,
+                             label=f"{name} at rtol={rtol:.0e}")
+    return None
+
+
+def reference_for(case: Case, method: str | None = None) -> Reference | None:
+    """The best reference for ``case`` that is independent of ``method`` (None if there is none)."""
+    model = case.model
+    if model.uniform_log_p0 is not None:
+        return closed_form(model)
+    if model.density.prescribed:
+        return prescribed_reference(model)
+    return method_reference(case, exclude=() if method is None else (method,))
