@@ -91,7 +91,7 @@ KNOBS: dict[str, Knob] = {
         resolution="nodes",
         levels=(9, 17, 33, 65, 129, 257),
         step=lambda n: 1.0 / (n - 1),
-        fixed={"rtol": 1e-13},
+        fixed={"rtol": 1e-10},
     ),
     # solve_ivp and diffrax step-size controllers: the order is that of the Runge-Kutta pair, the
     # refinement is the tolerance (no fixed-step option), so there is no step sequence to fit.

@@ -23,7 +23,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._case import Case
 from ..model import Model
 from ..solvers import METHODS, OutputGrid, make_solver
 from ..solvers._common import band_radius
@@ -114,18 +113,18 @@ def prescribed_reference(model: Model) -> Reference:
     return Reference(r=r, V=V_unnorm / total_all, A=dm1 / total_all, label=label)
 
 
-def method_reference(case: Case, exclude: Iterable[str] = ()) -> Reference | None:
+def method_reference(model: Model, exclude: Iterable[str] = ()) -> Reference | None:
     """Another registered method at the tightest tolerance it reaches, or None when none can."""
     excluded = set(exclude)
     names = [n for n in REFERENCE_ORDER if n in METHODS]
     names += [n for n in METHODS if n not in names]
     for name in names:
-        if name in excluded or METHODS[name].unsupported(case.model) is not None:
+        if name in excluded or METHODS[name].unsupported(model) is not None:
             continue
         for rtol in REFERENCE_TOLERANCES:
             try:
                 sol = make_solver(name, {"rtol": rtol, "atol": 1e-3 * rtol}).solve(
-                    case.model, OutputGrid(r=(0.0,)))
+                    model, OutputGrid(r=(0.0,)))
             except Exception:  # a reference candidate that breaks is simply not used
                 break
             if not sol.success:
@@ -139,11 +138,10 @@ def method_reference(case: Case, exclude: Iterable[str] = ()) -> Reference | Non
     return None
 
 
-def reference_for(case: Case, method: str | None = None) -> Reference | None:
-    """The best reference for ``case`` that is independent of ``method`` (None if there is none)."""
-    model = case.model
+def reference_for(model: Model, method: str | None = None) -> Reference | None:
+    """The best reference for ``model`` that is independent of ``method`` (None if there is none)."""
     if model.uniform_log_p0 is not None:
         return closed_form(model)
     if model.density.prescribed:
         return prescribed_reference(model)
-    return method_reference(case, exclude=() if method is None else (method,))
+    return method_reference(model, exclude=() if method is None else (method,))

@@ -103,7 +103,7 @@ def run_scene(scene: str, case: Case, methods: Iterable[str] | None = None,
             continue
         # A method is never measured against itself.
         if shared is None or shared.method == method:
-            ref = reference_for(case, method)
+            ref = reference_for(case.model, method)
             if ref is None:
                 log(f"  {method}: no independent reference for this scene; not measured")
                 continue

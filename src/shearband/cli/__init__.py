@@ -7,10 +7,10 @@ import sys
 from collections.abc import Sequence
 
 from ..errors import CaseFileError, DataFileError
-from . import _bench, _solve
+from . import _bench, _converge, _solve, _stability
 
 #: The subcommands, in the order ``--help`` lists them.
-COMMANDS = [_solve, _bench]
+COMMANDS = [_solve, _converge, _bench, _stability]
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 

@@ -1,0 +1,46 @@
+"""``shearband stability -o OUT``: the stability map of every method over a grid of scenes."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "stability",
+        help="stability map: per method and cell, correct / reported failure / silently wrong",
+        description="Run every registered method with its default options on a grid of p0 "
+        "(0.3 .. 0.999), delta_phi (0 .. 0.05), rate_scale, D in {1.5, 2, 3} and the kernels, "
+        "for a prescribed and a coupled density; check each success against the closed form or "
+        "an independent reference. Writes OUT/stability.csv, OUT/stability_<method>.png and "
+        "OUT/stability.md. Exit code 1 when any cell is silently wrong.",
+    )
+    p.add_argument("-o", "--outdir", type=Path, default=Path("out/stability"), help="output directory")
+    p.add_argument("--reduced", action="store_true", help="the small grid of the test suite")
+    p.add_argument("--methods", default=None, help="comma-separated methods (default: all)")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..bench._stability import FULL, REDUCED, run_stability
+    from ..bench._stability_io import write_stability
+    from ..solvers import METHODS
+    from . import EXIT_USAGE
+
+    methods = None
+    if args.methods is not None:
+        methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+        if not methods or any(m not in METHODS for m in methods):
+            sys.stderr.write(f"shearband stability: error: --methods {args.methods!r}: expected names "
+                             f"from: {', '.join(METHODS)}\n")
+            return EXIT_USAGE
+    grid = REDUCED if args.reduced else FULL
+    started = time.perf_counter()
+    cells = run_stability(grid, methods)
+    summary = write_stability(cells, grid, args.outdir)
+    print(summary)
+    print(f"stability: {len(cells)} cells in {time.perf_counter() - started:.0f} s -> {args.outdir}")
+    return 1 if any(c.cls == "silently wrong" for c in cells) else 0
