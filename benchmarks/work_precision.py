@@ -1,0 +1,82 @@
+"""Work-precision diagrams of every registered method, and (with --docs) the stability map.
+
+The outside comparison is the SciML / diffrax style work-precision diagram: each method swept over
+its tolerance (atol = 1e-3 rtol) or resolution (``shearband/bench/_knobs.py``), error against the
+closed form or an independent tanh-sinh reference (or another method at rtol = 1e-15 for coupled
+scenes), warm time = minimum over repeats after a warm-up, compile time separate.
+
+Run:
+    python benchmarks/work_precision.py [SCENES...] [-o OUT]     # = shearband bench
+    python benchmarks/work_precision.py --docs                   # regenerate docs/ figures+tables
+
+``--docs`` runs every scene and the full stability grid, writes the PNGs to docs/figures/bench and
+docs/figures/stability, and replaces the generated blocks of docs/benchmarks.md and
+docs/stability.md (between ``<!-- generated:start -->`` and ``<!-- generated:end -->``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+
+from shearband.bench import SCENES, run_bench  # noqa: E402
+from shearband.bench._stability import FULL, run_stability  # noqa: E402
+from shearband.bench._stability_io import write_stability  # noqa: E402
+from shearband.io import write_text  # noqa: E402
+
+BLOCK = re.compile(r"(<!-- generated:start -->\n).*?(<!-- generated:end -->)", re.S)
+
+
+def replace_block(path: Path, body: str) -> None:
+    text = path.read_text(encoding="utf-8")
+    if not BLOCK.search(text):
+        raise SystemExit(f"{path}: no <!-- generated:start --> ... <!-- generated:end --> block")
+    write_text(path, BLOCK.sub(lambda m: m.group(1) + body + m.group(2), text))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("scenes", nargs="*", help=f"scenes (default all): {', '.join(SCENES)}")
+    ap.add_argument("-o", "--outdir", type=Path, default=ROOT / "out" / "bench")
+    ap.add_argument("--docs", action="store_true", help="regenerate the figures and tables in docs/")
+    args = ap.parse_args()
+    scenes = args.scenes or list(SCENES)
+    if args.docs:
+        scenes = list(SCENES)
+        args.outdir = ROOT / "docs" / "figures" / "bench"
+    started = time.perf_counter()
+    result = run_bench(scenes, args.outdir, directory=ROOT / "cases")
+    print("\n" + result.summary)
+    print(f"bench: {result.seconds:.0f} s")
+    if not args.docs:
+        return
+    (args.outdir / "work_precision.csv").unlink(missing_ok=True)  # data, not documentation
+    summary_md = (args.outdir / "summary.md").read_text(encoding="utf-8")
+    (args.outdir / "summary.md").unlink()
+    figures = "".join(f"![{n}](figures/bench/{n}.png)\n\n" for n in result.points)
+    notes = "".join(f"- `{n}`: not run: {why}.\n" for n, why in result.notes.items())
+    replace_block(ROOT / "docs" / "benchmarks.md",
+                  summary_md.split("\n", 2)[2] + ("\n" + notes if notes else "") + "\n" + figures)
+    t0 = time.perf_counter()
+    cells = run_stability(FULL)
+    stab_dir = ROOT / "docs" / "figures" / "stability"
+    summary = write_stability(cells, FULL, stab_dir)
+    (stab_dir / "stability.md").unlink()
+    stab_seconds = time.perf_counter() - t0
+    methods = dict.fromkeys(c.method for c in cells)
+    figures = "".join(f"![{m}](figures/stability/stability_{m}.png)\n\n" for m in methods)
+    replace_block(ROOT / "docs" / "stability.md",
+                  f"{len(cells)} cells, {stab_seconds:.0f} s.\n\n{summary}\n{figures}")
+    print(summary)
+    print(f"docs regenerated in {time.perf_counter() - started:.0f} s "
+          f"(bench {result.seconds:.0f} s, stability {stab_seconds:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()

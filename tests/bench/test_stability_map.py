@@ -1,0 +1,77 @@
+"""The stability map on the reduced grid: no method may be silently wrong.
+
+A success whose error against the reference exceeds max(100 x its own error estimate, its
+tolerance) fails this test; the full grid runs in ``shearband stability`` (the benchmark).
+"""
+
+import dataclasses
+import math
+
+import pytest
+
+from shearband import Status
+from shearband.bench import reference_for
+from shearband.bench._stability import REDUCED, classify, run_cell, run_stability
+from shearband.model import ExponentialDensity, FreeVolumeP0, Model
+from shearband.solvers import METHODS, Quadrature, _registry
+
+
+@pytest.fixture(scope="module")
+def cells():
+    return run_stability(REDUCED, log=lambda _: None)
+
+
+@pytest.mark.parametrize("name", sorted(METHODS))
+def test_no_silently_wrong_cell(cells, name):
+    mine = [c for c in cells if c.method == name]
+    if not mine:
+        pytest.skip(f"{name} solves no cell of the reduced grid")
+    wrong = [c for c in mine if c.cls == "silently wrong"]
+    assert not wrong, "\n".join(f"{c.family} D={c.dimension} {c.kernel} p0={c.p0} dphi={c.delta_phi} "
+                                f"rate={c.rate_scale}: {c.reason}" for c in wrong)
+    # A reported failure must carry its reason.
+    assert all(c.reason for c in mine if c.cls == "reported failure")
+
+
+def test_every_cell_with_a_method_is_classified(cells):
+    assert {c.cls for c in cells} <= {"correct", "reported failure", "silently wrong", "unchecked"}
+    assert any(c.method == "analytic" and c.cls == "correct" for c in cells)
+
+
+def test_classes():
+    assert classify(True, 1e-12, 1e-13, 1e-10) == "correct"      # below the tolerance
+    assert classify(True, 5e-9, 1e-10, 1e-10) == "correct"       # within 100 x the estimate
+    assert classify(True, 2e-8, 1e-10, 1e-10) == "silently wrong"
+    assert classify(True, 1e-8, math.inf, 1e-10) == "silently wrong"
+    assert classify(False, 1.0, 1e-10, 1e-10) == "reported failure"
+    assert classify(True, math.nan, 1e-10, 1e-10) == "unchecked"
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class _Overconfident(Quadrature):
+    """A deliberately broken method: 9 nodes, and it claims success with a zero estimate."""
+
+    name = "overconfident"
+
+    def solve(self, model, grid):
+        sol = Quadrature(nodes=9, rtol=0.5).solve(model, grid)
+        return dataclasses.replace(sol, status=Status.success, error_estimate=0.0)
+
+
+def test_the_map_catches_an_overconfident_method(monkeypatch):
+    monkeypatch.setitem(_registry.METHODS, "overconfident", _Overconfident)
+    model = Model(3.0, "flat", FreeVolumeP0(0.99, 0.6, 0.64), ExponentialDensity(0.6, 0.05, 3.0))
+    cls, status, err, est, _tol, reason = run_cell("overconfident", model, reference_for(model))
+    assert status == "success" and est == 0.0 and err > 1e-6
+    assert cls == "silently wrong" and "100 x estimate" in reason
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "known, reported to the quadrature owner: with D = 1.5 and p0 = 0.999 the band (~1e6 grains) "
+    "dwarfs the 3-grain dilated layer; levels of 33 and 65 Chebyshev nodes both miss the layer, "
+    "agree, and report success with an estimate ~1e-10 while the error is ~4e-7. Remove this "
+    "marker when the quadrature resolves the density's length scale (strict: an XPASS fails)."))
+def test_quadrature_sees_a_thin_layer_in_a_wide_band():
+    model = Model(1.5, "flat", FreeVolumeP0(0.999, 0.6, 0.64), ExponentialDensity(0.6, 0.01, 3.0))
+    cls, status, err, est, _tol, reason = run_cell("quadrature", model, reference_for(model))
+    assert cls != "silently wrong", reason
