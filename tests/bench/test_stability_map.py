@@ -73,5 +73,5 @@ def test_the_map_catches_an_overconfident_method(monkeypatch):
     "marker when the quadrature resolves the density's length scale (strict: an XPASS fails)."))
 def test_quadrature_sees_a_thin_layer_in_a_wide_band():
     model = Model(1.5, "flat", FreeVolumeP0(0.999, 0.6, 0.64), ExponentialDensity(0.6, 0.01, 3.0))
-    cls, status, err, est, _tol, reason = run_cell("quadrature", model, reference_for(model))
+    cls, *_, reason = run_cell("quadrature", model, reference_for(model))
     assert cls != "silently wrong", reason
