@@ -28,6 +28,7 @@ from ..errors import CaseFileError
 from ..solvers import AUTO, METHODS, OutputGrid, make_solver, select_method
 from ..solvers._common import band_radius
 from ._knobs import knob_for
+from ._work_precision import csv_cell
 
 __all__ = ["ROUNDOFF", "Convergence", "converge", "resolve_method"]
 
@@ -77,9 +78,8 @@ class Convergence:
         w.writerow(["setting", "value", "status", "A", "r_half", "change_A", "change_V",
                     "error_estimate", "nodes", "evaluations", self.rate_name.replace(" ", "_")])
         for r in self.rows:
-            w.writerow([r.setting, repr(r.value), r.status, repr(r.A), repr(r.r_half),
-                        repr(r.change_A), repr(r.change_V), repr(r.error_estimate), r.nodes,
-                        r.evaluations, repr(r.order)])
+            w.writerow([csv_cell(v) for v in (r.setting, r.value, r.status, r.A, r.r_half, r.change_A,
+                                              r.change_V, r.error_estimate, r.nodes, r.evaluations, r.order)])
         return buf.getvalue()
 
 

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from ..model import KERNELS, CoupledDensity, ExponentialDensity, FreeVolumeP0, Model
 from ..solvers import METHODS, OutputGrid, make_solver
 from ._reference import Reference, reference_for
+from ._work_precision import csv_cell
 
 __all__ = ["FULL", "REDUCED", "Cell", "Grid", "cell_models", "classify", "run_stability"]
 
@@ -142,7 +143,7 @@ def cells_csv(cells: Iterable[Cell]) -> str:
     names = list(Cell.__dataclass_fields__)
     w.writerow(["class" if n == "cls" else n for n in names])
     for c in cells:
-        w.writerow([repr(v) if isinstance(v, float) else v for v in (getattr(c, n) for n in names)])
+        w.writerow([csv_cell(getattr(c, n)) for n in names])
     return buf.getvalue()
 
 

@@ -158,13 +158,15 @@ def points_csv(points: list[Point]) -> str:
     w.writerow([*FIELDS[:8], "error", *FIELDS[8:]])
     for p in points:
         row = dataclasses.astuple(p)
-        w.writerow([_cell(v) for v in (*row[:8], p.error, *row[8:])])
+        w.writerow([csv_cell(v) for v in (*row[:8], p.error, *row[8:])])
     return buf.getvalue()
 
 
-def _cell(v) -> str:
-    if isinstance(v, float):
-        return repr(v) if math.isfinite(v) else ("nan" if math.isnan(v) else "inf")
+def csv_cell(v) -> str:
+    """A CSV cell: floats (numpy ones too) round-trip exactly, NaN and infinities spelled out."""
+    if isinstance(v, float | np.floating):
+        v = float(v)
+        return repr(v) if math.isfinite(v) else str(v)
     return str(v)
 
 
