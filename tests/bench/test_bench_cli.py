@@ -1,6 +1,7 @@
 """``shearband bench`` and ``shearband converge``: outputs, verdicts, exit codes, bad input."""
 
 import csv
+import dataclasses
 import io
 import os
 import shutil
@@ -10,11 +11,14 @@ import numpy as np
 import pytest
 
 from reference import exponential_phi, flat_reference, free_volume_log_p0
+from shearband import load_case
 from shearband.bench import reference_for
 from shearband.bench._converge import _verdict
-from shearband.bench._knobs import Setting
+from shearband.bench._knobs import TOLERANCES, Setting
+from shearband.bench._work_precision import run_scene
 from shearband.cli import main
 from shearband.model import ConstantP0, ExponentialDensity, FreeVolumeP0, Model, UniformDensity
+from shearband.solvers import Quadrature, _registry
 
 
 def test_bench_writes_csv_charts_summary_and_notes_missing_cases(tmp_path, cases_dir, capsys):
@@ -100,3 +104,19 @@ def test_tanh_sinh_reference_against_mpmath_and_closed_form():
     ref = prescribed_reference(model)
     assert abs(ref.A / -np.log(0.7) - 1) <= 1e-14
     np.testing.assert_allclose(ref.V, 0.7**ref.r, rtol=0, atol=1e-15)
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class _Landing(Quadrature):
+    """Stands for a method another branch registers later, with no entry in the knob table."""
+
+    name = "landing"
+
+
+def test_a_newly_registered_method_is_benchmarked_with_the_default_sweep(monkeypatch, cases_dir):
+    monkeypatch.setitem(_registry.METHODS, "landing", _Landing)
+    case = load_case(os.path.join(cases_dir, "dilatancy_exponential_3d.toml"))
+    points = run_scene("s", case, ["landing"], log=lambda _: None)
+    assert [p.setting for p in points] == [f"rtol={t:.0e}" for t in TOLERANCES]
+    assert all(p.success and p.error <= max(p.value, 1e-14) for p in points)
+    assert all(p.reference.startswith("tanh-sinh") for p in points)

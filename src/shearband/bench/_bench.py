@@ -11,9 +11,13 @@ from ..io import write_bytes, write_text
 from ..solvers import METHODS
 from ._charts import work_precision_png
 from ._scenes import SCENES, cases_dir
-from ._work_precision import Point, compile_table, points_csv, run_scene, summary_markdown
+from ._work_precision import METHOD_BUDGET_S, Point, compile_table, points_csv, run_scene, summary_markdown
 
-__all__ = ["BenchResult", "run_bench"]
+__all__ = ["TOTAL_BUDGET_S", "BenchResult", "run_bench"]
+
+#: The whole default command must finish within 15 minutes on 2 cores: the sweeps share this
+#: (the references, charts and a slow last point take the rest).
+TOTAL_BUDGET_S = 600.0
 
 
 @dataclass(frozen=True)
@@ -34,21 +38,31 @@ def run_bench(scenes: Sequence[str], outdir: Path, methods: Sequence[str] | None
     directory = cases_dir() if directory is None else directory
     by_scene: dict[str, list[Point]] = {}
     notes: dict[str, str] = {}
+    chosen = list(METHODS) if methods is None else list(methods)
+    runs = {}
     for name in scenes:
         scene = SCENES[name]
         case = scene.load(directory)
-        log(f"scene {name}: {scene.title}")
         if case is None:
             notes[name] = f"case file {directory / scene.case} does not exist yet"
-            log(f"  NOTE: skipped: {notes[name]}")
             continue
-        chosen = list(METHODS) if methods is None else list(methods)
         able = [m for m in chosen if METHODS[m].unsupported(case.model) is None]
         if not able:
             notes[name] = f"no registered method solves it yet ({', '.join(chosen)} cannot)"
+            continue
+        runs[name] = (case, len(able))
+    pairs_left = sum(n for _, n in runs.values())
+    for name in scenes:
+        log(f"scene {name}: {SCENES[name].title}")
+        if name in notes:
             log(f"  NOTE: skipped: {notes[name]}")
             continue
-        by_scene[name] = run_scene(name, case, chosen, log=log)
+        case, n_able = runs[name]
+        # Share what is left of the total budget among the (scene, method) pairs still to run.
+        left = TOTAL_BUDGET_S - (time.perf_counter() - started)
+        budget = max(min(METHOD_BUDGET_S, left / max(pairs_left, 1)), 1.0)
+        by_scene[name] = run_scene(name, case, chosen, log=log, budget_s=budget)
+        pairs_left -= n_able
     summary = summary_markdown({n: by_scene.get(n, []) for n in scenes}, notes)
     all_points = [p for pts in by_scene.values() for p in pts]
     seconds = time.perf_counter() - started

@@ -91,8 +91,12 @@ def _run_point(scene: str, method: str, sweep: str, setting, case: Case, ref: Re
 
 
 def run_scene(scene: str, case: Case, methods: Iterable[str] | None = None,
-              log: Callable[[str], None] = print) -> list[Point]:
-    """All sweep points of every method (of ``methods``, default all) that solves ``case``."""
+              log: Callable[[str], None] = print, budget_s: float = METHOD_BUDGET_S) -> list[Point]:
+    """All sweep points of every method (of ``methods``, default all) that solves ``case``.
+
+    A method's sweep runs loosest/coarsest first; once it has spent ``budget_s`` seconds the
+    remaining (tighter) points are recorded as skipped.
+    """
     names = list(METHODS) if methods is None else list(methods)
     shared: Reference | None = None
     points: list[Point] = []
@@ -116,8 +120,8 @@ def run_scene(scene: str, case: Case, methods: Iterable[str] | None = None,
         sweep = "exact" if knob.bench == "none" else knob.bench
         spent = 0.0
         for setting in settings:
-            if spent > METHOD_BUDGET_S:
-                points.append(_skipped(scene, method, sweep, setting, ref, spent))
+            if spent > budget_s:
+                points.append(_skipped(scene, method, sweep, setting, ref, spent, budget_s))
                 continue
             t0 = time.perf_counter()
             p = _run_point(scene, method, sweep, setting, case, ref)
@@ -128,13 +132,13 @@ def run_scene(scene: str, case: Case, methods: Iterable[str] | None = None,
     return pareto(points)
 
 
-def _skipped(scene, method, sweep, setting, ref, spent) -> Point:
+def _skipped(scene, method, sweep, setting, ref, spent, budget_s) -> Point:
     return Point(scene=scene, method=method, sweep=sweep, setting=setting.label,
                  value=setting.value, status="skipped", success=False, error_A=math.nan,
                  error_V=math.nan, error_estimate=math.nan, time_s=math.nan, first_s=math.nan,
                  compile_s=math.nan, repeats=0, evaluations=0, nodes=0, iterations=0,
                  reference=ref.label,
-                 message=f"not run: the method's sweep passed its {METHOD_BUDGET_S:g} s budget ({spent:.0f} s)")
+                 message=f"not run: the method's sweep passed its {budget_s:.0f} s budget ({spent:.0f} s)")
 
 
 def pareto(points: list[Point]) -> list[Point]:
