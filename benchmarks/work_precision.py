@@ -17,6 +17,7 @@ docs/stability.md (between ``<!-- generated:start -->`` and ``<!-- generated:end
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import sys
 import time
@@ -46,6 +47,7 @@ def main() -> None:
     ap.add_argument("-o", "--outdir", type=Path, default=ROOT / "out" / "bench")
     ap.add_argument("--docs", action="store_true", help="regenerate the figures and tables in docs/")
     args = ap.parse_args()
+    os.chdir(ROOT)  # paths in the generated text are relative to the repository root
     scenes = args.scenes or list(SCENES)
     if args.docs:
         scenes = list(SCENES)

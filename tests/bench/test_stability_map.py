@@ -75,3 +75,16 @@ def test_quadrature_sees_a_thin_layer_in_a_wide_band():
     model = Model(1.5, "flat", FreeVolumeP0(0.999, 0.6, 0.64), ExponentialDensity(0.6, 0.01, 3.0))
     cls, *_, reason = run_cell("quadrature", model, reference_for(model))
     assert cls != "silently wrong", reason
+
+
+def test_stability_cli_writes_map(tmp_path, capsys):
+    from shearband.cli import main
+
+    out = tmp_path / "s"
+    assert main(["stability", "--reduced", "--methods", "analytic", "-o", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["stability.csv", "stability.md", "stability_analytic.png"]
+    lines = (out / "stability.csv").read_text().splitlines()
+    assert lines[0].startswith("family,method,dimension,kernel,p0,delta_phi,rate_scale,class,")
+    assert len(lines) == 1 + 16 and all(",correct," in line for line in lines[1:])
+    assert main(["stability", "--methods", "nope", "-o", str(tmp_path / "x")]) == 2
+    assert not (tmp_path / "x").exists()

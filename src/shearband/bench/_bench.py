@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -44,7 +45,7 @@ def run_bench(scenes: Sequence[str], outdir: Path, methods: Sequence[str] | None
         scene = SCENES[name]
         case = scene.load(directory)
         if case is None:
-            notes[name] = f"case file {directory / scene.case} does not exist yet"
+            notes[name] = f"case file {os.path.relpath(directory / scene.case)} does not exist yet"
             continue
         able = [m for m in chosen if METHODS[m].unsupported(case.model) is None]
         if not able:

@@ -7,7 +7,7 @@ In order of preference:
    (:func:`scipy.integrate.tanhsinh`) in the variable u = N_g = r^(D-1), in which
    ``A^-1 = Integral_0^inf K dr = Integral_0^inf Pi(r(u)) du / (D-1)`` has no wall singularity for
    any D, on the segments between the 100 error points (so V at each point is a sum of positive
-   pieces), with a 160-point Gauss(-Jacobi) kernel rule. It shares only the model's formulas with
+   pieces), with a 96-point Gauss(-Jacobi) kernel rule. It shares only the model's formulas with
    the solvers: not their variable, rule, truncation or refinement;
 3. otherwise (coupled densities) another registered method run at rtol = 1e-15 (or the
    tightest it reaches), never the method being measured.
@@ -38,7 +38,9 @@ V_END = 1e-10
 REFERENCE_ORDER = ("spectral", "scipy_bvp", "diffrax", "picard", "pypde", "scipy_ivp", "quadrature")
 #: Tolerances tried for a method reference, tightest first.
 REFERENCE_TOLERANCES = (1e-15, 1e-14, 1e-13, 1e-12)
-KERNEL_NODES = 160
+#: Gauss-Jacobi rules from scipy.special.roots_jacobi lose accuracy beyond ~150 nodes (1e-13 at
+#: 160, 5e-13 at 513 for D = 2): 96 nodes resolve the kernel average to ~1e-15.
+KERNEL_NODES = 96
 
 
 @dataclass(frozen=True)

@@ -29,6 +29,8 @@ __all__ = ["THRESHOLDS", "Point", "pareto", "points_csv", "run_scene", "summary_
 
 #: The accuracies of the summary table.
 THRESHOLDS = (1e-6, 1e-10, 1e-13)
+#: The outside baseline every summary cell quotes a ratio against, when it ran (scipy's solve_bvp).
+BASELINE = "scipy_bvp"
 #: A method's sweep on one scene stops (remaining points recorded as skipped) past this time.
 METHOD_BUDGET_S = 90.0
 
@@ -174,13 +176,11 @@ def csv_cell(v) -> str:
     return str(v)
 
 
-def fastest(points: list[Point], threshold: float) -> tuple[Point | None, Point | None]:
-    """The fastest successful point with error <= threshold, and the fastest of another method."""
+def fastest(points: list[Point], threshold: float) -> list[Point]:
+    """The fastest successful point with error <= threshold, then the fastest of every other
+    method that reaches it, fastest first."""
     ok = sorted((p for p in points if p.success and p.error <= threshold), key=lambda p: p.time_s)
-    if not ok:
-        return None, None
-    other = next((p for p in ok if p.method != ok[0].method), None)
-    return ok[0], other
+    return list({p.method: p for p in reversed(ok)}.values())[::-1]
 
 
 def _ms(t: float) -> str:
@@ -198,12 +198,14 @@ def summary_markdown(by_scene: dict[str, list[Point]], notes: dict[str, str]) ->
             continue
         cells = []
         for t in THRESHOLDS:
-            best, other = fastest(points, t)
-            if best is None:
+            ranked = fastest(points, t)
+            if not ranked:
                 cells.append("none reached")
                 continue
+            best = ranked[0]
             text = f"{best.method} {_ms(best.time_s)} ({best.setting})"
-            if other is not None:
+            # The ratio to the runner-up, and to the baseline method when it is not the runner-up.
+            for other in [p for i, p in enumerate(ranked[1:]) if i == 0 or p.method == BASELINE]:
                 text += f"; {other.time_s / best.time_s:.3g}x faster than {other.method}"
             cells.append(text)
         ran = sorted({p.method for p in points if p.ran})

@@ -27,9 +27,22 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
+def parse_methods(command: str, text: str | None) -> tuple[list[str] | None, bool]:
+    """``--methods a,b`` as a list (None: all), and False after a one-line error on stderr."""
+    from ..solvers import METHODS
+
+    if text is None:
+        return None, True
+    methods = [m.strip() for m in text.split(",") if m.strip()]
+    if not methods or any(m not in METHODS for m in methods):
+        sys.stderr.write(f"shearband {command}: error: --methods {text!r}: expected names from: "
+                         f"{', '.join(METHODS)}\n")
+        return None, False
+    return methods, True
+
+
 def run(args: argparse.Namespace) -> int:
     from ..bench import SCENES, run_bench
-    from ..solvers import METHODS
     from . import EXIT_USAGE
 
     scenes = list(args.scenes) or list(SCENES)
@@ -38,14 +51,9 @@ def run(args: argparse.Namespace) -> int:
         sys.stderr.write(f"shearband bench: error: unknown scene {bad[0]!r}; expected one of: "
                          f"{', '.join(SCENES)}\n")
         return EXIT_USAGE
-    methods = None
-    if args.methods is not None:
-        methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-        wrong = [m for m in methods if m not in METHODS]
-        if wrong or not methods:
-            sys.stderr.write(f"shearband bench: error: --methods {args.methods!r}: expected names from: "
-                             f"{', '.join(METHODS)}\n")
-            return EXIT_USAGE
+    methods, ok = parse_methods("bench", args.methods)
+    if not ok:
+        return EXIT_USAGE
     if args.cases is not None and not args.cases.is_dir():
         sys.stderr.write(f"shearband bench: error: --cases {args.cases}: not a directory\n")
         return EXIT_USAGE

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
@@ -27,16 +26,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..bench._stability import FULL, REDUCED, run_stability
     from ..bench._stability_io import write_stability
-    from ..solvers import METHODS
     from . import EXIT_USAGE
+    from ._bench import parse_methods
 
-    methods = None
-    if args.methods is not None:
-        methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-        if not methods or any(m not in METHODS for m in methods):
-            sys.stderr.write(f"shearband stability: error: --methods {args.methods!r}: expected names "
-                             f"from: {', '.join(METHODS)}\n")
-            return EXIT_USAGE
+    methods, ok = parse_methods("stability", args.methods)
+    if not ok:
+        return EXIT_USAGE
     grid = REDUCED if args.reduced else FULL
     started = time.perf_counter()
     cells = run_stability(grid, methods)
