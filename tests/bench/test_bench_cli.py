@@ -120,3 +120,29 @@ def test_a_newly_registered_method_is_benchmarked_with_the_default_sweep(monkeyp
     assert [p.setting for p in points] == [f"rtol={t:.0e}" for t in TOLERANCES]
     assert all(p.success and p.error <= max(p.value, 1e-14) for p in points)
     assert all(p.reference.startswith("tanh-sinh") for p in points)
+
+
+def test_method_reference_never_uses_the_measured_method():
+    from shearband.bench._reference import method_reference, prescribed_reference
+
+    model = Model(3.0, "flat", FreeVolumeP0(0.99, 0.6, 0.64), ExponentialDensity(0.6, 0.02, 3.0))
+    ref = method_reference(model)
+    assert ref is not None and ref.method == "quadrature" and ref.label.startswith("quadrature at rtol=")
+    assert abs(ref.A / prescribed_reference(model).A - 1) <= 1e-13
+    assert method_reference(model, exclude=("quadrature",)) is None   # analytic cannot solve it
+
+
+@pytest.mark.parametrize("D", [1.5, 2.0, 2.5, 3.0])
+def test_graded_kernel_rule_exact_moments_and_thin_layers(D):
+    from scipy.special import beta
+
+    from shearband.bench._reference import graded_kernel_rule
+
+    a = 0.5 * (D - 3.0)
+    s, w = graded_kernel_rule("hemisphere", D)
+    for j in (1, 2, 5, 20):   # E[s^j] = B((j+1)/2, a+1) / B(1/2, a+1) for w ~ (1 - s^2)^a
+        assert abs(np.sum(w * s**j) / (beta((j + 1) / 2, a + 1) / beta(0.5, a + 1)) - 1) <= 1e-14
+    # A layer of length 3 at r = 1e9: Integral_0^1 exp(-s r / 3) ds = 3/r (uniform kernel).
+    s, w = graded_kernel_rule("uniform", D)
+    r = 1e9
+    assert abs(np.sum(w * np.exp(-s * r / 3.0)) / (3.0 / r) - 1) <= 1e-13

@@ -7,7 +7,8 @@ In order of preference:
    (:func:`scipy.integrate.tanhsinh`) in the variable u = N_g = r^(D-1), in which
    ``A^-1 = Integral_0^inf K dr = Integral_0^inf Pi(r(u)) du / (D-1)`` has no wall singularity for
    any D, on the segments between the 100 error points (so V at each point is a sum of positive
-   pieces), with a 96-point Gauss(-Jacobi) kernel rule. It shares only the model's formulas with
+   pieces), with a graded composite kernel rule (:func:`graded_kernel_rule`, which resolves the
+   density's layer at s ~ length / r however wide the band). It shares only the model's formulas with
    the solvers: not their variable, rule, truncation or refinement;
 3. otherwise (coupled densities) another registered method run at rtol = 1e-15 (or the
    tightest it reaches), never the method being measured.
@@ -17,6 +18,7 @@ Every reference is reported on ``N_POINTS`` fixed radii from the wall to where V
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -38,9 +40,51 @@ V_END = 1e-10
 REFERENCE_ORDER = ("spectral", "scipy_bvp", "diffrax", "picard", "pypde", "scipy_ivp", "quadrature")
 #: Tolerances tried for a method reference, tightest first.
 REFERENCE_TOLERANCES = (1e-15, 1e-14, 1e-13, 1e-12)
-#: Gauss-Jacobi rules from scipy.special.roots_jacobi lose accuracy beyond ~150 nodes (1e-13 at
-#: 160, 5e-13 at 513 for D = 2): 96 nodes resolve the kernel average to ~1e-15.
-KERNEL_NODES = 96
+#: The graded kernel rule: Gauss-Legendre panels [s/4, s] from S_MIN up to 1/2, PANEL_NODES each,
+#: and a panel [1/2, 1] of END_NODES in which 1 - s = v^k absorbs the hemisphere's (1 - s)^((D-3)/2).
+#: (Not Gauss-Jacobi: scipy's roots_jacobi is off by ~1e-13 in the moments for D = 1.5, and by
+#: 1e-13 to 5e-13 beyond ~150 nodes for D = 2.)
+S_MIN, PANEL_NODES, END_NODES = 1e-14, 16, 48
+
+
+def graded_kernel_rule(kernel: str, dimension: float, s_min: float = S_MIN) -> tuple[np.ndarray, np.ndarray]:
+    """Nodes and weights (sum 1) of Integral_0^1 w(s) f(s) ds for a kernel w, graded toward s = 0.
+
+    At large r the density's layer at the wall occupies s < length / r, which a single Gauss
+    rule on [0, 1] (nodes no closer to 0 than ~1/n^2) does not see once r >> n^2 length; the
+    geometric panels resolve it down to ``s_min`` (features of length s_min r and longer).
+    """
+    from scipy.special import roots_jacobi, roots_legendre
+
+    if kernel == "flat":
+        return np.ones(1), np.ones(1)
+    alpha = 0.5 * (dimension - 3.0) if kernel == "hemisphere" else 0.0
+    x, w = roots_legendre(PANEL_NODES)
+    edges = [0.0, *np.geomspace(s_min, 0.5, int(np.ceil(np.log(0.5 / s_min) / np.log(4.0))) + 1)]
+    s_parts, w_parts = [], []
+    for a, b in itertools.pairwise(edges):
+        s_p = a + (b - a) * 0.5 * (1.0 + x)
+        s_parts.append(s_p)
+        w_parts.append(0.5 * (b - a) * w * (1.0 - s_p**2) ** alpha)
+    # [1/2, 1]: 1 - s = v^k with an integer k that makes m = k (alpha + 1) an integer turns
+    # (1 - s)^alpha ds into k v^(m-1) dv: the end singularity of the hemisphere weight (D < 3)
+    # becomes a polynomial factor, and Gauss-Legendre in v is exact for it.
+    k = next((k for k in range(1, 9) if abs(k * (alpha + 1.0) - round(k * (alpha + 1.0))) < 1e-12), None)
+    if k is None:  # an irrational-looking D: Gauss-Jacobi, good to ~1e-13
+        y, wy = roots_jacobi(END_NODES, alpha, 0.0)
+        s_end = 0.5 + 0.25 * (1.0 + y)
+        w_end = 0.25 * wy * 0.25**alpha * (1.0 + s_end) ** alpha
+    else:
+        m = round(k * (alpha + 1.0))
+        v_end = 0.5 ** (1.0 / k)
+        y, wy = roots_legendre(END_NODES)
+        v = 0.5 * v_end * (1.0 + y)
+        s_end = 1.0 - v**k
+        w_end = 0.5 * v_end * wy * k * v ** (m - 1) * (1.0 + s_end) ** alpha
+    s_parts.append(s_end)
+    w_parts.append(w_end)
+    s_all, w_all = np.concatenate(s_parts), np.concatenate(w_parts)
+    return s_all, w_all / w_all.sum()
 
 
 @dataclass(frozen=True)
@@ -83,16 +127,19 @@ def prescribed_reference(model: Model) -> Reference:
     if not model.density.prescribed:
         raise ValueError(f"the {model.density.name!r} density is not prescribed")
     dm1 = model.dimension - 1.0
-    n_k = 1 if model.kernel == "flat" else KERNEL_NODES
     lo, hi = model.density.phi_range()
     m = model.p0.log_p0(np.linspace(lo, hi, 257))
     m_max, m_min = float(np.max(m)), float(np.min(m))
     # Pi(r(u)) <= exp(u m_max): beyond u_max it is below 1e-300 and contributes nothing.
     u_max = 700.0 / -m_max
+    # Density features down to 1e-3 grain diameters are resolved at the largest radius reached.
+    r_top = u_max ** (1.0 / dm1)
+    s_k, w_k = graded_kernel_rule(model.kernel, model.dimension, max(S_MIN, min(1e-3 / r_top, 1e-3)))
 
     def f(u: np.ndarray) -> np.ndarray:
         r = u ** (1.0 / dm1)
-        return np.exp(u * model.mean_log_p0(r, n_k))
+        mean = model.p0.log_p0(model.density.phi(r[..., None] * s_k)) @ w_k
+        return np.exp(u * mean)
 
     def integrate(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, int]:
         res = tanhsinh(f, a, b, rtol=1e-15, maxlevel=12)
@@ -111,7 +158,7 @@ def prescribed_reference(model: Model) -> Reference:
     V_unnorm = np.cumsum(pieces[::-1])[::-1]
     total_all = V_unnorm[0]
     note = "" if bad + bad_pieces == 0 else f"; {bad + bad_pieces} segments short of rtol 1e-15"
-    label = (f"tanh-sinh (scipy) in u = r^(D-1), rtol 1e-15, {n_k}-point kernel rule{note}")
+    label = (f"tanh-sinh (scipy) in u = r^(D-1), rtol 1e-15, {s_k.size}-point graded kernel rule{note}")
     return Reference(r=r, V=V_unnorm / total_all, A=dm1 / total_all, label=label)
 
 
@@ -135,8 +182,9 @@ def method_reference(model: Model, exclude: Iterable[str] = ()) -> Reference | N
             if not math.isfinite(r_end):
                 break
             r = np.linspace(0.0, r_end, N_POINTS)
+            short = "" if rtol <= REFERENCE_TOLERANCES[0] else " (less than two orders tighter than the sweep's 1e-13)"
             return Reference(r=r, V=sol.velocity(r), A=sol.A, method=name, tolerance=rtol,
-                             label=f"{name} at rtol={rtol:.0e}")
+                             label=f"{name} at rtol={rtol:.0e}{short}")
     return None
 
 
