@@ -70,7 +70,8 @@ def run_bench(scenes: Sequence[str], outdir: Path, methods: Sequence[str] | None
     text = (f"# Work-precision summary\n\nFastest successful run whose error (the larger of "
             f"|A/A_ref - 1| and max |V - V_ref| on 100 points) is at or below each threshold, "
             f"warm time (minimum over repeats).\n\n{summary}\n"
-            f"One-off compile/first-call overhead (first call minus warm call, worst point): "
+            f"One-off compile/first-call overhead (first call minus warm call of the first run on a "
+            f"scene, largest over scenes): "
             f"{compile_table(all_points)}.\n\nTotal benchmark time: {seconds:.0f} s.\n")
     outdir = Path(outdir)
     files = [outdir / "work_precision.csv", outdir / "summary.md"]

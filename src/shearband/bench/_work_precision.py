@@ -70,6 +70,28 @@ class Point:
         return self.status != "skipped"
 
 
+_PRIMED: set[str] = set()
+
+
+def prime(method: str) -> None:
+    """One untimed loose solve of ``method`` on a scene no benchmark uses (D = 2.5, uniform
+    kernel), so that the first timed call does not pay the process's one-off imports; a JIT
+    method keyed on D and the kernel still compiles (and is measured) on each real scene."""
+    from ..model import CoupledDensity, ExponentialDensity, FreeVolumeP0, Model
+
+    if method in _PRIMED:
+        return
+    _PRIMED.add(method)
+    law = FreeVolumeP0(p0_ref=0.9, phi_ref=0.6, phi_max=0.64)
+    for density in (ExponentialDensity(0.6, 0.01, 2.0), CoupledDensity(0.6, 0.01, 0.1, 0.0)):
+        model = Model(2.5, "uniform", law, density)
+        if METHODS[method].unsupported(model) is None:
+            try:
+                make_solver(method, {"rtol": 1e-3, "atol": 1e-6}).solve(model, OutputGrid(r=(0.0, 1.0)))
+            except Exception:  # priming is best effort; the timed runs record real failures
+                pass
+
+
 def _run_point(scene: str, method: str, sweep: str, setting, case: Case, ref: Reference) -> Point:
     grid = OutputGrid(r=tuple(ref.r))
     common = dict(scene=scene, method=method, sweep=sweep, setting=setting.label,
@@ -117,6 +139,7 @@ def run_scene(scene: str, case: Case, methods: Iterable[str] | None = None,
                 shared = ref
         else:
             ref = shared
+        prime(method)
         knob = knob_for(method)
         settings = knob.bench_settings()
         sweep = "exact" if knob.bench == "none" else knob.bench
@@ -215,13 +238,13 @@ def summary_markdown(by_scene: dict[str, list[Point]], notes: dict[str, str]) ->
 
 
 def compile_table(points: list[Point]) -> str:
-    """One line per method: the largest one-off (compile) time seen, for the report."""
+    """Per method, the one-off cost of its first run on each scene (first call minus warm
+    call), the largest over scenes. JIT methods compile there; later points of a sweep reuse the
+    cache, and a spike on one of them is the shared machine, not a compile."""
     by: dict[str, float] = {}
+    seen: set[tuple[str, str]] = set()
     for p in points:
-        if p.ran and math.isfinite(p.compile_s):
+        if p.ran and math.isfinite(p.compile_s) and (p.scene, p.method) not in seen:
+            seen.add((p.scene, p.method))
             by[p.method] = max(by.get(p.method, 0.0), p.compile_s)
     return ", ".join(f"{m} {_ms(t)}" for m, t in sorted(by.items())) or "-"
-
-
-def finite_or(x: float, default: float) -> float:
-    return x if np.isfinite(x) else default
