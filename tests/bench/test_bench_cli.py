@@ -146,3 +146,15 @@ def test_graded_kernel_rule_exact_moments_and_thin_layers(D):
     s, w = graded_kernel_rule("uniform", D)
     r = 1e9
     assert abs(np.sum(w * np.exp(-s * r / 3.0)) / (3.0 / r) - 1) <= 1e-13
+
+
+def test_converge_refines_the_tolerance_of_a_method_without_a_resolution(monkeypatch, cases_dir):
+    from shearband.bench._converge import converge
+
+    monkeypatch.setitem(_registry.METHODS, "landing", _Landing)
+    case = load_case(os.path.join(cases_dir, "dilatancy_exponential_3d.toml"))
+    result, sols = converge(case, "landing")
+    assert result.kind == "tolerance" and result.rate_name == "rate"
+    assert [r.setting for r in result.rows] == [f"rtol={t:.0e}" for t in TOLERANCES[1:]]
+    assert result.converging and all(s.success for s in sols)
+    assert result.rows[-1].change_V == 0.0

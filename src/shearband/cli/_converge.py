@@ -36,8 +36,9 @@ def run(args: argparse.Namespace) -> int:
     result, _ = converge(case, method)
     outdir = args.outdir if args.outdir is not None else Path("out") / args.case.stem / "converge"
     x = np.array([r.value for r in result.rows])
-    label = {"resolution": "resolution", "tolerance": "rtol", "exact": "run"}[result.kind]
-    png = convergence_png(f"{args.case}: {method} ({result.verdict[:80]})", x,
+    label = result.rows[0].setting.partition("=")[0] if result.kind != "exact" else "run"
+    verdict = result.verdict if len(result.verdict) <= 90 else result.verdict[:87] + "..."
+    png = convergence_png(f"{args.case.name}: {method}\n{verdict}", x,
                           np.array([max(r.change_A, r.change_V) for r in result.rows]),
                           np.array([r.error_estimate for r in result.rows]), label,
                           logx=result.kind == "tolerance" or result.rate_name == "order")
