@@ -1,0 +1,197 @@
+"""Reference solutions the benchmarks measure errors against.
+
+In order of preference:
+
+1. the closed form V = p0^(r^(D-1)), A = -(D-1) ln p0, where p0 is uniform;
+2. for a prescribed density, an independent quadrature: scipy's vectorised tanh-sinh rule
+   (:func:`scipy.integrate.tanhsinh`) in the variable u = N_g = r^(D-1), in which
+   ``A^-1 = Integral_0^inf K dr = Integral_0^inf Pi(r(u)) du / (D-1)`` has no wall singularity for
+   any D, on the segments between the 100 error points (so V at each point is a sum of positive
+   pieces), with a graded composite kernel rule (:func:`graded_kernel_rule`, which resolves the
+   density's layer at s ~ length / r however wide the band). It shares only the model's formulas with
+   the solvers: not their variable, rule, truncation or refinement;
+3. otherwise (coupled densities) another registered method run at rtol = 1e-15 (or the
+   tightest it reaches), never the method being measured.
+
+Every reference is reported on ``N_POINTS`` fixed radii from the wall to where V_ref = 1e-10.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..model import Model
+from ..solvers import METHODS, OutputGrid, make_solver
+from ..solvers._common import band_radius
+
+__all__ = ["N_POINTS", "REFERENCE_ORDER", "Reference", "closed_form", "method_reference",
+           "prescribed_reference", "reference_for"]
+
+N_POINTS = 100
+#: The band ends, for the error points, where V_ref falls to this.
+V_END = 1e-10
+#: Registered methods tried as references for coupled scenes, most trusted first (any other
+#: registered method that can solve the scene follows, in registry order).
+REFERENCE_ORDER = ("spectral", "scipy_bvp", "diffrax", "picard", "pypde", "scipy_ivp", "quadrature")
+#: Tolerances tried for a method reference, tightest first.
+REFERENCE_TOLERANCES = (1e-15, 1e-14, 1e-13, 1e-12)
+#: The graded kernel rule: Gauss-Legendre panels [s/4, s] from S_MIN up to 1/2, PANEL_NODES each,
+#: and a panel [1/2, 1] of END_NODES in which 1 - s = v^k absorbs the hemisphere's (1 - s)^((D-3)/2).
+#: (Not Gauss-Jacobi: scipy's roots_jacobi is off by ~1e-13 in the moments for D = 1.5, and by
+#: 1e-13 to 5e-13 beyond ~150 nodes for D = 2.)
+S_MIN, PANEL_NODES, END_NODES = 1e-14, 16, 48
+
+
+def graded_kernel_rule(kernel: str, dimension: float, s_min: float = S_MIN) -> tuple[np.ndarray, np.ndarray]:
+    """Nodes and weights (sum 1) of Integral_0^1 w(s) f(s) ds for a kernel w, graded toward s = 0.
+
+    At large r the density's layer at the wall occupies s < length / r, which a single Gauss
+    rule on [0, 1] (nodes no closer to 0 than ~1/n^2) does not see once r >> n^2 length; the
+    geometric panels resolve it down to ``s_min`` (features of length s_min r and longer).
+    """
+    from scipy.special import roots_jacobi, roots_legendre
+
+    if kernel == "flat":
+        return np.ones(1), np.ones(1)
+    alpha = 0.5 * (dimension - 3.0) if kernel == "hemisphere" else 0.0
+    x, w = roots_legendre(PANEL_NODES)
+    edges = [0.0, *np.geomspace(s_min, 0.5, int(np.ceil(np.log(0.5 / s_min) / np.log(4.0))) + 1)]
+    s_parts, w_parts = [], []
+    for a, b in itertools.pairwise(edges):
+        s_p = a + (b - a) * 0.5 * (1.0 + x)
+        s_parts.append(s_p)
+        w_parts.append(0.5 * (b - a) * w * (1.0 - s_p**2) ** alpha)
+    # [1/2, 1]: 1 - s = v^k with an integer k that makes m = k (alpha + 1) an integer turns
+    # (1 - s)^alpha ds into k v^(m-1) dv: the end singularity of the hemisphere weight (D < 3)
+    # becomes a polynomial factor, and Gauss-Legendre in v is exact for it.
+    k = next((k for k in range(1, 9) if abs(k * (alpha + 1.0) - round(k * (alpha + 1.0))) < 1e-12), None)
+    if k is None:  # an irrational-looking D: Gauss-Jacobi, good to ~1e-13
+        y, wy = roots_jacobi(END_NODES, alpha, 0.0)
+        s_end = 0.5 + 0.25 * (1.0 + y)
+        w_end = 0.25 * wy * 0.25**alpha * (1.0 + s_end) ** alpha
+    else:
+        m = round(k * (alpha + 1.0))
+        v_end = 0.5 ** (1.0 / k)
+        y, wy = roots_legendre(END_NODES)
+        v = 0.5 * v_end * (1.0 + y)
+        s_end = 1.0 - v**k
+        w_end = 0.5 * v_end * wy * k * v ** (m - 1) * (1.0 + s_end) ** alpha
+    s_parts.append(s_end)
+    w_parts.append(w_end)
+    s_all, w_all = np.concatenate(s_parts), np.concatenate(w_parts)
+    return s_all, w_all / w_all.sum()
+
+
+@dataclass(frozen=True)
+class Reference:
+    """A reference profile: A, and V at the error points r (grain diameters)."""
+
+    r: np.ndarray
+    V: np.ndarray
+    A: float
+    label: str
+    """How it was computed (written to the CSV)."""
+    method: str | None = None
+    """The registered method used, or None (closed form or tanh-sinh)."""
+    tolerance: float = 0.0
+    """The rtol it was run at (0 for the closed form)."""
+
+    def errors(self, A: float, V: np.ndarray) -> tuple[float, float]:
+        """(|A/A_ref - 1|, max |V - V_ref|); inf where the solution is not finite."""
+        err_A = abs(A / self.A - 1.0) if math.isfinite(A) else math.inf
+        V = np.asarray(V, dtype=float)
+        err_V = float(np.max(np.abs(V - self.V))) if np.all(np.isfinite(V)) else math.inf
+        return err_A, err_V
+
+
+def closed_form(model: Model) -> Reference:
+    """The paper's exact solution for a uniform p0."""
+    log_p0 = model.uniform_log_p0
+    if log_p0 is None:
+        raise ValueError("no closed form: p0 is not uniform")
+    dm1 = model.dimension - 1.0
+    r_end = (math.log(V_END) / log_p0) ** (1.0 / dm1)
+    r = np.linspace(0.0, r_end, N_POINTS)
+    return Reference(r=r, V=np.exp(r**dm1 * log_p0), A=-dm1 * log_p0, label="closed form")
+
+
+def prescribed_reference(model: Model) -> Reference:
+    """tanh-sinh quadrature in u = r^(D-1) (see the module docstring)."""
+    from scipy.integrate import tanhsinh
+
+    if not model.density.prescribed:
+        raise ValueError(f"the {model.density.name!r} density is not prescribed")
+    dm1 = model.dimension - 1.0
+    lo, hi = model.density.phi_range()
+    m = model.p0.log_p0(np.linspace(lo, hi, 257))
+    m_max, m_min = float(np.max(m)), float(np.min(m))
+    # Pi(r(u)) <= exp(u m_max): beyond u_max it is below 1e-300 and contributes nothing.
+    u_max = 700.0 / -m_max
+    # Density features down to 1e-3 grain diameters are resolved at the largest radius reached.
+    r_top = u_max ** (1.0 / dm1)
+    s_k, w_k = graded_kernel_rule(model.kernel, model.dimension, max(S_MIN, min(1e-3 / r_top, 1e-3)))
+
+    def f(u: np.ndarray) -> np.ndarray:
+        r = u ** (1.0 / dm1)
+        mean = model.p0.log_p0(model.density.phi(r[..., None] * s_k)) @ w_k
+        return np.exp(u * mean)
+
+    def integrate(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, int]:
+        res = tanhsinh(f, a, b, rtol=1e-15, maxlevel=12)
+        return res.integral, int(np.count_nonzero(res.status != 0))
+
+    total, bad = integrate(np.zeros(1), np.full(1, u_max))
+    # The end of the band: the first of a geometric ladder of u where V <= V_END.
+    u_c = (-math.log(V_END) / -m_min) * np.geomspace(0.05, 40.0, 64)
+    u_c = u_c[u_c < u_max]
+    tails, _ = integrate(u_c, np.full_like(u_c, u_max))
+    below = np.nonzero(tails / total[0] <= V_END)[0]
+    u_end = float(u_c[below[0]] if below.size else u_c[-1])
+    r = np.linspace(0.0, u_end ** (1.0 / dm1), N_POINTS)
+    u = r**dm1
+    pieces, bad_pieces = integrate(u, np.append(u[1:], u_max))
+    V_unnorm = np.cumsum(pieces[::-1])[::-1]
+    total_all = V_unnorm[0]
+    note = "" if bad + bad_pieces == 0 else f"; {bad + bad_pieces} segments short of rtol 1e-15"
+    label = (f"tanh-sinh (scipy) in u = r^(D-1), rtol 1e-15, {s_k.size}-point graded kernel rule{note}")
+    return Reference(r=r, V=V_unnorm / total_all, A=dm1 / total_all, label=label)
+
+
+def method_reference(model: Model, exclude: Iterable[str] = ()) -> Reference | None:
+    """Another registered method at the tightest tolerance it reaches, or None when none can."""
+    excluded = set(exclude)
+    names = [n for n in REFERENCE_ORDER if n in METHODS]
+    names += [n for n in METHODS if n not in names]
+    for name in names:
+        if name in excluded or METHODS[name].unsupported(model) is not None:
+            continue
+        for rtol in REFERENCE_TOLERANCES:
+            try:
+                sol = make_solver(name, {"rtol": rtol, "atol": 1e-3 * rtol}).solve(
+                    model, OutputGrid(r=(0.0,)))
+            except Exception:  # a reference candidate that breaks is simply not used
+                break
+            if not sol.success:
+                continue
+            r_end = band_radius(sol.velocity, V_END, sol.r_1e if math.isfinite(sol.r_1e) else 1.0)
+            if not math.isfinite(r_end):
+                break
+            r = np.linspace(0.0, r_end, N_POINTS)
+            short = "" if rtol <= REFERENCE_TOLERANCES[0] else " (less than two orders tighter than the sweep's 1e-13)"
+            return Reference(r=r, V=sol.velocity(r), A=sol.A, method=name, tolerance=rtol,
+                             label=f"{name} at rtol={rtol:.0e}{short}")
+    return None
+
+
+def reference_for(model: Model, method: str | None = None) -> Reference | None:
+    """The best reference for ``model`` that is independent of ``method`` (None if there is none)."""
+    if model.uniform_log_p0 is not None:
+        return closed_form(model)
+    if model.density.prescribed:
+        return prescribed_reference(model)
+    return method_reference(model, exclude=() if method is None else (method,))
