@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 import abc
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import ClassVar
 
+import numpy as np
+
 from .._result import Solution
 from ..model import Model
+from ._batch import SolutionBatch
 from ._common import OutputGrid
 
 __all__ = ["AbstractSolver"]
@@ -41,3 +45,14 @@ class AbstractSolver(abc.ABC):
 
         Never raises on numerical failure: the returned solution's ``status`` says what happened.
         """
+
+    def solve_batch(self, models: Sequence[Model], r: np.ndarray) -> SolutionBatch:
+        """Solve every model in ``models`` and report V and phi at the radii ``r``.
+
+        The default loops over :meth:`solve`. Methods that can solve a stack at once override
+        it (``quadrature``: vectorized numpy over a stack of models; JAX methods: ``jax.vmap``);
+        a sweep groups its points by method and :func:`~shearband.solvers._stack.stack_key`
+        and calls this once per group. Never raises on numerical failure.
+        """
+        grid = OutputGrid(r=tuple(float(x) for x in np.asarray(r, dtype=float)))
+        return SolutionBatch.from_solutions(self.name, r, [self.solve(m, grid) for m in models])

@@ -1,8 +1,15 @@
-"""Spectral quadrature for prescribed density profiles."""
+"""Spectral quadrature for prescribed density profiles: one scene, or a stack solved at once.
+
+The single solve is the batched solve with B = 1: one refinement loop (:func:`_refine`) works on
+arrays of shape (B, n) whatever B is, and one interpolation (:func:`_velocity`) and one Newton
+iteration for the band radii (:func:`_radii`) serve both.
+"""
 
 from __future__ import annotations
 
+import functools
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from fractions import Fraction
 from typing import ClassVar
@@ -12,14 +19,20 @@ import numpy as np
 from .._result import Solution, Stats, Status
 from ..model import Model
 from ._base import AbstractSolver
+from ._batch import STATUSES, SolutionBatch, status_code
 from ._chebyshev import barycentric_weights, cc_nodes, tail_integration_matrix
 from ._common import OutputGrid, finish
+from ._stack import stack_models, take
 
 __all__ = ["Quadrature"]
 
 #: The domain ends where ln Pi <= -TRUNCATION: V there is about exp(-40) ~ 4e-18 wall speeds.
 TRUNCATION = 40.0
 _FIRST_NODES = 33
+_SUCCESS, _MAXREF, _NONFINITE = (
+    status_code(Status.success), status_code(Status.max_refinements), status_code(Status.nonfinite)
+)
+_LEVELS = (0.5, float(np.exp(-1.0)))
 
 
 def radial_power(dimension: float) -> tuple[float, int]:
@@ -53,6 +66,10 @@ class Quadrature(AbstractSolver):
     (n + 1)/2 points. n doubles (33, 65, 129, ...) until the change of A (relative) and of V at
     the shared nodes falls below ``atol + rtol``; that change, a bound on the coarser level's
     error, is the reported error estimate. Convergence is geometric in n for analytic profiles.
+    V between nodes is the barycentric interpolant in t; r_half and r_1e are its roots, by Newton.
+
+    :meth:`solve_batch` solves a stack of models (same D, kernel, law and density types) with
+    the same loop on (B, n) arrays: each scene has its own T and stops at its own level.
 
     Options: ``nodes`` fixes n (2^m + 1; the estimate then compares with (n + 1)/2 nodes),
     ``max_nodes`` caps the adaptive n, ``kernel_nodes`` fixes the kernel rule's size.
@@ -88,150 +105,290 @@ class Quadrature(AbstractSolver):
             n = 2 * n - 1
         return levels
 
-    def _kernel_size(self, model: Model, n: int) -> int:
-        if model.kernel == "flat":
+    def _kernel_size(self, kernel: str, n: int) -> int:
+        if kernel == "flat":
             return 1
         return self.kernel_nodes if self.kernel_nodes is not None else max(8, (n + 1) // 2)
 
-    def solve(self, model: Model, grid: OutputGrid) -> Solution:
-        start = time.perf_counter()
+    def _message(self, code: int, err: float, n: int) -> str:
+        status = STATUSES[code]
+        if code == _MAXREF:
+            tol = self.atol + self.rtol
+            return (f"error estimate {err:.3g} > atol + rtol = {tol:.3g} at {n} nodes. "
+                    f"{status.value}")
+        return status.value
+
+    def _check(self, model: Model) -> None:
         reason = self.unsupported(model)
         if reason is not None:
             raise ValueError(f"quadrature: {reason}")
+
+    def solve(self, model: Model, grid: OutputGrid) -> Solution:
+        start = time.perf_counter()
+        self._check(model)
         q, a = radial_power(model.dimension)
-        T = truncation_radius(model, q, a, self._kernel_size(model, 33))
-        tol = self.atol + self.rtol
-
-        previous = None
-        evaluations, level_count = 0, 0
-        status, err = Status.max_refinements, np.inf
-        log_pi = np.empty(0)
-        for n in self._levels():
-            n_s = self._kernel_size(model, n)
-            t = 0.5 * T * (1.0 + cc_nodes(n))
-            if previous is not None and previous[2] == n_s:
-                # Nested nodes, same kernel rule: only the new (odd) nodes need the model.
-                log_pi = np.empty(n)
-                log_pi[::2] = previous[3]
-                log_pi[1::2] = model.log_pi(t[1::2] ** q, n_s)
-                evaluations += (n // 2) * n_s
-            else:
-                log_pi = model.log_pi(t**q, n_s)
-                evaluations += n * n_s
-            level_count += 1
-            g = q * t ** (a - 1) * np.exp(log_pi)
-            cum = 0.5 * T * (tail_integration_matrix(n) @ g) + _tail(g[-1], log_pi[-1], T, a)
-            A = 1.0 / cum[0]
-            V = A * cum
-            if not (np.isfinite(A) and np.all(np.isfinite(V))):
-                status, err = Status.nonfinite, np.inf
-                break
-            if previous is not None:
-                A_old, V_old = previous[:2]
-                err = max(abs(A - A_old) / abs(A), float(np.max(np.abs(V[::2] - V_old))), V[-1])
-                if err <= tol:
-                    status = Status.success
-                    break
-            previous = (A, V, n_s, log_pi)
-
-        if status is Status.max_refinements:
-            message = (
-                f"error estimate {err:.3g} > atol + rtol = {tol:.3g} at {n} nodes. {status.value}"
-            )
+        ref = _refine(self, model, np.array([model.density.phi_range()]), q, a)
+        (n, (_, V)), = ref.groups.items()
+        n_s = self._kernel_size(model.kernel, n)
+        T, A = ref.T, ref.A
+        if np.isfinite(A[0]):
+            r_half, r_1e = _radii(model, q, a, T, A, V, n_s)[0]
         else:
-            message = status.value
-        profile = _Profile(model, q, a, T, t, V, A, n_s)
-        radii = profile.radii((0.5, np.exp(-1.0))) if np.isfinite(A) else (np.nan, np.nan)
+            r_half = r_1e = np.nan
+
+        def velocity(r: np.ndarray) -> np.ndarray:
+            r = np.asarray(r, dtype=float)
+            return _velocity(model, q, a, T, A, V, n_s, r.reshape(1, -1))[0].reshape(r.shape)
+
+        def rate(r: np.ndarray) -> np.ndarray:
+            r = np.asarray(r, dtype=float)
+            with np.errstate(divide="ignore"):  # P(0) is infinite for D < 2
+                return A[0] * r ** (model.dimension - 2.0) * np.exp(model.log_pi(r, n_s))
+
+        code, err = int(ref.code[0]), float(ref.err[0])
         return finish(
             method=self.name,
             grid=grid,
-            velocity=profile.velocity,
-            rate=profile.rate,
+            velocity=velocity,
+            rate=rate,
             phi=model.density.phi,
             log_p0=model.p0.log_p0,
-            A=A,
-            r_scale=T**q / TRUNCATION ** (1.0 / (model.dimension - 1.0)),
-            status=status,
-            message=message,
+            A=A[0],
+            r_scale=T[0] ** q / TRUNCATION ** (1.0 / (model.dimension - 1.0)),
+            status=STATUSES[code],
+            message=self._message(code, err, n),
             error_estimate=err,
-            stats=Stats(evaluations=evaluations, nodes=n, iterations=level_count),
+            stats=Stats(evaluations=int(ref.evaluations[0]), nodes=n,
+                        iterations=int(ref.iterations[0])),
             started=start,
-            r_half=radii[0],
-            r_1e=radii[1],
+            r_half=float(r_half),
+            r_1e=float(r_1e),
+        )
+
+    def solve_batch(self, models: Sequence[Model], r: np.ndarray) -> SolutionBatch:
+        """Solve a stack of models at once (see the class docstring); V and phi at radii ``r``.
+
+        Models that cannot be stacked (different D, kernel, law types or tables) fall back to
+        one :meth:`solve` per model. Each scene's numbers match its single solve.
+        """
+        for m in models:
+            self._check(m)
+        stacked = stack_models(models)
+        if stacked is None:
+            return super().solve_batch(models, r)
+        r = np.asarray(r, dtype=float)
+        q, a = radial_power(stacked.dimension)
+        ref = _refine(self, stacked, np.array([m.density.phi_range() for m in models]), q, a)
+        B = len(models)
+        V_out = np.empty((B, r.size))
+        radii = np.full((B, 2), np.nan)
+        for n, (rows, V) in ref.groups.items():
+            sub = take(stacked, rows) if len(rows) < B else stacked
+            n_s = self._kernel_size(stacked.kernel, n)
+            T, A = ref.T[rows], ref.A[rows]
+            r_rows = np.broadcast_to(r, (len(rows), r.size))
+            V_out[rows] = _velocity(sub, q, a, T, A, V, n_s, r_rows)
+            ok = np.isfinite(A)
+            if np.all(ok):
+                radii[rows] = _radii(sub, q, a, T, A, V, n_s)
+            elif np.any(ok):
+                radii[rows[ok]] = _radii(take(sub, ok), q, a, T[ok], A[ok], V[ok], n_s)
+        code = ref.code.copy()
+        finite = np.all(np.isfinite(V_out), axis=1) & np.isfinite(ref.A)
+        code[(code == _SUCCESS) & ~finite] = _NONFINITE
+        phi = np.broadcast_to(stacked.density.phi(r[None, :, None])[..., 0], (B, r.size))
+        return SolutionBatch(
+            method=self.name,
+            r=r,
+            V=V_out,
+            phi=np.array(phi, dtype=float),
+            A=ref.A,
+            r_half=radii[:, 0],
+            r_1e=radii[:, 1],
+            error_estimate=ref.err,
+            status=code.astype(np.int8),
+            message=tuple(self._message(int(c), float(e), int(n))
+                          for c, e, n in zip(code, ref.err, ref.nodes, strict=True)),
+            evaluations=ref.evaluations,
+            nodes=ref.nodes,
         )
 
 
-def _tail(g_T: float, log_pi_T: float, T: float, a: int) -> float:
-    """Integral_T^inf of g(t) = q t^(a-1) Pi(t^q) from its asymptote g(T) T / (a |ln Pi(T)|)."""
-    return g_T * T / (a * -log_pi_T) if g_T > 0.0 else 0.0
+@dataclass
+class _Refined:
+    """Per-scene results of :func:`_refine` (arrays of shape (B,)).
 
-
-class _Profile:
-    """The dense solution: V(t) by barycentric interpolation of the node values (t = r^(1/q)),
-    the asymptote beyond T, P(r) = A r^(D-2) Pi(r) from the model itself.
+    ``groups`` maps each final node count n to (rows, V at the n nodes of those rows).
     """
 
-    def __init__(self, model: Model, q: float, a: int, T: float, t: np.ndarray, V: np.ndarray,
-                 A: float, n_kernel: int):
-        from scipy.interpolate import BarycentricInterpolator
+    T: np.ndarray
+    A: np.ndarray
+    err: np.ndarray
+    code: np.ndarray
+    nodes: np.ndarray
+    evaluations: np.ndarray
+    iterations: np.ndarray
+    groups: dict[int, tuple[np.ndarray, np.ndarray]]
 
-        self.model, self.q, self.a, self.T, self.A, self.n_kernel = model, q, a, T, A, n_kernel
-        self.t, self.V = t, V
-        self._interp = BarycentricInterpolator(t, V, wi=barycentric_weights(len(t)))
 
-    def velocity(self, r: np.ndarray) -> np.ndarray:
-        r = np.asarray(r, dtype=float)
-        tr = r ** (1.0 / self.q)
-        inside = tr <= self.T
-        if np.all(inside):
-            return self._interp(tr)
-        out = np.empty_like(tr)
-        out[inside] = self._interp(tr[inside])
-        # Beyond T (V < 1e-17): V = A Integral_t^inf g ~ A g(t) t / (a |ln Pi(t)|).
-        lp = self.model.log_pi(r[~inside], self.n_kernel)
-        out[~inside] = self.A * self.q * tr[~inside] ** self.a * np.exp(lp) / (self.a * -lp)
-        return out
+def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, a: int) -> _Refined:
+    """The level loop, for B scenes at once (``model`` a stack, ``phi_ranges`` shape (B, 2)).
 
-    def rate(self, r: np.ndarray) -> np.ndarray:
-        r = np.asarray(r, dtype=float)
-        with np.errstate(divide="ignore"):  # P(0) is infinite for D < 2
-            return self.A * r ** (self.model.dimension - 2.0) * np.exp(
-                self.model.log_pi(r, self.n_kernel)
-            )
-
-    def radii(self, levels: tuple[float, ...]) -> tuple[float, ...]:
-        """Radii where V = level: bracketed by the node values, started by linear
-        interpolation on the bracket, then Newton on V(t) - level with dV/dt = -A g(t).
-        """
-        levels_a = np.asarray(levels)
-        k = np.clip(np.searchsorted(-self.V, -levels_a), 1, len(self.t) - 1)
-        lo, hi, v_lo, v_hi = self.t[k - 1], self.t[k], self.V[k - 1], self.V[k]
-        tr = lo + (v_lo - levels_a) * (hi - lo) / (v_lo - v_hi)
-        for _ in range(8):
-            step = (self._interp(tr) - levels_a) / (self.A * self._g(tr))
-            tr = np.clip(tr + step, lo, hi)
-            if np.all(np.abs(step) <= 4e-16 * tr):
+    Every scene has its own T. At each level the scenes still running are evaluated together;
+    a scene stops at the first level whose change from the previous one is <= atol + rtol (or
+    whose values are not finite) and drops out of the stack, so the rest go on alone.
+    """
+    B = len(phi_ranges)
+    T = truncation_radius(model, q, a, solver._kernel_size(model.kernel, _FIRST_NODES), phi_ranges)
+    tol = solver.atol + solver.rtol
+    out = _Refined(T=T, A=np.full(B, np.nan), err=np.full(B, np.inf),
+                   code=np.full(B, _MAXREF), nodes=np.zeros(B, dtype=np.int64),
+                   evaluations=np.zeros(B, dtype=np.int64),
+                   iterations=np.zeros(B, dtype=np.int64), groups={})
+    levels = solver._levels()
+    rows = np.arange(B)
+    half_T = 0.5 * T[:, None]
+    prev: tuple[np.ndarray, np.ndarray, int, np.ndarray] | None = None
+    for level, n in enumerate(levels):
+        n_s = solver._kernel_size(model.kernel, n)
+        t = half_T * (1.0 + cc_nodes(n))
+        if prev is not None and prev[2] == n_s:
+            # Nested nodes, same kernel rule: only the new (odd) nodes need the model.
+            log_pi = np.empty(t.shape)
+            log_pi[:, ::2] = prev[3]
+            log_pi[:, 1::2] = model.log_pi(t[:, 1::2] ** q, n_s)
+            out.evaluations[rows] += (n // 2) * n_s
+        else:
+            log_pi = model.log_pi(t**q, n_s)
+            out.evaluations[rows] += n * n_s
+        out.iterations[rows] += 1
+        g = q * t ** (a - 1) * np.exp(log_pi) if a != 1 else q * np.exp(log_pi)
+        # One matrix-vector product per scene (a stacked matmul), not one matrix product for
+        # the batch: a scene's sums then do not depend on its batch, bit for bit.
+        cum = half_T * (tail_integration_matrix(n) @ g[:, :, None])[..., 0]
+        cum += _tail(g[:, -1], log_pi[:, -1], 2.0 * half_T[:, 0], a)[:, None]
+        A = 1.0 / cum[:, 0]
+        V = A[:, None] * cum
+        finite = np.isfinite(V).all(axis=1)  # V[:, 0] = A cum[0]: finite V means finite A
+        if prev is not None:
+            with np.errstate(invalid="ignore"):
+                err = np.maximum(np.abs(A - prev[0]) / np.abs(A),
+                                 np.max(np.abs(V[:, ::2] - prev[1]), axis=1))
+            err = np.maximum(err, V[:, -1])
+            converged = finite & (err <= tol)
+        else:
+            err = np.full(len(rows), np.inf)
+            converged = np.zeros(len(rows), dtype=bool)
+        stop = converged | ~finite
+        if level == len(levels) - 1:
+            stop[:] = True
+        if stop.any():
+            done = rows[stop]
+            out.A[done], out.nodes[done] = A[stop], n
+            out.err[done] = np.where(finite[stop], err[stop], np.inf)
+            out.code[done] = np.where(converged[stop], _SUCCESS,
+                                      np.where(finite[stop], _MAXREF, _NONFINITE))
+            out.groups[n] = (done, V[stop])
+            if stop.all():
                 break
-        return tuple(float(x) for x in tr**self.q)
+            keep = ~stop
+            rows, half_T, model = rows[keep], half_T[keep], take(model, keep)
+            A, V, log_pi = A[keep], V[keep], log_pi[keep]
+        prev = (A, V, n_s, log_pi)
+    return out
 
-    def _g(self, t: np.ndarray) -> np.ndarray:
-        """The integrand g(t) = q t^(a-1) Pi(t^q) = -dV/dt / A."""
-        return self.q * t ** (self.a - 1) * np.exp(self.model.log_pi(t**self.q, self.n_kernel))
+
+def _tail(g_T: np.ndarray, log_pi_T: np.ndarray, T: np.ndarray, a: int) -> np.ndarray:
+    """Integral_T^inf of g(t) = q t^(a-1) Pi(t^q) from its asymptote g(T) T / (a |ln Pi(T)|)."""
+    positive = g_T > 0.0
+    return np.where(positive, g_T * T / (a * np.where(positive, -log_pi_T, 1.0)), 0.0)
 
 
-def truncation_radius(model: Model, q: float, a: int, n_kernel: int, scan: int = 64) -> float:
-    """The end T of the t-domain: ln Pi(t^q) <= -TRUNCATION for every t >= T.
+def _interpolate(V: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """The barycentric interpolant of node values V (b, n) at x (b, m) in [-1, 1]."""
+    n = V.shape[1]
+    d = x[:, :, None] - cc_nodes(n)
+    exact = d == 0.0
+    hit = np.any(exact, axis=2)
+    if hit.any():
+        d[exact] = 1.0
+    c = barycentric_weights(n) / d
+    p = (c @ V[:, :, None])[..., 0] / np.sum(c, axis=2)
+    if hit.any():
+        p[hit] = V[np.nonzero(hit)[0], np.argmax(exact[hit], axis=1)]
+    return p
 
-    The least negative ln p0 the density can reach, m_max, bounds ln Pi(t^q) <= t^a m_max, so
+
+def _velocity(model: Model, q: float, a: int, T: np.ndarray, A: np.ndarray, V: np.ndarray,
+              n_kernel: int, r: np.ndarray) -> np.ndarray:
+    """V at radii r (b, m) of b solved scenes (node values V (b, n), domain ends T, constants A).
+
+    Inside [0, T] the interpolant; beyond T (V < 1e-17) the asymptote
+    V = A Integral_t^inf g ~ A g(t) t / (a |ln Pi(t)|).
+    """
+    tr = r ** (1.0 / q) if q != 1.0 else r
+    x = 2.0 * tr / T[:, None] - 1.0
+    inside = x <= 1.0
+    if inside.all():
+        return _interpolate(V, x)
+    out = _interpolate(V, np.minimum(x, 1.0))
+    lp = model.log_pi(np.where(inside, 0.0, r), n_kernel)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tail = A[:, None] * q * tr**a * np.exp(lp) / (a * -lp)
+    return np.where(inside, out, tail)
+
+
+def _radii(model: Model, q: float, a: int, T: np.ndarray, A: np.ndarray, V: np.ndarray,
+           n_kernel: int) -> np.ndarray:
+    """(b, 2): the radii where V = 1/2 and V = 1/e, bracketed by the node values, started by
+    linear interpolation on the bracket, then Newton on V(t) - level with dV/dt = -A g(t).
+    """
+    n = V.shape[1]
+    t_nodes = 0.5 * T[:, None] * (1.0 + cc_nodes(n))
+    levels = np.asarray(_LEVELS)
+    k = np.clip(np.argmax(V[:, :, None] <= levels, axis=1), 1, n - 1)  # (b, 2)
+    i = np.arange(len(T))[:, None]
+    lo, hi, v_lo, v_hi = t_nodes[i, k - 1], t_nodes[i, k], V[i, k - 1], V[i, k]
+    tr = lo + (v_lo - levels) * (hi - lo) / (v_lo - v_hi)
+    scale = 2.0 / T[:, None]
+    running = np.ones(tr.shape, dtype=bool)
+    for _ in range(8):
+        g = q * tr ** (a - 1) * np.exp(model.log_pi(tr**q, n_kernel))
+        step = (_interpolate(V, scale * tr - 1.0) - levels) / (A[:, None] * g)
+        tr = np.where(running, np.clip(tr + step, lo, hi), tr)
+        # Quadratic convergence: after a step of 1e-9 t the error is ~ (1e-9 t)^2 / width,
+        # far below round-off. Each root stops on its own, so a scene's radii do not depend
+        # on the other scenes of its batch.
+        running &= np.abs(step) > 1e-9 * tr
+        if not running.any():
+            break
+    return tr**q
+
+
+def truncation_radius(model: Model, q: float, a: int, n_kernel: int, phi_ranges: np.ndarray,
+                      scan: int = 64) -> np.ndarray:
+    """The end T of the t-domain of each scene: ln Pi(t^q) <= -TRUNCATION for every t >= T.
+
+    ``phi_ranges`` (B, 2) holds each scene's smallest and largest packing fraction. The least
+    negative ln p0 the density can reach, m_max, bounds ln Pi(t^q) <= t^a m_max, so
     T_b = (TRUNCATION / -m_max)^(1/a) is safe. Where the loosest packing sits near the wall only,
     T_b is much longer than the band; ln Pi is then scanned on ``scan`` points of [0, T_b] and T
     set one scan step past the last point with ln Pi > -(TRUNCATION + 4) (4 is a margin for the
     scan's coarse kernel rule).
     """
-    lo, hi = model.density.phi_range()
-    phi = np.linspace(lo, hi, 65)
-    m_max = float(np.max(model.p0.log_p0(phi)))
+    lo, hi = phi_ranges[:, :1, None], phi_ranges[:, 1:, None]
+    phi = lo + (hi - lo) * _unit(65)[:, None]
+    m_max = np.max(model.p0.log_p0(phi), axis=(1, 2))
     T_b = (TRUNCATION / -m_max) ** (1.0 / a)
-    t = T_b * np.arange(1, scan + 1) / scan
-    above = np.nonzero(model.log_pi(t**q, n_kernel) > -(TRUNCATION + 4.0))[0]
-    return float(t[min(above[-1] + 1, scan - 1)]) if above.size else float(t[0])
+    t = T_b[:, None] * (np.arange(1, scan + 1) / scan)
+    above = model.log_pi(t**q, n_kernel) > -(TRUNCATION + 4.0)
+    last = scan - 1 - np.argmax(above[:, ::-1], axis=1)
+    index = np.where(np.any(above, axis=1), np.minimum(last + 1, scan - 1), 0)
+    return t[np.arange(len(t)), index]
+
+
+@functools.lru_cache(maxsize=8)
+def _unit(n: int) -> np.ndarray:
+    u = np.linspace(0.0, 1.0, n)
+    u.setflags(write=False)
+    return u

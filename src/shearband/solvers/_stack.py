@@ -1,0 +1,80 @@
+"""Stacks of models: B scenes that differ only in numbers, held as one :class:`Model`.
+
+The p0 laws and densities are frozen dataclasses whose formulas broadcast, so a law whose
+parameters are arrays of shape (B, 1, 1) evaluates B laws at once on arrays of shape (B, m, k)
+(B scenes, m radii, k kernel nodes). A stack is valid when the models share the dimension, the
+kernel and the law and density types, and every non-numeric field (a table) is equal.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from ..model import Model
+
+__all__ = ["stack_key", "stack_models", "take"]
+
+
+def stack_key(model: Model) -> tuple[Any, ...]:
+    """Models with equal keys can be stacked (tables must also be equal; see stack_models)."""
+    return (model.dimension, model.kernel, type(model.p0), type(model.density))
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, float | int) and not isinstance(value, bool)
+
+
+def _stack_part(parts: Sequence[Any]) -> Any | None:
+    """One law or density whose varying numeric fields are (B, 1, 1) arrays; None if impossible."""
+    first = parts[0]
+    if not dataclasses.is_dataclass(first) or any(type(p) is not type(first) for p in parts):
+        return None
+    changes: dict[str, np.ndarray] = {}
+    for f in dataclasses.fields(first):
+        if not f.init:
+            continue
+        values = [getattr(p, f.name) for p in parts]
+        v0 = values[0]
+        if all(v == v0 for v in values):
+            continue
+        if not all(_is_number(v) for v in values):
+            return None
+        changes[f.name] = np.array(values, dtype=float).reshape(-1, 1, 1)
+    return dataclasses.replace(first, **changes) if changes else first
+
+
+def stack_models(models: Sequence[Model]) -> Model | None:
+    """One model holding ``models`` (parameters of shape (B, 1, 1)), or None if they differ in
+    anything but numbers. A single model, or models that are all equal, come back unchanged
+    (scalar parameters broadcast against any B).
+    """
+    if not models:
+        raise ValueError("stack_models: no models")
+    key = stack_key(models[0])
+    if any(stack_key(m) != key for m in models):
+        return None
+    p0 = _stack_part([m.p0 for m in models])
+    density = _stack_part([m.density for m in models])
+    if p0 is None or density is None:
+        return None
+    return dataclasses.replace(models[0], p0=p0, density=density)
+
+
+def _take_part(part: Any, rows: np.ndarray) -> Any:
+    changes = {
+        f.name: getattr(part, f.name)[rows]
+        for f in dataclasses.fields(part)
+        if f.init and isinstance(getattr(part, f.name), np.ndarray)
+    }
+    return dataclasses.replace(part, **changes) if changes else part
+
+
+def take(model: Model, rows: np.ndarray) -> Model:
+    """The sub-stack of ``model`` at ``rows`` (an index or boolean mask along B)."""
+    return dataclasses.replace(
+        model, p0=_take_part(model.p0, rows), density=_take_part(model.density, rows)
+    )
