@@ -7,10 +7,10 @@ import sys
 from collections.abc import Sequence
 
 from ..errors import CaseFileError, DataFileError
-from . import _solve
+from . import _fit, _solve, _sweep
 
 #: The subcommands, in the order ``--help`` lists them.
-COMMANDS = [_solve]
+COMMANDS = [_solve, _sweep, _fit]
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 

@@ -48,7 +48,8 @@ class ConstantP0(AbstractP0Law):
     name: ClassVar[str] = "constant"
 
     def log_p0(self, phi: Any, xp: Any = np) -> Any:
-        return xp.zeros_like(phi) + np.log(self.value)
+        # xp.log: the value may be a JAX tracer (the fit differentiates with respect to it).
+        return xp.zeros_like(phi) + xp.log(self.value)
 
     def domain(self) -> tuple[float, float, bool]:
         return (-np.inf, np.inf, True)
@@ -74,10 +75,14 @@ class FreeVolumeP0(AbstractP0Law):
     @property
     def b(self) -> float:
         """The dimensionless free-volume coefficient b."""
-        return -np.log(self.p0_ref) * (self.phi_max - self.phi_ref) / self.phi_ref
+        return self._b(np)
+
+    def _b(self, xp: Any) -> Any:
+        # xp.log: the parameters may be JAX tracers (the fit differentiates with respect to them).
+        return -xp.log(self.p0_ref) * (self.phi_max - self.phi_ref) / self.phi_ref
 
     def log_p0(self, phi: Any, xp: Any = np) -> Any:
-        return -self.b * phi / (self.phi_max - phi)
+        return -self._b(xp) * phi / (self.phi_max - phi)
 
     def domain(self) -> tuple[float, float, bool]:
         return (0.0, self.phi_max, False)

@@ -12,7 +12,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from fractions import Fraction
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -262,13 +262,7 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
             log_pi = model.log_pi(t**q, n_s)
             out.evaluations[rows] += n * n_s
         out.iterations[rows] += 1
-        g = q * t ** (a - 1) * np.exp(log_pi) if a != 1 else q * np.exp(log_pi)
-        # One matrix-vector product per scene (a stacked matmul), not one matrix product for
-        # the batch: a scene's sums then do not depend on its batch, bit for bit.
-        cum = half_T * (tail_integration_matrix(n) @ g[:, :, None])[..., 0]
-        cum += _tail(g[:, -1], log_pi[:, -1], 2.0 * half_T[:, 0], a)[:, None]
-        A = 1.0 / cum[:, 0]
-        V = A[:, None] * cum
+        A, V = rate_integral(log_pi, t, half_T, q, a)
         finite = np.isfinite(V).all(axis=1)  # V[:, 0] = A cum[0]: finite V means finite A
         if prev is not None:
             with np.errstate(invalid="ignore"):
@@ -298,21 +292,43 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
     return out
 
 
-def _tail(g_T: np.ndarray, log_pi_T: np.ndarray, T: np.ndarray, a: int) -> np.ndarray:
-    """Integral_T^inf of g(t) = q t^(a-1) Pi(t^q) from its asymptote g(T) T / (a |ln Pi(T)|)."""
+def rate_integral(log_pi: Any, t: Any, half_T: Any, q: float, a: int, xp: Any = np
+                  ) -> tuple[Any, Any]:
+    """A and V at the nodes from ln Pi at the nodes t (b, n) of [0, T] (``half_T`` = T/2, (b, 1)).
+
+        g = q t^(a-1) Pi(t^q),   V_k = A (Integral_{t_k}^T g dt + Integral_T^inf g dt),
+        A = 1 / (Integral_0^T g dt + Integral_T^inf g dt)
+
+    by the Clenshaw-Curtis tail-integration matrix and the tail asymptote
+    g(T) T / (a |ln Pi(T)|). Written once for numpy and ``xp = jax.numpy`` (the fit's Jacobian).
+    """
+    g = q * t ** (a - 1) * xp.exp(log_pi) if a != 1 else q * xp.exp(log_pi)
+    n = t.shape[1]
+    # One matrix-vector product per scene (a stacked matmul), not one matrix product for the
+    # batch: a scene's sums then do not depend on its batch, bit for bit.
+    cum = half_T * (tail_integration_matrix(n) @ g[:, :, None])[..., 0]
+    g_T, lp_T = g[:, -1], log_pi[:, -1]
     positive = g_T > 0.0
-    return np.where(positive, g_T * T / (a * np.where(positive, -log_pi_T, 1.0)), 0.0)
+    tail = xp.where(positive, g_T * (2.0 * half_T[:, 0]) / (a * xp.where(positive, -lp_T, 1.0)),
+                    0.0)
+    cum = cum + tail[:, None]
+    A = 1.0 / cum[:, 0]
+    return A, A[:, None] * cum
 
 
-def _interpolate(V: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """The barycentric interpolant of node values V (b, n) at x (b, m) in [-1, 1]."""
-    n = V.shape[1]
+def _barycentric_terms(n: int, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """w_k / (x - x_k) for x (b, m), with exact node hits masked: (terms, exact, hit)."""
     d = x[:, :, None] - cc_nodes(n)
     exact = d == 0.0
     hit = np.any(exact, axis=2)
     if hit.any():
         d[exact] = 1.0
-    c = barycentric_weights(n) / d
+    return barycentric_weights(n) / d, exact, hit
+
+
+def _interpolate(V: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """The barycentric interpolant of node values V (b, n) at x (b, m) in [-1, 1]."""
+    c, exact, hit = _barycentric_terms(V.shape[1], x)
     p = (c @ V[:, :, None])[..., 0] / np.sum(c, axis=2)
     if hit.any():
         p[hit] = V[np.nonzero(hit)[0], np.argmax(exact[hit], axis=1)]
@@ -392,3 +408,48 @@ def _unit(n: int) -> np.ndarray:
     u = np.linspace(0.0, 1.0, n)
     u.setflags(write=False)
     return u
+
+
+@dataclass(frozen=True)
+class Discretization:
+    """The nodes a converged quadrature solve ended on: r = t^q, t in [0, T], n nodes, and
+    a kernel rule of ``n_kernel`` points."""
+
+    q: float
+    a: int
+    T: float
+    n: int
+    n_kernel: int
+
+    def interpolation_matrix(self, r: np.ndarray) -> np.ndarray:
+        """W (m, n) with V(r_i) = sum_k W_ik V_k (the solver's barycentric interpolant); rows
+        beyond T, where V < 1e-17, are zero."""
+        tr = np.asarray(r, dtype=float) ** (1.0 / self.q)
+        x = 2.0 * tr / self.T - 1.0
+        c, exact, hit = _barycentric_terms(self.n, np.minimum(x, 1.0)[None, :])
+        W = (c / np.sum(c, axis=2, keepdims=True))[0]
+        W[hit[0]] = exact[0][hit[0]]
+        W[x > 1.0] = 0.0
+        return W
+
+
+def discretization(solver: Quadrature, model: Model) -> Discretization:
+    """Solve ``model`` once (numpy) and return the nodes its solve ended on."""
+    q, a = radial_power(model.dimension)
+    ref = _refine(solver, model, np.array([model.density.phi_range()]), q, a)
+    n = int(ref.nodes[0])
+    return Discretization(q=q, a=a, T=float(ref.T[0]), n=n,
+                          n_kernel=solver._kernel_size(model.kernel, n))
+
+
+def velocity_at(model: Model, disc: Discretization, W: Any, xp: Any = np) -> Any:
+    """V at the points of the interpolation matrix ``W``, on fixed nodes ``disc``.
+
+    The same rate integral as the solver (:func:`rate_integral`), with T and n held fixed, so
+    that with ``xp = jax.numpy`` and JAX-traced law or density parameters in ``model``,
+    ``jax.jacfwd`` gives dV(r_i)/d(parameters).
+    """
+    t = (0.5 * disc.T) * (1.0 + cc_nodes(disc.n))[None, :]
+    log_pi = model.log_pi(t**disc.q, disc.n_kernel, xp)
+    _, V = rate_integral(log_pi, t, (0.5 * disc.T) * xp.ones((1, 1)), disc.q, disc.a, xp)
+    return W @ V[0]

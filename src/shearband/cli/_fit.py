@@ -1,0 +1,115 @@
+"""``shearband fit CASE --data measured.csv --free KEYS -o OUT``: fit the model to a profile."""
+
+from __future__ import annotations
+
+import argparse
+import io
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import CaseFileError
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "fit",
+        help="least-squares fit of case parameters to a measured V(r)",
+        description="Fit the free dotted keys of CASE to a measured velocity profile (CSV "
+        "columns r,V or r,V,sigma). Writes OUT/fit.json (params, stderr, covariance, "
+        "correlation, cost, nfev, the Jacobian used, success, residuals), OUT/fit.csv and "
+        "OUT/fit.png. With sigma the uncertainties are absolute; without, scaled by the "
+        "reduced chi-square. Exit 0 on a converged fit, 1 when the optimizer did not report "
+        "success, 2 on bad input (nothing written).",
+    )
+    p.add_argument("case", type=Path, help="the case file (TOML) holding the starting values")
+    p.add_argument("--data", type=Path, required=True, help="measured profile (CSV r,V[,sigma])")
+    p.add_argument("--free", required=True,
+                   help="comma-separated dotted keys to fit, e.g. p0.p0_ref,density.delta_phi")
+    p.add_argument("--bounds", nargs="*", default=[], metavar="KEY=LO:HI",
+                   help="bounds of free keys (default: the range the case validation allows)")
+    p.add_argument("-o", "--outdir", type=Path, required=True, help="output directory")
+    p.set_defaults(run=run)
+
+
+def parse_bounds(items: list[str]) -> dict[str, tuple[float, float]]:
+    """``key=lo:hi`` items (either end may be empty or inf) -> {key: (lo, hi)}."""
+    out = {}
+    for item in items:
+        key, eq, rest = item.partition("=")
+        lo_s, colon, hi_s = rest.partition(":")
+        try:
+            if not (eq and colon and key):
+                raise ValueError
+            lo = float(lo_s) if lo_s.strip() else -math.inf
+            hi = float(hi_s) if hi_s.strip() else math.inf
+        except ValueError:
+            raise CaseFileError(f"--bounds {item!r}: expected KEY=LO:HI, e.g. "
+                                "density.delta_phi=0:0.05", key=key or item) from None
+        out[key.strip()] = (lo, hi)
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    from .. import load_case
+    from ..io import write_bytes, write_json, write_text
+    from ..study._data import load_measured
+    from ..study._fit import fit_profile
+
+    case = load_case(args.case)
+    data = load_measured(args.data)
+    free = [k.strip() for k in args.free.split(",") if k.strip()]
+    result = fit_profile(case, data, free, parse_bounds(args.bounds))
+    summary = {"case": str(args.case), "data": str(args.data), **result.to_json()}
+    table = _table(data, result)
+    png = plot_fit(case, data, result)
+    write_json(args.outdir / "fit.json", summary)
+    write_text(args.outdir / "fit.csv", table)
+    write_bytes(args.outdir / "fit.png", png)
+    line = ", ".join(f"{k} = {v:.8g} +- {result.stderr[k]:.2g}" for k, v in result.params.items())
+    print(f"{args.case}: fit to {args.data} ({len(data.r)} points): {line}; "
+          f"chi2/dof = {result.reduced_chi2:.3g}; jacobian: {result.jacobian.split(' (')[0]} "
+          f"-> {args.outdir}")
+    return 0 if result.success else 1
+
+
+def _table(data: Any, result: Any) -> str:
+    sigma = data.sigma if data.sigma is not None else np.full(len(data.r), np.nan)
+    buf = io.StringIO()
+    np.savetxt(buf, np.column_stack([data.r, data.V, sigma, result.V_fit, result.residuals]),
+               delimiter=",", header="r,V,sigma,V_fit,residual", comments="", fmt="%.17g")
+    return buf.getvalue()
+
+
+def plot_fit(case: Any, data: Any, result: Any) -> bytes:
+    """PNG: data (with error bars), the fitted V(r) and the normalised residuals."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .. import solve
+
+    best = case.with_values(result.params)
+    r = np.linspace(0.0, float(data.r[-1]) * 1.05, 400)
+    V = solve(best, throw=False).velocity(r)
+    fig, (ax, ax_res) = plt.subplots(2, 1, figsize=(7, 6.5), sharex=True, layout="constrained",
+                                     gridspec_kw={"height_ratios": [3, 1]})
+    if data.sigma is not None:
+        ax.errorbar(data.r, data.V, yerr=data.sigma, fmt="o", ms=3, label="data")
+    else:
+        ax.plot(data.r, data.V, "o", ms=3, label="data")
+    label = "\n".join(f"{k} = {v:.6g} ± {result.stderr[k]:.2g}" for k, v in result.params.items())
+    ax.plot(r, V, "-", label=f"fit ({result.method})\n{label}")
+    ax.set(ylabel="V / V0", title=f"{Path(case.source).name}: fit to {Path(data.source).name}")
+    ax.legend(fontsize=8)
+    ax_res.axhline(0.0, color="k", lw=0.8)
+    ax_res.plot(data.r, result.residuals, "o", ms=3)
+    ax_res.set(xlabel="r / d_g", ylabel="(V_fit - V)/sigma" if data.sigma is not None
+               else "V_fit - V")
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    return buf.getvalue()

@@ -1,0 +1,11 @@
+"""The study stage: parameter sweeps stored in Zarr (and netCDF), and fits to measured profiles.
+
+Needs the ``study`` extra (xarray, zarr, dask.distributed, tqdm); imported only by the commands
+that use it.
+"""
+
+from ._engine import SweepReport as SweepReport
+from ._engine import run_sweep as run_sweep
+from ._spec import Sweep as Sweep
+from ._spec import load_sweep as load_sweep
+from ._spec import parse_sweep as parse_sweep

@@ -1,0 +1,190 @@
+"""Running a sweep: plan batches, solve each batch group-wise, write it into its region.
+
+A batch is one rectangular block of the sweep (one Zarr chunk). Inside a batch, points that
+share a solver (method, tolerances, options) and a stack key (D, kernel, law and density types)
+are solved by ONE ``solver.solve_batch`` call: vectorized numpy for ``quadrature``, whatever
+each method provides otherwise (the default loops over ``solve``). The engine does not care which
+method solves a point. Batches are computed in-process, or on a Dask cluster; either way the
+main process writes them, one at a time, so there is a single writer. The batches and their
+composition depend only on the sweep file, so every path gives the same numbers, bit for bit.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .._result import Solution, Stats, Status
+from ..model import Model
+from ..solvers import OutputGrid, make_solver
+from ..solvers._batch import SolutionBatch, status_code
+from ..solvers._stack import stack_key
+from ._spec import Sweep, iter_regions
+from ._store import FLOAT_VARS, RegionWriter, create_store, export_netcdf, open_store
+
+__all__ = ["Job", "SweepReport", "plan_jobs", "run_job", "run_sweep"]
+
+_FAILED = status_code(Status.solver_failed)
+
+
+@dataclass(frozen=True)
+class Job:
+    """One batch: its region and its groups (solver key, models, positions in the batch)."""
+
+    region: tuple[slice, ...]
+    size: int
+    groups: tuple[tuple[tuple[Any, ...], tuple[Model, ...], np.ndarray], ...]
+    r: np.ndarray
+
+
+@dataclass(frozen=True)
+class SweepReport:
+    """What a run did: points in the sweep, already done before, computed now, failed."""
+
+    total: int
+    already_done: int
+    computed: int
+    batches: int
+    failed: int
+    wall_time_s: float
+
+
+def plan_jobs(sweep: Sweep, done: np.ndarray | None = None) -> list[Job]:
+    """The batches still to compute (all of them when ``done`` is None)."""
+    index = np.arange(sweep.size).reshape(sweep.shape)
+    jobs = []
+    for region in iter_regions(sweep.shape, sweep.batch_size):
+        if done is not None and np.all(done[region]):
+            continue
+        flat = index[region].ravel()
+        groups: dict[tuple[Any, ...], list[int]] = {}
+        for pos, i in enumerate(flat):
+            p = sweep.points[i]
+            groups.setdefault((p.solver, stack_key(p.model)), []).append(pos)
+        jobs.append(Job(
+            region=region,
+            size=len(flat),
+            groups=tuple((key[0], tuple(sweep.points[flat[j]].model for j in pos),
+                          np.asarray(pos)) for key, pos in groups.items()),
+            r=sweep.r,
+        ))
+    return jobs
+
+
+def _solve_group(key: tuple[Any, ...], models: tuple[Model, ...], r: np.ndarray) -> SolutionBatch:
+    name, rtol, atol, options = key
+    solver = make_solver(name, {"rtol": rtol, "atol": atol, **dict(options)})
+    try:
+        return solver.solve_batch(models, r)
+    except Exception:
+        # A bug or an unforeseen failure in a batched path must not lose the other points:
+        # solve them one by one, and record the ones that still raise as solver_failed.
+        return SolutionBatch.from_solutions(name, r, [_solve_one(solver, m, r) for m in models])
+
+
+def _solve_one(solver: Any, model: Model, r: np.ndarray) -> Solution:
+    try:
+        return solver.solve(model, OutputGrid(r=tuple(float(x) for x in r)))
+    except Exception as exc:
+        nan = np.full(len(r), np.nan)
+        return Solution(r=r, V=nan, P=nan, phi=nan, p0=nan, A=np.nan, r_half=np.nan,
+                        r_1e=np.nan, method=solver.name, status=Status.solver_failed,
+                        message=f"{type(exc).__name__}: {exc}", error_estimate=np.inf,
+                        stats=Stats())
+
+
+def run_job(job: Job) -> dict[str, Any]:
+    """Solve one batch; return its arrays shaped like its region (a pure function)."""
+    n, nr = job.size, len(job.r)
+    out: dict[str, Any] = {name: np.full(n, np.nan) for name in FLOAT_VARS}
+    out["V"], out["phi"] = np.full((n, nr), np.nan), np.full((n, nr), np.nan)
+    out["status"] = np.full(n, _FAILED, dtype=np.int8)
+    out["nodes"] = np.full(n, -1, dtype=np.int32)
+    out["method_index"] = np.zeros(n, dtype=np.int64)
+    names: list[str] = []
+    for key, models, pos in job.groups:
+        batch = _solve_group(key, models, job.r)
+        names.append(batch.method)
+        for name in FLOAT_VARS:
+            out[name][pos] = getattr(batch, name)
+        out["V"][pos], out["phi"][pos] = batch.V, batch.phi
+        out["status"][pos] = batch.status
+        out["nodes"][pos] = batch.nodes
+        out["method_index"][pos] = len(names) - 1
+    shape = tuple(s.stop - s.start for s in job.region)
+    result = {k: v.reshape(shape + v.shape[1:]) for k, v in out.items()}
+    result["method_names"] = names
+    return result
+
+
+def _in_process(jobs: Iterable[Job]) -> Iterator[tuple[Job, dict[str, Any]]]:
+    for job in jobs:
+        yield job, run_job(job)
+
+
+def _on_dask(jobs: list[Job], client: Any) -> Iterator[tuple[Job, dict[str, Any]]]:
+    from distributed import as_completed
+
+    futures = {client.submit(run_job, job, pure=False): job for job in jobs}
+    for future in as_completed(futures):
+        job = futures.pop(future)
+        yield job, future.result()
+        future.release()
+
+
+def run_sweep(
+    sweep: Sweep,
+    out: str | Path,
+    *,
+    resume: bool = False,
+    client: Any = None,
+    netcdf: str | Path | None = None,
+    progress: bool = True,
+    on_batch: Callable[[int], None] | None = None,
+) -> SweepReport:
+    """Run ``sweep`` into the Zarr store ``out`` and return what was done.
+
+    ``resume=True`` continues an existing store made from the same sweep (its hash is checked)
+    and computes only the batches not marked done; without it ``out`` must not exist.
+    ``client`` is a ``distributed.Client`` (None: in-process). ``netcdf`` exports the finished
+    store atomically. ``on_batch`` is called with the number of points of each written batch.
+    """
+    from tqdm import tqdm
+
+    from ..errors import DataFileError
+
+    start = time.perf_counter()
+    out = Path(out)
+    if out.exists():
+        if not resume:
+            raise DataFileError(f"{out}: already exists; use --resume to continue it, "
+                                "or a new -o path")
+        done = open_store(out, sweep)
+    else:
+        create_store(out, sweep)
+        done = np.zeros(sweep.shape, dtype=bool)
+    already = int(done.sum())
+    jobs = plan_jobs(sweep, done)
+    writer = RegionWriter(out)
+    computed = failed = 0
+    results = _in_process(jobs) if client is None else _on_dask(jobs, client)
+    with tqdm(total=sweep.size, initial=already, unit="pt", file=sys.stderr,
+              disable=not progress, desc=Path(sweep.source).stem, dynamic_ncols=True) as bar:
+        for job, values in results:
+            writer.write(job.region, values)
+            computed += job.size
+            failed += int(np.sum(values["status"] != status_code(Status.success)))
+            bar.update(job.size)
+            if on_batch is not None:
+                on_batch(job.size)
+    if netcdf is not None:
+        export_netcdf(out, Path(netcdf))
+    return SweepReport(total=sweep.size, already_done=already, computed=computed,
+                       batches=len(jobs), failed=failed,
+                       wall_time_s=time.perf_counter() - start)

@@ -1,0 +1,316 @@
+"""Sweep files: a base case plus axes of dotted case keys, validated strictly.
+
+    base = "../dilatancy_exponential_3d.toml"   # a path relative to this file, or a [base] table
+    [axes]                                      # one dimension per key, in file order
+    "density.delta_phi" = { linspace = [0.0, 0.02, 5] }   # numpy.linspace(a, b, n)
+    "density.length" = [1.0, 3.0, 10.0]                    # explicit values
+    "p0.p0_ref" = { logspace = [-3, -1, 3] }               # numpy.logspace: 10^a ... 10^b
+    [sweep]                                     # optional: how the sweep is stored and run
+    r = { linspace = [0.0, 30.0, 61] }          # the fixed r grid of V and phi (or a list)
+    batch_size = 512                            # points per batch (and per Zarr chunk)
+
+Every point's case is built with :meth:`~shearband.Case.with_values` and validated when the sweep
+is loaded, before anything is solved or written; an error names the sweep file, the axis key and
+the value.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+import tomllib
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .._case import Case, load_case, parse_case
+from ..errors import CaseFileError, did_you_mean
+from ..model import Model
+from ..solvers import AUTO, METHODS, select_method
+from ._toml import dumps_toml
+
+__all__ = ["Point", "Sweep", "load_sweep", "parse_sweep"]
+
+TOP_KEYS = ("base", "axes", "sweep")
+SWEEP_KEYS = ("r", "batch_size")
+DEFAULT_BATCH = 512
+
+
+@dataclass(frozen=True)
+class Point:
+    """One validated point of a sweep: its model and how to solve it."""
+
+    model: Model
+    method: str
+    solver: tuple[Any, ...]
+    """(method, rtol, atol, sorted options): points with equal keys share a solver."""
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A validated sweep: base case, axes (dotted key -> values), r grid and batch size."""
+
+    source: str
+    base: Case
+    base_text: str
+    axes: dict[str, list[Any]]
+    r: np.ndarray
+    batch_size: int
+    points: list[Point] = field(repr=False)
+    """Every point in C order of the axes (the last axis varies fastest)."""
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(len(v) for v in self.axes.values())
+
+    @property
+    def size(self) -> int:
+        return math.prod(self.shape)
+
+    def spec_hash(self) -> str:
+        """A hash of everything that determines the results and the store's layout."""
+        spec = {
+            "base": _canonical(dict(self.base.data)),
+            "axes": {k: _canonical(v) for k, v in self.axes.items()},
+            "r": self.r.tolist(),
+            "batch_size": self.batch_size,
+        }
+        text = json.dumps(spec, sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()
+
+
+def load_sweep(path: str | Path) -> Sweep:
+    """Read and validate the sweep file at ``path`` (every point is validated)."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise CaseFileError(f"{path}: cannot read the sweep file ({exc.strerror})",
+                            file=str(path)) from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise CaseFileError(f"{path}: not valid TOML: {exc}", file=str(path)) from None
+    return parse_sweep(data, source=str(path), base_dir=path.parent)
+
+
+def parse_sweep(data: Mapping[str, Any], *, source: str, base_dir: Path) -> Sweep:
+    """Validate parsed sweep TOML ``data``; relative paths are relative to ``base_dir``."""
+    return _SweepParser(source, base_dir).parse(data)
+
+
+class _SweepParser:
+    def __init__(self, source: str, base_dir: Path):
+        self.source = source
+        self.base_dir = base_dir
+
+    def fail(self, key: str, message: str) -> CaseFileError:
+        return CaseFileError(f"{self.source}: {key}: {message}", file=self.source, key=key)
+
+    def bad(self, key: str, value: Any, expected: str) -> CaseFileError:
+        return self.fail(key, f"{_show(value)}: expected {expected}")
+
+    def parse(self, data: Mapping[str, Any]) -> Sweep:
+        for key in data:
+            if key not in TOP_KEYS:
+                raise self.fail(key, f"unknown key{did_you_mean(key, TOP_KEYS)}; "
+                                f"a sweep file has: {', '.join(TOP_KEYS)}")
+        base, base_text = self.base(data.get("base"))
+        axes = self.axes(data.get("axes"))
+        options = data.get("sweep", {})
+        if not isinstance(options, dict):
+            raise self.bad("sweep", options, "a table [sweep]")
+        for key in options:
+            if key not in SWEEP_KEYS:
+                raise self.fail(f"sweep.{key}", f"unknown key{did_you_mean(key, SWEEP_KEYS)}; "
+                                f"[sweep] takes: {', '.join(SWEEP_KEYS)}")
+        r = self.r_grid(options, base)
+        batch = options.get("batch_size", DEFAULT_BATCH)
+        if isinstance(batch, bool) or not isinstance(batch, int) or batch < 1:
+            raise self.bad("sweep.batch_size", batch, "an integer >= 1")
+        points = self.points(base, axes)
+        return Sweep(source=self.source, base=base, base_text=base_text, axes=axes, r=r,
+                     batch_size=batch, points=points)
+
+    def base(self, value: Any) -> tuple[Case, str]:
+        if value is None:
+            raise self.fail("base", "missing; expected the path of a case file or a [base] table")
+        if isinstance(value, str):
+            path = Path(value)
+            if not path.is_absolute():
+                path = self.base_dir / path
+            if not path.is_file():
+                raise self.bad("base", value, f"an existing case file (looked for {path})")
+            return load_case(path), path.read_text(encoding="utf-8")
+        if isinstance(value, dict):
+            case = parse_case(value, source=f"{self.source} [base]", base_dir=self.base_dir)
+            return case, dumps_toml(dict(case.data))
+        raise self.bad("base", value, "the path of a case file or a [base] table")
+
+    def axes(self, value: Any) -> dict[str, list[Any]]:
+        if value is None:
+            raise self.fail("axes", "missing table [axes]; expected at least one axis")
+        if not isinstance(value, dict) or not value:
+            raise self.bad("axes", value, "a table [axes] with at least one dotted key")
+        flat: dict[str, Any] = {}
+        _flatten(value, "", flat)
+        axes = {}
+        for key, spec in flat.items():
+            where = f"axes.{key!r}"
+            if "." not in key:
+                raise self.bad(where, spec, "a dotted case key such as 'density.delta_phi'")
+            if key.startswith("output."):
+                raise self.fail(where, "the output grid of a sweep is [sweep] r, not an axis")
+            axes[key] = self.values(where, spec)
+        return axes
+
+    def values(self, where: str, spec: Any) -> list[Any]:
+        if isinstance(spec, dict):
+            ((kind, args),) = spec.items()
+            if (not isinstance(args, list) or len(args) != 3
+                    or not all(_is_number(x) for x in args[:2])
+                    or not all(math.isfinite(x) for x in args[:2])
+                    or isinstance(args[2], bool) or not isinstance(args[2], int) or args[2] < 1):
+                raise self.bad(where, spec, f"{{ {kind} = [a, b, n] }} with finite numbers a, b "
+                               "and an integer n >= 1")
+            fn = np.linspace if kind == "linspace" else np.logspace
+            values = [float(x) for x in fn(float(args[0]), float(args[1]), args[2])]
+        elif isinstance(spec, list):
+            if not spec or any(isinstance(v, dict | list) for v in spec):
+                raise self.bad(where, spec, "a non-empty list of values, or "
+                               "{ linspace = [a, b, n] } or { logspace = [a, b, n] }")
+            values = list(spec)
+        else:
+            raise self.bad(where, spec, "a list of values, { linspace = [a, b, n] } or "
+                           "{ logspace = [a, b, n] }")
+        kinds = {"number" if _is_number(v) else type(v).__name__ for v in values}
+        if len(kinds) > 1:
+            raise self.bad(where, spec, "values of one type (all numbers or all strings)")
+        if len(set(values)) != len(values):
+            raise self.bad(where, spec, "distinct values (each is a coordinate)")
+        if kinds == {"number"} and any(isinstance(v, float) for v in values):
+            values = [float(v) for v in values]
+        return values
+
+    def r_grid(self, options: Mapping[str, Any], base: Case) -> np.ndarray:
+        spec = options.get("r")
+        if spec is None:
+            out = base.output
+            if out.r is not None:
+                return np.asarray(out.r, dtype=float)
+            if out.r_max is None:
+                raise self.fail("sweep.r", "missing, and the base case sets no output r or "
+                                "r_max; expected a list of radii or { linspace = [a, b, n] }")
+            return np.linspace(0.0, out.r_max, out.n_points)
+        if isinstance(spec, dict) and set(spec) == {"linspace"}:
+            r = np.asarray(self.values("sweep.r", spec), dtype=float)
+        elif isinstance(spec, list) and spec and all(_is_number(v) for v in spec):
+            r = np.asarray(spec, dtype=float)
+        else:
+            raise self.bad("sweep.r", spec, "a list of radii or { linspace = [a, b, n] }")
+        if not (np.all(np.isfinite(r)) and np.all(r >= 0.0) and np.all(np.diff(r) > 0.0)):
+            raise self.bad("sweep.r", spec, "increasing radii >= 0 (grain diameters)")
+        return r
+
+    def points(self, base: Case, axes: dict[str, list[Any]]) -> list[Point]:
+        keys = list(axes)
+        solvers: dict[tuple[Any, ...], tuple[Any, ...]] = {}
+        points = []
+        for combo in itertools.product(*axes.values()):
+            values = dict(zip(keys, combo, strict=True))
+            try:
+                case = base.with_values(values)
+            except CaseFileError as exc:
+                raise self.point_error(values, exc) from None
+            points.append(self.point(case, values, solvers))
+        return points
+
+    def point(self, case: Case, values: dict[str, Any], solvers: dict) -> Point:
+        s = case.solver
+        method = s.method
+        if method == AUTO:
+            try:
+                method, _ = select_method(case.model)
+            except ValueError as exc:
+                raise self.point_error(values, exc) from None
+        elif method in METHODS:
+            why = METHODS[method].unsupported(case.model)
+            if why is not None:
+                raise self.point_error(values, ValueError(f"method {method!r}: {why}"))
+        key = (method, s.rtol, s.atol, tuple(sorted(s.options.items())))
+        return Point(model=case.model, method=method, solver=solvers.setdefault(key, key))
+
+    def point_error(self, values: Mapping[str, Any], exc: Exception) -> CaseFileError:
+        where = ", ".join(f"{k} = {_show(v)}" for k, v in values.items())
+        key = getattr(exc, "key", None)
+        text = str(exc)
+        # The base case's message starts with its own source; the point is what matters here.
+        for prefix in (f"{self.source} [base]: ", ):
+            text = text.removeprefix(prefix)
+        return CaseFileError(f"{self.source}: axes at ({where}): {text}", file=self.source,
+                             key=key)
+
+
+def _flatten(table: Mapping[str, Any], prefix: str, out: dict[str, Any]) -> None:
+    """``density = { delta_phi = [...] }`` and ``"density.delta_phi" = [...]`` are one axis."""
+    for key, value in table.items():
+        dotted = f"{prefix}{key}"
+        is_spec = isinstance(value, dict) and len(value) == 1 and next(iter(value)) in (
+            "linspace", "logspace")
+        if isinstance(value, dict) and not is_spec:
+            _flatten(value, dotted + ".", out)
+        else:
+            if dotted in out:
+                raise CaseFileError(f"axes: {dotted!r} is given twice", key=f"axes.{dotted}")
+            out[dotted] = value
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def _canonical(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _canonical(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_canonical(v) for v in value]
+    if isinstance(value, float):
+        return repr(value)
+    return value
+
+
+def iter_regions(shape: tuple[int, ...], batch_size: int) -> Iterator[tuple[slice, ...]]:
+    """Rectangular blocks of at most ``batch_size`` points covering ``shape`` in C order.
+
+    The trailing axes are taken whole while they fit, the next axis in runs of c, the leading
+    ones one index at a time, so a block is also a Zarr chunk (see :func:`chunk_shape`).
+    """
+    chunks = chunk_shape(shape, batch_size)
+    ranges = [range(0, n, c) for n, c in zip(shape, chunks, strict=True)]
+    for starts in itertools.product(*ranges):
+        yield tuple(slice(s, min(s + c, n)) for s, c, n in zip(starts, chunks, shape, strict=True))
+
+
+def chunk_shape(shape: tuple[int, ...], batch_size: int) -> tuple[int, ...]:
+    """The block shape of :func:`iter_regions`: (1, ..., 1, c, n_j, ..., n_k)."""
+    chunks = list(shape)
+    inner = 1
+    for j in range(len(shape) - 1, -1, -1):
+        if inner * shape[j] <= batch_size:
+            inner *= shape[j]
+            continue
+        chunks[j] = max(1, batch_size // inner)
+        for i in range(j):
+            chunks[i] = 1
+        break
+    return tuple(chunks)
+
+
+def _show(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
