@@ -1,0 +1,207 @@
+"""Sweeps: equal to single solves, resumable after SIGKILL, identical on Dask, failures kept."""
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+import zarr
+
+import shearband
+from shearband.errors import DataFileError
+from shearband.solvers import Quadrature
+from shearband.solvers._batch import STATUSES, status_code
+from shearband.study import load_sweep, run_sweep
+
+VARIABLES = ("A", "r_half", "r_1e", "error_estimate", "V", "phi", "status", "method", "nodes",
+             "done")
+
+
+def _load(path):
+    with xr.open_zarr(path, consolidated=False) as ds:
+        return ds.load()
+
+
+def assert_identical(a, b):
+    for name in VARIABLES:
+        assert np.array_equal(a[name].values, b[name].values, equal_nan=name not in (
+            "status", "method", "nodes", "done")), name
+
+
+def test_few_hundred_points_equal_single_solves(write_sweep, tmp_path):
+    path = write_sweep("""
+        [axes]
+        "p0.p0_ref" = [0.97, 0.98, 0.99, 0.995]
+        "density.delta_phi" = { linspace = [0.0, 0.03, 12] }
+        "density.length" = [0.5, 1.0, 2.0, 4.0, 8.0, 16.0]
+        [sweep]
+        r = { linspace = [0.0, 40.0, 41] }
+        batch_size = 50
+        """)
+    sweep = load_sweep(path)
+    assert sweep.size == 288
+    report = run_sweep(sweep, tmp_path / "o.zarr", progress=False)
+    assert (report.computed, report.failed, report.already_done) == (288, 0, 0)
+    ds = _load(tmp_path / "o.zarr")
+    assert bool(ds.done.all())
+    names = ds.method.attrs["flag_meanings"].split()
+    base = sweep.base
+    index = np.ndindex(sweep.shape)
+    for idx in index:
+        values = {k: v[i] for (k, v), i in zip(sweep.axes.items(), idx, strict=True)}
+        sol = shearband.solve(base.with_values(values), throw=False)
+        point = ds.isel(dict(zip(sweep.axes, idx, strict=True)))
+        assert names[int(point.method) + 1] == sol.method
+        assert int(point.status) == status_code(sol.status)
+        for name in ("A", "r_half", "r_1e", "error_estimate"):
+            assert float(point[name]) == getattr(sol, name), (name, values)
+        assert np.array_equal(point.V.values, sol.velocity(sweep.r)), values
+        phi = base.with_values(values).model.density.phi(sweep.r)
+        assert np.array_equal(point.phi.values, phi), values
+    # Both methods occurred: delta_phi = 0 is the closed form, the rest quadrature.
+    assert set(np.unique(ds.method.values)) == {names.index("analytic") - 1,
+                                                names.index("quadrature") - 1}
+
+
+def test_batch_of_hemisphere_scenes_equals_single_solves(cases_dir):
+    case = shearband.load_case(os.path.join(cases_dir, "dilatancy_gaussian_2d_hemisphere.toml"))
+    models = [case.with_values({"density.delta_phi": d, "density.length": L}).model
+              for d in (0.005, 0.03) for L in (0.5, 4.0)]
+    r = np.linspace(0.0, 20.0, 9)
+    solver = Quadrature(rtol=1e-10)
+    batch = solver.solve_batch(models, r)
+    for i, m in enumerate(models):
+        sol = solver.solve(m, shearband.solvers.OutputGrid(r=tuple(r)))
+        assert (batch.A[i], batch.r_half[i], batch.r_1e[i]) == (sol.A, sol.r_half, sol.r_1e)
+        assert np.array_equal(batch.V[i], sol.V) and batch.nodes[i] == sol.stats.nodes
+        assert batch.evaluations[i] == sol.stats.evaluations
+    assert len(set(batch.nodes)) > 1  # the scenes stopped at different levels
+
+
+def test_max_refinements_recorded_not_dropped(tmp_path, cases_dir):
+    from shearband.cli import main
+
+    case = Path(cases_dir, "dilatancy_exponential_3d.toml").read_text()
+    case = case.replace('method = "auto"', 'method = "quadrature"\noptions = { max_nodes = 65 }')
+    (tmp_path / "base.toml").write_text(case)
+    path = tmp_path / "s.toml"
+    path.write_text('base = "base.toml"\n[axes]\n"solver.rtol" = [1e-3, 1e-14]\n'
+                    '"density.length" = [1.0, 3.0]\n[sweep]\nr = [0.0, 5.0, 10.0]\n'
+                    'batch_size = 3\n')
+    out = tmp_path / "o.zarr"
+    assert main(["sweep", str(path), "-o", str(out), "--no-progress"]) == 1
+    ds = _load(out)
+    assert bool(ds.done.all())
+    status = ds.status.values
+    assert np.all(status[0] == status_code(shearband.Status.success))
+    assert np.all(status[1] == status_code(shearband.Status.max_refinements))
+    legend = ds.status.attrs["flag_meanings"].split()
+    assert legend[status[1, 0] + 1] == "max_refinements"
+    # A failed point keeps what the solver reached, and its error estimate says why.
+    assert np.all(np.isfinite(ds.A.values[1])) and np.all(ds.error_estimate.values[1] > 1e-14)
+
+
+def test_dask_path_is_identical(write_sweep, tmp_path):
+    from distributed import Client, LocalCluster
+
+    path = write_sweep("""
+        [axes]
+        "density.delta_phi" = { linspace = [0.0, 0.03, 6] }
+        "density.length" = [1.0, 3.0, 10.0]
+        "model.kernel" = ["flat", "hemisphere"]
+        [sweep]
+        r = { linspace = [0.0, 30.0, 16] }
+        batch_size = 5
+        """)
+    sweep = load_sweep(path)
+    run_sweep(sweep, tmp_path / "local.zarr", progress=False)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        report = run_sweep(sweep, tmp_path / "dask.zarr", client=client, progress=False)
+    assert report.computed == sweep.size
+    assert_identical(_load(tmp_path / "local.zarr"), _load(tmp_path / "dask.zarr"))
+
+
+def _done_count(store):
+    try:
+        return int(np.sum(zarr.open_group(store, mode="r", zarr_format=2)["done"][...]))
+    except Exception:  # the store is still being created
+        return -1
+
+
+def test_sigkill_then_resume_is_complete_and_identical(write_sweep, tmp_path, subprocess_env):
+    path = write_sweep("""
+        [axes]
+        "density.delta_phi" = { linspace = [0.002, 0.03, 10] }
+        "density.length" = { linspace = [0.5, 4.0, 6] }
+        [sweep]
+        r = { linspace = [0.0, 20.0, 11] }
+        batch_size = 2
+        """, base="dilatancy_gaussian_2d_hemisphere.toml")
+    sweep = load_sweep(path)
+    out = tmp_path / "killed.zarr"
+    cmd = [sys.executable, "-m", "shearband", "sweep", str(path), "-o", str(out), "--no-progress"]
+    proc = subprocess.Popen(cmd, env=subprocess_env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60.0
+    killed_at = 0
+    while time.monotonic() < deadline and proc.poll() is None:
+        if _done_count(out) >= 6:  # three batches are finished: kill it mid-run
+            proc.send_signal(signal.SIGKILL)
+            break
+        time.sleep(0.005)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL, "the sweep finished before it could be killed"
+    killed_at = _done_count(out)
+    assert 6 <= killed_at < sweep.size
+
+    # Resuming without --resume is refused; with it, only the unfinished batches are computed.
+    result = subprocess.run(cmd, env=subprocess_env, capture_output=True, text=True)
+    assert result.returncode == 2 and "--resume" in result.stderr
+    result = subprocess.run([*cmd, "--resume"], env=subprocess_env, capture_output=True,
+                            text=True)
+    assert result.returncode == 0, result.stderr
+    computed = int(re.search(r"computed (\d+)", result.stdout).group(1))
+    assert computed == sweep.size - killed_at
+    assert f"{killed_at} already done" in result.stdout
+
+    run_sweep(sweep, tmp_path / "whole.zarr", progress=False)
+    assert_identical(_load(out), _load(tmp_path / "whole.zarr"))
+
+    # A second resume has nothing left to do.
+    again = run_sweep(sweep, out, resume=True, progress=False)
+    assert (again.computed, again.already_done) == (0, sweep.size)
+
+
+def test_resume_refuses_a_different_sweep(write_sweep, tmp_path):
+    first = load_sweep(write_sweep('[axes]\n"density.length" = [1.0, 2.0]\n[sweep]\n'
+                                   'r = [0.0, 1.0]\n'))
+    run_sweep(first, tmp_path / "o.zarr", progress=False)
+    other = load_sweep(write_sweep('[axes]\n"density.length" = [1.0, 2.5]\n[sweep]\n'
+                                   'r = [0.0, 1.0]\n', name="t.toml"))
+    with pytest.raises(DataFileError, match="different sweep"):
+        run_sweep(other, tmp_path / "o.zarr", resume=True, progress=False)
+
+
+def test_cli_netcdf_export_and_attributes(write_sweep, tmp_path):
+    from shearband.cli import main
+
+    path = write_sweep('[axes]\n"density.length" = [1.0, 2.0]\n"model.kernel" = ["flat", '
+                       '"uniform"]\n[sweep]\nr = [0.0, 4.0, 8.0]\n')
+    out, nc = tmp_path / "o.zarr", tmp_path / "o.nc"
+    assert main(["sweep", str(path), "-o", str(out), "--netcdf", str(nc), "--no-progress"]) == 0
+    with xr.open_dataset(nc) as ds:
+        assert ds.sizes == {"density.length": 2, "model.kernel": 2, "r": 3}
+        assert list(ds["model.kernel"].values) == ["flat", "uniform"]
+        assert ds.attrs["shearband_version"] == shearband.__version__
+        assert "free_volume" in ds.attrs["base_case"]
+        assert ds.attrs["sweep_hash"] == load_sweep(path).spec_hash()
+        assert np.all(ds.V.values[..., 0] == 1.0) or np.allclose(ds.V.values[..., 0], 1.0,
+                                                                  rtol=0, atol=1e-15)
+        assert STATUSES[int(ds.status.values.ravel()[0])] is shearband.Status.success
