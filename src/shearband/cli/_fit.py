@@ -5,12 +5,13 @@ from __future__ import annotations
 import argparse
 import io
 import math
+import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..errors import CaseFileError
+from ..errors import CaseFileError, ConvergenceError
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -61,7 +62,11 @@ def run(args: argparse.Namespace) -> int:
     case = load_case(args.case)
     data = load_measured(args.data)
     free = [k.strip() for k in args.free.split(",") if k.strip()]
-    result = fit_profile(case, data, free, parse_bounds(args.bounds))
+    try:
+        result = fit_profile(case, data, free, parse_bounds(args.bounds))
+    except ConvergenceError as exc:
+        sys.stderr.write(f"shearband fit: a model solve failed during the fit: {exc}\n")
+        return 1
     summary = {"case": str(args.case), "data": str(args.data), **result.to_json()}
     table = _table(data, result)
     png = plot_fit(case, data, result)

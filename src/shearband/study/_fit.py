@@ -195,6 +195,7 @@ def fit_profile(case: Case, data: Measured, free: Sequence[str],
     for key, (lo, hi), x0 in zip(free, box.values(), theta0, strict=True):
         if not lo < hi:
             raise CaseFileError(f"--bounds {key}={lo}:{hi}: expected lo < hi", key=key)
+        x0 = float(x0)
         if not lo <= x0 <= hi:
             raise CaseFileError(f"{case.source}: {key} = {x0!r} lies outside its bounds "
                                 f"[{lo}, {hi}]", key=key)
