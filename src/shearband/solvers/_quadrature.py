@@ -317,21 +317,36 @@ def rate_integral(log_pi: Any, t: Any, half_T: Any, q: float, a: int, xp: Any = 
 
 
 def _barycentric_terms(n: int, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """w_k / (x - x_k) for x (b, m), with exact node hits masked: (terms, exact, hit)."""
-    d = x[:, :, None] - cc_nodes(n)
-    exact = d == 0.0
-    hit = np.any(exact, axis=2)
+    """w_k / (x - x_k) for x (b, m), exact node hits masked: (terms, node index, hit).
+
+    A hit (x equal to a node, e.g. r = 0) is found by a binary search of x among the nodes,
+    O(b m log n), rather than by comparing every x - x_k with zero.
+    """
+    nodes = cc_nodes(n)
+    k = np.minimum(np.searchsorted(nodes, x), n - 1)
+    hit = nodes[k] == x
+    d = x[:, :, None] - nodes
     if hit.any():
-        d[exact] = 1.0
-    return barycentric_weights(n) / d, exact, hit
+        d[hit, k[hit]] = 1.0
+    return barycentric_weights(n) / d, k, hit
+
+
+#: Rows per block of :func:`_interpolate`: b m n temporaries stay near 0.5 MB, in cache, instead
+#: of one large fresh array per call (whose page faults alone cost as much as the arithmetic).
+_BLOCK_ELEMENTS = 1 << 16
 
 
 def _interpolate(V: np.ndarray, x: np.ndarray) -> np.ndarray:
     """The barycentric interpolant of node values V (b, n) at x (b, m) in [-1, 1]."""
-    c, exact, hit = _barycentric_terms(V.shape[1], x)
+    b, n = V.shape
+    rows = max(1, _BLOCK_ELEMENTS // (x.shape[1] * n))
+    if b > rows:
+        return np.concatenate([_interpolate(V[i:i + rows], x[i:i + rows])
+                               for i in range(0, b, rows)])
+    c, k, hit = _barycentric_terms(n, x)
     p = (c @ V[:, :, None])[..., 0] / np.sum(c, axis=2)
     if hit.any():
-        p[hit] = V[np.nonzero(hit)[0], np.argmax(exact[hit], axis=1)]
+        p[hit] = V[np.nonzero(hit)[0], k[hit]]
     return p
 
 
@@ -426,9 +441,11 @@ class Discretization:
         beyond T, where V < 1e-17, are zero."""
         tr = np.asarray(r, dtype=float) ** (1.0 / self.q)
         x = 2.0 * tr / self.T - 1.0
-        c, exact, hit = _barycentric_terms(self.n, np.minimum(x, 1.0)[None, :])
+        c, k, hit = _barycentric_terms(self.n, np.minimum(x, 1.0)[None, :])
         W = (c / np.sum(c, axis=2, keepdims=True))[0]
-        W[hit[0]] = exact[0][hit[0]]
+        rows = np.nonzero(hit[0])[0]
+        W[rows] = 0.0
+        W[rows, k[0, rows]] = 1.0
         W[x > 1.0] = 0.0
         return W
 
