@@ -51,3 +51,17 @@ def test_failures_in_a_batch_match_single_solves(cases_dir):
     assert set(batch.status) == {status_code(shearband.Status.max_refinements)}
     # Fixed nodes: the estimate compares n with (n + 1)/2, per scene.
     _check(Quadrature(rtol=1e-6, nodes=65), models, np.array([0.0, 3.0, 1e4]))
+
+
+def test_model_stack_rebuilds_the_models_it_holds(cases_dir):
+    import pickle
+
+    from shearband.solvers._stack import make_stack
+
+    case = _case(cases_dir)
+    models = [case.with_values({"density.delta_phi": d, "p0.p0_ref": p}).model
+              for d in np.linspace(0.01, 0.03, 8) for p in np.linspace(0.98, 0.99, 8)]
+    stack = make_stack(models)
+    assert len(stack) == 64 and list(stack) == models
+    assert len(pickle.dumps(stack)) < len(pickle.dumps(models)) / 2
+    assert np.array_equal(stack.phi_ranges, [m.density.phi_range() for m in models])

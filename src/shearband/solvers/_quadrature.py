@@ -22,7 +22,7 @@ from ._base import AbstractSolver
 from ._batch import STATUSES, SolutionBatch, status_code
 from ._chebyshev import barycentric_weights, cc_nodes, tail_integration_matrix
 from ._common import OutputGrid, finish
-from ._stack import stack_models, take
+from ._stack import ModelStack, stack_models, take
 
 __all__ = ["Quadrature"]
 
@@ -171,14 +171,19 @@ class Quadrature(AbstractSolver):
         Models that cannot be stacked (different D, kernel, law types or tables) fall back to
         one :meth:`solve` per model. Each scene's numbers match its single solve.
         """
-        for m in models:
-            self._check(m)
         stacked = stack_models(models)
         if stacked is None:
+            for m in models:
+                self._check(m)
             return super().solve_batch(models, r)
+        self._check(stacked)  # a stack shares its density type
+        if isinstance(models, ModelStack):
+            ranges = models.phi_ranges
+        else:
+            ranges = np.array([m.density.phi_range() for m in models])
         r = np.asarray(r, dtype=float)
         q, a = radial_power(stacked.dimension)
-        ref = _refine(self, stacked, np.array([m.density.phi_range() for m in models]), q, a)
+        ref = _refine(self, stacked, ranges, q, a)
         B = len(models)
         V_out = np.empty((B, r.size))
         radii = np.full((B, 2), np.nan)

@@ -10,13 +10,14 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from ..model import Model
 
-__all__ = ["stack_key", "stack_models", "take"]
+__all__ = ["ModelStack", "make_stack", "stack_key", "stack_models", "take"]
 
 
 def stack_key(model: Model) -> tuple[Any, ...]:
@@ -52,6 +53,8 @@ def stack_models(models: Sequence[Model]) -> Model | None:
     anything but numbers. A single model, or models that are all equal, come back unchanged
     (scalar parameters broadcast against any B).
     """
+    if isinstance(models, ModelStack):
+        return models.stacked
     if not models:
         raise ValueError("stack_models: no models")
     key = stack_key(models[0])
@@ -78,3 +81,44 @@ def take(model: Model, rows: np.ndarray) -> Model:
     return dataclasses.replace(
         model, p0=_take_part(model.p0, rows), density=_take_part(model.density, rows)
     )
+
+
+@dataclass(frozen=True, eq=False)
+class ModelStack(Sequence[Model]):
+    """B stackable models held as one stacked model: a sequence whose items are rebuilt on
+    demand (with the same Python floats they were stacked from).
+
+    Cheap to pickle (a few arrays instead of B objects), which is how a sweep ships its batches
+    to Dask workers; ``quadrature.solve_batch`` uses ``stacked`` and ``phi_ranges`` directly.
+    """
+
+    stacked: Model
+    phi_ranges: np.ndarray
+    """(B, 2): each model's smallest and largest packing fraction."""
+
+    def __len__(self) -> int:
+        return len(self.phi_ranges)
+
+    def __getitem__(self, i: int) -> Model:  # type: ignore[override]
+        if not isinstance(i, int | np.integer):
+            raise TypeError("ModelStack indices are integers")
+        if not -len(self) <= i < len(self):
+            raise IndexError(i)
+
+        def one(part: Any) -> Any:
+            changes = {f.name: float(getattr(part, f.name)[i, 0, 0])
+                       for f in dataclasses.fields(part)
+                       if f.init and isinstance(getattr(part, f.name), np.ndarray)}
+            return dataclasses.replace(part, **changes) if changes else part
+
+        m = self.stacked
+        return dataclasses.replace(m, p0=one(m.p0), density=one(m.density))
+
+
+def make_stack(models: Sequence[Model]) -> ModelStack | None:
+    """``models`` as a :class:`ModelStack`, or None when they cannot be stacked."""
+    stacked = stack_models(models)
+    if stacked is None:
+        return None
+    ranges = np.array([m.density.phi_range() for m in models], dtype=float).reshape(-1, 2)
+    return ModelStack(stacked=stacked, phi_ranges=ranges)

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,7 +24,7 @@ from .._result import Solution, Stats, Status
 from ..model import Model
 from ..solvers import OutputGrid, make_solver
 from ..solvers._batch import SolutionBatch, status_code
-from ..solvers._stack import stack_key
+from ..solvers._stack import make_stack, stack_key
 from ._spec import Sweep, iter_regions
 from ._store import FLOAT_VARS, RegionWriter, create_store, export_netcdf, open_store
 
@@ -39,7 +39,7 @@ class Job:
 
     region: tuple[slice, ...]
     size: int
-    groups: tuple[tuple[tuple[Any, ...], tuple[Model, ...], np.ndarray], ...]
+    groups: tuple[tuple[tuple[Any, ...], Sequence[Model], np.ndarray], ...]
     r: np.ndarray
 
 
@@ -67,17 +67,16 @@ def plan_jobs(sweep: Sweep, done: np.ndarray | None = None) -> list[Job]:
         for pos, i in enumerate(flat):
             p = sweep.points[i]
             groups.setdefault((p.solver, stack_key(p.model)), []).append(pos)
-        jobs.append(Job(
-            region=region,
-            size=len(flat),
-            groups=tuple((key[0], tuple(sweep.points[flat[j]].model for j in pos),
-                          np.asarray(pos)) for key, pos in groups.items()),
-            r=sweep.r,
-        ))
+        packed = []
+        for key, pos in groups.items():
+            models = [sweep.points[flat[j]].model for j in pos]
+            # A stack pickles as a few arrays: cheap to ship to a Dask worker.
+            packed.append((key[0], make_stack(models) or tuple(models), np.asarray(pos)))
+        jobs.append(Job(region=region, size=len(flat), groups=tuple(packed), r=sweep.r))
     return jobs
 
 
-def _solve_group(key: tuple[Any, ...], models: tuple[Model, ...], r: np.ndarray) -> SolutionBatch:
+def _solve_group(key: tuple[Any, ...], models: Sequence[Model], r: np.ndarray) -> SolutionBatch:
     name, rtol, atol, options = key
     solver = make_solver(name, {"rtol": rtol, "atol": atol, **dict(options)})
     try:
@@ -171,11 +170,11 @@ def run_sweep(
         done = np.zeros(sweep.shape, dtype=bool)
     already = int(done.sum())
     jobs = plan_jobs(sweep, done)
-    writer = RegionWriter(out)
     computed = failed = 0
     results = _in_process(jobs) if client is None else _on_dask(jobs, client)
-    with tqdm(total=sweep.size, initial=already, unit="pt", file=sys.stderr,
-              disable=not progress, desc=Path(sweep.source).stem, dynamic_ncols=True) as bar:
+    with RegionWriter(out) as writer, tqdm(
+            total=sweep.size, initial=already, unit="pt", file=sys.stderr,
+            disable=not progress, desc=Path(sweep.source).stem, dynamic_ncols=True) as bar:
         for job, values in results:
             writer.write(job.region, values)
             computed += job.size

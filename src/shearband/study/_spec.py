@@ -7,7 +7,7 @@
     "p0.p0_ref" = { logspace = [-3, -1, 3] }               # numpy.logspace: 10^a ... 10^b
     [sweep]                                     # optional: how the sweep is stored and run
     r = { linspace = [0.0, 30.0, 61] }          # the fixed r grid of V and phi (or a list)
-    batch_size = 512                            # points per batch (and per Zarr chunk)
+    batch_size = 2048                           # points per batch (and per Zarr chunk)
 
 Every point's case is built with :meth:`~shearband.Case.with_values` and validated when the sweep
 is loaded, before anything is solved or written; an error names the sweep file, the axis key and
@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from .._case import Case, load_case, parse_case
+from .._case import Case, _Parser, _show, load_case, parse_case
 from ..errors import CaseFileError, did_you_mean
 from ..model import Model
 from ..solvers import AUTO, METHODS, select_method
@@ -38,7 +38,7 @@ __all__ = ["Point", "Sweep", "load_sweep", "parse_sweep"]
 
 TOP_KEYS = ("base", "axes", "sweep")
 SWEEP_KEYS = ("r", "batch_size")
-DEFAULT_BATCH = 512
+DEFAULT_BATCH = 2048
 
 
 @dataclass(frozen=True)
@@ -104,16 +104,11 @@ def parse_sweep(data: Mapping[str, Any], *, source: str, base_dir: Path) -> Swee
     return _SweepParser(source, base_dir).parse(data)
 
 
-class _SweepParser:
+class _SweepParser(_Parser):
+    """The case parser's error helpers (``fail``, ``bad``) applied to a sweep file."""
+
     def __init__(self, source: str, base_dir: Path):
-        self.source = source
-        self.base_dir = base_dir
-
-    def fail(self, key: str, message: str) -> CaseFileError:
-        return CaseFileError(f"{self.source}: {key}: {message}", file=self.source, key=key)
-
-    def bad(self, key: str, value: Any, expected: str) -> CaseFileError:
-        return self.fail(key, f"{_show(value)}: expected {expected}")
+        super().__init__({}, source, base_dir)
 
     def parse(self, data: Mapping[str, Any]) -> Sweep:
         for key in data:
@@ -309,8 +304,3 @@ def chunk_shape(shape: tuple[int, ...], batch_size: int) -> tuple[int, ...]:
             chunks[i] = 1
         break
     return tuple(chunks)
-
-
-def _show(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."

@@ -128,9 +128,13 @@ def open_store(path: Path, sweep: Sweep) -> np.ndarray:
 
 
 class RegionWriter:
-    """Writes finished batches into their regions; ``done`` last."""
+    """Writes finished batches into their regions: the values concurrently (one thread per
+    variable: each write is mostly waiting on zarr's event loop), then, once they are all on
+    disk, ``done``. Use as a context manager (it owns a thread pool)."""
 
     def __init__(self, path: Path):
+        from concurrent.futures import ThreadPoolExecutor
+
         import zarr
 
         self.group = zarr.open_group(path, mode="r+", zarr_format=2)
@@ -138,13 +142,22 @@ class RegionWriter:
             "flag_meanings", "").split()[1:])}
         self.arrays = {name: self.group[name] for name in
                        (*FLOAT_VARS, *PROFILE_VARS, *CODE_VARS, "done")}
+        self.pool = ThreadPoolExecutor(len(self.arrays) - 1, thread_name_prefix="sweep-write")
+
+    def __enter__(self) -> RegionWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.pool.shutdown(wait=True)
 
     def write(self, region: tuple[slice, ...], values: dict[str, np.ndarray]) -> None:
         methods = values["method_names"]
         codes = np.array([self.method_code[m] for m in methods], dtype=np.int8)
         values = {**values, "method": codes[values["method_index"]]}
-        for name in (*FLOAT_VARS, *PROFILE_VARS, *CODE_VARS):
-            self.arrays[name][region] = values[name]
+        futures = [self.pool.submit(self.arrays[name].__setitem__, region, values[name])
+                   for name in (*FLOAT_VARS, *PROFILE_VARS, *CODE_VARS)]
+        for future in futures:
+            future.result()  # re-raises a failed write before done is touched
         self.arrays["done"][region] = np.ones(values["A"].shape, dtype=bool)
 
 
