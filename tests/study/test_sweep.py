@@ -205,3 +205,19 @@ def test_cli_netcdf_export_and_attributes(write_sweep, tmp_path):
         assert np.all(ds.V.values[..., 0] == 1.0) or np.allclose(ds.V.values[..., 0], 1.0,
                                                                   rtol=0, atol=1e-15)
         assert STATUSES[int(ds.status.values.ravel()[0])] is shearband.Status.success
+
+
+def test_cli_scheduler_address(write_sweep, tmp_path):
+    from distributed import LocalCluster
+
+    from shearband.cli import main
+
+    path = write_sweep('[axes]\n"density.length" = [1.0, 2.0, 4.0]\n"density.delta_phi" = '
+                       '[0.01, 0.02]\n[sweep]\nr = [0.0, 4.0, 8.0]\nbatch_size = 2\n')
+    run_sweep(load_sweep(path), tmp_path / "local.zarr", progress=False)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                      dashboard_address=None) as cluster:
+        code = main(["sweep", str(path), "-o", str(tmp_path / "remote.zarr"), "--no-progress",
+                     "--scheduler", cluster.scheduler_address])
+    assert code == 0
+    assert_identical(_load(tmp_path / "local.zarr"), _load(tmp_path / "remote.zarr"))

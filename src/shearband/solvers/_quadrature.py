@@ -118,6 +118,12 @@ class Quadrature(AbstractSolver):
                     f"{status.value}")
         return status.value
 
+    def _messages(self, code: np.ndarray, err: np.ndarray, nodes: np.ndarray) -> tuple[str, ...]:
+        messages = [Status.success.value] * len(code)
+        for i in np.nonzero(code != _SUCCESS)[0]:
+            messages[i] = self._message(int(code[i]), float(err[i]), int(nodes[i]))
+        return tuple(messages)
+
     def _check(self, model: Model) -> None:
         reason = self.unsupported(model)
         if reason is not None:
@@ -212,8 +218,7 @@ class Quadrature(AbstractSolver):
             r_1e=radii[:, 1],
             error_estimate=ref.err,
             status=code.astype(np.int8),
-            message=tuple(self._message(int(c), float(e), int(n))
-                          for c, e, n in zip(code, ref.err, ref.nodes, strict=True)),
+            message=self._messages(code, ref.err, ref.nodes),
             evaluations=ref.evaluations,
             nodes=ref.nodes,
         )

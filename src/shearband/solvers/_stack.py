@@ -25,10 +25,6 @@ def stack_key(model: Model) -> tuple[Any, ...]:
     return (model.dimension, model.kernel, type(model.p0), type(model.density))
 
 
-def _is_number(value: Any) -> bool:
-    return isinstance(value, float | int) and not isinstance(value, bool)
-
-
 def _stack_part(parts: Sequence[Any]) -> Any | None:
     """One law or density whose varying numeric fields are (B, 1, 1) arrays; None if impossible."""
     first = parts[0]
@@ -39,10 +35,9 @@ def _stack_part(parts: Sequence[Any]) -> Any | None:
         if not f.init:
             continue
         values = [getattr(p, f.name) for p in parts]
-        v0 = values[0]
-        if all(v == v0 for v in values):
+        if len(set(map(id, values))) == 1 or values.count(values[0]) == len(values):
             continue
-        if not all(_is_number(v) for v in values):
+        if not {type(v) for v in values} <= {float, int}:  # numbers only (bool is not int here)
             return None
         changes[f.name] = np.array(values, dtype=float).reshape(-1, 1, 1)
     return dataclasses.replace(first, **changes) if changes else first

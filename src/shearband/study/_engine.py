@@ -24,7 +24,7 @@ from .._result import Solution, Stats, Status
 from ..model import Model
 from ..solvers import OutputGrid, make_solver
 from ..solvers._batch import SolutionBatch, status_code
-from ..solvers._stack import make_stack, stack_key
+from ..solvers._stack import make_stack
 from ._spec import Sweep, iter_regions
 from ._store import FLOAT_VARS, RegionWriter, create_store, export_netcdf, open_store
 
@@ -64,9 +64,9 @@ def plan_jobs(sweep: Sweep, done: np.ndarray | None = None) -> list[Job]:
             continue
         flat = index[region].ravel()
         groups: dict[tuple[Any, ...], list[int]] = {}
-        for pos, i in enumerate(flat):
-            p = sweep.points[i]
-            groups.setdefault((p.solver, stack_key(p.model)), []).append(pos)
+        points = sweep.points
+        for pos, i in enumerate(flat.tolist()):
+            groups.setdefault(points[i].group, []).append(pos)
         packed = []
         for key, pos in groups.items():
             models = [sweep.points[flat[j]].model for j in pos]
@@ -175,13 +175,23 @@ def run_sweep(
     with RegionWriter(out) as writer, tqdm(
             total=sweep.size, initial=already, unit="pt", file=sys.stderr,
             disable=not progress, desc=Path(sweep.source).stem, dynamic_ncols=True) as bar:
-        for job, values in results:
-            writer.write(job.region, values)
-            computed += job.size
-            failed += int(np.sum(values["status"] != status_code(Status.success)))
+        def finished(job: Job) -> None:
             bar.update(job.size)
             if on_batch is not None:
                 on_batch(job.size)
+
+        # One batch is written (in the writer's threads) while the next one is computed.
+        pending: tuple[Job, Any] | None = None
+        for job, values in results:
+            computed += job.size
+            failed += int(np.sum(values["status"] != status_code(Status.success)))
+            if pending is not None:
+                pending[1].result()
+                finished(pending[0])
+            pending = (job, writer.submit(job.region, values))
+        if pending is not None:
+            pending[1].result()
+            finished(pending[0])
     if netcdf is not None:
         export_netcdf(out, Path(netcdf))
     return SweepReport(total=sweep.size, already_done=already, computed=computed,

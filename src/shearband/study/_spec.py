@@ -32,6 +32,7 @@ from .._case import Case, _Parser, _show, load_case, parse_case
 from ..errors import CaseFileError, did_you_mean
 from ..model import Model
 from ..solvers import AUTO, METHODS, select_method
+from ..solvers._stack import stack_key
 from ._toml import dumps_toml
 
 __all__ = ["Point", "Sweep", "load_sweep", "parse_sweep"]
@@ -49,6 +50,8 @@ class Point:
     method: str
     solver: tuple[Any, ...]
     """(method, rtol, atol, sorted options): points with equal keys share a solver."""
+    group: tuple[Any, ...]
+    """(solver, stack key): points with equal groups are solved by one solve_batch call."""
 
 
 @dataclass(frozen=True)
@@ -238,7 +241,10 @@ class _SweepParser(_Parser):
             if why is not None:
                 raise self.point_error(values, ValueError(f"method {method!r}: {why}"))
         key = (method, s.rtol, s.atol, tuple(sorted(s.options.items())))
-        return Point(model=case.model, method=method, solver=solvers.setdefault(key, key))
+        key = solvers.setdefault(key, key)
+        group = (key, stack_key(case.model))
+        return Point(model=case.model, method=method, solver=key,
+                     group=solvers.setdefault(group, group))
 
     def point_error(self, values: Mapping[str, Any], exc: Exception) -> CaseFileError:
         where = ", ".join(f"{k} = {_show(v)}" for k, v in values.items())

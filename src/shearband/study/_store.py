@@ -130,7 +130,8 @@ def open_store(path: Path, sweep: Sweep) -> np.ndarray:
 class RegionWriter:
     """Writes finished batches into their regions: the values concurrently (one thread per
     variable: each write is mostly waiting on zarr's event loop), then, once they are all on
-    disk, ``done``. Use as a context manager (it owns a thread pool)."""
+    disk, ``done``. :meth:`submit` does it in the background, one batch after the other. Use as
+    a context manager (it owns the threads)."""
 
     def __init__(self, path: Path):
         from concurrent.futures import ThreadPoolExecutor
@@ -143,12 +144,18 @@ class RegionWriter:
         self.arrays = {name: self.group[name] for name in
                        (*FLOAT_VARS, *PROFILE_VARS, *CODE_VARS, "done")}
         self.pool = ThreadPoolExecutor(len(self.arrays) - 1, thread_name_prefix="sweep-write")
+        self.sequencer = ThreadPoolExecutor(1, thread_name_prefix="sweep-batch")
 
     def __enter__(self) -> RegionWriter:
         return self
 
     def __exit__(self, *exc: object) -> None:
+        self.sequencer.shutdown(wait=True)
         self.pool.shutdown(wait=True)
+
+    def submit(self, region: tuple[slice, ...], values: dict[str, np.ndarray]) -> Any:
+        """:meth:`write` in the background, batches in order; returns its future."""
+        return self.sequencer.submit(self.write, region, values)
 
     def write(self, region: tuple[slice, ...], values: dict[str, np.ndarray]) -> None:
         methods = values["method_names"]
