@@ -144,7 +144,7 @@ class Quadrature(AbstractSolver):
 
         def velocity(r: np.ndarray) -> np.ndarray:
             r = np.asarray(r, dtype=float)
-            return _velocity(model, q, a, T, A, V, n_s, r.reshape(1, -1))[0].reshape(r.shape)
+            return _velocity(model, q, a, T, A, V, n_s, r.reshape(-1))[0].reshape(r.shape)
 
         def rate(r: np.ndarray) -> np.ndarray:
             r = np.asarray(r, dtype=float)
@@ -197,8 +197,7 @@ class Quadrature(AbstractSolver):
             sub = take(stacked, rows) if len(rows) < B else stacked
             n_s = self._kernel_size(stacked.kernel, n)
             T, A = ref.T[rows], ref.A[rows]
-            r_rows = np.broadcast_to(r, (len(rows), r.size))
-            V_out[rows] = _velocity(sub, q, a, T, A, V, n_s, r_rows)
+            V_out[rows] = _velocity(sub, q, a, T, A, V, n_s, r)
             ok = np.isfinite(A)
             if np.all(ok):
                 radii[rows] = _radii(sub, q, a, T, A, V, n_s)
@@ -360,23 +359,40 @@ def _interpolate(V: np.ndarray, x: np.ndarray) -> np.ndarray:
     return p
 
 
+def _interpolation_matrix(n: int, x: np.ndarray) -> np.ndarray:
+    """W (m, n) with p(x_j) = sum_k W_jk V_k, the barycentric interpolant at x (m,) in [-1, 1]."""
+    c, k, hit = _barycentric_terms(n, x[None, :])
+    W = c[0] / np.sum(c[0], axis=1, keepdims=True)
+    rows = np.nonzero(hit[0])[0]
+    W[rows] = 0.0
+    W[rows, k[0, rows]] = 1.0
+    return W
+
+
 def _velocity(model: Model, q: float, a: int, T: np.ndarray, A: np.ndarray, V: np.ndarray,
               n_kernel: int, r: np.ndarray) -> np.ndarray:
-    """V at radii r (b, m) of b solved scenes (node values V (b, n), domain ends T, constants A).
+    """V at radii r (m,) of b solved scenes (node values V (b, n), domain ends T, constants A).
 
-    Inside [0, T] the interpolant; beyond T (V < 1e-17) the asymptote
+    Inside [0, T] the interpolant: scenes with the same T (T is quantised, see
+    :func:`truncation_radius`) share one interpolation matrix W, applied to each scene as a
+    matrix-vector product. Beyond T (V < 1e-17) the asymptote
     V = A Integral_t^inf g ~ A g(t) t / (a |ln Pi(t)|).
     """
+    n = V.shape[1]
     tr = r ** (1.0 / q) if q != 1.0 else r
-    x = 2.0 * tr / T[:, None] - 1.0
-    inside = x <= 1.0
-    if inside.all():
-        return _interpolate(V, x)
-    out = _interpolate(V, np.minimum(x, 1.0))
-    lp = model.log_pi(np.where(inside, 0.0, r), n_kernel)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        tail = A[:, None] * q * tr**a * np.exp(lp) / (a * -lp)
-    return np.where(inside, out, tail)
+    out = np.empty((len(T), len(r)))
+    values, which = np.unique(T, return_inverse=True)
+    for j, T_j in enumerate(values):
+        W = _interpolation_matrix(n, np.minimum(2.0 * tr / T_j - 1.0, 1.0))
+        rows = np.nonzero(which == j)[0] if len(values) > 1 else slice(None)
+        out[rows] = (W @ V[rows, :, None])[..., 0]
+    outside = tr[None, :] > T[:, None]
+    if outside.any():
+        lp = model.log_pi(np.where(outside, r, 0.0), n_kernel)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tail = A[:, None] * q * tr**a * np.exp(lp) / (a * -lp)
+        out = np.where(outside, tail, out)
+    return out
 
 
 def _radii(model: Model, q: float, a: int, T: np.ndarray, A: np.ndarray, V: np.ndarray,
@@ -415,7 +431,7 @@ def truncation_radius(model: Model, q: float, a: int, n_kernel: int, phi_ranges:
     T_b = (TRUNCATION / -m_max)^(1/a) is safe. Where the loosest packing sits near the wall only,
     T_b is much longer than the band; ln Pi is then scanned on ``scan`` points of [0, T_b] and T
     set one scan step past the last point with ln Pi > -(TRUNCATION + 4) (4 is a margin for the
-    scan's coarse kernel rule).
+    scan's coarse kernel rule), then rounded up to a power of 2^(1/8).
     """
     lo, hi = phi_ranges[:, :1, None], phi_ranges[:, 1:, None]
     phi = lo + (hi - lo) * _unit(65)[:, None]
@@ -425,7 +441,10 @@ def truncation_radius(model: Model, q: float, a: int, n_kernel: int, phi_ranges:
     above = model.log_pi(t**q, n_kernel) > -(TRUNCATION + 4.0)
     last = scan - 1 - np.argmax(above[:, ::-1], axis=1)
     index = np.where(np.any(above, axis=1), np.minimum(last + 1, scan - 1), 0)
-    return t[np.arange(len(t)), index]
+    # Rounded up to a power of 2^(1/8) (a longer domain still truncates safely, and costs at
+    # most 9 % in resolution): scenes of a batch then share node sets and interpolation
+    # matrices for their output grid.
+    return np.exp2(np.ceil(8.0 * np.log2(t[np.arange(len(t)), index])) / 8.0)
 
 
 @functools.lru_cache(maxsize=8)
@@ -451,11 +470,7 @@ class Discretization:
         beyond T, where V < 1e-17, are zero."""
         tr = np.asarray(r, dtype=float) ** (1.0 / self.q)
         x = 2.0 * tr / self.T - 1.0
-        c, k, hit = _barycentric_terms(self.n, np.minimum(x, 1.0)[None, :])
-        W = (c / np.sum(c, axis=2, keepdims=True))[0]
-        rows = np.nonzero(hit[0])[0]
-        W[rows] = 0.0
-        W[rows, k[0, rows]] = 1.0
+        W = _interpolation_matrix(self.n, np.minimum(x, 1.0))
         W[x > 1.0] = 0.0
         return W
 
