@@ -316,11 +316,9 @@ def rate_integral(log_pi: Any, t: Any, half_T: Any, q: float, a: int, xp: Any = 
     # One matrix-vector product per scene (a stacked matmul), not one matrix product for the
     # batch: a scene's sums then do not depend on its batch, bit for bit.
     cum = half_T * (tail_integration_matrix(n) @ g[:, :, None])[..., 0]
-    g_T, lp_T = g[:, -1], log_pi[:, -1]
-    positive = g_T > 0.0
-    tail = xp.where(positive, g_T * (2.0 * half_T[:, 0]) / (a * xp.where(positive, -lp_T, 1.0)),
-                    0.0)
-    cum = cum + tail[:, None]
+    # ln Pi(T) <= -TRUNCATION < 0 by the choice of T, so the asymptote is always defined
+    # (and 0 where Pi(T) underflows).
+    cum = cum + (g[:, -1:] * (2.0 * half_T) / (a * -log_pi[:, -1:]))
     A = 1.0 / cum[:, 0]
     return A, A[:, None] * cum
 
@@ -381,7 +379,10 @@ def _velocity(model: Model, q: float, a: int, T: np.ndarray, A: np.ndarray, V: n
     n = V.shape[1]
     tr = r ** (1.0 / q) if q != 1.0 else r
     out = np.empty((len(T), len(r)))
-    values, which = np.unique(T, return_inverse=True)
+    if len(T) == 1:
+        values, which = T, np.zeros(1, dtype=np.intp)
+    else:
+        values, which = np.unique(T, return_inverse=True)
     for j, T_j in enumerate(values):
         W = _interpolation_matrix(n, np.minimum(2.0 * tr / T_j - 1.0, 1.0))
         rows = np.nonzero(which == j)[0] if len(values) > 1 else slice(None)
