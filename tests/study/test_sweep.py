@@ -221,3 +221,14 @@ def test_cli_scheduler_address(write_sweep, tmp_path):
                      "--scheduler", cluster.scheduler_address])
     assert code == 0
     assert_identical(_load(tmp_path / "local.zarr"), _load(tmp_path / "remote.zarr"))
+
+
+def test_progress_bar_on_stderr(write_sweep, tmp_path, capsys):
+    from shearband.cli import main
+
+    path = write_sweep('[axes]\n"density.length" = [1.0, 2.0, 3.0]\n[sweep]\nr = [0.0, 1.0]\n'
+                       'batch_size = 1\n')
+    assert main(["sweep", str(path), "-o", str(tmp_path / "o.zarr")]) == 0
+    captured = capsys.readouterr()
+    assert "3/3" in captured.err and "pt/s" in captured.err and "<" in captured.err  # rate, ETA
+    assert "computed 3 in 3 batches" in captured.out
