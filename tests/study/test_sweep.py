@@ -126,6 +126,12 @@ def test_dask_path_is_identical(write_sweep, tmp_path):
         report = run_sweep(sweep, tmp_path / "dask.zarr", client=client, progress=False)
     assert report.computed == sweep.size
     assert_identical(_load(tmp_path / "local.zarr"), _load(tmp_path / "dask.zarr"))
+    # Worker processes run BLAS single-threaded (distributed sets OPENBLAS_NUM_THREADS=1);
+    # the numbers must not depend on that either.
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        run_sweep(sweep, tmp_path / "procs.zarr", client=client, progress=False)
+    assert_identical(_load(tmp_path / "local.zarr"), _load(tmp_path / "procs.zarr"))
 
 
 def _done_count(store):

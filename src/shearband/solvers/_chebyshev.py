@@ -38,11 +38,20 @@ def tail_integration_matrix(n: int) -> np.ndarray:
     """S with (S f)_k = Integral_{x_k}^{1} p(x) dx, p the interpolant of f at the nodes.
 
     Row 0 holds the Clenshaw-Curtis weights of Integral_{-1}^{1}. Built from the Chebyshev
-    coefficients of the interpolant (``chebvander``) and their antiderivative (``chebint``).
+    coefficients of the interpolant (the DCT-I, written out) and their antiderivative
+    (``chebint``). No LAPACK/BLAS call: their threaded kernels round differently with the thread
+    count, and this matrix must come out bit-identical in every process (a sweep's in-process
+    and Dask-worker results are compared bit for bit).
     """
     x = cc_nodes(n)
-    to_coef = np.linalg.inv(C.chebvander(x, n - 1))
+    N = n - 1
+    # Node i is x_i = cos(pi (N - i) / N); a_k = (2/N) sum_i'' f_i cos(pi k (N - i) / N),
+    # with the end terms (i and k in {0, N}) halved. Integer argument reduction keeps cos exact.
+    k, i = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    to_coef = (2.0 / N) * np.cos(np.pi * ((k * (N - i)) % (2 * N)) / N)
+    to_coef[:, [0, -1]] *= 0.5
+    to_coef[[0, -1], :] *= 0.5
     anti = C.chebint(to_coef, lbnd=-1.0, axis=0)
-    at_nodes = C.chebvander(x, n) @ anti
-    at_one = C.chebvander(np.ones(1), n) @ anti
+    at_nodes = np.einsum("ik,kj->ij", C.chebvander(x, n), anti)
+    at_one = np.einsum("ik,kj->ij", C.chebvander(np.ones(1), n), anti)
     return _frozen(at_one - at_nodes)
