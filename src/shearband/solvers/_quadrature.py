@@ -313,10 +313,10 @@ def rate_integral(log_pi: Any, t: Any, half_T: Any, q: float, a: int, xp: Any = 
     """
     g = q * t ** (a - 1) * xp.exp(log_pi) if a != 1 else q * xp.exp(log_pi)
     n = t.shape[1]
-    # einsum, not BLAS: its sums run in a fixed order per scene, so a scene's numbers depend
-    # neither on the other scenes of its batch nor on the BLAS build or its thread count
-    # (threaded gemv splits sums differently; Dask workers run BLAS single-threaded).
-    cum = half_T * xp.einsum("kn,bn->bk", tail_integration_matrix(n), g)
+    # vecdot (one dot product per row and node, never split across threads), not matmul: a
+    # scene's numbers then depend neither on the other scenes of its batch nor on the BLAS
+    # thread count (a threaded gemv splits its sums; Dask workers run BLAS single-threaded).
+    cum = half_T * xp.vecdot(tail_integration_matrix(n), g[:, None, :])
     # ln Pi(T) <= -TRUNCATION < 0 by the choice of T, so the asymptote is always defined
     # (and 0 where Pi(T) underflows).
     cum = cum + (g[:, -1:] * (2.0 * half_T) / (a * -log_pi[:, -1:]))
@@ -352,7 +352,7 @@ def _interpolate(V: np.ndarray, x: np.ndarray) -> np.ndarray:
         return np.concatenate([_interpolate(V[i:i + rows], x[i:i + rows])
                                for i in range(0, b, rows)])
     c, k, hit = _barycentric_terms(n, x)
-    p = np.einsum("bmn,bn->bm", c, V) / np.sum(c, axis=2)  # einsum: see rate_integral
+    p = np.vecdot(c, V[:, None, :]) / np.sum(c, axis=2)  # vecdot: see rate_integral
     if hit.any():
         p[hit] = V[np.nonzero(hit)[0], k[hit]]
     return p
@@ -387,7 +387,7 @@ def _velocity(model: Model, q: float, a: int, T: np.ndarray, A: np.ndarray, V: n
     for j, T_j in enumerate(values):
         W = _interpolation_matrix(n, np.minimum(2.0 * tr / T_j - 1.0, 1.0))
         rows = np.nonzero(which == j)[0] if len(values) > 1 else slice(None)
-        out[rows] = np.einsum("mn,bn->bm", W, V[rows])  # einsum: see rate_integral
+        out[rows] = np.vecdot(W, V[rows][:, None, :])  # vecdot: see rate_integral
     outside = tr[None, :] > T[:, None]
     if outside.any():
         lp = model.log_pi(np.where(outside, r, 0.0), n_kernel)
