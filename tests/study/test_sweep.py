@@ -144,8 +144,8 @@ def _done_count(store):
 def test_sigkill_then_resume_is_complete_and_identical(write_sweep, tmp_path, subprocess_env):
     path = write_sweep("""
         [axes]
-        "density.delta_phi" = { linspace = [0.002, 0.03, 10] }
-        "density.length" = { linspace = [0.5, 4.0, 6] }
+        "density.delta_phi" = { linspace = [0.002, 0.03, 12] }
+        "density.length" = { linspace = [0.5, 4.0, 8] }
         [sweep]
         r = { linspace = [0.0, 20.0, 11] }
         batch_size = 2
