@@ -325,7 +325,8 @@ def rate_integral(log_pi: Any, t: Any, half_T: Any, q: float, a: int, xp: Any = 
 
 
 def _barycentric_terms(n: int, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """w_k / (x - x_k) for x (b, m), exact node hits masked: (terms, node index, hit).
+    """w_k / (x - x_k) for x (b, m), exact node hits masked: (terms, node index, hit), hit
+    None when no x is a node.
 
     A hit (x equal to a node, e.g. r = 0) is found by a binary search of x among the nodes,
     O(b m log n), rather than by comparing every x - x_k with zero.
@@ -334,8 +335,9 @@ def _barycentric_terms(n: int, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
     k = np.minimum(np.searchsorted(nodes, x), n - 1)
     hit = nodes[k] == x
     d = x[:, :, None] - nodes
-    if hit.any():
-        d[hit, k[hit]] = 1.0
+    if not hit.any():
+        return barycentric_weights(n) / d, k, None
+    d[hit, k[hit]] = 1.0
     return barycentric_weights(n) / d, k, hit
 
 
@@ -353,7 +355,7 @@ def _interpolate(V: np.ndarray, x: np.ndarray) -> np.ndarray:
                                for i in range(0, b, rows)])
     c, k, hit = _barycentric_terms(n, x)
     p = np.vecdot(c, V[:, None, :]) / np.sum(c, axis=2)  # vecdot: see rate_integral
-    if hit.any():
+    if hit is not None:
         p[hit] = V[np.nonzero(hit)[0], k[hit]]
     return p
 
@@ -362,9 +364,10 @@ def _interpolation_matrix(n: int, x: np.ndarray) -> np.ndarray:
     """W (m, n) with p(x_j) = sum_k W_jk V_k, the barycentric interpolant at x (m,) in [-1, 1]."""
     c, k, hit = _barycentric_terms(n, x[None, :])
     W = c[0] / np.sum(c[0], axis=1, keepdims=True)
-    rows = np.nonzero(hit[0])[0]
-    W[rows] = 0.0
-    W[rows, k[0, rows]] = 1.0
+    if hit is not None:
+        rows = np.nonzero(hit[0])[0]
+        W[rows] = 0.0
+        W[rows, k[0, rows]] = 1.0
     return W
 
 
@@ -405,7 +408,7 @@ def _radii(model: Model, q: float, a: int, T: np.ndarray, A: np.ndarray, V: np.n
     n = V.shape[1]
     t_nodes = 0.5 * T[:, None] * (1.0 + cc_nodes(n))
     levels = np.asarray(_LEVELS)
-    k = np.clip(np.argmax(V[:, :, None] <= levels, axis=1), 1, n - 1)  # (b, 2)
+    k = np.minimum(np.maximum(np.argmax(V[:, :, None] <= levels, axis=1), 1), n - 1)  # (b, 2)
     i = np.arange(len(T))[:, None]
     lo, hi, v_lo, v_hi = t_nodes[i, k - 1], t_nodes[i, k], V[i, k - 1], V[i, k]
     tr = lo + (v_lo - levels) * (hi - lo) / (v_lo - v_hi)
@@ -414,7 +417,7 @@ def _radii(model: Model, q: float, a: int, T: np.ndarray, A: np.ndarray, V: np.n
     for _ in range(8):
         g = q * tr ** (a - 1) * np.exp(model.log_pi(tr**q, n_kernel))
         step = (_interpolate(V, scale * tr - 1.0) - levels) / (A[:, None] * g)
-        tr = np.where(running, np.clip(tr + step, lo, hi), tr)
+        tr = np.where(running, np.minimum(np.maximum(tr + step, lo), hi), tr)
         # Quadratic convergence: after a step of 1e-9 t the error is ~ (1e-9 t)^2 / width,
         # far below round-off. Each root stops on its own, so a scene's radii do not depend
         # on the other scenes of its batch.
