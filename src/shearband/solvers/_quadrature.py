@@ -427,17 +427,21 @@ def _radii(model: Model, q: float, a: int, T: np.ndarray, A: np.ndarray, V: np.n
     return tr**q
 
 
-def truncation_radius(model: Model, q: float, a: int, n_kernel: int, phi_ranges: np.ndarray,
-                      scan: int = 64) -> np.ndarray:
+def truncation_radius(model: Model, q: float, a: int, n_kernel: int,
+                      phi_ranges: np.ndarray | None = None, scan: int = 64) -> Any:
     """The end T of the t-domain of each scene: ln Pi(t^q) <= -TRUNCATION for every t >= T.
 
-    ``phi_ranges`` (B, 2) holds each scene's smallest and largest packing fraction. The least
+    ``phi_ranges`` (B, 2) holds each scene's smallest and largest packing fraction (an array
+    of B radii is returned); None means the one scene ``model`` (a float is returned). The least
     negative ln p0 the density can reach, m_max, bounds ln Pi(t^q) <= t^a m_max, so
     T_b = (TRUNCATION / -m_max)^(1/a) is safe. Where the loosest packing sits near the wall only,
     T_b is much longer than the band; ln Pi is then scanned on ``scan`` points of [0, T_b] and T
     set one scan step past the last point with ln Pi > -(TRUNCATION + 4) (4 is a margin for the
     scan's coarse kernel rule), then rounded up to a power of 2^(1/8).
     """
+    if phi_ranges is None:
+        return float(truncation_radius(model, q, a, n_kernel,
+                                       np.array([model.density.phi_range()]), scan)[0])
     lo, hi = phi_ranges[:, :1, None], phi_ranges[:, 1:, None]
     phi = lo + (hi - lo) * _unit(65)[:, None]
     m_max = np.max(model.p0.log_p0(phi), axis=(1, 2))
