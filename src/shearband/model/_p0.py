@@ -48,7 +48,7 @@ class ConstantP0(AbstractP0Law):
     name: ClassVar[str] = "constant"
 
     def log_p0(self, phi: Any, xp: Any = np) -> Any:
-        # xp.log: the value may be a JAX tracer (the fit differentiates with respect to it).
+        # xp.log, not np.log: under jax.jit the value may be a traced argument.
         return xp.zeros_like(phi) + xp.log(self.value)
 
     def domain(self) -> tuple[float, float, bool]:
@@ -75,14 +75,12 @@ class FreeVolumeP0(AbstractP0Law):
     @property
     def b(self) -> float:
         """The dimensionless free-volume coefficient b."""
-        return self._b(np)
-
-    def _b(self, xp: Any) -> Any:
-        # xp.log: the parameters may be JAX tracers (the fit differentiates with respect to them).
-        return -xp.log(self.p0_ref) * (self.phi_max - self.phi_ref) / self.phi_ref
+        return -np.log(self.p0_ref) * (self.phi_max - self.phi_ref) / self.phi_ref
 
     def log_p0(self, phi: Any, xp: Any = np) -> Any:
-        return -self._b(xp) * phi / (self.phi_max - phi)
+        # b is recomputed with xp so that the parameters may be traced JAX arguments.
+        b = -xp.log(self.p0_ref) * (self.phi_max - self.phi_ref) / self.phi_ref
+        return -b * phi / (self.phi_max - phi)
 
     def domain(self) -> tuple[float, float, bool]:
         return (0.0, self.phi_max, False)

@@ -99,7 +99,7 @@ class Quadrature(AbstractSolver):
     def _levels(self) -> list[int]:
         if self.nodes is not None:
             return [(self.nodes + 1) // 2, self.nodes]
-        levels, n = [], _FIRST_NODES
+        levels, n = [], min(_FIRST_NODES, self.max_nodes)
         while n <= self.max_nodes:
             levels.append(n)
             n = 2 * n - 1
@@ -347,16 +347,22 @@ _BLOCK_ELEMENTS = 1 << 16
 
 
 def _interpolate(V: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """The barycentric interpolant of node values V (b, n) at x (b, m) in [-1, 1]."""
+    """The barycentric interpolant of node values V (b, n) at x (b, m) in [-1, 1], or at x of
+    shape (1, m) shared by every row (one set of barycentric terms for all)."""
     b, n = V.shape
+    shared = x.shape[0] == 1
     rows = max(1, _BLOCK_ELEMENTS // (x.shape[1] * n))
-    if b > rows:
+    if not shared and b > rows:
         return np.concatenate([_interpolate(V[i:i + rows], x[i:i + rows])
                                for i in range(0, b, rows)])
     c, k, hit = _barycentric_terms(n, x)
     p = np.vecdot(c, V[:, None, :]) / np.sum(c, axis=2)  # vecdot: see rate_integral
     if hit is not None:
-        p[hit] = V[np.nonzero(hit)[0], k[hit]]
+        if shared:
+            cols = np.nonzero(hit[0])[0]
+            p[:, cols] = V[:, k[0, cols]]
+        else:
+            p[hit] = V[np.nonzero(hit)[0], k[hit]]
     return p
 
 
@@ -376,11 +382,10 @@ def _velocity(model: Model, q: float, a: int, T: np.ndarray, A: np.ndarray, V: n
     """V at radii r (m,) of b solved scenes (node values V (b, n), domain ends T, constants A).
 
     Inside [0, T] the interpolant: scenes with the same T (T is quantised, see
-    :func:`truncation_radius`) share one interpolation matrix W, applied to each scene as a
-    matrix-vector product. Beyond T (V < 1e-17) the asymptote
+    :func:`truncation_radius`) share their barycentric terms. Beyond T (V < 1e-17) the
+    asymptote
     V = A Integral_t^inf g ~ A g(t) t / (a |ln Pi(t)|).
     """
-    n = V.shape[1]
     tr = r ** (1.0 / q) if q != 1.0 else r
     out = np.empty((len(T), len(r)))
     if len(T) == 1:
@@ -388,9 +393,8 @@ def _velocity(model: Model, q: float, a: int, T: np.ndarray, A: np.ndarray, V: n
     else:
         values, which = np.unique(T, return_inverse=True)
     for j, T_j in enumerate(values):
-        W = _interpolation_matrix(n, np.minimum(2.0 * tr / T_j - 1.0, 1.0))
         rows = np.nonzero(which == j)[0] if len(values) > 1 else slice(None)
-        out[rows] = np.vecdot(W, V[rows][:, None, :])  # vecdot: see rate_integral
+        out[rows] = _interpolate(V[rows], np.minimum(2.0 * tr / T_j - 1.0, 1.0)[None, :])
     outside = tr[None, :] > T[:, None]
     if outside.any():
         lp = model.log_pi(np.where(outside, r, 0.0), n_kernel)
@@ -442,10 +446,7 @@ def truncation_radius(model: Model, q: float, a: int, n_kernel: int,
     if phi_ranges is None:
         return float(truncation_radius(model, q, a, n_kernel,
                                        np.array([model.density.phi_range()]), scan)[0])
-    lo, hi = phi_ranges[:, :1, None], phi_ranges[:, 1:, None]
-    phi = lo + (hi - lo) * _unit(65)[:, None]
-    m_max = np.max(model.p0.log_p0(phi), axis=(1, 2))
-    T_b = (TRUNCATION / -m_max) ** (1.0 / a)
+    T_b = (TRUNCATION / -_max_log_p0(model, phi_ranges)) ** (1.0 / a)
     t = T_b[:, None] * (np.arange(1, scan + 1) / scan)
     above = model.log_pi(t**q, n_kernel) > -(TRUNCATION + 4.0)
     last = scan - 1 - np.argmax(above[:, ::-1], axis=1)
@@ -454,6 +455,18 @@ def truncation_radius(model: Model, q: float, a: int, n_kernel: int,
     # most 9 % in resolution): scenes of a batch then share node sets and interpolation
     # matrices for their output grid.
     return np.exp2(np.ceil(8.0 * np.log2(t[np.arange(len(t)), index])) / 8.0)
+
+
+def max_log_p0(model: Model) -> float:
+    """The least negative ln p0 over the density's range of phi: ln Pi(r) <= N_g(r) times this."""
+    return float(_max_log_p0(model, np.array([model.density.phi_range()]))[0])
+
+
+def _max_log_p0(model: Model, phi_ranges: np.ndarray) -> np.ndarray:
+    """:func:`max_log_p0` of each scene of a stack (``phi_ranges`` (B, 2)), on 65 points."""
+    lo, hi = phi_ranges[:, :1, None], phi_ranges[:, 1:, None]
+    phi = lo + (hi - lo) * _unit(65)[:, None]
+    return np.max(model.p0.log_p0(phi), axis=(1, 2))
 
 
 @functools.lru_cache(maxsize=8)
