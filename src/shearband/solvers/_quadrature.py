@@ -1,25 +1,38 @@
-"""Spectral quadrature for prescribed density profiles."""
+"""Spectral quadrature for prescribed density profiles: one scene, or a stack solved at once.
+
+The single solve is the batched solve with B = 1: one refinement loop (:func:`_refine`) works on
+arrays of shape (B, n) whatever B is, and one interpolation (:func:`_velocity`) and one Newton
+iteration for the band radii (:func:`_radii`) serve both.
+"""
 
 from __future__ import annotations
 
+import functools
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from fractions import Fraction
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
 from .._result import Solution, Stats, Status
 from ..model import Model
 from ._base import AbstractSolver
+from ._batch import STATUSES, SolutionBatch, status_code
 from ._chebyshev import barycentric_weights, cc_nodes, tail_integration_matrix
 from ._common import OutputGrid, finish
+from ._stack import ModelStack, stack_models, take
 
 __all__ = ["Quadrature"]
 
 #: The domain ends where ln Pi <= -TRUNCATION: V there is about exp(-40) ~ 4e-18 wall speeds.
 TRUNCATION = 40.0
 _FIRST_NODES = 33
+_SUCCESS, _MAXREF, _NONFINITE = (
+    status_code(Status.success), status_code(Status.max_refinements), status_code(Status.nonfinite)
+)
+_LEVELS = (0.5, float(np.exp(-1.0)))
 
 
 def radial_power(dimension: float) -> tuple[float, int]:
@@ -53,6 +66,10 @@ class Quadrature(AbstractSolver):
     (n + 1)/2 points. n doubles (33, 65, 129, ...) until the change of A (relative) and of V at
     the shared nodes falls below ``atol + rtol``; that change, a bound on the coarser level's
     error, is the reported error estimate. Convergence is geometric in n for analytic profiles.
+    V between nodes is the barycentric interpolant in t; r_half and r_1e are its roots, by Newton.
+
+    :meth:`solve_batch` solves a stack of models (same D, kernel, law and density types) with
+    the same loop on (B, n) arrays: each scene has its own T and stops at its own level.
 
     Options: ``nodes`` fixes n (2^m + 1; the estimate then compares with (n + 1)/2 nodes),
     ``max_nodes`` caps the adaptive n, ``kernel_nodes`` fixes the kernel rule's size.
@@ -88,154 +105,415 @@ class Quadrature(AbstractSolver):
             n = 2 * n - 1
         return levels
 
-    def _kernel_size(self, model: Model, n: int) -> int:
-        if model.kernel == "flat":
+    def _kernel_size(self, kernel: str, n: int) -> int:
+        if kernel == "flat":
             return 1
         return self.kernel_nodes if self.kernel_nodes is not None else max(8, (n + 1) // 2)
 
-    def solve(self, model: Model, grid: OutputGrid) -> Solution:
-        start = time.perf_counter()
+    def _message(self, code: int, err: float, n: int) -> str:
+        status = STATUSES[code]
+        if code == _MAXREF:
+            tol = self.atol + self.rtol
+            return (f"error estimate {err:.3g} > atol + rtol = {tol:.3g} at {n} nodes. "
+                    f"{status.value}")
+        return status.value
+
+    def _messages(self, code: np.ndarray, err: np.ndarray, nodes: np.ndarray) -> tuple[str, ...]:
+        messages = [Status.success.value] * len(code)
+        for i in np.nonzero(code != _SUCCESS)[0]:
+            messages[i] = self._message(int(code[i]), float(err[i]), int(nodes[i]))
+        return tuple(messages)
+
+    def _check(self, model: Model) -> None:
         reason = self.unsupported(model)
         if reason is not None:
             raise ValueError(f"quadrature: {reason}")
+
+    def solve(self, model: Model, grid: OutputGrid) -> Solution:
+        start = time.perf_counter()
+        self._check(model)
         q, a = radial_power(model.dimension)
-        T = truncation_radius(model, q, a, self._kernel_size(model, 33))
-        tol = self.atol + self.rtol
-
-        previous = None
-        evaluations, level_count = 0, 0
-        status, err = Status.max_refinements, np.inf
-        log_pi = np.empty(0)
-        for n in self._levels():
-            n_s = self._kernel_size(model, n)
-            t = 0.5 * T * (1.0 + cc_nodes(n))
-            if previous is not None and previous[2] == n_s:
-                # Nested nodes, same kernel rule: only the new (odd) nodes need the model.
-                log_pi = np.empty(n)
-                log_pi[::2] = previous[3]
-                log_pi[1::2] = model.log_pi(t[1::2] ** q, n_s)
-                evaluations += (n // 2) * n_s
-            else:
-                log_pi = model.log_pi(t**q, n_s)
-                evaluations += n * n_s
-            level_count += 1
-            g = q * t ** (a - 1) * np.exp(log_pi)
-            cum = 0.5 * T * (tail_integration_matrix(n) @ g) + _tail(g[-1], log_pi[-1], T, a)
-            A = 1.0 / cum[0]
-            V = A * cum
-            if not (np.isfinite(A) and np.all(np.isfinite(V))):
-                status, err = Status.nonfinite, np.inf
-                break
-            if previous is not None:
-                A_old, V_old = previous[:2]
-                err = max(abs(A - A_old) / abs(A), float(np.max(np.abs(V[::2] - V_old))), V[-1])
-                if err <= tol:
-                    status = Status.success
-                    break
-            previous = (A, V, n_s, log_pi)
-
-        if status is Status.max_refinements:
-            message = (
-                f"error estimate {err:.3g} > atol + rtol = {tol:.3g} at {n} nodes. {status.value}"
-            )
+        ref = _refine(self, model, np.array([model.density.phi_range()]), q, a)
+        (n, (_, V)), = ref.groups.items()
+        n_s = self._kernel_size(model.kernel, n)
+        T, A = ref.T, ref.A
+        if np.isfinite(A[0]):
+            r_half, r_1e = _radii(model, q, a, T, A, V, n_s)[0]
         else:
-            message = status.value
-        profile = _Profile(model, q, a, T, t, V, A, n_s)
-        radii = profile.radii((0.5, np.exp(-1.0))) if np.isfinite(A) else (np.nan, np.nan)
+            r_half = r_1e = np.nan
+
+        def velocity(r: np.ndarray) -> np.ndarray:
+            r = np.asarray(r, dtype=float)
+            return _velocity(model, q, a, T, A, V, n_s, r.reshape(-1))[0].reshape(r.shape)
+
+        def rate(r: np.ndarray) -> np.ndarray:
+            r = np.asarray(r, dtype=float)
+            with np.errstate(divide="ignore"):  # P(0) is infinite for D < 2
+                return A[0] * r ** (model.dimension - 2.0) * np.exp(model.log_pi(r, n_s))
+
+        code, err = int(ref.code[0]), float(ref.err[0])
         return finish(
             method=self.name,
             grid=grid,
-            velocity=profile.velocity,
-            rate=profile.rate,
+            velocity=velocity,
+            rate=rate,
             phi=model.density.phi,
             log_p0=model.p0.log_p0,
-            A=A,
-            r_scale=T**q / TRUNCATION ** (1.0 / (model.dimension - 1.0)),
-            status=status,
-            message=message,
+            A=A[0],
+            r_scale=T[0] ** q / TRUNCATION ** (1.0 / (model.dimension - 1.0)),
+            status=STATUSES[code],
+            message=self._message(code, err, n),
             error_estimate=err,
-            stats=Stats(evaluations=evaluations, nodes=n, iterations=level_count),
+            stats=Stats(evaluations=int(ref.evaluations[0]), nodes=n,
+                        iterations=int(ref.iterations[0])),
             started=start,
-            r_half=radii[0],
-            r_1e=radii[1],
+            r_half=float(r_half),
+            r_1e=float(r_1e),
+        )
+
+    def solve_batch(self, models: Sequence[Model], r: np.ndarray) -> SolutionBatch:
+        """Solve a stack of models at once (see the class docstring); V and phi at radii ``r``.
+
+        Models that cannot be stacked (different D, kernel, law types or tables) fall back to
+        one :meth:`solve` per model. Each scene's numbers match its single solve.
+        """
+        stacked = stack_models(models)
+        if stacked is None:
+            for m in models:
+                self._check(m)
+            return super().solve_batch(models, r)
+        self._check(stacked)  # a stack shares its density type
+        if isinstance(models, ModelStack):
+            ranges = models.phi_ranges
+        else:
+            ranges = np.array([m.density.phi_range() for m in models])
+        r = np.asarray(r, dtype=float)
+        q, a = radial_power(stacked.dimension)
+        ref = _refine(self, stacked, ranges, q, a)
+        B = len(models)
+        V_out = np.empty((B, r.size))
+        radii = np.full((B, 2), np.nan)
+        for n, (rows, V) in ref.groups.items():
+            sub = take(stacked, rows) if len(rows) < B else stacked
+            n_s = self._kernel_size(stacked.kernel, n)
+            T, A = ref.T[rows], ref.A[rows]
+            V_out[rows] = _velocity(sub, q, a, T, A, V, n_s, r)
+            ok = np.isfinite(A)
+            if np.all(ok):
+                radii[rows] = _radii(sub, q, a, T, A, V, n_s)
+            elif np.any(ok):
+                radii[rows[ok]] = _radii(take(sub, ok), q, a, T[ok], A[ok], V[ok], n_s)
+        code = ref.code.copy()
+        finite = np.all(np.isfinite(V_out), axis=1) & np.isfinite(ref.A)
+        code[(code == _SUCCESS) & ~finite] = _NONFINITE
+        phi = np.broadcast_to(stacked.density.phi(r[None, :, None])[..., 0], (B, r.size))
+        return SolutionBatch(
+            method=self.name,
+            r=r,
+            V=V_out,
+            phi=np.array(phi, dtype=float),
+            A=ref.A,
+            r_half=radii[:, 0],
+            r_1e=radii[:, 1],
+            error_estimate=ref.err,
+            status=code.astype(np.int8),
+            message=self._messages(code, ref.err, ref.nodes),
+            evaluations=ref.evaluations,
+            nodes=ref.nodes,
         )
 
 
-def _tail(g_T: float, log_pi_T: float, T: float, a: int) -> float:
-    """Integral_T^inf of g(t) = q t^(a-1) Pi(t^q) from its asymptote g(T) T / (a |ln Pi(T)|)."""
-    return g_T * T / (a * -log_pi_T) if g_T > 0.0 else 0.0
+@dataclass
+class _Refined:
+    """Per-scene results of :func:`_refine` (arrays of shape (B,)).
 
-
-class _Profile:
-    """The dense solution: V(t) by barycentric interpolation of the node values (t = r^(1/q)),
-    the asymptote beyond T, P(r) = A r^(D-2) Pi(r) from the model itself.
+    ``groups`` maps each final node count n to (rows, V at the n nodes of those rows).
     """
 
-    def __init__(self, model: Model, q: float, a: int, T: float, t: np.ndarray, V: np.ndarray,
-                 A: float, n_kernel: int):
-        from scipy.interpolate import BarycentricInterpolator
+    T: np.ndarray
+    A: np.ndarray
+    err: np.ndarray
+    code: np.ndarray
+    nodes: np.ndarray
+    evaluations: np.ndarray
+    iterations: np.ndarray
+    groups: dict[int, tuple[np.ndarray, np.ndarray]]
 
-        self.model, self.q, self.a, self.T, self.A, self.n_kernel = model, q, a, T, A, n_kernel
-        self.t, self.V = t, V
-        self._interp = BarycentricInterpolator(t, V, wi=barycentric_weights(len(t)))
 
-    def velocity(self, r: np.ndarray) -> np.ndarray:
-        r = np.asarray(r, dtype=float)
-        tr = r ** (1.0 / self.q)
-        inside = tr <= self.T
-        if np.all(inside):
-            return self._interp(tr)
-        out = np.empty_like(tr)
-        out[inside] = self._interp(tr[inside])
-        # Beyond T (V < 1e-17): V = A Integral_t^inf g ~ A g(t) t / (a |ln Pi(t)|).
-        lp = self.model.log_pi(r[~inside], self.n_kernel)
-        out[~inside] = self.A * self.q * tr[~inside] ** self.a * np.exp(lp) / (self.a * -lp)
-        return out
+def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, a: int) -> _Refined:
+    """The level loop, for B scenes at once (``model`` a stack, ``phi_ranges`` shape (B, 2)).
 
-    def rate(self, r: np.ndarray) -> np.ndarray:
-        r = np.asarray(r, dtype=float)
-        with np.errstate(divide="ignore"):  # P(0) is infinite for D < 2
-            return self.A * r ** (self.model.dimension - 2.0) * np.exp(
-                self.model.log_pi(r, self.n_kernel)
-            )
-
-    def radii(self, levels: tuple[float, ...]) -> tuple[float, ...]:
-        """Radii where V = level: bracketed by the node values, started by linear
-        interpolation on the bracket, then Newton on V(t) - level with dV/dt = -A g(t).
-        """
-        levels_a = np.asarray(levels)
-        k = np.clip(np.searchsorted(-self.V, -levels_a), 1, len(self.t) - 1)
-        lo, hi, v_lo, v_hi = self.t[k - 1], self.t[k], self.V[k - 1], self.V[k]
-        tr = lo + (v_lo - levels_a) * (hi - lo) / (v_lo - v_hi)
-        for _ in range(8):
-            step = (self._interp(tr) - levels_a) / (self.A * self._g(tr))
-            tr = np.clip(tr + step, lo, hi)
-            if np.all(np.abs(step) <= 4e-16 * tr):
+    Every scene has its own T. At each level the scenes still running are evaluated together;
+    a scene stops at the first level whose change from the previous one is <= atol + rtol (or
+    whose values are not finite) and drops out of the stack, so the rest go on alone.
+    """
+    B = len(phi_ranges)
+    T = truncation_radius(model, q, a, solver._kernel_size(model.kernel, _FIRST_NODES), phi_ranges)
+    tol = solver.atol + solver.rtol
+    out = _Refined(T=T, A=np.full(B, np.nan), err=np.full(B, np.inf),
+                   code=np.full(B, _MAXREF), nodes=np.zeros(B, dtype=np.int64),
+                   evaluations=np.zeros(B, dtype=np.int64),
+                   iterations=np.zeros(B, dtype=np.int64), groups={})
+    levels = solver._levels()
+    rows = np.arange(B)
+    half_T = 0.5 * T[:, None]
+    prev: tuple[np.ndarray, np.ndarray, int, np.ndarray] | None = None
+    for level, n in enumerate(levels):
+        n_s = solver._kernel_size(model.kernel, n)
+        t = half_T * (1.0 + cc_nodes(n))
+        if prev is not None and prev[2] == n_s:
+            # Nested nodes, same kernel rule: only the new (odd) nodes need the model.
+            log_pi = np.empty(t.shape)
+            log_pi[:, ::2] = prev[3]
+            log_pi[:, 1::2] = model.log_pi(t[:, 1::2] ** q, n_s)
+            out.evaluations[rows] += (n // 2) * n_s
+        else:
+            log_pi = model.log_pi(t**q, n_s)
+            out.evaluations[rows] += n * n_s
+        out.iterations[rows] += 1
+        A, V = rate_integral(log_pi, t, half_T, q, a)
+        finite = np.isfinite(V).all(axis=1)  # V[:, 0] = A cum[0]: finite V means finite A
+        if prev is not None:
+            with np.errstate(invalid="ignore"):
+                err = np.maximum(np.abs(A - prev[0]) / np.abs(A),
+                                 np.max(np.abs(V[:, ::2] - prev[1]), axis=1))
+            err = np.maximum(err, V[:, -1])
+            converged = finite & (err <= tol)
+        else:
+            err = np.full(len(rows), np.inf)
+            converged = np.zeros(len(rows), dtype=bool)
+        stop = converged | ~finite
+        if level == len(levels) - 1:
+            stop[:] = True
+        if stop.any():
+            done = rows[stop]
+            out.A[done], out.nodes[done] = A[stop], n
+            out.err[done] = np.where(finite[stop], err[stop], np.inf)
+            out.code[done] = np.where(converged[stop], _SUCCESS,
+                                      np.where(finite[stop], _MAXREF, _NONFINITE))
+            out.groups[n] = (done, V[stop])
+            if stop.all():
                 break
-        return tuple(float(x) for x in tr**self.q)
+            keep = ~stop
+            rows, half_T, model = rows[keep], half_T[keep], take(model, keep)
+            A, V, log_pi = A[keep], V[keep], log_pi[keep]
+        prev = (A, V, n_s, log_pi)
+    return out
 
-    def _g(self, t: np.ndarray) -> np.ndarray:
-        """The integrand g(t) = q t^(a-1) Pi(t^q) = -dV/dt / A."""
-        return self.q * t ** (self.a - 1) * np.exp(self.model.log_pi(t**self.q, self.n_kernel))
+
+def rate_integral(log_pi: Any, t: Any, half_T: Any, q: float, a: int, xp: Any = np
+                  ) -> tuple[Any, Any]:
+    """A and V at the nodes from ln Pi at the nodes t (b, n) of [0, T] (``half_T`` = T/2, (b, 1)).
+
+        g = q t^(a-1) Pi(t^q),   V_k = A (Integral_{t_k}^T g dt + Integral_T^inf g dt),
+        A = 1 / (Integral_0^T g dt + Integral_T^inf g dt)
+
+    by the Clenshaw-Curtis tail-integration matrix and the tail asymptote
+    g(T) T / (a |ln Pi(T)|). Written once for numpy and ``xp = jax.numpy`` (the fit's Jacobian).
+    """
+    g = q * t ** (a - 1) * xp.exp(log_pi) if a != 1 else q * xp.exp(log_pi)
+    n = t.shape[1]
+    # vecdot (one dot product per row and node, never split across threads), not matmul: a
+    # scene's numbers then depend neither on the other scenes of its batch nor on the BLAS
+    # thread count (a threaded gemv splits its sums; Dask workers run BLAS single-threaded).
+    cum = half_T * xp.vecdot(tail_integration_matrix(n), g[:, None, :])
+    # ln Pi(T) <= -TRUNCATION < 0 by the choice of T, so the asymptote is always defined
+    # (and 0 where Pi(T) underflows).
+    cum = cum + (g[:, -1:] * (2.0 * half_T) / (a * -log_pi[:, -1:]))
+    A = 1.0 / cum[:, 0]
+    return A, A[:, None] * cum
+
+
+def _barycentric_terms(n: int, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """w_k / (x - x_k) for x (b, m), exact node hits masked: (terms, node index, hit), hit
+    None when no x is a node.
+
+    A hit (x equal to a node, e.g. r = 0) is found by a binary search of x among the nodes,
+    O(b m log n), rather than by comparing every x - x_k with zero.
+    """
+    nodes = cc_nodes(n)
+    k = np.minimum(np.searchsorted(nodes, x), n - 1)
+    hit = nodes[k] == x
+    d = x[:, :, None] - nodes
+    if not hit.any():
+        return barycentric_weights(n) / d, k, None
+    d[hit, k[hit]] = 1.0
+    return barycentric_weights(n) / d, k, hit
+
+
+#: Rows per block of :func:`_interpolate`: b m n temporaries stay near 0.5 MB, in cache, instead
+#: of one large fresh array per call (whose page faults alone cost as much as the arithmetic).
+_BLOCK_ELEMENTS = 1 << 16
+
+
+def _interpolate(V: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """The barycentric interpolant of node values V (b, n) at x (b, m) in [-1, 1], or at x of
+    shape (1, m) shared by every row (one set of barycentric terms for all)."""
+    b, n = V.shape
+    shared = x.shape[0] == 1
+    rows = max(1, _BLOCK_ELEMENTS // (x.shape[1] * n))
+    if not shared and b > rows:
+        return np.concatenate([_interpolate(V[i:i + rows], x[i:i + rows])
+                               for i in range(0, b, rows)])
+    c, k, hit = _barycentric_terms(n, x)
+    p = np.vecdot(c, V[:, None, :]) / np.sum(c, axis=2)  # vecdot: see rate_integral
+    if hit is not None:
+        if shared:
+            cols = np.nonzero(hit[0])[0]
+            p[:, cols] = V[:, k[0, cols]]
+        else:
+            p[hit] = V[np.nonzero(hit)[0], k[hit]]
+    return p
+
+
+def _interpolation_matrix(n: int, x: np.ndarray) -> np.ndarray:
+    """W (m, n) with p(x_j) = sum_k W_jk V_k, the barycentric interpolant at x (m,) in [-1, 1]."""
+    c, k, hit = _barycentric_terms(n, x[None, :])
+    W = c[0] / np.sum(c[0], axis=1, keepdims=True)
+    if hit is not None:
+        rows = np.nonzero(hit[0])[0]
+        W[rows] = 0.0
+        W[rows, k[0, rows]] = 1.0
+    return W
+
+
+def _velocity(model: Model, q: float, a: int, T: np.ndarray, A: np.ndarray, V: np.ndarray,
+              n_kernel: int, r: np.ndarray) -> np.ndarray:
+    """V at radii r (m,) of b solved scenes (node values V (b, n), domain ends T, constants A).
+
+    Inside [0, T] the interpolant: scenes with the same T (T is quantised, see
+    :func:`truncation_radius`) share their barycentric terms. Beyond T (V < 1e-17) the
+    asymptote
+    V = A Integral_t^inf g ~ A g(t) t / (a |ln Pi(t)|).
+    """
+    tr = r ** (1.0 / q) if q != 1.0 else r
+    out = np.empty((len(T), len(r)))
+    if len(T) == 1:
+        values, which = T, np.zeros(1, dtype=np.intp)
+    else:
+        values, which = np.unique(T, return_inverse=True)
+    for j, T_j in enumerate(values):
+        rows = np.nonzero(which == j)[0] if len(values) > 1 else slice(None)
+        out[rows] = _interpolate(V[rows], np.minimum(2.0 * tr / T_j - 1.0, 1.0)[None, :])
+    outside = tr[None, :] > T[:, None]
+    if outside.any():
+        lp = model.log_pi(np.where(outside, r, 0.0), n_kernel)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tail = A[:, None] * q * tr**a * np.exp(lp) / (a * -lp)
+        out = np.where(outside, tail, out)
+    return out
+
+
+def _radii(model: Model, q: float, a: int, T: np.ndarray, A: np.ndarray, V: np.ndarray,
+           n_kernel: int) -> np.ndarray:
+    """(b, 2): the radii where V = 1/2 and V = 1/e, bracketed by the node values, started by
+    linear interpolation on the bracket, then Newton on V(t) - level with dV/dt = -A g(t).
+    """
+    n = V.shape[1]
+    t_nodes = 0.5 * T[:, None] * (1.0 + cc_nodes(n))
+    levels = np.asarray(_LEVELS)
+    k = np.minimum(np.maximum(np.argmax(V[:, :, None] <= levels, axis=1), 1), n - 1)  # (b, 2)
+    i = np.arange(len(T))[:, None]
+    lo, hi, v_lo, v_hi = t_nodes[i, k - 1], t_nodes[i, k], V[i, k - 1], V[i, k]
+    tr = lo + (v_lo - levels) * (hi - lo) / (v_lo - v_hi)
+    scale = 2.0 / T[:, None]
+    running = np.ones(tr.shape, dtype=bool)
+    for _ in range(8):
+        g = q * tr ** (a - 1) * np.exp(model.log_pi(tr**q, n_kernel))
+        step = (_interpolate(V, scale * tr - 1.0) - levels) / (A[:, None] * g)
+        tr = np.where(running, np.minimum(np.maximum(tr + step, lo), hi), tr)
+        # Quadratic convergence: after a step of 1e-9 t the error is ~ (1e-9 t)^2 / width,
+        # far below round-off. Each root stops on its own, so a scene's radii do not depend
+        # on the other scenes of its batch.
+        running &= np.abs(step) > 1e-9 * tr
+        if not running.any():
+            break
+    return tr**q
+
+
+def truncation_radius(model: Model, q: float, a: int, n_kernel: int,
+                      phi_ranges: np.ndarray | None = None, scan: int = 64) -> Any:
+    """The end T of the t-domain of each scene: ln Pi(t^q) <= -TRUNCATION for every t >= T.
+
+    ``phi_ranges`` (B, 2) holds each scene's smallest and largest packing fraction (an array
+    of B radii is returned); None means the one scene ``model`` (a float is returned). The least
+    negative ln p0 the density can reach, m_max, bounds ln Pi(t^q) <= t^a m_max, so
+    T_b = (TRUNCATION / -m_max)^(1/a) is safe. Where the loosest packing sits near the wall only,
+    T_b is much longer than the band; ln Pi is then scanned on ``scan`` points of [0, T_b] and T
+    set one scan step past the last point with ln Pi > -(TRUNCATION + 4) (4 is a margin for the
+    scan's coarse kernel rule), then rounded up to a power of 2^(1/8).
+    """
+    if phi_ranges is None:
+        return float(truncation_radius(model, q, a, n_kernel,
+                                       np.array([model.density.phi_range()]), scan)[0])
+    T_b = (TRUNCATION / -_max_log_p0(model, phi_ranges)) ** (1.0 / a)
+    t = T_b[:, None] * (np.arange(1, scan + 1) / scan)
+    above = model.log_pi(t**q, n_kernel) > -(TRUNCATION + 4.0)
+    last = scan - 1 - np.argmax(above[:, ::-1], axis=1)
+    index = np.where(np.any(above, axis=1), np.minimum(last + 1, scan - 1), 0)
+    # Rounded up to a power of 2^(1/8) (a longer domain still truncates safely, and costs at
+    # most 9 % in resolution): scenes of a batch then share node sets and interpolation
+    # matrices for their output grid.
+    return np.exp2(np.ceil(8.0 * np.log2(t[np.arange(len(t)), index])) / 8.0)
 
 
 def max_log_p0(model: Model) -> float:
     """The least negative ln p0 over the density's range of phi: ln Pi(r) <= N_g(r) times this."""
-    lo, hi = model.density.phi_range()
-    phi = np.linspace(lo, hi, 65)
-    return float(np.max(model.p0.log_p0(phi)))
+    return float(_max_log_p0(model, np.array([model.density.phi_range()]))[0])
 
 
-def truncation_radius(model: Model, q: float, a: int, n_kernel: int, scan: int = 64) -> float:
-    """The end T of the t-domain: ln Pi(t^q) <= -TRUNCATION for every t >= T.
+def _max_log_p0(model: Model, phi_ranges: np.ndarray) -> np.ndarray:
+    """:func:`max_log_p0` of each scene of a stack (``phi_ranges`` (B, 2)), on 65 points."""
+    lo, hi = phi_ranges[:, :1, None], phi_ranges[:, 1:, None]
+    phi = lo + (hi - lo) * _unit(65)[:, None]
+    return np.max(model.p0.log_p0(phi), axis=(1, 2))
 
-    The least negative ln p0 the density can reach, m_max, bounds ln Pi(t^q) <= t^a m_max, so
-    T_b = (TRUNCATION / -m_max)^(1/a) is safe. Where the loosest packing sits near the wall only,
-    T_b is much longer than the band; ln Pi is then scanned on ``scan`` points of [0, T_b] and T
-    set one scan step past the last point with ln Pi > -(TRUNCATION + 4) (4 is a margin for the
-    scan's coarse kernel rule).
+
+@functools.lru_cache(maxsize=8)
+def _unit(n: int) -> np.ndarray:
+    u = np.linspace(0.0, 1.0, n)
+    u.setflags(write=False)
+    return u
+
+
+@dataclass(frozen=True)
+class Discretization:
+    """The nodes a converged quadrature solve ended on: r = t^q, t in [0, T], n nodes, and
+    a kernel rule of ``n_kernel`` points."""
+
+    q: float
+    a: int
+    T: float
+    n: int
+    n_kernel: int
+
+    def interpolation_matrix(self, r: np.ndarray) -> np.ndarray:
+        """W (m, n) with V(r_i) = sum_k W_ik V_k (the solver's barycentric interpolant); rows
+        beyond T, where V < 1e-17, are zero."""
+        tr = np.asarray(r, dtype=float) ** (1.0 / self.q)
+        x = 2.0 * tr / self.T - 1.0
+        W = _interpolation_matrix(self.n, np.minimum(x, 1.0))
+        W[x > 1.0] = 0.0
+        return W
+
+
+def discretization(solver: Quadrature, model: Model) -> Discretization:
+    """Solve ``model`` once (numpy) and return the nodes its solve ended on."""
+    q, a = radial_power(model.dimension)
+    ref = _refine(solver, model, np.array([model.density.phi_range()]), q, a)
+    n = int(ref.nodes[0])
+    return Discretization(q=q, a=a, T=float(ref.T[0]), n=n,
+                          n_kernel=solver._kernel_size(model.kernel, n))
+
+
+def velocity_at(model: Model, disc: Discretization, W: Any, xp: Any = np) -> Any:
+    """V at the points of the interpolation matrix ``W``, on fixed nodes ``disc``.
+
+    The same rate integral as the solver (:func:`rate_integral`), with T and n held fixed, so
+    that with ``xp = jax.numpy`` and JAX-traced law or density parameters in ``model``,
+    ``jax.jacfwd`` gives dV(r_i)/d(parameters).
     """
-    T_b = (TRUNCATION / -max_log_p0(model)) ** (1.0 / a)
-    t = T_b * np.arange(1, scan + 1) / scan
-    above = np.nonzero(model.log_pi(t**q, n_kernel) > -(TRUNCATION + 4.0))[0]
-    return float(t[min(above[-1] + 1, scan - 1)]) if above.size else float(t[0])
+    t = (0.5 * disc.T) * (1.0 + cc_nodes(disc.n))[None, :]
+    log_pi = model.log_pi(t**disc.q, disc.n_kernel, xp)
+    _, V = rate_integral(log_pi, t, (0.5 * disc.T) * xp.ones((1, 1)), disc.q, disc.a, xp)
+    return W @ V[0]
