@@ -48,7 +48,8 @@ class ConstantP0(AbstractP0Law):
     name: ClassVar[str] = "constant"
 
     def log_p0(self, phi: Any, xp: Any = np) -> Any:
-        return xp.zeros_like(phi) + np.log(self.value)
+        # xp.log, not np.log: the JAX solvers pass the law's fields as traced arguments.
+        return xp.zeros_like(phi) + xp.log(self.value)
 
     def domain(self) -> tuple[float, float, bool]:
         return (-np.inf, np.inf, True)
@@ -77,7 +78,9 @@ class FreeVolumeP0(AbstractP0Law):
         return -np.log(self.p0_ref) * (self.phi_max - self.phi_ref) / self.phi_ref
 
     def log_p0(self, phi: Any, xp: Any = np) -> Any:
-        return -self.b * phi / (self.phi_max - phi)
+        # b through xp, not the numpy-only property: the JAX solvers pass the fields traced.
+        b = -xp.log(self.p0_ref) * (self.phi_max - self.phi_ref) / self.phi_ref
+        return -b * phi / (self.phi_max - phi)
 
     def domain(self) -> tuple[float, float, bool]:
         return (0.0, self.phi_max, False)

@@ -11,7 +11,13 @@ import functools
 import numpy as np
 from numpy.polynomial import chebyshev as C
 
-__all__ = ["barycentric_weights", "cc_nodes", "tail_integration_matrix"]
+__all__ = [
+    "barycentric_weights",
+    "cc_nodes",
+    "differentiation_matrix",
+    "interpolation_matrix",
+    "tail_integration_matrix",
+]
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -46,3 +52,29 @@ def tail_integration_matrix(n: int) -> np.ndarray:
     at_nodes = C.chebvander(x, n) @ anti
     at_one = C.chebvander(np.ones(1), n) @ anti
     return _frozen(at_one - at_nodes)
+
+
+@functools.lru_cache(maxsize=64)
+def differentiation_matrix(n: int, order: int = 1) -> np.ndarray:
+    """D with (D f)_k = p^(order)(x_k), p the interpolant of f at the n extreme points.
+
+    Built like :func:`tail_integration_matrix`, from the interpolant's Chebyshev coefficients and
+    their derivative (``chebder``), so the two operators agree on what "the interpolant" is.
+    """
+    x = cc_nodes(n)
+    to_coef = np.linalg.inv(C.chebvander(x, n - 1))
+    return _frozen(C.chebvander(x, n - 1 - order) @ C.chebder(to_coef, m=order, axis=0))
+
+
+def interpolation_matrix(n: int, points: np.ndarray) -> np.ndarray:
+    """E with (E f)_i = p(points_i), p the interpolant of f at the n extreme points.
+
+    Barycentric interpolation (SciPy's ``BarycentricInterpolator`` applied to the identity), which
+    is exact at points that coincide with nodes and stable for every n.
+    """
+    from scipy.interpolate import BarycentricInterpolator
+
+    eye = np.eye(n)
+    return BarycentricInterpolator(cc_nodes(n), eye, wi=barycentric_weights(n))(
+        np.asarray(points, dtype=float).ravel()
+    )

@@ -12,6 +12,7 @@ from ..model import Model
 from ._analytic import Analytic
 from ._base import AbstractSolver
 from ._quadrature import Quadrature
+from ._spectral import Spectral
 
 __all__ = ["AUTO", "METHODS", "make_solver", "select_method"]
 
@@ -20,6 +21,7 @@ AUTO = "auto"
 METHODS: dict[str, type[AbstractSolver]] = {
     "analytic": Analytic,
     "quadrature": Quadrature,
+    "spectral": Spectral,
 }
 
 
@@ -29,6 +31,8 @@ def select_method(model: Model) -> tuple[str, str]:
         return "analytic", "p0 is uniform: the closed form V = p0^(r^(D-1)) is exact"
     if model.density.prescribed:
         return "quadrature", "prescribed density profile: one spectral quadrature of the rate"
+    if model.density.name == "coupled" and Spectral.unsupported(model) is None:
+        return "spectral", "coupled density: Chebyshev collocation with Newton (the flagship)"
     raise ValueError(
         f"no registered method solves the {model.density.name!r} density yet "
         f"(registered: {', '.join(METHODS)})"

@@ -1,0 +1,121 @@
+"""Adaptive node counts and the Chebyshev coefficient-tail error estimate of the coupled solvers.
+
+A level is one solve at n nodes. Its error estimate is read off the Chebyshev coefficients c_k of
+the node values of V and phi: for a geometrically convergent expansion the interpolation error at n
+nodes is of the size of the last coefficients, so
+
+    estimate = 10 (max_{k >= n - n/8} |c_k(V)| + max_{k >= n - n/8} |c_k(phi)| + floor)
+
+with ``floor`` the solver's own noise level (its last Newton step or Picard increment); the factor
+10 covers the amplification of phi errors into V and A (ln Pi = N_g <ln p0>). The tests check it
+against runs at much higher n. When a level misses the tolerance, the decay rate of the
+coefficients predicts the n that reaches it, rounded up to one of ``SIZES`` (so each size is
+compiled once by the JAX solver).
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._result import Status
+from ._chebyshev import cc_nodes
+
+__all__ = ["SIZES", "Level", "LevelRun", "check_nodes", "run_levels", "tail_estimate"]
+
+SIZES = (17, 25, 33, 49, 65, 97, 129, 193, 257, 385, 513)
+FIRST = 33
+
+
+def check_nodes(method: str, nodes: int | None, max_nodes: int) -> None:
+    """Reject node counts that are not one of ``SIZES``."""
+    for key, n in (("nodes", nodes), ("max_nodes", max_nodes)):
+        if n is not None and n not in SIZES:
+            raise ValueError(f"{method}: {key} = {n}: expected one of {', '.join(map(str, SIZES))}")
+
+
+@dataclass
+class Level:
+    """One solve at n nodes: node values, A, and how the solve went."""
+
+    n: int
+    phi: np.ndarray
+    A: float
+    V: np.ndarray
+    ok: bool
+    iterations: int = 0
+    evaluations: int = 0
+    residual: float = float("nan")
+    floor: float = 0.0
+    """The solver's own noise level in phi (last Newton step, Picard increment)."""
+    note: str = ""
+    """Why the solve failed (``ok`` False), or a remark for the message."""
+    status: Status = Status.solver_failed
+    """The status to report when ``ok`` is False."""
+    P: np.ndarray | None = None
+    """P at the nodes (None: not computed)."""
+
+
+@functools.lru_cache(maxsize=32)
+def _to_coefficients(n: int) -> np.ndarray:
+    from numpy.polynomial import chebyshev as C
+
+    return np.linalg.inv(C.chebvander(cc_nodes(n), n - 1))
+
+
+def tail_estimate(level: Level) -> tuple[float, float]:
+    """(error estimate, coefficient decay factor per degree) of one level (see module doc)."""
+    to_coef = _to_coefficients(level.n)
+    k = max(3, level.n // 8)
+    cV, cphi = np.abs(to_coef @ level.V), np.abs(to_coef @ level.phi)
+    est = 10.0 * (cV[-k:].max() + cphi[-k:].max() + level.floor)
+    # Decay factor from the envelope of |c_k| over the upper half (for predicting n).
+    env = np.maximum.accumulate((cV + cphi)[::-1])[::-1]
+    half = np.arange(level.n // 2, level.n)
+    logs = np.log(np.maximum(env[half], 1e-300))
+    slope = np.polyfit(half, logs, 1)[0] if np.all(np.isfinite(logs)) else 0.0
+    return float(est), float(np.exp(slope))
+
+
+@dataclass
+class LevelRun:
+    """The outcome of :func:`run_levels`: the last level, its estimate and the overall status."""
+
+    level: Level
+    estimate: float
+    status: Status
+    levels: int
+    iterations: int
+    evaluations: int
+
+
+def run_levels(solve_level: Callable[[int, Level | None], Level], tol: float,
+               nodes: int | None, max_nodes: int) -> LevelRun:
+    """Solve at increasing n until the tail estimate is at most ``tol`` (or n = ``max_nodes``).
+
+    ``solve_level(n, previous)`` solves at n nodes, starting from the previous level if given.
+    With ``nodes`` fixed, one level at that n.
+    """
+    n = nodes if nodes is not None else min(FIRST, max_nodes)
+    previous, count, iterations, evaluations = None, 0, 0, 0
+    while True:
+        level = solve_level(n, previous)
+        count += 1
+        iterations += level.iterations
+        evaluations += level.evaluations
+        if not level.ok:
+            return LevelRun(level, np.inf, level.status, count, iterations, evaluations)
+        est, decay = tail_estimate(level)
+        if est <= tol:
+            return LevelRun(level, est, Status.success, count, iterations, evaluations)
+        if nodes is not None or n >= max_nodes:
+            return LevelRun(level, est, Status.max_refinements, count, iterations, evaluations)
+        need = n + 1
+        if 0.0 < decay < 0.999:
+            need = n + int(np.ceil(np.log(2.0 * est / tol) / -np.log(decay)))
+        bigger = [s for s in SIZES if s > n and s <= max_nodes]
+        n = next((s for s in bigger if s >= need), bigger[-1])
+        previous = level

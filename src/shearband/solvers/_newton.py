@@ -1,0 +1,114 @@
+"""The JAX core of the ``spectral`` solver: the collocation residual and its Newton iteration.
+
+Pure functions of ``(phi0, params)`` for one static configuration (n, m, D, kernel, q, p0 law class,
+smoothed or not), jitted once per configuration and cached here, so repeated solves and a later
+``jax.vmap`` over ``params`` do not recompile. ``params`` is a pytree of floats:
+``{"p0": {law fields}, "density": {CoupledDensity fields}, "T": T}``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import Any
+
+from .._jax import jax_modules
+from ..model import CoupledDensity, Model
+from ._coupled import (
+    coupled_grid,
+    interpolated,
+    mean_log_p0_at_nodes,
+    node_rates,
+    smoothing_operator,
+    smoothing_weight,
+)
+
+__all__ = ["MAX_NEWTON", "STEP_TOL", "model_params", "newton_solver"]
+
+#: Newton stops when the largest update of phi falls below this (phi is O(1)).
+STEP_TOL = 1e-13
+#: A step below this that shrinks by less than 10x marks the round-off floor (converged).
+STALL_TOL = 1e-9
+MAX_NEWTON = 40
+
+
+def model_params(model: Model, T: float, delta_phi: float | None = None) -> dict[str, Any]:
+    """The physical parameters of ``model`` as the pytree the compiled functions take."""
+    density = model.density
+    assert isinstance(density, CoupledDensity)
+    fields = {f.name: float(getattr(density, f.name)) for f in dataclasses.fields(density)}
+    if delta_phi is not None:
+        fields["delta_phi"] = float(delta_phi)
+    law = {f.name: float(getattr(model.p0, f.name))
+           for f in dataclasses.fields(model.p0) if f.init}
+    return {"p0": law, "density": fields, "T": float(T)}
+
+
+@functools.lru_cache(maxsize=64)
+def newton_solver(n: int, m: int, dimension: float, kernel: str, q: float, law_cls: type,
+                  smoothed: bool):
+    """The jitted ``newton(phi0, params) -> (phi, iterations, converged, residual, last_step)``.
+
+    Residual R(phi) (n equations for the n node values):
+      smoothing = 0:  R_i = phi_i - phi_ss(P_i[phi])
+      smoothing > 0:  R_i = smoothing^2 phi''(r_i) - phi_i + phi_ss(P_i[phi]) at interior nodes
+                      (times q^2 t_i^(2q-2), see ``smoothing_operator``), R_0 = phi'(0),
+                      R_{n-1} = phi(T) - phi_inf.
+    A is eliminated (A = 1 / Integral K). The Jacobian is exact, by JAX autodiff split along the
+    chain rule: R depends on phi directly and through the kernel averages
+    mlp_i = sum_j w_j ln p0(phi(s_j r_i)); d mlp / d phi = sum_j w_j ln p0'(u_ij) E[i, j, :]
+    costs n m n, whereas jacfwd through the (n m, n) interpolation would cost n times more.
+    """
+    jax, jnp = jax_modules()
+    grid = coupled_grid(n, m, dimension, kernel, q)
+
+    def parts(params):
+        return law_cls(**params["p0"]), CoupledDensity(**params["density"]), params["T"]
+
+    def residual(phi, mlp, params):
+        p0, density, T = parts(params)
+        rates = node_rates(phi, grid, p0, density, T, jnp, mean_log_p0=mlp, profile=False)
+        if not smoothed:
+            return phi - rates.phi_target
+        weight = smoothing_weight(grid, T)[1:-1]
+        rhs = jnp.concatenate([jnp.zeros(1), weight * rates.phi_target[1:-1],
+                               -jnp.reshape(density.phi_inf, (1,))])
+        return smoothing_operator(grid, density.smoothing, T, jnp) @ phi + rhs
+
+    jac_parts = jax.jacfwd(residual, argnums=(0, 1))
+
+    def full_residual(phi, params):
+        p0, _, _ = parts(params)
+        return residual(phi, mean_log_p0_at_nodes(phi, grid, p0, jnp), params)
+
+    def step(phi, params):
+        p0, _, _ = parts(params)
+        u = interpolated(phi, grid, jnp)
+        logp, dlogp = jax.jvp(lambda v: p0.log_p0(v, jnp), (u,), (jnp.ones_like(u),))
+        mlp = logp @ grid.w
+        R = residual(phi, mlp, params)
+        J_phi, J_mlp = jac_parts(phi, mlp, params)
+        dmlp = jnp.einsum("ij,ijk->ik", dlogp * grid.w, grid.interp)
+        delta = jnp.linalg.solve(J_phi + J_mlp @ dmlp, -R)
+        return phi + delta, jnp.max(jnp.abs(delta))
+
+    def newton(phi0, params):
+        def cond(state):
+            _, k, last, prev = state
+            # Stop at STEP_TOL, or when a small step no longer shrinks quadratically: the
+            # iteration has reached the round-off floor of the collocation matrices.
+            stalled = (last < STALL_TOL) & (last > 0.1 * prev)
+            return (k < MAX_NEWTON) & (last > STEP_TOL) & ~stalled & jnp.isfinite(last)
+
+        def body(state):
+            phi, k, last, _ = state
+            phi, new = step(phi, params)
+            return phi, k + 1, new, last
+
+        one = jnp.asarray(1.0)
+        phi, k, last, prev = jax.lax.while_loop(cond, body, (phi0, 0, one, one))
+        res = jnp.max(jnp.abs(full_residual(phi, params)))
+        converged = (last <= STEP_TOL) | ((last < STALL_TOL) & (last > 0.1 * prev))
+        return phi, k, converged & jnp.isfinite(res), res, last
+
+    return jax.jit(newton)
