@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from .._result import Solution, Stats, Status
 from ..model import CoupledDensity, Model, kernel_nodes
 from ._chebyshev import (
     barycentric_weights,
@@ -33,6 +34,8 @@ from ._chebyshev import (
     interpolation_matrix,
     tail_integration_matrix,
 )
+from ._common import OutputGrid, finish
+from ._levels import LevelRun
 from ._quadrature import TRUNCATION, radial_power
 
 __all__ = [
@@ -40,10 +43,14 @@ __all__ = [
     "NodeRates",
     "coupled_grid",
     "coupled_power",
+    "coupled_unsupported",
     "dense_profiles",
+    "finish_coupled",
+    "first_guess",
     "kernel_size",
     "node_band_radius",
     "node_rates",
+    "resample",
     "smoothing_operator",
     "truncation",
 ]
@@ -291,3 +298,56 @@ def node_band_radius(velocity, r_nodes: np.ndarray, V_nodes: np.ndarray, level: 
     lo, hi = r_nodes[i - 1], r_nodes[i]
     return float(brentq(lambda x: float(velocity(np.asarray([x]))[0]) - level, lo, hi,
                         xtol=1e-14 * hi, rtol=1e-15, maxiter=200))
+
+
+def coupled_unsupported(model: Model) -> str | None:
+    """Why a coupled-density method cannot run ``model`` (shared by spectral, picard, scipy_bvp)."""
+    density = model.density
+    if not isinstance(density, CoupledDensity):
+        return f"the {density.name!r} density is not the coupled one (use quadrature)"
+    if density.smoothing > 0.0 and radial_power(model.dimension)[0] != 1.0:
+        return ("smoothing > 0 needs an integer dimension (D - 1 integer), where r is the "
+                "collocation coordinate itself")
+    return None
+
+
+def resample(phi: np.ndarray, n_new: int) -> np.ndarray:
+    """Node values on another level, by Chebyshev interpolation."""
+    from ._chebyshev import cc_nodes, interpolation_matrix
+
+    return interpolation_matrix(len(phi), cc_nodes(n_new)) @ phi
+
+
+def first_guess(model: Model, grid: CoupledGrid, T: float) -> np.ndarray:
+    """phi_ss of the uniform-p0 (phi = phi_inf) rate: the first Newton iterate."""
+    density = model.density
+    assert isinstance(density, CoupledDensity)
+    rates = node_rates(np.full(grid.n, density.phi_inf), grid, model.p0, density, T)
+    return np.asarray(rates.phi_target)
+
+
+def finish_coupled(method: str, model: Model, grid: OutputGrid, T: float, run: LevelRun,
+                   route: str, started: float) -> Solution:
+    """Wrap a coupled solve in a :class:`Solution` (shared by spectral, picard)."""
+    level, tol_text = run.level, ""
+    q, _ = coupled_power(model)
+    cgrid = coupled_grid(level.n, kernel_size(model.kernel, level.n), model.dimension,
+                         model.kernel, q)
+    if run.status is Status.max_refinements:
+        tol_text = f"error estimate {run.estimate:.3g} at {level.n} nodes. "
+    note = f"; {level.note}" if level.note else ""
+    message = f"{tol_text}{run.status.value}{note} (route: {route}, {level.n} nodes)"
+    P_nodes = level.P if level.P is not None else np.full(level.n, np.nan)
+    velocity, rate, phi_at = dense_profiles(model, cgrid, T, level.phi, level.A, level.V, P_nodes)
+    r_nodes = (0.5 * T * (1.0 + cgrid.x)) ** q
+    return finish(
+        method=method, grid=grid, velocity=velocity, rate=rate, phi=phi_at,
+        log_p0=model.p0.log_p0, A=level.A, r_scale=r_nodes[-1] / 40.0 ** (
+            1.0 / (model.dimension - 1.0)),
+        status=run.status, message=message, error_estimate=run.estimate,
+        stats=Stats(evaluations=run.evaluations, nodes=level.n, iterations=run.iterations,
+                    residual=level.residual),
+        started=started,
+        r_half=node_band_radius(velocity, r_nodes, level.V, 0.5),
+        r_1e=node_band_radius(velocity, r_nodes, level.V, float(np.exp(-1.0))),
+    )

@@ -11,6 +11,7 @@ from typing import Any
 from ..model import Model
 from ._analytic import Analytic
 from ._base import AbstractSolver
+from ._picard import Picard
 from ._quadrature import Quadrature
 from ._spectral import Spectral
 
@@ -22,6 +23,7 @@ METHODS: dict[str, type[AbstractSolver]] = {
     "analytic": Analytic,
     "quadrature": Quadrature,
     "spectral": Spectral,
+    "picard": Picard,
 }
 
 

@@ -8,46 +8,28 @@ from typing import ClassVar
 
 import numpy as np
 
-from .._result import Solution, Stats, Status
+from .._result import Solution
 from ..model import ConstantP0, CoupledDensity, FreeVolumeP0, Model
 from ..model._coupled import local_phi, local_slope
 from ._base import AbstractSolver
-from ._common import OutputGrid, finish
+from ._common import OutputGrid
 from ._coupled import (
-    CoupledGrid,
     coupled_grid,
     coupled_power,
-    dense_profiles,
+    coupled_unsupported,
+    finish_coupled,
+    first_guess,
     kernel_size,
-    node_band_radius,
     node_rates,
+    resample,
     truncation,
 )
-from ._levels import Level, LevelRun, check_nodes, run_levels
-from ._quadrature import radial_power
+from ._levels import Level, check_nodes, run_levels
 
-__all__ = ["Spectral", "coupled_unsupported", "finish_coupled"]
+__all__ = ["Spectral"]
 
 #: Laws whose ln p0 is written for any array namespace (the table law is numpy-only).
 JAX_LAWS = (ConstantP0, FreeVolumeP0)
-
-
-def coupled_unsupported(model: Model) -> str | None:
-    """Why a coupled-density method cannot run ``model`` (shared by spectral, picard, scipy_bvp)."""
-    density = model.density
-    if not isinstance(density, CoupledDensity):
-        return f"the {density.name!r} density is not the coupled one (use quadrature)"
-    if density.smoothing > 0.0 and radial_power(model.dimension)[0] != 1.0:
-        return ("smoothing > 0 needs an integer dimension (D - 1 integer), where r is the "
-                "collocation coordinate itself")
-    return None
-
-
-def resample(phi: np.ndarray, n_new: int) -> np.ndarray:
-    """Node values on another level, by Chebyshev interpolation."""
-    from ._chebyshev import cc_nodes, interpolation_matrix
-
-    return interpolation_matrix(len(phi), cc_nodes(n_new)) @ phi
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -120,33 +102,6 @@ class Spectral(AbstractSolver):
         return finish_coupled(self.name, model, grid, T, run, route, start)
 
 
-def finish_coupled(method: str, model: Model, grid: OutputGrid, T: float, run: LevelRun,
-                   route: str, started: float) -> Solution:
-    """Wrap a coupled solve in a :class:`Solution` (shared by spectral, picard)."""
-    level, tol_text = run.level, ""
-    q, _ = coupled_power(model)
-    cgrid = coupled_grid(level.n, kernel_size(model.kernel, level.n), model.dimension,
-                         model.kernel, q)
-    if run.status is Status.max_refinements:
-        tol_text = f"error estimate {run.estimate:.3g} at {level.n} nodes. "
-    note = f"; {level.note}" if level.note else ""
-    message = f"{tol_text}{run.status.value}{note} (route: {route}, {level.n} nodes)"
-    P_nodes = level.P if level.P is not None else np.full(level.n, np.nan)
-    velocity, rate, phi_at = dense_profiles(model, cgrid, T, level.phi, level.A, level.V, P_nodes)
-    r_nodes = (0.5 * T * (1.0 + cgrid.x)) ** q
-    return finish(
-        method=method, grid=grid, velocity=velocity, rate=rate, phi=phi_at,
-        log_p0=model.p0.log_p0, A=level.A, r_scale=r_nodes[-1] / 40.0 ** (
-            1.0 / (model.dimension - 1.0)),
-        status=run.status, message=message, error_estimate=run.estimate,
-        stats=Stats(evaluations=run.evaluations, nodes=level.n, iterations=run.iterations,
-                    residual=level.residual),
-        started=started,
-        r_half=node_band_radius(velocity, r_nodes, level.V, 0.5),
-        r_1e=node_band_radius(velocity, r_nodes, level.V, float(np.exp(-1.0))),
-    )
-
-
 def _pointwise(model: Model) -> bool:
     density = model.density
     return (model.kernel == "flat" and isinstance(density, CoupledDensity)
@@ -164,7 +119,7 @@ def _newton_level(model: Model, T: float, n: int, previous: Level | None) -> Lev
     grid = coupled_grid(n, m, model.dimension, model.kernel, q)
     newton = newton_solver(n, m, model.dimension, model.kernel, q, type(model.p0),
                            density.smoothing > 0.0)
-    guess = _first_guess(model, grid, T) if previous is None else resample(previous.phi, n)
+    guess = first_guess(model, grid, T) if previous is None else resample(previous.phi, n)
     iterations = evaluations = 0
 
     def attempt(phi0, delta):
@@ -198,14 +153,6 @@ def _newton_level(model: Model, T: float, n: int, previous: Level | None) -> Lev
 MAX_CONTINUATION = 32
 
 
-def _first_guess(model: Model, grid: CoupledGrid, T: float) -> np.ndarray:
-    """phi_ss of the uniform-p0 (phi = phi_inf) rate: the first Newton iterate."""
-    density = model.density
-    assert isinstance(density, CoupledDensity)
-    rates = node_rates(np.full(grid.n, density.phi_inf), grid, model.p0, density, T)
-    return np.asarray(rates.phi_target)
-
-
 def pointwise_A_bracket(model: Model) -> tuple[float, float]:
     """A lies between its uniform values at phi_inf - delta_phi and at phi_inf (widened 1%)."""
     density = model.density
@@ -232,9 +179,15 @@ def _pointwise_level(model: Model, T: float, n: int, previous: Level | None) -> 
         phi = local_phi(model, r, A)
         return A / float(node_rates(phi, grid, model.p0, density, T, profile=False).A) - 1.0
 
-    A_lo, A_hi = pointwise_A_bracket(model)
-    f_lo, f_hi = mismatch(A_lo), mismatch(A_hi)
     nan = np.full(n, np.nan)
+    A_lo = A_hi = np.nan
+    if previous is not None and np.isfinite(previous.A):
+        # The coarser level's A is close: a tight bracket saves most of Brent's iterations.
+        A_lo, A_hi = previous.A * (1.0 - 1e-5), previous.A * (1.0 + 1e-5)
+        f_lo, f_hi = mismatch(A_lo), mismatch(A_hi)
+    if not (np.isfinite(A_lo) and f_lo * f_hi < 0.0):
+        A_lo, A_hi = pointwise_A_bracket(model)
+        f_lo, f_hi = mismatch(A_lo), mismatch(A_hi)
     if not (np.isfinite(f_lo) and np.isfinite(f_hi)) or f_lo * f_hi > 0.0:
         return Level(n, nan, np.nan, nan, False, calls, calls * n, note=(
             f"A Integral K(A) - 1 does not change sign on the bracket [{A_lo:.6g}, {A_hi:.6g}] "

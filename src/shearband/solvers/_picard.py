@@ -1,0 +1,176 @@
+"""Fixed-point (Picard) iteration on the density profile: the simple coupled baseline."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from .._result import Solution, Status
+from ..model import CoupledDensity, Model
+from ._base import AbstractSolver
+from ._common import OutputGrid
+from ._coupled import (
+    CoupledGrid,
+    coupled_grid,
+    coupled_power,
+    coupled_unsupported,
+    finish_coupled,
+    first_guess,
+    kernel_size,
+    node_rates,
+    resample,
+    smoothing_operator,
+    smoothing_weight,
+    truncation,
+)
+from ._levels import Level, check_nodes, run_levels
+
+__all__ = ["Picard"]
+
+#: The increment must have grown this much above its smallest value to call the iteration diverged.
+GROWTH = 10.0
+
+
+@dataclass(frozen=True, kw_only=True)
+class Picard(AbstractSolver):
+    """Fixed-point iteration phi -> G(phi) for the steady coupled density.
+
+    Solves the equations of ``spectral`` (MODEL.md, ``coupled``) on the same Chebyshev nodes in
+    r = t^q on [0, T] (``_coupled``: rate operator P[phi] by the quadrature machinery, kernel
+    averages by barycentric interpolation, A = 1 / Integral K). One sweep:
+
+        P = P[phi_k] at the nodes,
+        G(phi_k) = phi_ss(P)                                       (smoothing = 0)
+        G(phi_k) solves smoothing^2 phi'' - phi = -phi_ss(P),
+                 phi'(0) = 0, phi(T) = phi_inf                     (smoothing > 0, one LU solve)
+        phi_{k+1} = phi_k + damping (G(phi_k) - phi_k)             (or Anderson mixing)
+
+    Converges linearly, at the rate of the map's contraction (the coupling strength: delta_phi,
+    rate_scale, and d ln p0 / d phi); it diverges where the contraction exceeds 1 and no damping
+    is given. Detected: the increment max|G(phi) - phi| growing ``GROWTH`` times above its smallest
+    value, or non-finite values (phi beyond phi_max), returns ``Status.diverged``; no convergence in
+    ``max_iterations`` returns ``Status.max_iterations``. Each level iterates until the estimated
+    iteration error d rho / (1 - rho) (d the increment, rho the ratio of successive increments) is
+    below 1e-3 (atol + rtol). Discretisation error and node counts as in ``spectral`` (coefficient
+    tail of V and phi; n grows until it is at most atol + rtol); order: spectral in n, linear in
+    the iteration count.
+
+    Options: ``damping`` in (0, 1] (1: plain iteration), ``anderson`` (depth of Anderson mixing,
+    0: off), ``max_iterations`` per level, ``nodes``, ``max_nodes`` as in ``spectral``.
+    """
+
+    name: ClassVar[str] = "picard"
+    order: ClassVar[str] = "spectral"
+
+    damping: float = 1.0
+    anderson: int = 0
+    max_iterations: int = 2000
+    nodes: int | None = None
+    max_nodes: int = 257
+
+    def __post_init__(self) -> None:
+        check_nodes(self.name, self.nodes, self.max_nodes)
+        if not 0.0 < self.damping <= 1.0:
+            raise ValueError(f"picard: damping = {self.damping!r}: expected a number in (0, 1]")
+        if self.anderson < 0 or self.max_iterations < 1:
+            raise ValueError("picard: anderson >= 0 and max_iterations >= 1 expected")
+
+    @classmethod
+    def unsupported(cls, model: Model) -> str | None:
+        return coupled_unsupported(model)
+
+    def solve(self, model: Model, grid: OutputGrid) -> Solution:
+        start = time.perf_counter()
+        reason = self.unsupported(model)
+        if reason is not None:
+            raise ValueError(f"picard: {reason}")
+        T = truncation(model)
+        tol = self.atol + self.rtol
+        run = run_levels(lambda n, prev: self._level(model, T, n, prev, tol), tol, self.nodes,
+                         self.max_nodes)
+        mixing = f"Anderson({self.anderson})" if self.anderson else f"damping {self.damping:g}"
+        return finish_coupled(self.name, model, grid, T, run, f"Picard, {mixing}", start)
+
+    def _level(self, model: Model, T: float, n: int, previous: Level | None,
+               tol: float) -> Level:
+        density = model.density
+        assert isinstance(density, CoupledDensity)
+        m = kernel_size(model.kernel, n)
+        grid = coupled_grid(n, m, model.dimension, model.kernel, coupled_power(model)[0])
+        sweep = _sweep(model, grid, T)
+        phi = first_guess(model, grid, T) if previous is None else resample(previous.phi, n)
+        history: list[tuple[np.ndarray, np.ndarray]] = []
+        smallest, last, err = np.inf, np.inf, np.inf
+        for k in range(1, self.max_iterations + 1):
+            with np.errstate(all="ignore"):  # a diverging iterate may leave the law's domain
+                g = sweep(phi)
+            f = g - phi
+            d = float(np.max(np.abs(f)))
+            if not np.isfinite(d) or (k > 3 and d > GROWTH * smallest):
+                why = ("a non-finite value appeared (phi left the p0 law's domain)"
+                       if not np.isfinite(d) else
+                       f"the increment grew from {smallest:.3g} to {d:.3g}")
+                return self._failed(n, phi, k, n * m * k, d, Status.diverged,
+                                    f"Picard diverged at iteration {k} on {n} nodes: {why}")
+            smallest = min(smallest, d)
+            rho = d / last if np.isfinite(last) and last > 0.0 else 1.0
+            last = d
+            err = d * rho / (1.0 - rho) if rho < 1.0 else np.inf
+            if d == 0.0 or err <= 1e-3 * tol:
+                break
+            phi = self._mix(phi, g, f, history)
+        else:
+            return self._failed(n, phi, self.max_iterations, n * m * self.max_iterations, d,
+                                Status.max_iterations,
+                                f"Picard did not converge in {self.max_iterations} iterations on "
+                                f"{n} nodes (last increment {d:.3g})")
+        phi = g
+        rates = node_rates(phi, grid, model.p0, density, T)
+        return Level(n, phi, float(rates.A), np.asarray(rates.V), True, k, n * m * k, d,
+                     floor=max(err, d) if np.isfinite(err) else d, P=np.asarray(rates.P))
+
+    def _mix(self, phi: np.ndarray, g: np.ndarray, f: np.ndarray,
+             history: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+        """The next iterate: damped, or Anderson-mixed over the last ``anderson`` iterates."""
+        beta = self.damping
+        if not self.anderson:
+            return phi + beta * f
+        history.append((phi.copy(), f.copy()))
+        del history[: -(self.anderson + 1)]
+        if len(history) < 2:
+            return phi + beta * f
+        X = np.stack([h[0] for h in history], axis=1)
+        F = np.stack([h[1] for h in history], axis=1)
+        dX, dF = np.diff(X, axis=1), np.diff(F, axis=1)
+        gamma = np.linalg.lstsq(dF, f, rcond=None)[0]
+        return phi + beta * f - (dX + beta * dF) @ gamma
+
+    @staticmethod
+    def _failed(n: int, phi: np.ndarray, k: int, evaluations: int, d: float, status: Status,
+                note: str) -> Level:
+        nan = np.full(n, np.nan)
+        return Level(n, phi, np.nan, nan, False, k, evaluations, d, note=note, status=status)
+
+
+def _sweep(model: Model, grid: CoupledGrid, T: float):
+    """The map phi -> G(phi) at the nodes (see :class:`Picard`)."""
+    density = model.density
+    assert isinstance(density, CoupledDensity)
+    if density.smoothing == 0.0:
+        return lambda phi: np.asarray(
+            node_rates(phi, grid, model.p0, density, T, profile=False).phi_target)
+    from scipy.linalg import lu_factor, lu_solve
+
+    lu = lu_factor(smoothing_operator(grid, density.smoothing, T))
+    weight = smoothing_weight(grid, T)
+
+    def sweep(phi: np.ndarray) -> np.ndarray:
+        target = np.asarray(node_rates(phi, grid, model.p0, density, T, profile=False).phi_target)
+        rhs = -weight * target
+        rhs[0], rhs[-1] = 0.0, density.phi_inf
+        return lu_solve(lu, rhs)
+
+    return sweep
