@@ -13,6 +13,7 @@ from ._analytic import Analytic
 from ._base import AbstractSolver
 from ._picard import Picard
 from ._quadrature import Quadrature
+from ._scipy_bvp import ScipyBVP
 from ._spectral import Spectral
 
 __all__ = ["AUTO", "METHODS", "make_solver", "select_method"]
@@ -24,6 +25,7 @@ METHODS: dict[str, type[AbstractSolver]] = {
     "quadrature": Quadrature,
     "spectral": Spectral,
     "picard": Picard,
+    "scipy_bvp": ScipyBVP,
 }
 
 

@@ -1,0 +1,259 @@
+"""SciPy's collocation BVP solver (``solve_bvp``) for the coupled density: the library baseline."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from .._result import Solution, Stats, Status
+from ..model import CoupledDensity, Model, kernel_nodes
+from ..model._coupled import local_phi
+from ._base import AbstractSolver
+from ._common import OutputGrid, finish
+from ._coupled import coupled_unsupported, kernel_size, truncation
+
+__all__ = ["ScipyBVP"]
+
+_STATUS = {1: Status.max_refinements, 2: Status.solver_failed, 3: Status.solver_failed}
+#: solve_bvp warns below 100 machine epsilons; this is the tightest tolerance used.
+BVP_TOL_FLOOR = 1e-13
+
+
+@dataclass(frozen=True, kw_only=True)
+class ScipyBVP(AbstractSolver):
+    """``scipy.integrate.solve_bvp`` on the truncated interval [0, R] with A as a parameter.
+
+    Equations (r and R in grain diameters, P in 1/tau0, MODEL.md ``coupled``):
+
+        smoothing > 0:  V' = -P,  phi' = psi,  psi' = (phi - phi_ss(P)) / smoothing^2,
+                        V(0) = 1, V(R) = 0, psi(0) = 0, phi(R) = phi_inf;  unknown parameter A
+        smoothing = 0:  V' = -P only, V(0) = 1, V(R) = 0; phi = phi_ss(P) is algebraic, not a
+                        state: for the flat kernel P(r; A) = A r^(D-2) exp(r^(D-1) ln p0(phi))
+                        with phi the root of the local equation at each r (``local_phi``).
+
+    P = A r^(D-2) exp(r^(D-1) sum_j w_j ln p0(phi(s_j r))). The flat kernel is local (phi(r) is
+    the state). A nonlocal kernel needs phi at s r < r, which a BVP right-hand side cannot see,
+    so the kernel average uses the previous outer iterate's phi (a spline of the last
+    ``solve_bvp`` solution) and the outer loop repeats until phi changes by less than
+    1e-3 (atol + rtol): a Picard iteration whose inner step is the BVP solve.
+
+    Truncation: R = 40^(1/(D-1)) (-1/ln p0_max)^(1/(D-1)), the widest band scale the density
+    allows ((-1/ln p0)^(1/(D-1)), ln p0_max the least negative ln p0 over
+    [phi_inf - delta_phi, phi_inf]) times 40^(1/(D-1)): ln Pi(R) <= -40, V(R) < 1e-17, so the
+    condition V(R) = 0 costs nothing (the same bound as ``quadrature`` and ``spectral``).
+
+    Discretisation: solve_bvp's 4th-order collocation (cubic C1 splines, Lobatto IIIA) with
+    mesh refinement to its relative residual tolerance; initial guess the uniform-p0 closed
+    form; solve_bvp's residual tolerance 100 (atol + rtol). That tolerance bounds a residual,
+    not the error of V, so the mesh is then halved (midpoints added, warm start) until A
+    (relative) and V change by at most atol + rtol; the last change, a bound on the coarser
+    solve's error, is the error estimate. solve_bvp's status and message are reported: 1 (mesh
+    nodes exhausted) as ``max_refinements``, 2 and 3 (singular Jacobian, boundary residual) as
+    ``solver_failed``; an outer loop that does not settle as ``max_iterations`` or
+    ``diverged``. Order 4 in the mesh width. Expected to be slow
+    at tight tolerances (thousands of mesh nodes) and limited to D >= 2 (P is singular at the
+    wall for D < 2).
+
+    Options: ``max_mesh`` (solve_bvp's max_nodes), ``max_outer`` outer iterations.
+    """
+
+    name: ClassVar[str] = "scipy_bvp"
+    order: ClassVar[str] = "4"
+
+    max_mesh: int = 100_000
+    max_outer: int = 200
+
+    @classmethod
+    def unsupported(cls, model: Model) -> str | None:
+        reason = coupled_unsupported(model)
+        if reason is None and model.dimension < 2.0:
+            reason = "P is singular at the wall for D < 2: solve_bvp's collocation cannot take it"
+        return reason
+
+    def solve(self, model: Model, grid: OutputGrid) -> Solution:
+        from scipy.integrate import solve_bvp
+
+        start = time.perf_counter()
+        reason = self.unsupported(model)
+        if reason is not None:
+            raise ValueError(f"scipy_bvp: {reason}")
+        density = model.density
+        assert isinstance(density, CoupledDensity)
+        D, tol = model.dimension, self.atol + self.rtol
+        R = truncation_radius(model)
+        smoothed, local = density.smoothing > 0.0, model.kernel == "flat"
+        s, w = kernel_nodes(model.kernel, D, kernel_size(model.kernel, 129))
+        log_p0 = model.p0.log_p0
+
+        # Initial guess: the uniform closed form at phi_inf.
+        A0 = -(D - 1.0) * float(log_p0(np.float64(density.phi_inf)))
+        mesh = R * np.linspace(0.0, 1.0, 201) ** 1.5
+        V0 = np.exp(-A0 / (D - 1.0) * mesh ** (D - 1.0))
+        phi0 = density.phi_ss(A0 * mesh ** (D - 2.0) * V0)
+
+        def rate(r, mean_log, A):
+            return A * r ** (D - 2.0) * np.exp(r ** (D - 1.0) * mean_log)
+
+        phi_prev = _Profile(mesh, phi0, density.phi_inf)
+        state = {"phi_prev": phi_prev}
+
+        def mean_log_p0(r, phi_here):
+            if local:
+                return log_p0(phi_here)
+            return log_p0(state["phi_prev"](r[:, None] * s)) @ w
+
+        if smoothed:
+            ell2 = density.smoothing**2
+
+            def fun(r, y, p):
+                P = rate(r, mean_log_p0(r, y[1]), p[0])
+                return np.vstack([-P, y[2], (y[1] - density.phi_ss(P)) / ell2])
+
+            def bc(ya, yb, p):
+                return np.array([ya[0] - 1.0, yb[0], ya[2], yb[1] - density.phi_inf])
+
+            y0 = np.vstack([V0, phi0, np.gradient(phi0, mesh)])
+            fun_jac = None
+        else:
+            def phi_of(r, A):
+                return local_phi(model, r, A) if local else None
+
+            def fun(r, y, p):
+                m = log_p0(phi_of(r, p[0])) if local else mean_log_p0(r, None)
+                return -rate(r, m, p[0])[None, :]
+
+            def fun_jac(r, y, p):
+                # df/dA ~ -P/A: exact for a nonlocal kernel (phi_prev fixed), and for the flat one
+                # it drops d phi / dA, which only slows Newton; solve_bvp checks the residual.
+                m = log_p0(phi_of(r, p[0])) if local else mean_log_p0(r, None)
+                P = rate(r, m, p[0])
+                return np.zeros((1, 1, r.size)), (-P / p[0])[None, None, :]
+
+            def bc(ya, yb, p):
+                return np.array([ya[0] - 1.0, yb[0]])
+
+            y0 = V0[None, :]
+
+        def level(bvp_tol, mesh, y0, A0):
+            """One solve_bvp solve at tolerance bvp_tol, inside the outer loop on phi."""
+            outer, changes = 0, []
+            while True:
+                outer += 1
+                with np.errstate(all="ignore"):  # trial Newton iterates may leave the domain
+                    sol = solve_bvp(fun, bc, mesh, y0, p=[A0], fun_jac=fun_jac, tol=bvp_tol,
+                                    max_nodes=self.max_mesh)
+                if sol.status != 0:
+                    return sol, outer, _STATUS.get(sol.status, Status.solver_failed), (
+                        f"solve_bvp status {sol.status} at tol {bvp_tol:.3g}: {sol.message}")
+                if local:
+                    return sol, outer, Status.success, ""
+                # Outer iteration on the phi profile seen by the nonlocal kernel average.
+                P_new = rate(sol.x, mean_log_p0(sol.x, None), sol.p[0])
+                phi_new = sol.y[1] if smoothed else density.phi_ss(P_new)
+                change = float(np.max(np.abs(phi_new - state["phi_prev"](sol.x))))
+                changes.append(change)
+                state["phi_prev"] = _Profile(sol.x, phi_new, density.phi_inf)
+                mesh, y0, A0 = sol.x, sol.y, sol.p[0]
+                if change <= 1e-3 * tol:
+                    return sol, outer, Status.success, ""
+                if not np.isfinite(change) or (len(changes) > 3 and change > 10 * min(changes)):
+                    return sol, outer, Status.diverged, (
+                        f"the outer iteration on phi diverged (change {change:.3g} at "
+                        f"iteration {outer})")
+                if outer >= self.max_outer:
+                    return sol, outer, Status.max_iterations, (
+                        f"the outer iteration on phi did not settle in {outer} iterations "
+                        f"(last change {change:.3g})")
+
+        # solve_bvp's tol bounds a relative residual, not the error of V, and a tighter tol from a
+        # warm start may leave the mesh as it is. So the error is measured by halving the mesh:
+        # solve on the last mesh with its midpoints added (warm-started) until V and A change by
+        # at most atol + rtol. The change bounds the coarser solve's error (order 4: the finer
+        # one's is ~16x smaller) and is the reported estimate.
+        check = np.linspace(0.0, R, 2001)
+        bvp_tol = float(np.clip(100.0 * tol, BVP_TOL_FLOOR, 1e-3))
+        outer_total, previous, est = 0, None, np.inf
+        while True:
+            sol, outer, status, note = level(bvp_tol, mesh, y0, A0)
+            outer_total += outer
+            if status is not Status.success:
+                break
+            V_now = sol.sol(check)[0]
+            if previous is not None:
+                est = max(abs(sol.p[0] - previous[0]) / abs(sol.p[0]),
+                          float(np.max(np.abs(V_now - previous[1]))))
+                if est <= tol:
+                    break
+            if 2 * sol.x.size > self.max_mesh:
+                status, note = Status.max_refinements, (
+                    f"error estimate {est:.3g} > atol + rtol = {tol:.3g} with {sol.x.size} mesh "
+                    f"nodes (max_mesh = {self.max_mesh})")
+                break
+            previous = (sol.p[0], V_now)
+            mesh = np.sort(np.concatenate([sol.x, 0.5 * (sol.x[1:] + sol.x[:-1])]))
+            y0, A0 = sol.sol(mesh), sol.p[0]
+
+        A = float(sol.p[0])
+        x = sol.x
+        outer = outer_total
+        phi_prev = state["phi_prev"]
+        message = status.value + (f" {note}" if note else "") + (
+            f" (solve_bvp: {sol.message.strip()}; tol {bvp_tol:.3g}, {outer} solve(s), "
+            f"{x.size} mesh nodes)")
+
+        final_phi = _Profile(x, sol.y[1], density.phi_inf) if smoothed else None
+        phi_frozen = phi_prev
+
+        def phi_at(r):
+            r = np.asarray(r, dtype=float)
+            if smoothed:
+                return final_phi(r)
+            if local:
+                return local_phi(model, np.minimum(r, R), A)
+            return density.phi_ss(rate_at(r))
+
+        def rate_at(r):
+            r = np.asarray(r, dtype=float)
+            if local:
+                m = log_p0(local_phi(model, r, A) if not smoothed else final_phi(r))
+            else:
+                m = log_p0(phi_frozen(r[..., None] * s)) @ w
+            return rate(r, m, A)
+
+        def velocity(r):
+            r = np.asarray(r, dtype=float)
+            return np.where(r <= R, sol.sol(np.minimum(r, R))[0], 0.0)
+
+        return finish(
+            method=self.name, grid=grid, velocity=velocity, rate=rate_at, phi=phi_at,
+            log_p0=log_p0, A=A, r_scale=R / 40.0 ** (1.0 / (D - 1.0)), status=status,
+            message=message, error_estimate=est,
+            stats=Stats(evaluations=int(x.size * outer * len(s)), nodes=int(x.size),
+                        iterations=outer, residual=float(np.max(sol.rms_residuals))),
+            started=start,
+        )
+
+
+def truncation_radius(model: Model) -> float:
+    """R in grain diameters: where ln Pi <= -40 for every reachable phi (see :class:`ScipyBVP`)."""
+    from ._coupled import coupled_power
+
+    return truncation(model) ** coupled_power(model)[0]
+
+
+class _Profile:
+    """phi(r) from values on a mesh (cubic spline), phi_inf beyond the mesh."""
+
+    def __init__(self, r: np.ndarray, phi: np.ndarray, phi_inf: float):
+        from scipy.interpolate import CubicSpline
+
+        self._spline = CubicSpline(r, phi)
+        self._end = r[-1]
+        self._phi_inf = phi_inf
+
+    def __call__(self, r: np.ndarray) -> np.ndarray:
+        r = np.asarray(r, dtype=float)
+        return np.where(r <= self._end, self._spline(np.minimum(r, self._end)), self._phi_inf)
