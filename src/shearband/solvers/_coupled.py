@@ -206,8 +206,8 @@ def smoothing_operator(grid: CoupledGrid, smoothing: Any, T: Any, xp: Any = np) 
 
     The equation's regular solutions near t = 0 are 1 and t^q = r, so phi'(0) = 0 is the vanishing
     of the t^q coefficient: row 0 is d^q phi / dt^q at t = 0 (q = 1: phi'(0), q = 2: phi_tt(0)).
-    Row n-1 is phi(T) (a unit row). The caller sets the right-hand sides of rows 0 and n-1 to 0
-    and phi_inf.
+    Row n-1 is smoothing phi'(T) + phi(T), the decaying-mode condition. The caller sets the
+    right-hand sides of rows 0 and n-1 to 0 and phi_inf.
     """
     q = grid.q
     if q not in (1.0, 2.0):
@@ -218,7 +218,11 @@ def smoothing_operator(grid: CoupledGrid, smoothing: Any, T: Any, xp: Any = np) 
     inner = smoothing**2 * (t[1:-1, None] * d2[1:-1] - (q - 1.0) * d1[1:-1])
     inner = inner - xp.eye(grid.n)[1:-1] * smoothing_weight(grid, T)[1:-1, None]
     wall = d1[:1] if q == 1.0 else d2[:1]
-    return xp.concatenate([wall, inner, xp.eye(grid.n)[-1:]], axis=0)
+    # Far end: only the decaying mode, smoothing phi'(T) + phi(T) = phi_inf. Exact where P is
+    # negligible (beyond T it is below 1e-17); phi(T) = phi_inf instead would cost
+    # exp(-T / smoothing) (6e-7 for smoothing = 8 grains in the 3-D cases).
+    far = smoothing * d1[-1:] / (q * T ** (q - 1.0)) + xp.eye(grid.n)[-1:]
+    return xp.concatenate([wall, inner, far], axis=0)
 
 
 def dense_profiles(model: Model, grid: CoupledGrid, T: float, phi: np.ndarray, A: float,

@@ -53,7 +53,7 @@ def newton_solver(n: int, m: int, dimension: float, kernel: str, q: float, law_c
       smoothing = 0:  R_i = phi_i - phi_ss(P_i[phi])
       smoothing > 0:  R_i = smoothing^2 phi''(r_i) - phi_i + phi_ss(P_i[phi]) at interior nodes
                       (times q^2 t_i^(2q-2), see ``smoothing_operator``), R_0 = phi'(0),
-                      R_{n-1} = phi(T) - phi_inf.
+                      R_{n-1} = smoothing phi'(T) + phi(T) - phi_inf (decaying mode only).
     A is eliminated (A = 1 / Integral K). The Jacobian is exact, by JAX autodiff split along the
     chain rule: R depends on phi directly and through the kernel averages
     mlp_i = sum_j w_j ln p0(phi(s_j r_i)); d mlp / d phi = sum_j w_j ln p0'(u_ij) E[i, j, :]

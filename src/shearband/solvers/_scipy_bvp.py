@@ -29,7 +29,8 @@ class ScipyBVP(AbstractSolver):
     Equations (r and R in grain diameters, P in 1/tau0, MODEL.md ``coupled``):
 
         smoothing > 0:  V' = -P,  phi' = psi,  psi' = (phi - phi_ss(P)) / smoothing^2,
-                        V(0) = 1, V(R) = 0, psi(0) = 0, phi(R) = phi_inf;  unknown parameter A
+                        V(0) = 1, V(R) = 0, psi(0) = 0, smoothing psi(R) + phi(R) = phi_inf
+                        (only the decaying mode beyond R);  unknown parameter A
         smoothing = 0:  V' = -P only, V(0) = 1, V(R) = 0; phi = phi_ss(P) is algebraic, not a
                         state: for the flat kernel P(r; A) = A r^(D-2) exp(r^(D-1) ln p0(phi))
                         with phi the root of the local equation at each r (``local_phi``).
@@ -113,7 +114,8 @@ class ScipyBVP(AbstractSolver):
                 return np.vstack([-P, y[2], (y[1] - density.phi_ss(P)) / ell2])
 
             def bc(ya, yb, p):
-                return np.array([ya[0] - 1.0, yb[0], ya[2], yb[1] - density.phi_inf])
+                return np.array([ya[0] - 1.0, yb[0], ya[2],
+                                 density.smoothing * yb[2] + yb[1] - density.phi_inf])
 
             y0 = np.vstack([V0, phi0, np.gradient(phi0, mesh)])
             fun_jac = None

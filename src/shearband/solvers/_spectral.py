@@ -54,7 +54,8 @@ class Spectral(AbstractSolver):
     Unknowns: phi at n extreme points (A eliminated as A = 1 / Integral K). Kernel averages by
     barycentric interpolation from the nodes to s_j r_i and a Gauss(-Jacobi) kernel rule of
     max(8, (n+1)/2) points; smoothing > 0 by Chebyshev differentiation matrices with the rows
-    phi'(0) = 0 and phi(T) = phi_inf. Newton with the exact Jacobian from JAX autodiff (float64),
+    phi'(0) = 0 and smoothing phi'(T) + phi(T) = phi_inf (the decaying mode: P(T) ~ 0).
+    Newton with the exact Jacobian from JAX autodiff (float64),
     compiled once per (n, kernel nodes, D, kernel, q, law) with the physical parameters as
     arguments (``_newton.newton_solver``); when a plain Newton solve fails, continuation in
     delta_phi (2, 4, ..., 32 steps). Error estimate: the Chebyshev coefficient tail of V and phi
