@@ -30,8 +30,10 @@ from ._levels import Level, check_nodes, run_levels
 
 __all__ = ["Picard"]
 
-#: The increment must have grown this much above its smallest value to call the iteration diverged.
+#: The increment must have grown this much above its smallest value to call the iteration diverged,
 GROWTH = 10.0
+#: ... and be above this round-off level (the smoothed solve's own noise is ~1e-12 to 1e-10).
+NOISE = 1e-8
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -51,7 +53,9 @@ class Picard(AbstractSolver):
     Converges linearly, at the rate of the map's contraction (the coupling strength: delta_phi,
     rate_scale, and d ln p0 / d phi); it diverges where the contraction exceeds 1 and no damping
     is given. Detected: the increment max|G(phi) - phi| growing ``GROWTH`` times above its smallest
-    value, or non-finite values (phi beyond phi_max), returns ``Status.diverged``; no convergence in
+    value (and above the round-off level ``NOISE``), or non-finite values (phi beyond phi_max),
+    returns ``Status.diverged``; increments that stop shrinking below ``NOISE`` are the round-off
+    floor (converged; the floor enters the error estimate); no convergence in
     ``max_iterations`` returns ``Status.max_iterations``. Each level iterates until the estimated
     iteration error d rho / (1 - rho) (d the increment, rho the ratio of successive increments) is
     below 1e-3 (atol + rtol). Discretisation error and node counts as in ``spectral`` (coefficient
@@ -109,7 +113,7 @@ class Picard(AbstractSolver):
                 g = sweep(phi)
             f = g - phi
             d = float(np.max(np.abs(f)))
-            if not np.isfinite(d) or (k > 3 and d > GROWTH * smallest):
+            if not np.isfinite(d) or (k > 3 and d > GROWTH * smallest and d > NOISE):
                 why = ("a non-finite value appeared (phi left the p0 law's domain)"
                        if not np.isfinite(d) else
                        f"the increment grew from {smallest:.3g} to {d:.3g}")
@@ -120,6 +124,11 @@ class Picard(AbstractSolver):
             last = d
             err = d * rho / (1.0 - rho) if rho < 1.0 else np.inf
             if d == 0.0 or err <= 1e-3 * tol:
+                break
+            if d < NOISE and rho > 0.5 and k > 3:
+                # The increments stopped shrinking at round-off: converged to the noise floor,
+                # which the error estimate carries (floor = d).
+                err = d
                 break
             phi = self._mix(phi, g, f, history)
         else:

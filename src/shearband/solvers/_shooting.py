@@ -113,13 +113,19 @@ def solve_coupled_shooting(model: Model, grid: OutputGrid, rtol: float = 1e-10,
     # The growing mode amplifies the integration error too: start at tol / 100 and tighten the
     # step control until gain * ode_rtol * phi_0 <= tol / 10 (gain from the shooting Jacobian).
     ode_rtol, ode_atol, steps = rtol / SAFETY, max(atol, 1e-300) / SAFETY, 0
+    last = None
     while True:
         x, ok, residual, gain, k = shoot["root"](x0, params, R, ode_rtol, ode_atol)
         x, residual, gain = np.asarray(x), float(residual), float(gain)
         steps += int(k)
+        if last is not None and not np.isfinite(residual):
+            # The tighter integration failed (step limit, blow-up): judge the last finite one.
+            x, ok, residual, gain, ode_rtol, ode_atol = last
+            break
         amplified = gain * ode_rtol * abs(x[0])
         if not (np.isfinite(amplified) and amplified > 0.1 * tol and ode_rtol > ODE_RTOL_FLOOR):
             break
+        last = (x, ok, residual, gain, ode_rtol, ode_atol)
         ode_rtol = max(0.1 * tol / (gain * abs(x[0])), ODE_RTOL_FLOOR)
         ode_atol = min(ode_atol, ode_rtol)
         x0 = jnp.asarray(x)
@@ -128,8 +134,8 @@ def solve_coupled_shooting(model: Model, grid: OutputGrid, rtol: float = 1e-10,
     growth = R / density.smoothing
     if not np.all(np.isfinite(x)) or not np.isfinite(residual):
         status = Status.nonfinite
-        why = (f"the integration blew up (the growing mode exp(R/smoothing) = exp({growth:.3g}) "
-               f"over R = {R:.4g})")
+        why = (f"the integration failed or blew up (the growing mode exp(R/smoothing) = "
+               f"exp({growth:.3g}) over R = {R:.4g})")
     elif eps_growth > tol:
         status = Status.unstable
         why = (f"the far-end conditions move by {gain:.3g} per unit change of phi(0) (growing "

@@ -1,0 +1,97 @@
+"""spectral: closed form, honest error estimate, geometric convergence, routes, auto choice."""
+
+import numpy as np
+import pytest
+
+from shearband import Status
+from shearband.solvers import METHODS, select_method
+from shearband.solvers._newton import newton_solver
+
+from ._coupled_cases import COUPLED, GRID, case, difference, reference, uniform_errors
+
+RTOL = 1e-10
+
+
+@pytest.mark.parametrize("name", COUPLED)
+def test_uniform_closed_form(name):
+    # delta_phi = 0: p0 is uniform, so V = p0^(r^(D-1)), A = -(D-1) ln p0 (auto would pick
+    # analytic; the solver is called directly).
+    c = case(name, density__delta_phi=0.0)
+    sol = METHODS["spectral"](rtol=RTOL).solve(c.model, GRID)
+    assert sol.status is Status.success, sol.message
+    e_A, e_V = uniform_errors(sol, c.model, RTOL)
+    assert e_A <= 1.0 and e_V <= 1.0
+
+
+@pytest.mark.parametrize("name", COUPLED)
+def test_error_estimate_is_honest(name):
+    c = case(name)
+    sol = METHODS["spectral"](rtol=RTOL).solve(c.model, GRID)
+    assert sol.status is Status.success, sol.message
+    assert sol.error_estimate <= RTOL
+    ref = reference(name)
+    assert ref.stats.nodes > 1.3 * sol.stats.nodes
+    assert difference(sol, ref) <= sol.error_estimate
+
+
+def test_geometric_convergence():
+    # Chebyshev collocation of analytic profiles: the error falls geometrically in n, so
+    # log(error) is linear in n with a clearly negative slope (measured, not assumed).
+    c = case("dilatancy_coupled_smoothed_3d")
+    ref = reference("dilatancy_coupled_smoothed_3d")
+    ns = np.array([25, 33, 49, 65])
+    errs = np.array([difference(METHODS["spectral"](nodes=int(n)).solve(c.model, GRID), ref)
+                     for n in ns])
+    slope, intercept = np.polyfit(ns, np.log(errs), 1)
+    fit = np.exp(intercept + slope * ns)
+    assert slope < -0.25  # at least a factor 10 every 9 nodes
+    assert np.all(np.abs(np.log(errs / fit)) < np.log(10.0))
+
+
+def test_routes_named_in_message():
+    flat = METHODS["spectral"]().solve(case("dilatancy_coupled_3d").model, GRID)
+    assert "route: pointwise" in flat.message
+    smooth = METHODS["spectral"]().solve(case("dilatancy_coupled_smoothed_3d").model, GRID)
+    assert "route: collocation Newton with smoothing" in smooth.message
+
+
+def test_compiled_once_per_configuration():
+    c = case("dilatancy_coupled_smoothed_3d")
+    solver = METHODS["spectral"](nodes=49)
+    solver.solve(c.model, GRID)
+    before = newton_solver.cache_info()
+    other = case("dilatancy_coupled_smoothed_3d", density__delta_phi=0.015,
+                 density__rate_scale=0.07)
+    solver.solve(other.model, GRID)
+    after = newton_solver.cache_info()
+    assert after.misses == before.misses and after.hits > before.hits
+
+
+def test_auto_selects_spectral_for_coupled_and_analytic_for_uniform():
+    assert select_method(case("dilatancy_coupled_smoothed_3d").model)[0] == "spectral"
+    assert select_method(case("dilatancy_coupled_2d", density__delta_phi=0.0).model)[0] == (
+        "analytic")
+
+
+def test_max_refinements_when_nodes_capped():
+    c = case("dilatancy_coupled_smoothed_3d")
+    sol = METHODS["spectral"](rtol=RTOL, max_nodes=33).solve(c.model, GRID)
+    assert sol.status is Status.max_refinements
+    assert "error estimate" in sol.message and "33 nodes" in sol.message
+
+
+def test_newton_failure_is_reported():
+    # phi_max just above phi_inf: the iterates' interpolants leave the law's domain and Newton
+    # cannot converge even with continuation; the solver says so instead of raising.
+    c = case("dilatancy_coupled_2d", p0__phi_max=0.801, density__delta_phi=0.06,
+             density__rate_scale=0.05)
+    sol = METHODS["spectral"](nodes=33).solve(c.model, GRID)
+    assert sol.status is Status.solver_failed
+    assert "continuation" in sol.message and np.isnan(sol.A)
+
+
+def test_bad_options():
+    with pytest.raises(TypeError):
+        METHODS["spectral"](node=33)
+    with pytest.raises(ValueError, match="nodes = 40"):
+        METHODS["spectral"](nodes=40)
