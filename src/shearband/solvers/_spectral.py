@@ -22,6 +22,8 @@ from ._coupled import (
     kernel_size,
     node_rates,
     resample,
+    smoothing_operator,
+    smoothing_weight,
     truncation,
 )
 from ._levels import Level, check_nodes, run_levels
@@ -147,8 +149,18 @@ def _newton_level(model: Model, T: float, n: int, previous: Level | None) -> Lev
                      note=(f"Newton did not converge at {n} nodes (residual {res:.3g}), not even "
                            f"with continuation in delta_phi over {MAX_CONTINUATION} steps"))
     rates = node_rates(phi, grid, model.p0, density, T)
+    # The round-off floor of the collocation equations (it grows like n^4 for phi'' rows): the
+    # residual of the unweighted equation, which bounds the phi error (|(s^2 d^2 - 1)^-1| <= 1).
+    target = np.asarray(rates.phi_target)
+    if density.smoothing > 0.0:
+        L = smoothing_operator(grid, density.smoothing, T)
+        w = smoothing_weight(grid, T)
+        eq = ((L @ phi)[1:-1] + w[1:-1] * target[1:-1]) / w[1:-1]
+    else:
+        eq = phi - target
+    floor = max(last, float(np.max(np.abs(eq))))
     return Level(n, phi, float(rates.A), np.asarray(rates.V), True, iterations, evaluations, res,
-                 floor=last, note=note, P=np.asarray(rates.P))
+                 floor=floor, note=note, P=np.asarray(rates.P))
 
 
 MAX_CONTINUATION = 32
