@@ -48,7 +48,7 @@ __all__ = [
     "finish_coupled",
     "first_guess",
     "kernel_size",
-    "node_band_radius",
+    "node_band_radii",
     "node_rates",
     "resample",
     "smoothing_operator",
@@ -284,24 +284,47 @@ def dense_profiles(model: Model, grid: CoupledGrid, T: float, phi: np.ndarray, A
     return velocity, rate, phi_at
 
 
-def node_band_radius(velocity, r_nodes: np.ndarray, V_nodes: np.ndarray, level: float) -> float:
-    """The r where the dense V equals ``level``: Brent's method inside the bracketing node interval.
+def node_band_radii(velocity, rate, r_nodes: np.ndarray, V_nodes: np.ndarray,
+                    levels: tuple[float, ...]) -> list[float]:
+    """The r where the dense V equals each of ``levels`` (grain diameters), all at once.
 
-    NaN when V never falls to ``level`` on the nodes (or is not finite).
+    SciPy's vectorised Newton (V' = -P, from the linear interpolation between the bracketing
+    nodes: a few steps), falling back to Brent's method inside the node interval should Newton
+    leave it. NaN where V never falls to the level on the nodes (or is not finite).
     """
-    from scipy.optimize import brentq
+    from scipy.optimize import brentq, newton
 
+    out = [float("nan")] * len(levels)
     if not np.all(np.isfinite(V_nodes)):
-        return float("nan")
-    below = np.nonzero(V_nodes <= level)[0]
-    if len(below) == 0:
-        return float("nan")
-    i = int(below[0])
-    if i == 0:
-        return 0.0
-    lo, hi = r_nodes[i - 1], r_nodes[i]
-    return float(brentq(lambda x: float(velocity(np.asarray([x]))[0]) - level, lo, hi,
-                        xtol=1e-14 * hi, rtol=1e-15, maxiter=200))
+        return out
+    todo, lo, hi, x0 = [], [], [], []
+    for k, level in enumerate(levels):
+        below = np.nonzero(V_nodes <= level)[0]
+        if len(below) == 0:
+            continue
+        i = int(below[0])
+        if i == 0:
+            out[k] = 0.0
+            continue
+        a, b, Va, Vb = r_nodes[i - 1], r_nodes[i], V_nodes[i - 1], V_nodes[i]
+        todo.append(k)
+        lo.append(a)
+        hi.append(b)
+        x0.append(a + (b - a) * (Va - level) / (Va - Vb))
+    if not todo:
+        return out
+    lv = np.array([levels[k] for k in todo])
+    lo_a, hi_a = np.array(lo), np.array(hi)
+    root = newton(lambda r: velocity(r) - lv, np.array(x0), fprime=lambda r: -rate(r),
+                  tol=1e-14 * float(np.max(hi_a)), maxiter=50, full_output=True)
+    x, converged = root.root, root.converged
+    for j, k in enumerate(todo):
+        if converged[j] and lo_a[j] <= x[j] <= hi_a[j]:
+            out[k] = float(x[j])
+        else:
+            out[k] = float(brentq(lambda r, v=levels[k]: float(velocity(np.asarray([r]))[0]) - v,
+                                  lo_a[j], hi_a[j], xtol=1e-14 * hi_a[j], rtol=1e-15))
+    return out
 
 
 def coupled_unsupported(model: Model) -> str | None:
@@ -344,6 +367,7 @@ def finish_coupled(method: str, model: Model, grid: OutputGrid, T: float, run: L
     P_nodes = level.P if level.P is not None else np.full(level.n, np.nan)
     velocity, rate, phi_at = dense_profiles(model, cgrid, T, level.phi, level.A, level.V, P_nodes)
     r_nodes = (0.5 * T * (1.0 + cgrid.x)) ** q
+    r_half, r_1e = node_band_radii(velocity, rate, r_nodes, level.V, (0.5, float(np.exp(-1.0))))
     return finish(
         method=method, grid=grid, velocity=velocity, rate=rate, phi=phi_at,
         log_p0=model.p0.log_p0, A=level.A, r_scale=r_nodes[-1] / 40.0 ** (
@@ -352,6 +376,6 @@ def finish_coupled(method: str, model: Model, grid: OutputGrid, T: float, run: L
         stats=Stats(evaluations=run.evaluations, nodes=level.n, iterations=run.iterations,
                     residual=level.residual),
         started=started,
-        r_half=node_band_radius(velocity, r_nodes, level.V, 0.5),
-        r_1e=node_band_radius(velocity, r_nodes, level.V, float(np.exp(-1.0))),
+        r_half=r_half,
+        r_1e=r_1e,
     )

@@ -125,9 +125,13 @@ def _newton_level(model: Model, T: float, n: int, previous: Level | None) -> Lev
     guess = first_guess(model, grid, T) if previous is None else resample(previous.phi, n)
     iterations = evaluations = 0
 
+    params = {None: model_params(model, T, None)}
+
     def attempt(phi0, delta):
         nonlocal iterations, evaluations
-        phi, k, ok, res, last = newton(phi0, model_params(model, T, delta))
+        if delta not in params:
+            params[delta] = model_params(model, T, delta)
+        phi, k, ok, res, last = newton(phi0, params[delta])
         iterations += int(k)
         evaluations += (int(k) + 1) * n * m
         return np.asarray(phi), float(res), float(last), bool(ok)
@@ -164,6 +168,7 @@ def _newton_level(model: Model, T: float, n: int, previous: Level | None) -> Lev
 
 
 MAX_CONTINUATION = 32
+
 
 
 def pointwise_A_bracket(model: Model) -> tuple[float, float]:
