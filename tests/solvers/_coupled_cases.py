@@ -34,6 +34,20 @@ def uniform_errors(sol, model, rtol: float) -> tuple[float, float]:
     return float(e_A), float(e_V)
 
 
+def check_uniform_closed_form(method: str, name: str, rtol: float) -> None:
+    """``method`` at delta_phi = 0 (p0 uniform) reproduces the closed form within ``rtol``.
+
+    Called on the solver directly: ``auto`` would pick ``analytic``.
+    """
+    from shearband import Status
+
+    c = case(name, density__delta_phi=0.0)
+    sol = METHODS[method](rtol=rtol).solve(c.model, GRID)
+    assert sol.status is Status.success, sol.message
+    e_A, e_V = uniform_errors(sol, c.model, rtol)
+    assert e_A <= 1.0 and e_V <= 1.0
+
+
 def difference(a, b) -> float:
     """max(|A_a - A_b| / A_b, max |V_a - V_b|): the quantity every error estimate bounds."""
     return max(abs(a.A - b.A) / abs(b.A),

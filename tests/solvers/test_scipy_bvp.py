@@ -5,18 +5,14 @@ import pytest
 from shearband import Status
 from shearband.solvers import METHODS
 
-from ._coupled_cases import COUPLED, GRID, case, difference, uniform_errors
+from ._coupled_cases import COUPLED, GRID, case, check_uniform_closed_form, difference
 
 RTOL = 1e-9
 
 
 @pytest.mark.parametrize("name", COUPLED)
 def test_uniform_closed_form(name):
-    c = case(name, density__delta_phi=0.0)
-    sol = METHODS["scipy_bvp"](rtol=RTOL).solve(c.model, GRID)
-    assert sol.status is Status.success, sol.message
-    e_A, e_V = uniform_errors(sol, c.model, RTOL)
-    assert e_A <= 1.0 and e_V <= 1.0
+    check_uniform_closed_form("scipy_bvp", name, RTOL)
 
 
 @pytest.mark.parametrize("name", COUPLED)

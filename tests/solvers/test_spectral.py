@@ -7,20 +7,14 @@ from shearband import Status
 from shearband.solvers import METHODS, select_method
 from shearband.solvers._newton import newton_solver
 
-from ._coupled_cases import COUPLED, GRID, case, difference, reference, uniform_errors
+from ._coupled_cases import COUPLED, GRID, case, check_uniform_closed_form, difference, reference
 
 RTOL = 1e-10
 
 
 @pytest.mark.parametrize("name", COUPLED)
 def test_uniform_closed_form(name):
-    # delta_phi = 0: p0 is uniform, so V = p0^(r^(D-1)), A = -(D-1) ln p0 (auto would pick
-    # analytic; the solver is called directly).
-    c = case(name, density__delta_phi=0.0)
-    sol = METHODS["spectral"](rtol=RTOL).solve(c.model, GRID)
-    assert sol.status is Status.success, sol.message
-    e_A, e_V = uniform_errors(sol, c.model, RTOL)
-    assert e_A <= 1.0 and e_V <= 1.0
+    check_uniform_closed_form("spectral", name, RTOL)
 
 
 @pytest.mark.parametrize("name", COUPLED)

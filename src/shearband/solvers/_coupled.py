@@ -251,16 +251,23 @@ def dense_profiles(model: Model, grid: CoupledGrid, T: float, phi: np.ndarray, A
     def log_pi(r: np.ndarray) -> np.ndarray:
         return r ** (a / q) * (model.p0.log_p0(phi_at(r[..., None] * s)) @ w)
 
-    def velocity(r: np.ndarray) -> np.ndarray:
+    def piecewise(r, interp, beyond):
+        """interp(t) inside [0, T], beyond(r, t) outside."""
         r = np.asarray(r, dtype=float)
         tr = r ** (1.0 / q)
         inside = tr <= T
         out = np.empty_like(tr)
-        out[inside] = V_interp(tr[inside])
+        out[inside] = interp(tr[inside])
         if not np.all(inside):
-            lp = log_pi(r[~inside])
-            out[~inside] = A * q * tr[~inside] ** a * np.exp(lp) / (a * -lp)
+            out[~inside] = beyond(r[~inside], tr[~inside])
         return out
+
+    def V_beyond(r, tr):
+        lp = log_pi(r)
+        return A * q * tr**a * np.exp(lp) / (a * -lp)
+
+    def velocity(r: np.ndarray) -> np.ndarray:
+        return piecewise(r, V_interp, V_beyond)
 
     def rate_kernel(r: np.ndarray) -> np.ndarray:
         r = np.asarray(r, dtype=float)
@@ -272,14 +279,7 @@ def dense_profiles(model: Model, grid: CoupledGrid, T: float, phi: np.ndarray, A
     P_interp = BarycentricInterpolator(t_nodes, P, wi=bw)
 
     def rate(r: np.ndarray) -> np.ndarray:
-        r = np.asarray(r, dtype=float)
-        tr = r ** (1.0 / q)
-        inside = tr <= T
-        out = np.empty_like(tr)
-        out[inside] = P_interp(tr[inside])
-        if not np.all(inside):
-            out[~inside] = rate_kernel(r[~inside])
-        return out
+        return piecewise(r, P_interp, lambda r_out, _: rate_kernel(r_out))
 
     return velocity, rate, phi_at
 
