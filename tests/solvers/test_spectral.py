@@ -89,3 +89,31 @@ def test_bad_options():
         METHODS["spectral"](node=33)
     with pytest.raises(ValueError, match="nodes = 40"):
         METHODS["spectral"](nodes=40)
+
+
+def test_newton_core_vmaps_over_parameters():
+    # The compiled core is a pure function of (phi0, params): a batch of parameter sets solves
+    # in one vmapped call, each as it would alone (what a sweep helper relies on).
+    import jax
+    import jax.numpy as jnp
+
+    from shearband.solvers._coupled import (
+        coupled_grid,
+        coupled_power,
+        first_guess,
+        kernel_size,
+        truncation,
+    )
+    from shearband.solvers._newton import model_params
+
+    model = case("dilatancy_coupled_smoothed_3d").model
+    T, (q, _), n = truncation(model), coupled_power(model), 49
+    m = kernel_size(model.kernel, n)
+    newton = newton_solver(n, m, model.dimension, model.kernel, q, type(model.p0), True)
+    phi0 = first_guess(model, coupled_grid(n, m, model.dimension, model.kernel, q), T)
+    singles = [model_params(model, T, d) for d in (0.01, 0.02)]
+    batch = jax.tree.map(lambda *xs: jnp.stack(xs), *singles)
+    phis, _, converged, _, _ = jax.vmap(newton, in_axes=(None, 0))(phi0, batch)
+    assert bool(np.all(converged))
+    for phi, params in zip(phis, singles, strict=True):
+        np.testing.assert_allclose(phi, newton(phi0, params)[0], rtol=0, atol=1e-12)

@@ -35,8 +35,12 @@ def select_method(model: Model) -> tuple[str, str]:
         return "analytic", "p0 is uniform: the closed form V = p0^(r^(D-1)) is exact"
     if model.density.prescribed:
         return "quadrature", "prescribed density profile: one spectral quadrature of the rate"
-    if model.density.name == "coupled" and Spectral.unsupported(model) is None:
-        return "spectral", "coupled density: Chebyshev collocation with Newton (the flagship)"
+    if model.density.name == "coupled":
+        if Spectral.unsupported(model) is None:
+            return "spectral", "coupled density: Chebyshev collocation with Newton (the flagship)"
+        if Picard.unsupported(model) is None:
+            return "picard", (f"coupled density; spectral cannot run it "
+                              f"({Spectral.unsupported(model)}), so the numpy fixed point")
     raise ValueError(
         f"no registered method solves the {model.density.name!r} density yet "
         f"(registered: {', '.join(METHODS)})"
