@@ -117,3 +117,14 @@ def test_newton_core_vmaps_over_parameters():
     assert bool(np.all(converged))
     for phi, params in zip(phis, singles, strict=True):
         np.testing.assert_allclose(phi, newton(phi0, params)[0], rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("dimension", [1.5, 2.5])
+def test_fractional_dimension_agrees_with_picard(dimension):
+    # r = t^q with q from D - 1 = 1/2 or 3/2 (doubled without smoothing); for D < 2 P(0) is
+    # infinite and the wall node takes the limit phi = phi_inf - delta_phi.
+    c = case("dilatancy_coupled_2d", model__dimension=dimension)
+    spec = METHODS["spectral"](rtol=RTOL).solve(c.model, GRID)
+    pic = METHODS["picard"](rtol=RTOL).solve(c.model, GRID)
+    assert spec.status is Status.success and pic.status is Status.success, spec.message
+    assert difference(spec, pic) <= spec.error_estimate + pic.error_estimate

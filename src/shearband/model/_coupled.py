@@ -65,7 +65,13 @@ def local_slope(model: Model, r: np.ndarray, A: float, phi: np.ndarray) -> np.nd
     """
     density = model.density
     assert isinstance(density, CoupledDensity)
+    r, phi = np.asarray(r, dtype=float), np.asarray(phi, dtype=float)
     h = 1e-7 * max(density.delta_phi, 1e-12)
-    up = density.phi_ss(_rate(model, r, A, phi + h))
-    down = density.phi_ss(_rate(model, r, A, phi - h))
-    return (up - down) / (2.0 * h)
+    out = np.zeros(r.shape)
+    # At the wall phi is fixed by the limit P(0) = 0 or infinite (D != 2): slope 0 there.
+    inside = r > 0.0 if model.dimension != 2.0 else np.ones(r.shape, dtype=bool)
+    ri, pi = r[inside], phi[inside]
+    up = density.phi_ss(_rate(model, ri, A, pi + h))
+    down = density.phi_ss(_rate(model, ri, A, pi - h))
+    out[inside] = (up - down) / (2.0 * h)
+    return out

@@ -112,8 +112,9 @@ def coupled_grid(n: int, m: int, dimension: float, kernel: str, q: float) -> Cou
     # x of the point s_j^(1/q) t_i, independent of T; clipped against round-off outside [-1, 1].
     xs = np.clip(s[None, :] ** (1.0 / q) * (1.0 + x[:, None]) - 1.0, -1.0, 1.0)
     interp = interpolation_matrix(n, xs).reshape(n, len(s), n)
-    r_pow = (1.0 + x) ** (q * (dimension - 2.0)) if dimension != 2.0 else np.ones(n)
-    r_pow = np.where(x == -1.0, 1.0, r_pow) if dimension != 2.0 else r_pow
+    # (1 + x)^(q (D-2)) with the wall node set to 1 (0 or infinite there: applied separately).
+    r_pow = np.ones(n)
+    r_pow[1:] = (1.0 + x[1:]) ** (q * (dimension - 2.0))
     for arr in (interp, r_pow):
         arr.setflags(write=False)
     return CoupledGrid(
