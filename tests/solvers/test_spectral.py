@@ -128,3 +128,16 @@ def test_fractional_dimension_agrees_with_picard(dimension):
     pic = METHODS["picard"](rtol=RTOL).solve(c.model, GRID)
     assert spec.status is Status.success and pic.status is Status.success, spec.message
     assert difference(spec, pic) <= spec.error_estimate + pic.error_estimate
+
+
+def test_continuation_rescues_newton():
+    # Strong dilatancy near phi_max: plain Newton from the first guess fails at 33 nodes and the
+    # continuation in delta_phi reaches the discrete solution, which picard (same nodes, same
+    # equations, a different iteration) confirms.
+    c = case("dilatancy_coupled_2d", p0__phi_max=0.81, density__delta_phi=0.08,
+             density__rate_scale=0.05)
+    spec = METHODS["spectral"](rtol=1e-8, nodes=33).solve(c.model, GRID)
+    assert "Newton needed continuation in delta_phi" in spec.message
+    pic = METHODS["picard"](rtol=1e-12, nodes=33).solve(c.model, GRID)  # iterated to 1e-15
+    assert abs(spec.A - pic.A) / pic.A < 1e-12
+    np.testing.assert_allclose(spec.V, pic.V, rtol=0, atol=1e-12)

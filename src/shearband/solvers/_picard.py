@@ -34,6 +34,8 @@ __all__ = ["Picard"]
 GROWTH = 10.0
 #: ... and be above this round-off level (the smoothed solve's own noise is ~1e-12 to 1e-10).
 NOISE = 1e-8
+#: Sweeps without a new smallest increment (below NOISE) that mark the round-off floor.
+STALL = 5
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -54,13 +56,13 @@ class Picard(AbstractSolver):
     rate_scale, and d ln p0 / d phi); it diverges where the contraction exceeds 1 and no damping
     is given. Detected: the increment max|G(phi) - phi| growing ``GROWTH`` times above its smallest
     value (and above the round-off level ``NOISE``), or non-finite values (phi beyond phi_max),
-    returns ``Status.diverged``; increments that stop shrinking below ``NOISE`` are the round-off
-    floor (converged; the floor enters the error estimate); no convergence in
-    ``max_iterations`` returns ``Status.max_iterations``. Each level iterates until the estimated
-    iteration error d rho / (1 - rho) (d the increment, rho the ratio of successive increments) is
-    below 1e-3 (atol + rtol). Discretisation error and node counts as in ``spectral`` (coefficient
-    tail of V and phi; n grows until it is at most atol + rtol); order: spectral in n, linear in
-    the iteration count.
+    returns ``Status.diverged``; increments below ``NOISE`` that set no new minimum for ``STALL``
+    sweeps are the round-off floor (converged; the floor enters the error estimate); no
+    convergence in ``max_iterations`` returns ``Status.max_iterations``. Each level iterates
+    until the estimated iteration error d rho / (1 - rho) (d the increment, rho the ratio of
+    successive increments) is below 1e-3 (atol + rtol). Discretisation error and node counts as
+    in ``spectral`` (coefficient tail of V and phi; n grows until it is at most atol + rtol);
+    order: spectral in n, linear in the iteration count.
 
     Options: ``damping`` in (0, 1] (1: plain iteration), ``anderson`` (depth of Anderson mixing,
     0: off), ``max_iterations`` per level, ``nodes``, ``max_nodes`` as in ``spectral``.
@@ -107,7 +109,7 @@ class Picard(AbstractSolver):
         sweep = _sweep(model, grid, T)
         phi = first_guess(model, grid, T) if previous is None else resample(previous.phi, n)
         history: list[tuple[np.ndarray, np.ndarray]] = []
-        smallest, last, err = np.inf, np.inf, np.inf
+        smallest, last, err, since_min = np.inf, np.inf, np.inf, 0
         for k in range(1, self.max_iterations + 1):
             with np.errstate(all="ignore"):  # a diverging iterate may leave the law's domain
                 g = sweep(phi)
@@ -119,15 +121,18 @@ class Picard(AbstractSolver):
                        f"the increment grew from {smallest:.3g} to {d:.3g}")
                 return self._failed(n, phi, k, n * m * k, d, Status.diverged,
                                     f"Picard diverged at iteration {k} on {n} nodes: {why}")
-            smallest = min(smallest, d)
+            if d < smallest:
+                smallest, since_min = d, 0
+            else:
+                since_min += 1
             rho = d / last if np.isfinite(last) and last > 0.0 else 1.0
             last = d
             err = d * rho / (1.0 - rho) if rho < 1.0 else np.inf
             if d == 0.0 or err <= 1e-3 * tol:
                 break
-            if d < NOISE and rho > 0.5 and k > 3:
-                # The increments stopped shrinking at round-off: converged to the noise floor,
-                # which the error estimate carries (floor = d).
+            if d < NOISE and since_min >= STALL:
+                # No new smallest increment for STALL sweeps below NOISE: the round-off floor.
+                # Converged to it; the error estimate carries it (floor = d).
                 err = d
                 break
             phi = self._mix(phi, g, f, history)
