@@ -113,10 +113,12 @@ def test_newton_core_vmaps_over_parameters():
     phi0 = first_guess(model, coupled_grid(n, m, model.dimension, model.kernel, q), T)
     singles = [model_params(model, T, d) for d in (0.01, 0.02)]
     batch = jax.tree.map(lambda *xs: jnp.stack(xs), *singles)
-    phis, _, converged, _, _ = jax.vmap(newton, in_axes=(None, 0))(phi0, batch)
-    assert bool(np.all(converged))
-    for phi, params in zip(phis, singles, strict=True):
-        np.testing.assert_allclose(phi, newton(phi0, params)[0], rtol=0, atol=1e-12)
+    out = jax.vmap(newton, in_axes=(None, 0))(phi0, batch)
+    assert bool(np.all(out["converged"]))
+    for phi, A, params in zip(out["phi"], out["A"], singles, strict=True):
+        alone = newton(phi0, params)
+        np.testing.assert_allclose(phi, alone["phi"], rtol=0, atol=1e-12)
+        assert abs(A - alone["A"]) <= 1e-12 * abs(alone["A"])
 
 
 @pytest.mark.parametrize("dimension", [1.5, 2.5])

@@ -341,9 +341,12 @@ def coupled_unsupported(model: Model) -> str | None:
 
 def resample(phi: np.ndarray, n_new: int) -> np.ndarray:
     """Node values on another level, by Chebyshev interpolation."""
-    from ._chebyshev import cc_nodes, interpolation_matrix
+    return _resampling(len(phi), n_new) @ np.asarray(phi)
 
-    return interpolation_matrix(len(phi), cc_nodes(n_new)) @ phi
+
+@functools.lru_cache(maxsize=64)
+def _resampling(n_old: int, n_new: int) -> np.ndarray:
+    return interpolation_matrix(n_old, cc_nodes(n_new))
 
 
 def first_guess(model: Model, grid: CoupledGrid, T: float) -> np.ndarray:

@@ -47,7 +47,8 @@ def model_params(model: Model, T: float, delta_phi: float | None = None) -> dict
 @functools.lru_cache(maxsize=64)
 def newton_solver(n: int, m: int, dimension: float, kernel: str, q: float, law_cls: type,
                   smoothed: bool):
-    """The jitted ``newton(phi0, params) -> (phi, iterations, converged, residual, last_step)``.
+    """The jitted ``newton(phi0, params) -> dict``: phi, iterations, converged, residual, floor
+    (round-off level of phi), and A, V, P at the nodes.
 
     Residual R(phi) (n equations for the n node values):
       smoothing = 0:  R_i = phi_i - phi_ss(P_i[phi])
@@ -109,6 +110,19 @@ def newton_solver(n: int, m: int, dimension: float, kernel: str, q: float, law_c
         phi, k, last, prev = jax.lax.while_loop(cond, body, (phi0, 0, one, one))
         res = jnp.max(jnp.abs(full_residual(phi, params)))
         converged = (last <= STEP_TOL) | ((last < STALL_TOL) & (last > 0.1 * prev))
-        return phi, k, converged & jnp.isfinite(res), res, last
+        p0, density, T = parts(params)
+        rates = node_rates(phi, grid, p0, density, T, jnp)
+        # The round-off floor of the collocation equations (it grows like n^4 for phi'' rows):
+        # the residual of the unweighted equation, which bounds the phi error, as
+        # |(smoothing^2 d^2/dr^2 - 1)^-1| <= 1.
+        if smoothed:
+            w = smoothing_weight(grid, T)[1:-1]
+            L = smoothing_operator(grid, density.smoothing, T, jnp)
+            eq = (L @ phi)[1:-1] / w + rates.phi_target[1:-1]
+        else:
+            eq = phi - rates.phi_target
+        floor = jnp.maximum(last, jnp.max(jnp.abs(eq)))
+        return {"phi": phi, "iterations": k, "converged": converged & jnp.isfinite(res),
+                "residual": res, "floor": floor, "A": rates.A, "V": rates.V, "P": rates.P}
 
     return jax.jit(newton)

@@ -22,8 +22,6 @@ from ._coupled import (
     kernel_size,
     node_rates,
     resample,
-    smoothing_operator,
-    smoothing_weight,
     truncation,
 )
 from ._levels import Level, check_nodes, run_levels
@@ -131,40 +129,33 @@ def _newton_level(model: Model, T: float, n: int, previous: Level | None) -> Lev
         nonlocal iterations, evaluations
         if delta not in params:
             params[delta] = model_params(model, T, delta)
-        phi, k, ok, res, last = newton(phi0, params[delta])
-        iterations += int(k)
-        evaluations += (int(k) + 1) * n * m
-        return np.asarray(phi), float(res), float(last), bool(ok)
+        out = newton(phi0, params[delta])
+        k = int(out["iterations"])
+        iterations += k
+        evaluations += (k + 1) * n * m
+        return out, bool(out["converged"])
 
-    phi, res, last, ok = attempt(guess, None)
+    out, ok = attempt(guess, None)
     note, steps = "", 2
     while not ok and steps <= MAX_CONTINUATION:
         # Continuation in delta_phi from the uniform state, each stage started from the last.
         phi = np.full(n, density.phi_inf)
         for frac in np.arange(1, steps + 1) / steps:
-            phi, res, last, ok = attempt(phi, frac * density.delta_phi)
+            out, ok = attempt(phi, frac * density.delta_phi)
+            phi = out["phi"]
             if not ok:
                 break
         if ok:
             note = f"Newton needed continuation in delta_phi over {steps} steps"
         steps *= 2
+    res = float(out["residual"])
+    phi = np.asarray(out["phi"])
     if not ok:
         return Level(n, phi, np.nan, np.full(n, np.nan), False, iterations, evaluations, res,
                      note=(f"Newton did not converge at {n} nodes (residual {res:.3g}), not even "
                            f"with continuation in delta_phi over {MAX_CONTINUATION} steps"))
-    rates = node_rates(phi, grid, model.p0, density, T)
-    # The round-off floor of the collocation equations (it grows like n^4 for phi'' rows): the
-    # residual of the unweighted equation, which bounds the phi error (|(s^2 d^2 - 1)^-1| <= 1).
-    target = np.asarray(rates.phi_target)
-    if density.smoothing > 0.0:
-        L = smoothing_operator(grid, density.smoothing, T)
-        w = smoothing_weight(grid, T)
-        eq = ((L @ phi)[1:-1] + w[1:-1] * target[1:-1]) / w[1:-1]
-    else:
-        eq = phi - target
-    floor = max(last, float(np.max(np.abs(eq))))
-    return Level(n, phi, float(rates.A), np.asarray(rates.V), True, iterations, evaluations, res,
-                 floor=floor, note=note, P=np.asarray(rates.P))
+    return Level(n, phi, float(out["A"]), np.asarray(out["V"]), True, iterations, evaluations,
+                 res, floor=float(out["floor"]), note=note, P=np.asarray(out["P"]))
 
 
 MAX_CONTINUATION = 32
