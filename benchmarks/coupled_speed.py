@@ -5,9 +5,9 @@
 One run, side by side: each method's first call (for spectral it includes the JAX compile of its
 node sizes, reported separately as first call - warm), then the min and median wall time over
 repeated warm calls, and the accuracy against a reference (spectral at 129 nodes, where its
-round-off floor is still ~1e-12, checked against scipy_bvp at rtol = 1e-11). Accuracy = max(|A - A_ref| / A_ref, max_r |V - V_ref|) on
-0 <= r <= 40 grain diameters. Ratios are scipy_bvp's warm time over each method's, measured in
-this run.
+round-off floor is still ~1e-12, checked against scipy_bvp at rtol = 1e-11).
+Accuracy = max(|A - A_ref| / A_ref, max_r |V - V_ref|) on 0 <= r <= 40 grain diameters.
+Ratios are scipy_bvp's warm time over each method's, measured in this run.
 """
 
 from __future__ import annotations
@@ -80,10 +80,10 @@ def main() -> None:
     print(head)
     print("-" * len(head))
     for label, sol, first, best, median in rows:
-        compile_s = first - best if label.startswith("spectral") else float("nan")
+        compile_ms = f"{(first - best) * 1e3:7.0f}ms" if label.startswith("spectral") else "-"
         print(f"{label:34s} {sol.status.name[:8]:8s} {sol.stats.nodes:6d} "
               f"{accuracy(sol, ref):9.1e} {sol.error_estimate:9.1e} {first * 1e3:9.1f}ms "
-              f"{compile_s * 1e3:7.0f}ms {best * 1e3:7.2f}ms {median * 1e3:7.2f}ms "
+              f"{compile_ms:>9s} {best * 1e3:7.2f}ms {median * 1e3:7.2f}ms "
               f"{bvp_tight / best:15.1f}")
     print("compile = first call - warm min (JAX tracing + XLA compile of spectral's node sizes); "
           "times are wall clock on this machine, ratios from this run.")
