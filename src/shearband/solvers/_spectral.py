@@ -28,6 +28,8 @@ from ._levels import Level, check_nodes, run_levels
 
 __all__ = ["Spectral"]
 
+#: The most continuation steps in delta_phi tried when a plain Newton solve fails (2, 4, ...).
+MAX_CONTINUATION = 32
 #: Laws whose ln p0 is written for any array namespace (the table law is numpy-only).
 JAX_LAWS = (ConstantP0, FreeVolumeP0)
 
@@ -122,7 +124,6 @@ def _newton_level(model: Model, T: float, n: int, previous: Level | None) -> Lev
                            density.smoothing > 0.0)
     guess = first_guess(model, grid, T) if previous is None else resample(previous.phi, n)
     iterations = evaluations = 0
-
     params = {None: model_params(model, T, None)}
 
     def attempt(phi0, delta):
@@ -156,10 +157,6 @@ def _newton_level(model: Model, T: float, n: int, previous: Level | None) -> Lev
                            f"with continuation in delta_phi over {MAX_CONTINUATION} steps"))
     return Level(n, phi, float(out["A"]), np.asarray(out["V"]), True, iterations, evaluations,
                  res, floor=float(out["floor"]), note=note, P=np.asarray(out["P"]))
-
-
-MAX_CONTINUATION = 32
-
 
 
 def pointwise_A_bracket(model: Model) -> tuple[float, float]:
