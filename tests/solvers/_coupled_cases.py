@@ -48,6 +48,18 @@ def check_uniform_closed_form(method: str, name: str, rtol: float) -> None:
     assert e_A <= 1.0 and e_V <= 1.0
 
 
+def check_agreement(c, first: tuple[str, dict], second: tuple[str, dict]) -> None:
+    """Two methods (name, options) both succeed on case ``c`` and agree within the sum of their
+    error estimates."""
+    from shearband import Status
+
+    a = METHODS[first[0]](**first[1]).solve(c.model, GRID)
+    b = METHODS[second[0]](**second[1]).solve(c.model, GRID)
+    assert a.status is Status.success, a.message
+    assert b.status is Status.success, b.message
+    assert difference(a, b) <= a.error_estimate + b.error_estimate
+
+
 def difference(a, b) -> float:
     """max(|A_a - A_b| / A_b, max |V_a - V_b|): the quantity every error estimate bounds."""
     return max(abs(a.A - b.A) / abs(b.A),

@@ -6,7 +6,7 @@ import pytest
 from shearband import Status
 from shearband.solvers import METHODS
 
-from ._coupled_cases import COUPLED, GRID, case, check_uniform_closed_form, difference
+from ._coupled_cases import COUPLED, GRID, case, check_agreement, check_uniform_closed_form
 
 RTOL = 1e-10
 
@@ -19,11 +19,8 @@ def test_uniform_closed_form(name):
 @pytest.mark.parametrize("name", COUPLED)
 @pytest.mark.parametrize("options", [{}, {"anderson": 4}, {"damping": 0.7}])
 def test_agrees_with_spectral(name, options):
-    c = case(name)
-    pic = METHODS["picard"](rtol=RTOL, **options).solve(c.model, GRID)
-    spec = METHODS["spectral"](rtol=RTOL).solve(c.model, GRID)
-    assert pic.status is Status.success and spec.status is Status.success, pic.message
-    assert difference(pic, spec) <= pic.error_estimate + spec.error_estimate
+    check_agreement(case(name), ("picard", {"rtol": RTOL, **options}),
+                    ("spectral", {"rtol": RTOL}))
 
 
 def test_divergence_is_detected():

@@ -7,7 +7,15 @@ from shearband import Status
 from shearband.solvers import METHODS, select_method
 from shearband.solvers._newton import newton_solver
 
-from ._coupled_cases import COUPLED, GRID, case, check_uniform_closed_form, difference, reference
+from ._coupled_cases import (
+    COUPLED,
+    GRID,
+    case,
+    check_agreement,
+    check_uniform_closed_form,
+    difference,
+    reference,
+)
 
 RTOL = 1e-10
 
@@ -125,11 +133,8 @@ def test_newton_core_vmaps_over_parameters():
 def test_fractional_dimension_agrees_with_picard(dimension):
     # r = t^q with q from D - 1 = 1/2 or 3/2 (doubled without smoothing); for D < 2 P(0) is
     # infinite and the wall node takes the limit phi = phi_inf - delta_phi.
-    c = case("dilatancy_coupled_2d", model__dimension=dimension)
-    spec = METHODS["spectral"](rtol=RTOL).solve(c.model, GRID)
-    pic = METHODS["picard"](rtol=RTOL).solve(c.model, GRID)
-    assert spec.status is Status.success and pic.status is Status.success, spec.message
-    assert difference(spec, pic) <= spec.error_estimate + pic.error_estimate
+    check_agreement(case("dilatancy_coupled_2d", model__dimension=dimension),
+                    ("spectral", {"rtol": RTOL}), ("picard", {"rtol": RTOL}))
 
 
 def test_continuation_rescues_newton():
