@@ -1,8 +1,7 @@
 """``diffrax``: the velocity ODE of a prescribed density integrated by diffrax under jax.jit.
 
-Coupled densities are to be solved by shooting (``solvers/_shooting.py``, being written
-separately); :meth:`Diffrax.solve` dispatches them to :meth:`Diffrax._solve_coupled`, the one
-place to wire it in.
+Coupled densities (with smoothing > 0) are solved by shooting from the wall
+(:func:`~shearband.solvers._shooting.solve_coupled_shooting`), which detects the growing mode.
 """
 
 from __future__ import annotations
@@ -22,6 +21,7 @@ from ._base import AbstractSolver
 from ._common import OutputGrid
 from ._ode import RadialODE, Run, solve_ode
 from ._quadrature import radial_power
+from ._shooting import shooting_unsupported, solve_coupled_shooting
 
 __all__ = ["Diffrax"]
 
@@ -57,7 +57,8 @@ class Diffrax(AbstractSolver):
 
     solver: str = "dopri8"
     kernel_nodes: int = 48
-    max_steps: int = 4096
+    max_steps: int | None = None
+    """Step cap per integration; None: 4096 for a prescribed profile, 100000 for shooting."""
 
     def __post_init__(self) -> None:
         if self.solver not in DIFFRAX_SOLVERS:
@@ -65,7 +66,7 @@ class Diffrax(AbstractSolver):
                              f"{', '.join(DIFFRAX_SOLVERS)}")
         if self.kernel_nodes < 1:
             raise ValueError(f"diffrax: kernel_nodes = {self.kernel_nodes}: expected >= 1")
-        if self.max_steps < 1:
+        if self.max_steps is not None and self.max_steps < 1:
             raise ValueError(f"diffrax: max_steps = {self.max_steps}: expected >= 1")
 
     @classmethod
@@ -75,8 +76,7 @@ class Diffrax(AbstractSolver):
         if isinstance(model.density, TableDensity):
             return "the table density is numpy-only (PCHIP), not available under JAX"
         if not model.density.prescribed:
-            # Dispatch point for coupled shooting (solvers/_shooting.py): see _solve_coupled.
-            return "coupled densities need shooting, which is not wired into diffrax yet"
+            return shooting_unsupported(model)
         return None
 
     def solve(self, model: Model, grid: OutputGrid) -> Solution:
@@ -88,13 +88,16 @@ class Diffrax(AbstractSolver):
         return self._solve_prescribed(model, grid)
 
     def _solve_coupled(self, model: Model, grid: OutputGrid) -> Solution:
-        raise NotImplementedError("diffrax: coupled shooting is not wired in yet")
+        # Shooting integrates a long domain with tightened steps: more steps than the rate ODE.
+        return solve_coupled_shooting(model, grid, rtol=self.rtol, atol=self.atol,
+                                      solver=self.solver.capitalize(),
+                                      max_steps=self.max_steps or 100_000, method=self.name)
 
     def _run(self, ode: RadialODE, tol: float) -> Run:
         _, jnp = jax_modules()
         model = ode.model
         integrate = _integrator(type(model.p0), type(model.density), model.dimension,
-                                model.kernel, ode.n_kernel, self.solver, self.max_steps)
+                                model.kernel, ode.n_kernel, self.solver, self.max_steps or 4096)
         sol = integrate(_params(model.p0), _params(model.density), ode.T, tol,
                         tol * ode.i_scale)
         nfev = int(sol.stats["num_steps"]) * _new_stages(self.solver)

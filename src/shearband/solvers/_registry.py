@@ -12,9 +12,12 @@ from ..model import Model
 from ._analytic import Analytic
 from ._base import AbstractSolver
 from ._diffrax import Diffrax
+from ._picard import Picard
 from ._pypde import PyPDE
 from ._quadrature import Quadrature
+from ._scipy_bvp import ScipyBVP
 from ._scipy_ivp import ScipyIVP
+from ._spectral import Spectral
 
 __all__ = ["AUTO", "METHODS", "make_solver", "select_method"]
 
@@ -23,6 +26,9 @@ AUTO = "auto"
 METHODS: dict[str, type[AbstractSolver]] = {
     "analytic": Analytic,
     "quadrature": Quadrature,
+    "spectral": Spectral,
+    "picard": Picard,
+    "scipy_bvp": ScipyBVP,
     "scipy_ivp": ScipyIVP,
     "diffrax": Diffrax,
     "pypde": PyPDE,
@@ -40,6 +46,12 @@ def select_method(model: Model, transient: bool = False) -> tuple[str, str]:
         return "analytic", "p0 is uniform: the closed form V = p0^(r^(D-1)) is exact"
     if model.density.prescribed:
         return "quadrature", "prescribed density profile: one spectral quadrature of the rate"
+    if model.density.name == "coupled":
+        if Spectral.unsupported(model) is None:
+            return "spectral", "coupled density: Chebyshev collocation with Newton (the flagship)"
+        if Picard.unsupported(model) is None:
+            return "picard", (f"coupled density; spectral cannot run it "
+                              f"({Spectral.unsupported(model)}), so the numpy fixed point")
     raise ValueError(
         f"no registered method solves the {model.density.name!r} density yet "
         f"(registered: {', '.join(METHODS)})"
