@@ -129,7 +129,8 @@ def test_method_reference_never_uses_the_measured_method():
     ref = method_reference(model)
     assert ref is not None and ref.method == "quadrature" and ref.label.startswith("quadrature at rtol=")
     assert abs(ref.A / prescribed_reference(model).A - 1) <= 1e-13
-    assert method_reference(model, exclude=("quadrature",)) is None   # analytic cannot solve it
+    other = method_reference(model, exclude=("quadrature",))
+    assert other is None or other.method not in ("quadrature", "analytic")
 
 
 @pytest.mark.parametrize("D", [1.5, 2.0, 2.5, 3.0])

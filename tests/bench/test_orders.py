@@ -34,7 +34,9 @@ from shearband.solvers import METHODS, OutputGrid, make_solver
 
 LAW = FreeVolumeP0(p0_ref=0.99, phi_ref=0.6, phi_max=0.64)
 PRESCRIBED = Model(3.0, "flat", LAW, ExponentialDensity(0.6, 0.02, 3.0))
-COUPLED = Model(3.0, "hemisphere", LAW, CoupledDensity(0.6, 0.02, 0.1, smoothing=2.0))
+# Nonlocal (hemisphere) but unsmoothed: the smoothed collocation rows have a round-off floor
+# near 1e-10, too close to the fits' floor for a reference two orders tighter.
+COUPLED = Model(3.0, "hemisphere", LAW, CoupledDensity(0.6, 0.02, 0.1, smoothing=0.0))
 UNIFORM = Model(3.0, "flat", ConstantP0(0.99), UniformDensity(0.6))
 #: Errors below this are round-off and left out of the fits.
 FLOOR = 1e-12

@@ -66,15 +66,16 @@ def test_the_map_catches_an_overconfident_method(monkeypatch):
     assert cls == "silently wrong" and "100 x estimate" in reason
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "known, reported to the quadrature owner: with D = 1.5 and p0 = 0.999 the band (~1e6 grains) "
-    "dwarfs the 3-grain dilated layer; levels of 33 and 65 Chebyshev nodes both miss the layer, "
-    "agree, and report success with an estimate ~1e-10 while the error is ~4e-7. Remove this "
-    "marker when the quadrature resolves the density's length scale (strict: an XPASS fails)."))
 def test_quadrature_sees_a_thin_layer_in_a_wide_band():
+    """D = 1.5, p0 = 0.999: the band (~1e6 grains) dwarfs the 3-grain layer. Levels of 33 and 65
+    nodes both stepped over it and agreed (error 4e-7, estimate 1e-10) until the solver checked
+    its interpolant at the density's feature radii; now the estimate sees the layer, and at the
+    default 1025 nodes the solve is an honest max_refinements (resolving it cheaply would need a
+    domain split at the layer)."""
     model = Model(1.5, "flat", FreeVolumeP0(0.999, 0.6, 0.64), ExponentialDensity(0.6, 0.01, 3.0))
-    cls, *_, reason = run_cell("quadrature", model, reference_for(model))
+    cls, status, error, estimate, tol, reason = run_cell("quadrature", model, reference_for(model))
     assert cls != "silently wrong", reason
+    assert error <= 10 * estimate
 
 
 def test_stability_cli_writes_map(tmp_path, capsys):

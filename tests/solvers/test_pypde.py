@@ -4,7 +4,7 @@ import itertools
 
 import numpy as np
 import pytest
-from _ode_cases import closed_form_errors, coupled_case, quadrature_reference
+from ._ode_cases import closed_form_errors, coupled_case, quadrature_reference
 from scipy.stats import linregress
 
 from shearband import METHODS, Status, solve

@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from _ode_cases import coupled_case
+from ._ode_cases import coupled_case
 
 from shearband.solvers._relaxation import RadialGrid, domain_radius, make_pde
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 import scipy.integrate
-from _ode_cases import closed_form_errors, coupled_case, quadrature_reference, uniform_case
+from ._ode_cases import closed_form_errors, coupled_case, quadrature_reference, uniform_case
 
 from shearband import METHODS, Status, solve
 from shearband.solvers import OutputGrid

@@ -45,6 +45,8 @@ class Knob:
     bench: Literal["tolerance", "resolution", "none"] = "tolerance"
     tolerances: tuple[float, ...] = TOLERANCES
     resolution: str | None = None
+    tied: tuple[str, ...] = ()
+    """Further options set to the same resolution value (e.g. a cap that must equal it)."""
     levels: tuple[int, ...] = ()
     step: Callable[[int], float] | None = None
     fixed: Mapping[str, Any] = field(default_factory=dict)
@@ -60,8 +62,8 @@ class Knob:
     def resolution_settings(self) -> list[Setting]:
         if self.resolution is None:
             raise ValueError("this method has no resolution option")
-        return [Setting({**self.fixed, self.resolution: n}, float(n), f"{self.resolution}={n}")
-                for n in self.levels]
+        return [Setting({**self.fixed, **dict.fromkeys((self.resolution, *self.tied), n)}, float(n),
+                        f"{self.resolution}={n}") for n in self.levels]
 
     def bench_settings(self) -> list[Setting]:
         """The work-precision sweep."""
@@ -97,6 +99,18 @@ KNOBS: dict[str, Knob] = {
     # refinement is the tolerance (no fixed-step option), so there is no step sequence to fit.
     "scipy_ivp": Knob(adaptive=True),
     "diffrax": Knob(adaptive=True),
+    # Coupled collocation: adaptive node counts on the tolerance; ``nodes`` fixes n (any n >= 9).
+    # Below ~1e-12 the smoothed rows' round-off floor ends in max_refinements (a marker).
+    "spectral": Knob(tolerances=tuple(10.0**-k for k in range(4, 14)), resolution="nodes",
+                     levels=(17, 25, 33, 49, 65), step=lambda n: 1.0 / (n - 1), fixed={"rtol": 1e-9}),
+    "picard": Knob(tolerances=tuple(10.0**-k for k in range(4, 14)), resolution="nodes",
+                   levels=(17, 25, 33, 49, 65), step=lambda n: 1.0 / (n - 1), fixed={"rtol": 1e-9}),
+    # solve_bvp's mesh is adapted to its tolerance (then halved for the estimate): no fixed mesh.
+    "scipy_bvp": Knob(tolerances=tuple(10.0**-k for k in range(4, 11)), adaptive=True),
+    # Finite volumes, order 2 in the cell size; each tolerance point may refine up to 2048 cells
+    # (a dense Jacobian per step), so the sweep stops at 1e-6.
+    "pypde": Knob(tolerances=(1e-3, 1e-4, 1e-5, 1e-6), resolution="cells", tied=("max_cells",),
+                  levels=(32, 64, 128, 256), step=lambda n: 1.0 / n, fixed={"rtol": 1e-3}),
 }
 
 

@@ -35,11 +35,13 @@ __all__ = ["N_POINTS", "REFERENCE_ORDER", "Reference", "closed_form", "method_re
 N_POINTS = 100
 #: The band ends, for the error points, where V_ref falls to this.
 V_END = 1e-10
-#: Registered methods tried as references for coupled scenes, most trusted first (any other
-#: registered method that can solve the scene follows, in registry order).
-REFERENCE_ORDER = ("spectral", "scipy_bvp", "diffrax", "picard", "pypde", "scipy_ivp", "quadrature")
+#: Registered methods tried as references where there is no closed form, most trusted first.
+#: Only methods that reach 1e-12 are candidates: a reference must be at least two orders
+#: tighter than the tightest benchmarked point it checks (pypde, second order, cannot be one;
+#: scipy_bvp takes minutes at 1e-14 by halving its mesh).
+REFERENCE_ORDER = ("quadrature", "spectral", "picard", "diffrax")
 #: Tolerances tried for a method reference, tightest first.
-REFERENCE_TOLERANCES = (1e-15, 1e-14, 1e-13, 1e-12)
+REFERENCE_TOLERANCES = (1e-14, 1e-13, 1e-12)
 #: The graded kernel rule: Gauss-Legendre panels [s/4, s] from S_MIN up to 1/2, PANEL_NODES each,
 #: and a panel [1/2, 1] of END_NODES in which 1 - s = v^k absorbs the hemisphere's (1 - s)^((D-3)/2).
 #: (Not Gauss-Jacobi: scipy's roots_jacobi is off by ~1e-13 in the moments for D = 1.5, and by
@@ -166,7 +168,6 @@ def method_reference(model: Model, exclude: Iterable[str] = ()) -> Reference | N
     """Another registered method at the tightest tolerance it reaches, or None when none can."""
     excluded = set(exclude)
     names = [n for n in REFERENCE_ORDER if n in METHODS]
-    names += [n for n in METHODS if n not in names]
     for name in names:
         if name in excluded or METHODS[name].unsupported(model) is not None:
             continue

@@ -45,6 +45,12 @@ class AbstractDensity(abc.ABC):
         """phi(r), dimensionless; ``r`` in grain diameters."""
         raise TypeError(f"the {self.name!r} density has no prescribed profile phi(r)")
 
+    def feature_radii(self) -> np.ndarray:
+        """Radii (grain diameters) where phi(r) changes, shape (B or 1, m): where a solver checks
+        that its nodes resolve the profile. Parameters may be (B, 1, 1) arrays (a model stack).
+        """
+        return np.zeros((1, 0))
+
 
 @dataclass(frozen=True)
 class UniformDensity(AbstractDensity):
@@ -80,6 +86,9 @@ class ExponentialDensity(AbstractDensity):
     def phi(self, r: Any, xp: Any = np) -> Any:
         return self.phi_inf - self.delta_phi * xp.exp(-r / self.length)
 
+    def feature_radii(self) -> np.ndarray:
+        return np.reshape(self.length, (-1, 1)) * np.array([0.25, 0.5, 1.0, 2.0, 4.0, 8.0])
+
     def phi_range(self) -> tuple[float, float]:
         ends = (self.phi_inf, self.phi_inf - self.delta_phi)
         return (min(ends), max(ends))
@@ -100,6 +109,9 @@ class GaussianDensity(AbstractDensity):
 
     def phi(self, r: Any, xp: Any = np) -> Any:
         return self.phi_inf - self.delta_phi * xp.exp(-(r**2) / (2.0 * self.length**2))
+
+    def feature_radii(self) -> np.ndarray:
+        return np.reshape(self.length, (-1, 1)) * np.array([0.5, 1.0, 1.5, 2.0, 3.0, 4.0])
 
     def phi_range(self) -> tuple[float, float]:
         ends = (self.phi_inf, self.phi_inf - self.delta_phi)
@@ -138,6 +150,10 @@ class TableDensity(AbstractDensity):
 
     def phi_range(self) -> tuple[float, float]:
         return (min(self.values), max(self.values))
+
+    def feature_radii(self) -> np.ndarray:
+        r = np.asarray(self.r)
+        return (0.5 * (r[1:] + r[:-1]))[None, :]  # between the knots, where PCHIP bends
 
     @property
     def phi_far(self) -> float:

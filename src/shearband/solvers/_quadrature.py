@@ -64,8 +64,9 @@ class Quadrature(AbstractSolver):
     (Clenshaw-Curtis) for V at every node; the tail beyond T is added from the asymptote
     Integral_T^inf ~ g(T) T / (a |ln Pi(T)|). The kernel average uses a Gauss(-Jacobi) rule of
     (n + 1)/2 points. n doubles (33, 65, 129, ...) until the change of A (relative) and of V at
-    the shared nodes falls below ``atol + rtol``; that change, a bound on the coarser level's
-    error, is the reported error estimate. Convergence is geometric in n for analytic profiles.
+    the shared nodes, and the interpolation error of ln Pi at the density's feature radii
+    (weighted by Pi there, see :func:`_unresolved`), fall below ``atol + rtol``; that, a bound
+    on the coarser level's error, is the reported error estimate. Convergence is geometric in n for analytic profiles.
     V between nodes is the barycentric interpolant in t; r_half and r_1e are its roots, by Newton.
 
     :meth:`solve_batch` solves a stack of models (same D, kernel, law and density types) with
@@ -274,10 +275,12 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
         A, V = rate_integral(log_pi, t, half_T, q, a)
         finite = np.isfinite(V).all(axis=1)  # V[:, 0] = A cum[0]: finite V means finite A
         if prev is not None:
+            miss, probes = _unresolved(model, q, log_pi, half_T, n_s)
+            out.evaluations[rows] += probes
             with np.errstate(invalid="ignore"):
                 err = np.maximum(np.abs(A - prev[0]) / np.abs(A),
                                  np.max(np.abs(V[:, ::2] - prev[1]), axis=1))
-            err = np.maximum(err, V[:, -1])
+            err = np.maximum(np.maximum(err, V[:, -1]), miss)
             converged = finite & (err <= tol)
         else:
             err = np.full(len(rows), np.inf)
@@ -299,6 +302,28 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
             A, V, log_pi = A[keep], V[keep], log_pi[keep]
         prev = (A, V, n_s, log_pi)
     return out
+
+
+def _unresolved(model: Model, q: float, log_pi: np.ndarray, half_T: np.ndarray, n_kernel: int
+                ) -> tuple[np.ndarray, int]:
+    """How badly the nodes miss the density's features: max over its ``feature_radii`` r_p of
+    |ln Pi interpolated from the nodes - ln Pi(r_p)| Pi(r_p), per scene; and the evaluations.
+
+    Two levels can agree while both step over a dilated layer far thinner than the band (D = 1.5
+    with p0 -> 1: the first node beyond the wall sits thousands of grains out). The relative
+    error of K near r_p is the error of ln Pi there, and the weight Pi(r_p) (about V(r_p))
+    bounds its share of V, so this is added to the error estimate.
+    """
+    r_p = model.density.feature_radii()
+    b, m = log_pi.shape[0], r_p.shape[1]
+    if m == 0:
+        return np.zeros(b), 0
+    r_p = np.broadcast_to(r_p, (b, m))
+    x = (r_p ** (1.0 / q) if q != 1.0 else r_p) / half_T - 1.0
+    exact = model.log_pi(r_p, n_kernel)
+    with np.errstate(over="ignore"):
+        miss = np.abs(_interpolate(log_pi, np.minimum(x, 1.0)) - exact) * np.exp(np.minimum(exact, 0.0))
+    return np.max(np.where(x < 1.0, miss, 0.0), axis=1), m * n_kernel
 
 
 def rate_integral(log_pi: Any, t: Any, half_T: Any, q: float, a: int, xp: Any = np
