@@ -3,10 +3,11 @@ configuration, and failure statuses."""
 
 import numpy as np
 import pytest
-from ._ode_cases import closed_form_errors, coupled_case, quadrature_reference, uniform_case
 
 from shearband import METHODS, Status, solve
 from shearband.solvers import _diffrax
+
+from ._ode_cases import closed_form_errors, coupled_case, quadrature_reference, uniform_case
 
 SOLVERS = ["tsit5", "dopri8"]
 

@@ -4,12 +4,13 @@ import itertools
 
 import numpy as np
 import pytest
-from ._ode_cases import closed_form_errors, coupled_case, quadrature_reference
 from scipy.stats import linregress
 
 from shearband import METHODS, Status, solve
 from shearband.solvers._pypde import relax_to_steady
 from shearband.solvers._relaxation import RadialGrid, domain_radius
+
+from ._ode_cases import closed_form_errors, coupled_case, quadrature_reference
 
 
 @pytest.mark.parametrize(("dimension", "smoothing"), [(2.0, 1.0), (3.0, 2.0), (3.0, 0.0)])

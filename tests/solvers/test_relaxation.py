@@ -2,9 +2,10 @@
 
 import numpy as np
 import pytest
-from ._ode_cases import coupled_case
 
 from shearband.solvers._relaxation import RadialGrid, domain_radius, make_pde
+
+from ._ode_cases import coupled_case
 
 
 @pytest.mark.parametrize(("dimension", "smoothing", "kernel"), [

@@ -3,10 +3,11 @@
 import numpy as np
 import pytest
 import scipy.integrate
-from ._ode_cases import closed_form_errors, coupled_case, quadrature_reference, uniform_case
 
 from shearband import METHODS, Status, solve
 from shearband.solvers import OutputGrid
+
+from ._ode_cases import closed_form_errors, coupled_case, quadrature_reference, uniform_case
 
 IVP_METHODS = ["DOP853", "LSODA", "Radau"]
 
