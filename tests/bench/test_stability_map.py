@@ -73,7 +73,7 @@ def test_quadrature_sees_a_thin_layer_in_a_wide_band():
     default 1025 nodes the solve is an honest max_refinements (resolving it cheaply would need a
     domain split at the layer)."""
     model = Model(1.5, "flat", FreeVolumeP0(0.999, 0.6, 0.64), ExponentialDensity(0.6, 0.01, 3.0))
-    cls, status, error, estimate, tol, reason = run_cell("quadrature", model, reference_for(model))
+    cls, _, error, estimate, _, reason = run_cell("quadrature", model, reference_for(model))
     assert cls != "silently wrong", reason
     assert error <= 10 * estimate
 
