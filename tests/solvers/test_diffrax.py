@@ -66,7 +66,9 @@ def test_max_steps_is_solver_failed_with_diffrax_message():
 
 def test_unsupported_models_say_why(tmp_path):
     cls = METHODS["diffrax"]
-    assert "shooting" in cls.unsupported(coupled_case().model)
+    coupled = coupled_case()
+    assert cls.unsupported(coupled.model) is None      # smoothed coupled: shooting (_shooting.py)
+    assert "no ODE for phi to shoot" in cls.unsupported(coupled.with_values({"density.smoothing": 0.0}).model)
     table = tmp_path / "p0.csv"
     table.write_text("phi,p0\n0.5,0.9\n0.7,0.6\n")
     case, _ = quadrature_reference("dilatancy_exponential_3d.toml")
