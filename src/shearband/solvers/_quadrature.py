@@ -275,12 +275,15 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
         A, V = rate_integral(log_pi, t, half_T, q, a)
         finite = np.isfinite(V).all(axis=1)  # V[:, 0] = A cum[0]: finite V means finite A
         if prev is not None:
-            miss, probes = _unresolved(model, q, log_pi, half_T, n_s)
-            out.evaluations[rows] += probes
             with np.errstate(invalid="ignore"):
                 err = np.maximum(np.abs(A - prev[0]) / np.abs(A),
                                  np.max(np.abs(V[:, ::2] - prev[1]), axis=1))
-            err = np.maximum(np.maximum(err, V[:, -1]), miss)
+            err = np.maximum(err, V[:, -1])
+            if np.any(finite & (err <= tol)):
+                # Only a level about to be accepted needs the check that it resolves the profile.
+                miss, probes = _unresolved(model, q, log_pi, half_T, n_s)
+                out.evaluations[rows] += probes
+                err = np.maximum(err, miss)
             converged = finite & (err <= tol)
         else:
             err = np.full(len(rows), np.inf)
