@@ -46,6 +46,8 @@ def main() -> None:
     ap.add_argument("scenes", nargs="*", help=f"scenes (default all): {', '.join(SCENES)}")
     ap.add_argument("-o", "--outdir", type=Path, default=ROOT / "out" / "bench")
     ap.add_argument("--docs", action="store_true", help="regenerate the figures and tables in docs/")
+    ap.add_argument("--stability-only", action="store_true",
+                    help="with --docs: regenerate only docs/stability.md and its figures")
     args = ap.parse_args()
     os.chdir(ROOT)  # paths in the generated text are relative to the repository root
     scenes = args.scenes or list(SCENES)
@@ -53,6 +55,26 @@ def main() -> None:
         scenes = list(SCENES)
         args.outdir = ROOT / "docs" / "figures" / "bench"
     started = time.perf_counter()
+    if not (args.docs and args.stability_only):
+        bench_docs(scenes, args)
+    if not args.docs:
+        return
+    t0 = time.perf_counter()
+    cells = run_stability(FULL)
+    stab_dir = ROOT / "docs" / "figures" / "stability"
+    summary = write_stability(cells, FULL, stab_dir)
+    (stab_dir / "stability.md").unlink()
+    stab_seconds = time.perf_counter() - t0
+    methods = dict.fromkeys(c.method for c in cells)
+    figures = "".join(f"![{m}](figures/stability/stability_{m}.png)\n\n" for m in methods)
+    replace_block(ROOT / "docs" / "stability.md",
+                  f"{len(cells)} cells, {stab_seconds:.0f} s.\n\n{summary}\n{figures}")
+    print(summary)
+    print(f"docs regenerated in {time.perf_counter() - started:.0f} s (stability {stab_seconds:.0f} s)")
+
+
+def bench_docs(scenes: list[str], args: argparse.Namespace) -> None:
+    """Run the work-precision sweeps; with --docs, replace the generated block of benchmarks.md."""
     result = run_bench(scenes, args.outdir, directory=ROOT / "cases")
     print("\n" + result.summary)
     print(f"bench: {result.seconds:.0f} s")
@@ -65,19 +87,6 @@ def main() -> None:
     notes = "".join(f"- `{n}`: not run: {why}.\n" for n, why in result.notes.items())
     replace_block(ROOT / "docs" / "benchmarks.md",
                   summary_md.split("\n", 2)[2] + ("\n" + notes if notes else "") + "\n" + figures)
-    t0 = time.perf_counter()
-    cells = run_stability(FULL)
-    stab_dir = ROOT / "docs" / "figures" / "stability"
-    summary = write_stability(cells, FULL, stab_dir)
-    (stab_dir / "stability.md").unlink()
-    stab_seconds = time.perf_counter() - t0
-    methods = dict.fromkeys(c.method for c in cells)
-    figures = "".join(f"![{m}](figures/stability/stability_{m}.png)\n\n" for m in methods)
-    replace_block(ROOT / "docs" / "stability.md",
-                  f"{len(cells)} cells, {stab_seconds:.0f} s.\n\n{summary}\n{figures}")
-    print(summary)
-    print(f"docs regenerated in {time.perf_counter() - started:.0f} s "
-          f"(bench {result.seconds:.0f} s, stability {stab_seconds:.0f} s)")
 
 
 if __name__ == "__main__":

@@ -84,3 +84,11 @@ def test_options_and_support():
     case, _ = quadrature_reference("dilatancy_exponential_3d.toml")
     assert "nothing to relax" in cls.unsupported(case.model)
     assert cls.unsupported(coupled_case().model) is None
+
+
+def test_refuses_a_wall_singularity():
+    """D < 2: K ~ r^(D-2) is infinite at the wall; the finite volumes do not converge there."""
+    from shearband.solvers import METHODS
+
+    case = coupled_case(1.5, delta_phi=0.02, smoothing=0.0)
+    assert "singular at the wall" in METHODS["pypde"].unsupported(case.model)

@@ -129,12 +129,14 @@ def test_newton_core_vmaps_over_parameters():
         assert abs(A - alone["A"]) <= 1e-12 * abs(alone["A"])
 
 
-@pytest.mark.parametrize("dimension", [1.5, 2.5])
-def test_fractional_dimension_agrees_with_picard(dimension):
+@pytest.mark.parametrize(("dimension", "rtol"), [(1.5, 1e-6), (2.5, RTOL)])
+def test_fractional_dimension_agrees_with_picard(dimension, rtol):
     # r = t^q with q from D - 1 = 1/2 or 3/2 (doubled without smoothing); for D < 2 P(0) is
-    # infinite and the wall node takes the limit phi = phi_inf - delta_phi.
+    # infinite and the wall node takes the limit phi = phi_inf - delta_phi. There the kernel
+    # average converges algebraically, each level is confirmed by the next size, and 257 nodes
+    # reach about 1e-8: the comparison runs at 1e-6.
     check_agreement(case("dilatancy_coupled_2d", model__dimension=dimension),
-                    ("spectral", {"rtol": RTOL}), ("picard", {"rtol": RTOL}))
+                    ("spectral", {"rtol": rtol}), ("picard", {"rtol": rtol}))
 
 
 def test_continuation_rescues_newton():

@@ -54,6 +54,10 @@ class Knob:
     not stop early on its own estimate)."""
     adaptive: bool = False
     """True when the declared numeric order is that of an adaptive integrator driven by rtol."""
+    stability_rtol: float | None = None
+    """The tolerance the stability map runs the method at (None: the method's own default).
+    For a low-order method the default 1e-10 is out of reach everywhere, and a map of
+    "reported failure" in every cell would say nothing about where it is trustworthy."""
 
     def tolerance_settings(self, tolerances: tuple[float, ...] | None = None) -> list[Setting]:
         return [Setting({"rtol": t, "atol": 1e-3 * t}, t, f"rtol={t:.0e}")
@@ -110,7 +114,8 @@ KNOBS: dict[str, Knob] = {
     # Finite volumes, order 2 in the cell size; each tolerance point may refine up to 2048 cells
     # (a dense Jacobian per step), so the sweep stops at 1e-6.
     "pypde": Knob(tolerances=(1e-3, 1e-4, 1e-5, 1e-6), resolution="cells", tied=("max_cells",),
-                  levels=(32, 64, 128, 256), step=lambda n: 1.0 / n, fixed={"rtol": 1e-3}),
+                  levels=(32, 64, 128, 256), step=lambda n: 1.0 / n, fixed={"rtol": 1e-3},
+                  stability_rtol=1e-4),
 }
 
 

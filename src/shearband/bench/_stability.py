@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 from ..model import KERNELS, CoupledDensity, ExponentialDensity, FreeVolumeP0, Model
 from ..solvers import METHODS, OutputGrid, make_solver
+from ._knobs import knob_for
 from ._reference import Reference, reference_for
 from ._work_precision import csv_cell
 
@@ -96,8 +97,10 @@ def classify(success: bool, error: float, estimate: float, tolerance: float) -> 
 
 
 def run_cell(method: str, model: Model, ref: Reference | None) -> tuple[str, str, float, float, float, str]:
-    """(class, status, error, estimate, tolerance, reason) of ``method``'s default solve."""
-    solver = make_solver(method)
+    """(class, status, error, estimate, tolerance, reason) of ``method``'s default solve (at its
+    knob's ``stability_rtol`` where one is set)."""
+    rtol = knob_for(method).stability_rtol
+    solver = make_solver(method, None if rtol is None else {"rtol": rtol, "atol": 1e-3 * rtol})
     tol = solver.atol + solver.rtol
     grid = OutputGrid(r=tuple(ref.r) if ref is not None else (0.0,))
     try:

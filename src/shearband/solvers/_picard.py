@@ -26,7 +26,7 @@ from ._coupled import (
     smoothing_weight,
     truncation,
 )
-from ._levels import Level, check_nodes, run_levels
+from ._levels import Level, check_nodes, needs_confirmation, run_levels
 
 __all__ = ["Picard"]
 
@@ -96,7 +96,7 @@ class Picard(AbstractSolver):
         T = truncation(model)
         tol = self.atol + self.rtol
         run = run_levels(lambda n, prev: self._level(model, T, n, prev, tol), tol, self.nodes,
-                         self.max_nodes)
+                         self.max_nodes, confirm=needs_confirmation(model.dimension, model.kernel))
         mixing = f"Anderson({self.anderson})" if self.anderson else f"damping {self.damping:g}"
         return finish_coupled(self.name, model, grid, T, run, f"Picard, {mixing}", start)
 

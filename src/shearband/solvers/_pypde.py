@@ -102,6 +102,11 @@ class PyPDE(AbstractSolver):
         if model.density.prescribed:
             return (f"the {model.density.name!r} density is prescribed: there is nothing to relax "
                     "(use quadrature)")
+        if model.dimension < 2.0:
+            # Measured on the stability grid: the grid-refinement estimate stays at ~0.05 up to
+            # 2048 cells, because K ~ r^(D-2) is infinite at the wall and the cells see its mean.
+            return (f"D = {model.dimension:g} < 2: P is singular at the wall, which cell-centred "
+                    "finite volumes do not resolve (use spectral)")
         return None
 
     def solve(self, model: Model, grid: OutputGrid) -> Solution:

@@ -24,7 +24,7 @@ from ._coupled import (
     resample,
     truncation,
 )
-from ._levels import Level, check_nodes, run_levels
+from ._levels import Level, check_nodes, needs_confirmation, run_levels
 
 __all__ = ["Spectral"]
 
@@ -101,7 +101,8 @@ class Spectral(AbstractSolver):
             route = "collocation Newton" + (" with smoothing" if smoothed else "")
             solve_level = _newton_level
         run = run_levels(lambda n, prev: solve_level(model, T, n, prev), self.atol + self.rtol,
-                         self.nodes, self.max_nodes)
+                         self.nodes, self.max_nodes,
+                         confirm=needs_confirmation(model.dimension, model.kernel))
         return finish_coupled(self.name, model, grid, T, run, route, start)
 
 
