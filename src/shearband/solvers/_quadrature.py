@@ -279,11 +279,13 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
                 err = np.maximum(np.abs(A - prev[0]) / np.abs(A),
                                  np.max(np.abs(V[:, ::2] - prev[1]), axis=1))
             err = np.maximum(err, V[:, -1])
-            if np.any(finite & (err <= tol)):
-                # Only a level about to be accepted needs the check that it resolves the profile.
+            candidate = finite & (err <= tol)
+            if candidate.any():
+                # Only a level about to be accepted needs the check that it resolves the profile
+                # (applied and counted per scene, so a scene's numbers do not depend on its batch).
                 miss, probes = _unresolved(model, q, log_pi, half_T, n_s)
-                out.evaluations[rows] += probes
-                err = np.maximum(err, miss)
+                out.evaluations[rows[candidate]] += probes
+                err = np.where(candidate, np.maximum(err, miss), err)
             converged = finite & (err <= tol)
         else:
             err = np.full(len(rows), np.inf)
