@@ -42,9 +42,7 @@ class Analytic(AbstractSolver):
 
     def solve(self, model: Model, grid: OutputGrid) -> Solution:
         start = time.perf_counter()
-        reason = self.unsupported(model)
-        if reason is not None:
-            raise ValueError(f"analytic: {reason}")
+        self.check(model)
         log_p0 = model.uniform_log_p0
         assert log_p0 is not None
         dm1 = model.dimension - 1.0

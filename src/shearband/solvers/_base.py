@@ -39,6 +39,13 @@ class AbstractSolver(abc.ABC):
     def unsupported(cls, model: Model) -> str | None:
         """Why this method cannot solve ``model``, or None when it can."""
 
+    def check(self, model: Model) -> None:
+        """Raise ``ValueError`` naming the method when it cannot solve ``model`` (an input error,
+        not a numerical failure: :func:`shearband.solve` checks ``unsupported`` first)."""
+        reason = self.unsupported(model)
+        if reason is not None:
+            raise ValueError(f"{self.name}: {reason}")
+
     @abc.abstractmethod
     def solve(self, model: Model, grid: OutputGrid) -> Solution:
         """Solve ``model`` and return the profile at the points ``grid`` chooses.

@@ -80,9 +80,7 @@ class Diffrax(AbstractSolver):
         return None
 
     def solve(self, model: Model, grid: OutputGrid) -> Solution:
-        reason = self.unsupported(model)
-        if reason is not None:
-            raise ValueError(f"diffrax: {reason}")
+        self.check(model)
         if not model.density.prescribed:
             return self._solve_coupled(model, grid)
         return self._solve_prescribed(model, grid)

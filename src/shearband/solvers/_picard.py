@@ -90,9 +90,7 @@ class Picard(AbstractSolver):
 
     def solve(self, model: Model, grid: OutputGrid) -> Solution:
         start = time.perf_counter()
-        reason = self.unsupported(model)
-        if reason is not None:
-            raise ValueError(f"picard: {reason}")
+        self.check(model)
         T = truncation(model)
         tol = self.atol + self.rtol
         run = run_levels(lambda n, prev: self._level(model, T, n, prev, tol), tol, self.nodes,

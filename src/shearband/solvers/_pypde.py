@@ -111,9 +111,7 @@ class PyPDE(AbstractSolver):
 
     def solve(self, model: Model, grid: OutputGrid) -> Solution:
         start = time.perf_counter()
-        reason = self.unsupported(model)
-        if reason is not None:
-            raise ValueError(f"pypde: {reason}")
+        self.check(model)
         tol = self.atol + self.rtol
         R = domain_radius(model, truncation=float(np.log(1e3 / tol)))
         residual_tol = max(RESIDUAL_FRACTION * tol, _RESIDUAL_FLOOR)

@@ -125,14 +125,9 @@ class Quadrature(AbstractSolver):
             messages[i] = self._message(int(code[i]), float(err[i]), int(nodes[i]))
         return tuple(messages)
 
-    def _check(self, model: Model) -> None:
-        reason = self.unsupported(model)
-        if reason is not None:
-            raise ValueError(f"quadrature: {reason}")
-
     def solve(self, model: Model, grid: OutputGrid) -> Solution:
         start = time.perf_counter()
-        self._check(model)
+        self.check(model)
         q, a = radial_power(model.dimension)
         ref = _refine(self, model, np.array([model.density.phi_range()]), q, a)
         (n, (_, V)), = ref.groups.items()
@@ -181,9 +176,9 @@ class Quadrature(AbstractSolver):
         stacked = stack_models(models)
         if stacked is None:
             for m in models:
-                self._check(m)
+                self.check(m)
             return super().solve_batch(models, r)
-        self._check(stacked)  # a stack shares its density type
+        self.check(stacked)  # a stack shares its density type
         if isinstance(models, ModelStack):
             ranges = models.phi_ranges
         else:

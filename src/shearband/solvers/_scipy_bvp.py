@@ -78,9 +78,7 @@ class ScipyBVP(AbstractSolver):
         from scipy.integrate import solve_bvp
 
         start = time.perf_counter()
-        reason = self.unsupported(model)
-        if reason is not None:
-            raise ValueError(f"scipy_bvp: {reason}")
+        self.check(model)
         density = model.density
         assert isinstance(density, CoupledDensity)
         D, tol = model.dimension, self.atol + self.rtol

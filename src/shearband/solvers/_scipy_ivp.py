@@ -83,9 +83,7 @@ class ScipyIVP(AbstractSolver):
 
     def solve(self, model: Model, grid: OutputGrid) -> Solution:
         start = time.perf_counter()
-        reason = self.unsupported(model)
-        if reason is not None:
-            raise ValueError(f"scipy_ivp: {reason}")
+        self.check(model)
         return solve_ode(self.name, self._run, model, grid, rtol=self.rtol,
                          atol=self.atol, kernel_nodes=self.kernel_nodes, floor=_RTOL_FLOOR,
                          started=start)

@@ -90,9 +90,7 @@ class Spectral(AbstractSolver):
 
     def solve(self, model: Model, grid: OutputGrid) -> Solution:
         start = time.perf_counter()
-        reason = self.unsupported(model)
-        if reason is not None:
-            raise ValueError(f"spectral: {reason}")
+        self.check(model)
         T = truncation(model)
         if _pointwise(model):
             route, solve_level = "pointwise: local phi per node, Brent on A", _pointwise_level
