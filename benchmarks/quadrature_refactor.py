@@ -1,6 +1,6 @@
 """Single-solve time of ``quadrature`` before and after the batched refactor, in one run.
 
-"Before" is src/shearband/solvers/_quadrature.py at commit d3506c5 (read with ``git show`` and
+"Before" is src/shearband/solvers/_quadrature.py at commit b793e04 (read with ``git show`` and
 imported beside the current package); "after" is the working tree. Scene:
 cases/dilatancy_exponential_3d.toml, rtol = 1e-12, two output radii. Prints min and median over
 interleaved repeats after a warm-up, and the largest difference of A, r_half and V between the
@@ -22,7 +22,7 @@ import shearband
 from shearband.solvers import OutputGrid, Quadrature
 
 ROOT = Path(__file__).resolve().parents[1]
-BEFORE = "d3506c5"
+BEFORE = "b793e04"
 
 
 def load_before():
@@ -44,7 +44,7 @@ def load_before():
 def main() -> None:
     case = shearband.load_case(ROOT / "cases" / "dilatancy_exponential_3d.toml")
     grid = OutputGrid(r=(0.0, 1.0))
-    solvers = {"before (d3506c5)": load_before()(rtol=1e-12), "after": Quadrature(rtol=1e-12)}
+    solvers = {f"before ({BEFORE})": load_before()(rtol=1e-12), "after": Quadrature(rtol=1e-12)}
     times: dict[str, list[float]] = {k: [] for k in solvers}
     for s in solvers.values():
         for _ in range(50):

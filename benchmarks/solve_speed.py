@@ -74,7 +74,7 @@ def main() -> None:
         return np.array([ya[0] - 1.0, yb[0]])
 
     best_bvp = None
-    for tol in (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10):
+    for tol in (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11, 1e-12, 1e-13, 1e-14):
         def run(tol=tol):
             r0 = np.linspace(0.0, R, 11)
             return solve_bvp(fun, bc, r0, np.vstack([1.0 - r0 / R]), p=[0.02], tol=tol, max_nodes=100000)

@@ -50,9 +50,15 @@ class Model:
         return r ** (self.dimension - 1.0)
 
     def mean_log_p0(self, r: Any, n_kernel: int, xp: Any = np) -> Any:
-        """<ln p0>(r) = sum_j w_j ln p0(phi(s_j r)) for a prescribed density; shape of ``r``."""
-        s, w = kernel_nodes(self.kernel, self.dimension, n_kernel)
+        """<ln p0>(r) = sum_j w_j ln p0(phi(s_j r)) for a prescribed density; shape of ``r``.
+
+        The flat kernel's rule is the single node s = 1 with weight 1, so there <ln p0>(r) is
+        ln p0(phi(r)) itself (the same numbers, without the product with w).
+        """
         r = xp.asarray(r)
+        if self.kernel == "flat":  # keeps the kernel axis, which stacked parameters broadcast over
+            return self.p0.log_p0(self.density.phi(r[..., None], xp), xp)[..., 0]
+        s, w = kernel_nodes(self.kernel, self.dimension, n_kernel)
         phi = self.density.phi(r[..., None] * s, xp)
         return self.p0.log_p0(phi, xp) @ w
 
