@@ -52,7 +52,7 @@ def test_geometric_convergence():
 
 def test_routes_named_in_message():
     flat = METHODS["spectral"]().solve(case("dilatancy_coupled_3d").model, GRID)
-    assert "route: pointwise" in flat.message
+    assert "route: pointwise Newton on all nodes" in flat.message
     smooth = METHODS["spectral"]().solve(case("dilatancy_coupled_smoothed_3d").model, GRID)
     assert "route: collocation Newton with smoothing" in smooth.message
 

@@ -14,6 +14,7 @@ from ..model._coupled import local_phi, local_slope
 from ._base import AbstractSolver
 from ._common import OutputGrid
 from ._coupled import (
+    CoupledGrid,
     coupled_grid,
     coupled_power,
     coupled_unsupported,
@@ -25,6 +26,7 @@ from ._coupled import (
     truncation,
 )
 from ._levels import Level, check_nodes, needs_confirmation, run_levels
+from ._quadrature import TRUNCATION
 
 __all__ = ["Spectral"]
 
@@ -32,6 +34,16 @@ __all__ = ["Spectral"]
 MAX_CONTINUATION = 32
 #: Laws whose ln p0 is written for any array namespace (the table law is numpy-only).
 JAX_LAWS = (ConstantP0, FreeVolumeP0)
+#: Pointwise Newton: steps before the bracketed route takes over, and the step that ends it.
+POINT_MAX_NEWTON = 30
+POINT_STEP_TOL = 1e-15
+#: A step below this that shrinks by less than 10x marks the round-off floor (converged).
+STALL_TOL = 1e-9
+#: Central-difference steps of the pointwise Jacobian: in ln P, and in phi (an O(1) fraction).
+DIFF_LOG_RATE = 1e-5
+DIFF_PHI = 1e-6
+#: How a non-unique local root is reported (both pointwise routes).
+BISTABLE = "the local equation phi = phi_ss(P(phi))"
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -65,6 +77,12 @@ class Spectral(AbstractSolver):
     n) until the estimate is at most atol + rtol. Order: spectral (geometric in n for analytic
     profiles).
 
+    Flat kernel with smoothing = 0 (the rate is local): the pointwise route, in numpy on the same
+    nodes and equations. Newton on all node values at once, whose Jacobian is diagonal plus rank
+    one (``_pointwise_newton``: O(n) per step, no compile); where it does not converge or reaches
+    an unstable local root, the bracketed route (``_pointwise_bracketed``: a bracketed root of
+    the local equation at each node inside Brent's method on A), as robust as before.
+
     Options: ``nodes`` fixes n (one of 17, 25, 33, 49, 65, 97, 129, 193, 257, 385, 513),
     ``max_nodes`` caps the adaptive n.
     """
@@ -93,7 +111,7 @@ class Spectral(AbstractSolver):
         self.check(model)
         T = truncation(model)
         if _pointwise(model):
-            route, solve_level = "pointwise: local phi per node, Brent on A", _pointwise_level
+            route, solve_level = "pointwise Newton on all nodes", _pointwise_level
         else:
             smoothed = model.density.smoothing > 0.0  # type: ignore[attr-defined]
             route = "collocation Newton" + (" with smoothing" if smoothed else "")
@@ -169,12 +187,107 @@ def pointwise_A_bracket(model: Model) -> tuple[float, float]:
 
 
 def _pointwise_level(model: Model, T: float, n: int, previous: Level | None) -> Level:
-    """Flat kernel, smoothing 0: phi from the local equation at each node, A by Brent."""
+    """Flat kernel, smoothing 0: Newton on the node values; the bracketed route if it fails."""
+    grid = coupled_grid(n, 1, model.dimension, model.kernel, coupled_power(model)[0])
+    fast, steps, why = _pointwise_newton(model, grid, T, previous)
+    if fast is not None:
+        return fast
+    level = _pointwise_bracketed(model, grid, T, previous)
+    level.iterations += steps
+    level.evaluations += steps * n
+    if level.ok:
+        level.note = f"{why}; the bracketed route (a root per node, Brent on A) solved it"
+    return level
+
+
+def _local_derivatives(model: Model, r: np.ndarray, phi: np.ndarray,
+                       P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(S, l) at the nodes: S = d phi_ss / d ln P at P, l = r^(D-1) d ln p0 / d phi at phi.
+
+    Central differences (steps DIFF_LOG_RATE in ln P, DIFF_PHI in phi; the laws and phi_ss are
+    smooth, and the relative errors of ~1e-10 only slow Newton's last step, not its answer).
+    """
+    density = model.density
+    assert isinstance(density, CoupledDensity)
+    h = DIFF_LOG_RATE
+    S = (density.phi_ss(P * np.exp(h)) - density.phi_ss(P * np.exp(-h))) / (2.0 * h)
+    dlp = (model.p0.log_p0(phi + DIFF_PHI) - model.p0.log_p0(phi - DIFF_PHI)) / (2.0 * DIFF_PHI)
+    return S, r ** (model.dimension - 1.0) * dlp
+
+
+def _pointwise_newton(model: Model, grid: CoupledGrid, T: float,
+                      previous: Level | None) -> tuple[Level | None, int, str]:
+    """Newton's method on all node values at once (flat kernel, smoothing 0).
+
+    Residual R_i(phi) = phi_i - phi_ss(P_i), P_i = K_i(phi_i) / I(phi), I = Integral K dr (the
+    quadrature weights W_j in r, tail included). K_i depends on phi_i alone, so the Jacobian is
+    diagonal plus rank one,
+
+        J = diag(1 - S_i l_i) + S v^T,   v_j = W_j P_j l_j   (= -d ln A / d phi_j),
+
+    (S, l: :func:`_local_derivatives`), and the Newton step costs O(n) by Sherman-Morrison.
+    Iterates are kept in the bracket [phi_inf - delta_phi, phi_inf] where every root lies.
+    Started from the previous level (resampled) or the first guess; stops at a step of at most
+    POINT_STEP_TOL or at the round-off floor (a step below STALL_TOL shrinking less than 10x).
+    Returns (level, steps, why): level None (why says why), for the bracketed route to take
+    over, when Newton did not converge in POINT_MAX_NEWTON steps, met a non-finite value, or
+    reached a root where the local map has slope max S_i l_i >= 1 (an unstable branch of a
+    bistable local equation: the bracketed route then decides, as it did before this route).
+    The last step is the level's noise floor.
+    """
+    density = model.density
+    assert isinstance(density, CoupledDensity)
+    n, D = grid.n, model.dimension
+    t = 0.5 * T * (1.0 + grid.x)
+    r = t**grid.q
+    lo, hi = density.phi_range()
+    # The free nodes: all for D = 2, else all but the wall (x = -1, the first node), where phi
+    # is fixed by the limit P(0) = 0 or infinite (node_rates' phi_target holds it there).
+    free = slice(0 if D == 2.0 else 1, None)
+    r, t = r[free], t[free]
+    # Quadrature weights in r: Integral_0^T g dt + tail = W . K with g = K dr/dt.
+    W = 0.5 * T * grid.cum[0, free] * grid.q * t ** (grid.q - 1.0)
+    W[-1] += T * grid.q * t[-1] ** (grid.q - 1.0) / (grid.a * TRUNCATION)
+    phi = first_guess(model, grid, T) if previous is None else resample(previous.phi, n)
+    phi[free] = np.clip(phi[free], lo, hi)
+    step = last = np.inf
+    for k in range(1, POINT_MAX_NEWTON + 1):
+        with np.errstate(all="ignore"):  # a wild iterate shows up as a non-finite step below
+            rates = node_rates(phi, grid, model.p0, density, T, profile=False)
+            P = rates.P[free]
+            S, ell = _local_derivatives(model, r, phi[free], P)
+            v = W * P * ell
+            R = (phi - rates.phi_target)[free]
+            d = 1.0 - S * ell
+            DR, DS = R / d, S / d
+            delta = DR - DS * (v @ DR) / (1.0 + v @ DS)
+            new = phi.copy()
+            new[free] = np.clip(phi[free] - delta, lo, hi)
+            step, last = float(np.max(np.abs(new - phi))), step
+        if not np.isfinite(step):
+            return None, k, f"pointwise Newton met a non-finite value at step {k} on {n} nodes"
+        phi = new
+        if step <= POINT_STEP_TOL or (step < STALL_TOL and step > 0.1 * last):
+            break
+    else:
+        return None, k, (f"pointwise Newton did not converge in {POINT_MAX_NEWTON} steps on {n} "
+                         f"nodes (last step {step:.3g})")
+    slope = float(np.max(S * ell))
+    if not slope < 1.0:
+        return None, k, f"pointwise Newton reached a root where {BISTABLE} has slope {slope:.3g} >= 1"
+    rates = node_rates(phi, grid, model.p0, density, T)
+    residual = float(np.max(np.abs(phi - rates.phi_target)))
+    return Level(n, phi, float(rates.A), np.asarray(rates.V), True, k, k * n, residual,
+                 floor=step, P=np.asarray(rates.P)), k, ""
+
+
+def _pointwise_bracketed(model: Model, grid: CoupledGrid, T: float, previous: Level | None) -> Level:
+    """Flat kernel, smoothing 0: phi from the bracketed local root at each node, A by Brent."""
     from scipy.optimize import brentq
 
     density = model.density
     assert isinstance(density, CoupledDensity)
-    grid = coupled_grid(n, 1, model.dimension, model.kernel, coupled_power(model)[0])
+    n = grid.n
     r = (0.5 * T * (1.0 + grid.x)) ** grid.q
     calls = 0
 
@@ -203,7 +316,7 @@ def _pointwise_level(model: Model, T: float, n: int, previous: Level | None) -> 
     slope = float(np.max(local_slope(model, r, A, phi)))
     if not slope < 1.0:
         return Level(n, phi, np.nan, nan, False, calls, calls * n, note=(
-            f"the local equation phi = phi_ss(P(phi)) has slope {slope:.3g} >= 1 somewhere: "
-            "its root may not be unique (bistable dilatancy)"))
+            f"{BISTABLE} has slope {slope:.3g} >= 1 somewhere: its root may not be unique "
+            "(bistable dilatancy)"))
     return Level(n, phi, A, np.asarray(rates.V), True, calls, calls * n,
                  residual=abs(A / float(rates.A) - 1.0), P=np.asarray(rates.P))
