@@ -29,15 +29,10 @@ __all__ = ["Quadrature"]
 #: The domain ends where ln Pi <= -TRUNCATION: V there is about exp(-40) ~ 4e-18 wall speeds.
 TRUNCATION = 40.0
 _FIRST_NODES = 33
-#: Levels up to this many nodes are evaluated and compared together, in one vectorised pass.
-_FIRST_PASS = 129
 _SUCCESS, _MAXREF, _NONFINITE = (
     status_code(Status.success), status_code(Status.max_refinements), status_code(Status.nonfinite)
 )
 _LEVELS = (0.5, float(np.exp(-1.0)))
-#: A zero distance x - x_k in a barycentric sum is replaced by this: w_k / _HIT outweighs the
-#: other terms by 1e280, so the sum returns the node value to round-off (with no 0/0).
-_HIT = 1e-280
 
 
 @functools.lru_cache(maxsize=64)
@@ -103,16 +98,19 @@ class Quadrature(AbstractSolver):
             return f"the {model.density.name!r} density is not a prescribed profile"
         return None
 
-    def _passes(self, kernel: str) -> tuple[tuple[int, ...], ...]:
-        """The levels n (33, 65, 129, ... up to ``max_nodes``, or ((n + 1)/2, n) for fixed
-        ``nodes``) grouped as :func:`_refine` evaluates them. The first pass holds the levels up
-        to ``_FIRST_PASS`` nodes that share the first level's kernel rule (the flat kernel, or
-        a fixed ``kernel_nodes``), whose values nest and so cost no more than the finest of
-        them; at least two levels, for an estimate. Then one level per pass."""
-        return _passes(self.nodes, self.max_nodes, kernel, self.kernel_nodes)
+    def _levels(self) -> list[int]:
+        if self.nodes is not None:
+            return [(self.nodes + 1) // 2, self.nodes]
+        levels, n = [], min(_FIRST_NODES, self.max_nodes)
+        while n <= self.max_nodes:
+            levels.append(n)
+            n = 2 * n - 1
+        return levels
 
     def _kernel_size(self, kernel: str, n: int) -> int:
-        return _kernel_size(kernel, n, self.kernel_nodes)
+        if kernel == "flat":
+            return 1
+        return self.kernel_nodes if self.kernel_nodes is not None else max(8, (n + 1) // 2)
 
     def _message(self, code: int, err: float, n: int) -> str:
         status = STATUSES[code]
@@ -222,30 +220,6 @@ class Quadrature(AbstractSolver):
         )
 
 
-def _kernel_size(kernel: str, n: int, kernel_nodes: int | None) -> int:
-    """The kernel rule's size at n radial nodes: 1 for the flat kernel, else ``kernel_nodes``
-    or max(8, (n + 1)/2)."""
-    if kernel == "flat":
-        return 1
-    return kernel_nodes if kernel_nodes is not None else max(8, (n + 1) // 2)
-
-
-@functools.lru_cache(maxsize=16)
-def _passes(nodes: int | None, max_nodes: int, kernel: str, kernel_nodes: int | None
-            ) -> tuple[tuple[int, ...], ...]:
-    if nodes is not None:
-        levels = [(nodes + 1) // 2, nodes]
-    else:
-        levels, n = [], min(_FIRST_NODES, max_nodes)
-        while n <= max_nodes:
-            levels.append(n)
-            n = 2 * n - 1
-    rule = _kernel_size(kernel, levels[0], kernel_nodes)
-    shared = [n for n in levels if n <= _FIRST_PASS and _kernel_size(kernel, n, kernel_nodes) == rule]
-    first = min(len(levels), max(2, len(shared)))
-    return (tuple(levels[:first]), *((n,) for n in levels[first:]))
-
-
 @dataclass
 class _Refined:
     """Per-scene results of :func:`_refine` (arrays of shape (B,)).
@@ -266,11 +240,9 @@ class _Refined:
 def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, a: int) -> _Refined:
     """The level loop, for B scenes at once (``model`` a stack, ``phi_ranges`` shape (B, 2)).
 
-    Every scene has its own T. The levels up to ``_FIRST_PASS`` nodes are evaluated and compared
-    in one vectorised pass (:func:`_evaluate`, :func:`rate_integral`, :func:`_compare`); each
-    finer level is a pass of its own, compared with the last level before it. A scene stops at the first level whose
-    change from the previous one is <= atol + rtol (or whose values are not finite) and drops
-    out of the stack, so the rest go on alone.
+    Every scene has its own T. At each level the scenes still running are evaluated together;
+    a scene stops at the first level whose change from the previous one is <= atol + rtol (or
+    whose values are not finite) and drops out of the stack, so the rest go on alone.
     """
     B = len(phi_ranges)
     T = truncation_radius(model, q, a, solver._kernel_size(model.kernel, _FIRST_NODES), phi_ranges)
@@ -279,194 +251,64 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
                    code=np.full(B, _MAXREF), nodes=np.zeros(B, dtype=np.int64),
                    evaluations=np.zeros(B, dtype=np.int64),
                    iterations=np.zeros(B, dtype=np.int64), groups={})
-    passes = solver._passes(model.kernel)
+    levels = solver._levels()
     rows = np.arange(B)
     half_T = 0.5 * T[:, None]
-    prev: _Level | None = None
-    for p, sizes in enumerate(passes):
-        lay = _layout(sizes if prev is None else (prev.n, *sizes))
-        kernels = tuple(solver._kernel_size(model.kernel, n) for n in lay.sizes)
-        log_pi, count = _evaluate(model, q, half_T, lay, kernels, prev)
-        out.evaluations[rows] += count
-        out.iterations[rows] += len(sizes)
-        A, V = rate_integral(log_pi, half_T, q, a, lay)
-        if prev is not None:
-            A[:, 0], V[:, :prev.n] = prev.A, prev.V
-        err, finite = _compare(A, V, lay)
-        candidate = finite[:, 1:] & (err <= tol)
-        if candidate.any():
-            # Only a level about to be accepted needs the check that it resolves the profile
-            # (applied and counted per scene, so a scene's numbers do not depend on its batch).
-            miss, probes = _unresolved(model, q, log_pi, half_T, lay, kernels)
-            out.evaluations[rows[candidate.any(axis=1)]] += probes
-            err = np.where(candidate, np.maximum(err, miss), err)
-        converged = finite[:, 1:] & (err <= tol)
-        stop = np.concatenate([~finite[:, :1] if prev is None else np.zeros((len(rows), 1), bool),
-                               converged | ~finite[:, 1:]], axis=1)
-        if p == len(passes) - 1:
-            stop[:, -1] = True
-        level = np.argmax(stop, axis=1)
-        stopped = stop[np.arange(len(rows)), level]
-        for j in sorted(set(level[stopped].tolist())):
-            pick = stopped & (level == j)
-            done, n, cols = rows[pick], lay.sizes[j], lay.block(j)
-            ok = finite[pick, j]
-            out.A[done], out.nodes[done] = A[pick, j], n
-            out.err[done] = np.where(ok, err[pick, j - 1], np.inf) if j else np.inf
-            code = np.where(ok, _MAXREF, _NONFINITE)  # level 0 stops only when not finite or last
-            out.code[done] = np.where(converged[pick, j - 1], _SUCCESS, code) if j else code
-            out.groups[n] = (done, V[pick, cols], log_pi[pick, cols])
-        if stopped.all():
-            break
-        keep = ~stopped
-        rows, half_T, model = rows[keep], half_T[keep], take(model, keep)
-        last = lay.block(len(lay.sizes) - 1)
-        prev = _Level(n=lay.sizes[-1], n_kernel=kernels[-1], A=A[keep, -1], V=V[keep, last],
-                      log_pi=log_pi[keep, last])
-    return out
-
-
-@dataclass(frozen=True)
-class _Level:
-    """The last level of a pass, for the scenes that go on: the next pass compares with it."""
-
-    n: int
-    n_kernel: int
-    A: np.ndarray
-    V: np.ndarray
-    log_pi: np.ndarray
-
-
-@dataclass(frozen=True)
-class _Layout:
-    """Nested levels n_0 < n_1 < ... side by side: level j in columns ``block(j)`` of (B, N) arrays.
-
-    ``x`` and ``w`` hold each level's Chebyshev nodes and barycentric weights in that layout;
-    ``fine`` and ``coarse`` pair level j's even nodes with level j - 1's nodes (j >= 1), the
-    pairs of level j starting at ``pairs[j - 1]``; ``owner`` is the level of each column and
-    ``tails`` the levels' tail-integration matrices.
-    """
-
-    sizes: tuple[int, ...]
-    starts: np.ndarray
-    ends: np.ndarray
-    x: np.ndarray
-    w: np.ndarray
-    fine: np.ndarray
-    coarse: np.ndarray
-    pairs: np.ndarray
-    owner: np.ndarray
-    tails: tuple[np.ndarray, ...]
-
-    def block(self, j: int) -> slice:
-        return slice(int(self.starts[j]), int(self.starts[j]) + self.sizes[j])
-
-
-@functools.lru_cache(maxsize=32)
-def _layout(sizes: tuple[int, ...]) -> _Layout:
-    starts = np.concatenate([[0], np.cumsum(sizes[:-1])]).astype(np.intp)
-    none = [np.zeros(0, dtype=np.intp)]  # a single level (max_nodes = 33) has no pairs
-    fine = np.concatenate([starts[j] + np.arange(0, sizes[j], 2) for j in range(1, len(sizes))] or none)
-    coarse = np.concatenate([starts[j - 1] + np.arange(sizes[j - 1])
-                             for j in range(1, len(sizes))] or none)
-    pairs = np.concatenate([[0], np.cumsum(sizes[:-2])]).astype(np.intp)
-    return _Layout(sizes=sizes, starts=starts, ends=starts + np.array(sizes) - 1,
-                   x=np.concatenate([cc_nodes(n) for n in sizes]),
-                   w=np.concatenate([barycentric_weights(n) for n in sizes]),
-                   fine=fine, coarse=coarse, pairs=pairs,
-                   owner=np.repeat(np.arange(len(sizes)), sizes),
-                   tails=tuple(tail_integration_matrix(n) for n in sizes))
-
-
-def runs(kernels: tuple[int, ...], start: int = 0) -> list[tuple[int, int]]:
-    """(first, last) level of each run of consecutive levels (from ``start``) that share a kernel
-    rule: nested levels whose ln Pi values are every 2nd, 4th, ... of the run's last level's."""
-    out, j = [], start
-    while j < len(kernels):
-        top = j
-        while top + 1 < len(kernels) and kernels[top + 1] == kernels[j]:
-            top += 1
-        out.append((j, top))
-        j = top + 1
-    return out
-
-
-def _evaluate(model: Model, q: float, half_T: np.ndarray, lay: _Layout, kernels: tuple[int, ...],
-              prev: _Level | None) -> tuple[np.ndarray, int]:
-    """ln Pi at the nodes of every level of a pass, (B, N) in ``lay``'s layout, and the number of
-    evaluations per scene.
-
-    Nested levels with the same kernel rule share their values: a run of such levels is
-    evaluated once, at its finest level's nodes (only the new, odd nodes when it continues the
-    previous pass's level ``prev``, which sits in block 0), and the coarser ones are every
-    2nd, 4th, ... of those.
-    """
-    log_pi = np.empty((len(half_T), lay.x.size))
-    count = 0
-    if prev is not None:
-        log_pi[:, lay.block(0)] = prev.log_pi
-    for j, top in runs(kernels, 0 if prev is None else 1):
-        n, n_s = lay.sizes[top], kernels[j]
+    prev: tuple[np.ndarray, np.ndarray, int, np.ndarray] | None = None
+    for level, n in enumerate(levels):
+        n_s = solver._kernel_size(model.kernel, n)
         t = half_T * (1.0 + cc_nodes(n))
-        if j == 1 and prev is not None and prev.n_kernel == n_s:
-            values = np.empty(t.shape)
-            stride = (n - 1) // (prev.n - 1)
-            values[:, ::stride] = prev.log_pi
-            new = np.ones(n, dtype=bool)
-            new[::stride] = False
-            values[:, new] = model.log_pi(t[:, new] ** q, n_s)
-            count += (n - prev.n) * n_s
+        if prev is not None and prev[2] == n_s:
+            # Nested nodes, same kernel rule: only the new (odd) nodes need the model.
+            log_pi = np.empty(t.shape)
+            log_pi[:, ::2] = prev[3]
+            log_pi[:, 1::2] = model.log_pi(t[:, 1::2] ** q, n_s)
+            out.evaluations[rows] += (n // 2) * n_s
         else:
-            values = model.log_pi(t**q, n_s)
-            count += n * n_s
-        for level in range(j, top + 1):
-            log_pi[:, lay.block(level)] = values[:, ::(n - 1) // (lay.sizes[level] - 1)]
-    return log_pi, count
+            log_pi = model.log_pi(t**q, n_s)
+            out.evaluations[rows] += n * n_s
+        out.iterations[rows] += 1
+        A, V = rate_integral(log_pi, t, half_T, q, a)
+        finite = np.isfinite(V).all(axis=1)  # V[:, 0] = A cum[0]: finite V means finite A
+        if prev is not None:
+            with np.errstate(invalid="ignore"):
+                err = np.maximum(np.abs(A - prev[0]) / np.abs(A),
+                                 np.max(np.abs(V[:, ::2] - prev[1]), axis=1))
+            err = np.maximum(err, V[:, -1])
+            candidate = finite & (err <= tol)
+            if candidate.any():
+                # Only a level about to be accepted needs the check that it resolves the profile
+                # (applied and counted per scene, so a scene's numbers do not depend on its batch).
+                miss, probes = _unresolved(model, q, log_pi, half_T, n_s)
+                out.evaluations[rows[candidate]] += probes
+                err = np.where(candidate, np.maximum(err, miss), err)
+            converged = finite & (err <= tol)
+        else:
+            err = np.full(len(rows), np.inf)
+            converged = np.zeros(len(rows), dtype=bool)
+        stop = converged | ~finite
+        if level == len(levels) - 1:
+            stop[:] = True
+        if stop.any():
+            done = rows[stop]
+            out.A[done], out.nodes[done] = A[stop], n
+            out.err[done] = np.where(finite[stop], err[stop], np.inf)
+            out.code[done] = np.where(converged[stop], _SUCCESS,
+                                      np.where(finite[stop], _MAXREF, _NONFINITE))
+            out.groups[n] = (done, V[stop], log_pi[stop])
+            if stop.all():
+                break
+            keep = ~stop
+            rows, half_T, model = rows[keep], half_T[keep], take(model, keep)
+            A, V, log_pi = A[keep], V[keep], log_pi[keep]
+        prev = (A, V, n_s, log_pi)
+    return out
 
 
-def rate_integral(log_pi: Any, half_T: Any, q: float, a: int, lay: _Layout, xp: Any = np
-                  ) -> tuple[Any, Any]:
-    """A (b, levels) and V (b, N) of every level of a pass, from ln Pi at its nodes (b, N) on
-    [0, T] (``half_T`` = T/2, shape (b, 1)):
-
-        g = q t^(a-1) Pi(t^q),   V_k = A (Integral_{t_k}^T g dt + Integral_T^inf g dt),
-        A = 1 / (Integral_0^T g dt + Integral_T^inf g dt)
-
-    by each level's Clenshaw-Curtis tail-integration matrix and the tail asymptote
-    g(T) T / (a |ln Pi(T)|). Written once for numpy and ``xp = jax.numpy`` (the fit's Jacobian).
-    """
-    t = half_T * (1.0 + lay.x)
-    g = q * t ** (a - 1) * xp.exp(log_pi) if a != 1 else q * xp.exp(log_pi)
-    # vecdot (one dot product per row and node, never split across threads), not matmul: a
-    # scene's numbers then depend neither on the other scenes of its batch nor on the BLAS
-    # thread count (a threaded gemv splits its sums; Dask workers run BLAS single-threaded).
-    cum = xp.concatenate([xp.vecdot(S, g[:, None, lay.block(j)]) for j, S in enumerate(lay.tails)],
-                         axis=1) * half_T
-    # ln Pi(T) <= -TRUNCATION < 0 by the choice of T, so the tail asymptote is always defined
-    # (and 0 where Pi(T) underflows).
-    cum = cum + (g[:, lay.ends] * (2.0 * half_T) / (a * -log_pi[:, lay.ends]))[:, lay.owner]
-    A = 1.0 / cum[:, lay.starts]
-    return A, cum * A[:, lay.owner]
-
-
-def _compare(A: np.ndarray, V: np.ndarray, lay: _Layout) -> tuple[np.ndarray, np.ndarray]:
-    """Per level j >= 1 of a pass, the change from level j - 1: max(|dA| / |A|, max |dV| at the
-    shared nodes, V(T)), shape (B, levels - 1); and whether each level's V is finite (B, levels).
-    """
-    finite = np.logical_and.reduceat(np.isfinite(V), lay.starts, axis=1)
-    if len(lay.sizes) == 1:
-        return np.zeros((len(V), 0)), finite
-    with np.errstate(invalid="ignore"):
-        dA = np.abs(A[:, 1:] - A[:, :-1]) / np.abs(A[:, 1:])
-        dV = np.maximum.reduceat(np.abs(V[:, lay.fine] - V[:, lay.coarse]), lay.pairs, axis=1)
-    return np.maximum(np.maximum(dA, dV), V[:, lay.ends[1:]]), finite
-
-
-def _unresolved(model: Model, q: float, log_pi: np.ndarray, half_T: np.ndarray, lay: _Layout,
-                kernels: tuple[int, ...]) -> tuple[np.ndarray, int]:
-    """How badly each level j >= 1 of a pass misses the density's features: max over its
-    ``feature_radii`` r_p of |ln Pi interpolated from the level's nodes - ln Pi(r_p)| Pi(r_p),
-    shape (B, levels - 1); and the evaluations per scene.
+def _unresolved(model: Model, q: float, log_pi: np.ndarray, half_T: np.ndarray, n_kernel: int
+                ) -> tuple[np.ndarray, int]:
+    """How badly the nodes miss the density's features: max over its ``feature_radii`` r_p of
+    |ln Pi interpolated from the nodes - ln Pi(r_p)| Pi(r_p), per scene; and the evaluations.
 
     Two levels can agree while both step over a dilated layer far thinner than the band (D = 1.5
     with p0 -> 1: the first node beyond the wall sits thousands of grains out). The relative
@@ -474,34 +316,55 @@ def _unresolved(model: Model, q: float, log_pi: np.ndarray, half_T: np.ndarray, 
     bounds its share of V, so this is added to the error estimate.
     """
     r_p = model.density.feature_radii()
-    b, m, k = log_pi.shape[0], r_p.shape[1], len(lay.sizes) - 1
+    b, m = log_pi.shape[0], r_p.shape[1]
     if m == 0:
-        return np.zeros((b, k)), 0
-    x = (r_p ** (1.0 / q) if q != 1.0 else r_p) / half_T - 1.0  # (b, m)
-    kinds = sorted(set(kernels[1:]))
-    exact = [model.log_pi(r_p, n_s) for n_s in kinds]
-    ref = exact[0][:, :, None] if len(kinds) == 1 else np.stack(
-        [exact[kinds.index(n_s)] for n_s in kernels[1:]], axis=2)  # (b or 1, m, k)
-    cols = slice(int(lay.starts[1]), None)
-    heads = lay.starts[1:] - lay.starts[1]
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        c = lay.w[cols] / (np.minimum(x, 1.0)[:, :, None] - lay.x[cols])
-        p = np.add.reduceat(c * log_pi[:, None, cols], heads, axis=2) / np.add.reduceat(c, heads, axis=2)
-        miss = np.where((x < 1.0)[:, :, None], np.abs(p - ref) * np.exp(np.minimum(ref, 0.0)), 0.0)
-    # A feature exactly on a node (and every one beyond T, clipped onto the last node) gives
-    # 0/0: the interpolant there is the node value, whose miss is zero, so fmax skips the NaN.
-    return np.fmax.reduce(miss, axis=1, initial=0.0), m * len(kinds)
+        return np.zeros(b), 0
+    r_p = np.broadcast_to(r_p, (b, m))
+    x = (r_p ** (1.0 / q) if q != 1.0 else r_p) / half_T - 1.0
+    exact = model.log_pi(r_p, n_kernel)
+    with np.errstate(over="ignore"):
+        miss = np.abs(_interpolate(log_pi, np.minimum(x, 1.0)) - exact) * np.exp(np.minimum(exact, 0.0))
+    return np.max(np.where(x < 1.0, miss, 0.0), axis=1), m * n_kernel
 
 
-def _barycentric_terms(n: int, x: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-    """w_k / (x - x_k) for x (b, m), and where x is a node exactly (a mask (b, m, n), None when
-    no x is; those terms are w_k, to be replaced by the node value)."""
-    d = x[:, :, None] - cc_nodes(n)
-    hit = d == 0.0
+def rate_integral(log_pi: Any, t: Any, half_T: Any, q: float, a: int, xp: Any = np
+                  ) -> tuple[Any, Any]:
+    """A and V at the nodes from ln Pi at the nodes t (b, n) of [0, T] (``half_T`` = T/2, (b, 1)).
+
+        g = q t^(a-1) Pi(t^q),   V_k = A (Integral_{t_k}^T g dt + Integral_T^inf g dt),
+        A = 1 / (Integral_0^T g dt + Integral_T^inf g dt)
+
+    by the Clenshaw-Curtis tail-integration matrix and the tail asymptote
+    g(T) T / (a |ln Pi(T)|). Written once for numpy and ``xp = jax.numpy`` (the fit's Jacobian).
+    """
+    g = q * t ** (a - 1) * xp.exp(log_pi) if a != 1 else q * xp.exp(log_pi)
+    n = t.shape[1]
+    # vecdot (one dot product per row and node, never split across threads), not matmul: a
+    # scene's numbers then depend neither on the other scenes of its batch nor on the BLAS
+    # thread count (a threaded gemv splits its sums; Dask workers run BLAS single-threaded).
+    cum = half_T * xp.vecdot(tail_integration_matrix(n), g[:, None, :])
+    # ln Pi(T) <= -TRUNCATION < 0 by the choice of T, so the asymptote is always defined
+    # (and 0 where Pi(T) underflows).
+    cum = cum + (g[:, -1:] * (2.0 * half_T) / (a * -log_pi[:, -1:]))
+    A = 1.0 / cum[:, 0]
+    return A, A[:, None] * cum
+
+
+def _barycentric_terms(n: int, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """w_k / (x - x_k) for x (b, m), exact node hits masked: (terms, node index, hit), hit
+    None when no x is a node.
+
+    A hit (x equal to a node, e.g. r = 0) is found by a binary search of x among the nodes,
+    O(b m log n), rather than by comparing every x - x_k with zero.
+    """
+    nodes = cc_nodes(n)
+    k = np.minimum(np.searchsorted(nodes, x), n - 1)
+    hit = nodes[k] == x
+    d = x[:, :, None] - nodes
     if not hit.any():
-        return barycentric_weights(n) / d, None
-    d[hit] = 1.0
-    return barycentric_weights(n) / d, hit
+        return barycentric_weights(n) / d, k, None
+    d[hit, k[hit]] = 1.0
+    return barycentric_weights(n) / d, k, hit
 
 
 #: Rows per block of :func:`_interpolate`: b m n temporaries stay near 0.5 MB, in cache, instead
@@ -518,22 +381,25 @@ def _interpolate(V: np.ndarray, x: np.ndarray) -> np.ndarray:
     if not shared and b > rows:
         return np.concatenate([_interpolate(V[i:i + rows], x[i:i + rows])
                                for i in range(0, b, rows)])
-    c, hit = _barycentric_terms(n, x)
+    c, k, hit = _barycentric_terms(n, x)
     p = np.vecdot(c, V[:, None, :]) / np.sum(c, axis=2)  # vecdot: see rate_integral
     if hit is not None:
-        i, j, k = np.nonzero(np.broadcast_to(hit, (b, *hit.shape[1:])))
-        p[i, j] = V[i, k]
+        if shared:
+            cols = np.nonzero(hit[0])[0]
+            p[:, cols] = V[:, k[0, cols]]
+        else:
+            p[hit] = V[np.nonzero(hit)[0], k[hit]]
     return p
 
 
 def _interpolation_matrix(n: int, x: np.ndarray) -> np.ndarray:
     """W (m, n) with p(x_j) = sum_k W_jk V_k, the barycentric interpolant at x (m,) in [-1, 1]."""
-    c, hit = _barycentric_terms(n, x[None, :])
+    c, k, hit = _barycentric_terms(n, x[None, :])
     W = c[0] / np.sum(c[0], axis=1, keepdims=True)
     if hit is not None:
-        rows, cols = np.nonzero(hit[0])
+        rows = np.nonzero(hit[0])[0]
         W[rows] = 0.0
-        W[rows, cols] = 1.0
+        W[rows, k[0, rows]] = 1.0
     return W
 
 
@@ -569,9 +435,9 @@ def _radii(q: float, a: int, T: np.ndarray, A: np.ndarray, V: np.ndarray, log_pi
     """(b, 2): the radii where V = 1/2 and V = 1/e, the roots of the interpolant of V in t.
 
     Each root is bracketed by the node values and started by linear interpolation on the
-    bracket; Newton steps, kept inside the bracket, take the slope from the interpolant of
-    -dV/dt = A g (g known at the nodes from ln Pi: no new model evaluations). Both interpolants
-    come from one set of barycentric terms; a step onto a node uses the node values.
+    bracket; Newton steps, kept strictly inside the bracket, take the slope from the
+    interpolant of -dV/dt = A g (g known at the nodes from ln Pi: no new model evaluations).
+    Both interpolants come from one set of barycentric terms.
     """
     b, n = V.shape
     nodes = cc_nodes(n)
@@ -584,20 +450,24 @@ def _radii(q: float, a: int, T: np.ndarray, A: np.ndarray, V: np.ndarray, log_pi
     i = np.arange(b)[:, None]
     lo, hi, v_lo, v_hi = t_nodes[i, k - 1], t_nodes[i, k], V[i, k - 1], V[i, k]
     tr = lo + (v_lo - levels) * (hi - lo) / (v_lo - v_hi)
-    running = np.ones(tr.shape, dtype=bool)
+    running = tr < hi  # tr = hi: the node value is the level, the node is the root
     weights, scale = barycentric_weights(n), 2.0 / T[:, None]
-    for _ in range(8):
-        d = (scale * tr - 1.0)[:, :, None] - nodes
-        c = weights / np.where(d == 0.0, _HIT, d)  # on a node its term dominates: p = node value
-        p = np.vecdot(c[:, :, None, :], values)  # (b, 2, 3); vecdot: see rate_integral
-        step = (p[:, :, 0] / p[:, :, 2] - levels) / (p[:, :, 1] / p[:, :, 2])
-        tr = np.where(running, np.minimum(np.maximum(tr + step, lo), hi), tr)
-        # Quadratic convergence: after a step of 1e-9 t the error is ~ (1e-9 t)^2 / width,
-        # far below round-off. Each root stops on its own, so a scene's radii do not depend
-        # on the other scenes of its batch.
-        running &= np.abs(step) > 1e-9 * tr
-        if not running.any():
-            break
+    with np.errstate(divide="ignore", invalid="ignore"):  # a node hit occurs only where done
+        for _ in range(8):
+            c = weights / ((scale * tr - 1.0)[:, :, None] - nodes)
+            p = np.vecdot(c[:, :, None, :], values)  # (b, 2, 3); vecdot: see rate_integral
+            step = (p[:, :, 0] / p[:, :, 2] - levels) / (p[:, :, 1] / p[:, :, 2])
+            new = tr + step
+            # A step out of the bracket goes halfway to the end it crossed instead, so every
+            # iterate stays strictly between two nodes.
+            new = np.where(new <= lo, 0.5 * (tr + lo), np.where(new >= hi, 0.5 * (tr + hi), new))
+            tr = np.where(running, new, tr)
+            # Quadratic convergence: after a step of 1e-9 t the error is ~ (1e-9 t)^2 / width,
+            # far below round-off. Each root stops on its own, so a scene's radii do not depend
+            # on the other scenes of its batch.
+            running &= np.abs(step) > 1e-9 * tr
+            if not running.any():
+                break
     return tr**q
 
 
@@ -701,5 +571,5 @@ def velocity_at(model: Model, disc: Discretization, W: Any, xp: Any = np) -> Any
     """
     t = (0.5 * disc.T) * (1.0 + cc_nodes(disc.n))[None, :]
     log_pi = model.log_pi(t**disc.q, disc.n_kernel, xp)
-    _, V = rate_integral(log_pi, (0.5 * disc.T) * xp.ones((1, 1)), disc.q, disc.a, _layout((disc.n,)), xp)
+    _, V = rate_integral(log_pi, t, (0.5 * disc.T) * xp.ones((1, 1)), disc.q, disc.a, xp)
     return W @ V[0]
