@@ -8,7 +8,8 @@ The baseline solves the same problem as a two-point BVP on a truncated domain [0
     V'(r) = -A K(r),  V(0) = 1,  V(R) = 0,   A an unknown parameter,
 with R where ln Pi = -40 (the quadrature's own bound, so both see the same domain).
 
-Run:  python benchmarks/solve_speed.py
+The "x quadrature" column is each solve_bvp run's time over that of the fastest quadrature run at
+least as accurate. Run:  python benchmarks/solve_speed.py
 """
 
 from __future__ import annotations
@@ -74,7 +75,9 @@ def main() -> None:
         return np.array([ya[0] - 1.0, yb[0]])
 
     best_bvp = None
-    for tol in (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11, 1e-12, 1e-13, 1e-14):
+    # Down to 1e-13: below ~2.2e-14 solve_bvp raises the tolerance itself, and 1e-14 exhausts
+    # max_nodes = 100000 after ~2 s without converging.
+    for tol in (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11, 1e-12, 1e-13):
         def run(tol=tol):
             r0 = np.linspace(0.0, R, 11)
             return solve_bvp(fun, bc, r0, np.vstack([1.0 - r0 / R]), p=[0.02], tol=tol, max_nodes=100000)
@@ -88,13 +91,20 @@ def main() -> None:
             best_bvp = (err, t)
 
     print(f"scene: {case.source}  (reference: mpmath, 30 digits)")
-    print(f"{'method':<11} {'setting':<28} {'error':>9} {'time/solve':>12} {'nodes':>7}")
+    print(f"{'method':<11} {'setting':<28} {'error':>9} {'time/solve':>12} {'nodes':>7}"
+          f"  {'x quadrature':>12}")
+
+    def as_fast(err):  # the fastest quadrature point at least as accurate as err
+        q = [r for r in rows if r[0] == "quadrature" and r[2] <= max(err, 1e-12)]
+        return min(q, key=lambda r: r[3]) if q else None
+
     for name, setting, err, t, nodes in rows:
-        print(f"{name:<11} {setting:<28} {err:9.2e} {t * 1e6:9.1f} us {nodes:7d}")
+        q = as_fast(err) if name == "solve_bvp" and np.isfinite(err) else None
+        ratio = f"{t / q[3]:11.0f}x" if q else ""
+        print(f"{name:<11} {setting:<28} {err:9.2e} {t * 1e6:9.1f} us {nodes:7d}  {ratio:>12}")
     # The quadrature point that is at least as accurate as solve_bvp's best.
     err_bvp, t_bvp = best_bvp
-    q_rows = [r for r in rows if r[0] == "quadrature" and r[2] <= max(err_bvp, 1e-12)]
-    q_best = min(q_rows, key=lambda r: r[3])
+    q_best = as_fast(err_bvp)
     print(f"\nsolve_bvp's best accuracy {err_bvp:.2e} takes {t_bvp * 1e3:.2f} ms; quadrature reaches "
           f"{q_best[2]:.2e} in {q_best[3] * 1e6:.1f} us: {t_bvp / q_best[3]:.0f}x faster")
 
