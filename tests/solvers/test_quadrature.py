@@ -160,3 +160,21 @@ def test_velocity_beyond_the_domain_follows_the_asymptote():
     V = sol.velocity(r)
     assert np.all(V > 0) and V[1] < V[0] < 1e-17
     np.testing.assert_allclose(np.log(V), r * np.log(0.7), rtol=0.02)
+
+
+def test_band_radii_are_the_roots_of_the_interpolant():
+    """_radii on V = exp(-t), -dV/dt = A g = exp(-t) at 129 nodes of [0, 40] (D = 2: r = t,
+    g = exp(ln Pi)): r_half = ln 2 and r_1e = 1 to round-off; and a node whose value is exactly
+    the level is returned as the root itself (the Newton iteration never divides by x - x_k = 0)."""
+    from shearband.solvers._chebyshev import cc_nodes
+    from shearband.solvers._quadrature import _radii
+
+    T, A = np.array([40.0]), np.array([2.0])
+    t = 0.5 * T[:, None] * (1.0 + cc_nodes(129))
+    V, log_pi = np.exp(-t), -t - np.log(A[0])
+    r_half, r_1e = _radii(1.0, 1, T, A, V, log_pi)[0]
+    assert abs(r_half - np.log(2.0)) <= 4e-15 and abs(r_1e - 1.0) <= 4e-15
+    k = int(np.argmin(np.abs(t[0] - np.log(2.0))))
+    V_hit = V.copy()
+    V_hit[0, k] = 0.5
+    assert _radii(1.0, 1, T, A, V_hit, log_pi)[0, 0] == t[0, k]
