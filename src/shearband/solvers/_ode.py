@@ -15,9 +15,16 @@ density can reach) to the wall. Then A = 1 / I(0) and V(r) = A I(r^(1/q)): one i
 fixes both A and V, and the integrator's dense output is V everywhere.
 
 The ODE solvers estimate their error by a comparison run: the integration is repeated with the
-tolerance divided by 16 until A (relative) and V (at 65 Chebyshev probe points in t) of two
-consecutive runs differ by at most atol + rtol. That difference bounds the error of the looser
-run; the tighter one is returned, so the estimate is conservative.
+tolerance divided by 16 until A (relative) and V of two consecutive runs differ by at most
+atol + rtol. V is compared at 65 Chebyshev probe points in t and, where a run reports its steps,
+at the quarter points of every step of both runs: a step controller bounds the error at its
+steps, not that of its dense output between them, which can be ten times larger in a long last
+step. That difference bounds the error of the looser run; the tighter one is returned.
+
+A density's features (``feature_radii``) can be far thinner than the band (a 3-grain layer at
+the wall of a 10^6-grain band for D = 1.5, p0 -> 1), and a controller that starts at T steps
+over them in every run alike, so the runs agree on a wrong answer. The integration is therefore
+split at the features (:meth:`RadialODE.breakpoints`), and each piece starts with a fresh step.
 """
 
 from __future__ import annotations
@@ -34,7 +41,7 @@ from ._chebyshev import cc_nodes
 from ._common import OutputGrid, finish
 from ._quadrature import TRUNCATION, max_log_p0, radial_power
 
-__all__ = ["RadialODE", "Run", "refine", "solve_ode"]
+__all__ = ["RadialODE", "Run", "difference", "piecewise", "refine", "solve_ode"]
 
 #: Each comparison run divides the integrator's tolerance by this.
 TOLERANCE_STEP = 16.0
@@ -78,6 +85,13 @@ class RadialODE:
         lp = model.log_pi(t**self.q, self.n_kernel, xp)
         return self.q * t**self.a * xp.exp(lp) / (self.a * -lp)
 
+    def breakpoints(self) -> np.ndarray:
+        """T, the density's feature radii in t (descending, inside (0, T)), and 0: the ends of
+        the pieces the integration is split into."""
+        r_p = np.ravel(self.model.density.feature_radii())
+        t_p = np.unique(r_p[r_p > 0.0] ** (1.0 / self.q))[::-1]
+        return np.concatenate([[self.T], t_p[t_p < self.T], [0.0]])
+
     def probes(self) -> np.ndarray:
         """Where two runs are compared: Chebyshev points in t on [0, T]."""
         return 0.5 * self.T * (1.0 + cc_nodes(_PROBES))
@@ -120,6 +134,60 @@ class Run:
     message: str
     tol: float
     """The integrator tolerance of this run."""
+    steps: np.ndarray | None = None
+    """The run's step points in t, where it reports them; the runs are compared inside them."""
+
+
+#: Where a step's dense output is checked, as fractions of the step, and the Gauss-Legendre
+#: nodes of the check (order 16: far beyond the integrator's 8 on the same step).
+_STEP_FRACTIONS = np.array([0.25, 0.5, 0.75])
+_CHECK_NODES = 8
+
+
+def difference(ode: RadialODE, one: Run, other: Run) -> float:
+    """max(|A_1 / A_2 - 1|, max |V_1 - V_2|) at the probes and at both runs' steps."""
+    t = np.concatenate([ode.probes()] + [run.steps for run in (one, other) if run.steps is not None])
+    dV = np.max(np.abs(one.A * np.asarray(one.I(t)) - other.A * np.asarray(other.I(t))))
+    return max(abs(one.A - other.A) / abs(one.A), float(dV))
+
+
+def interpolation_error(ode: RadialODE, run: Run) -> tuple[float, int]:
+    """max A |I_dense(x) - I(t_k) - Integral_x^{t_k} g dt| inside the steps [t_k, t_k+1] of
+    ``run`` (x at a quarter, half and three quarters of each), and the g evaluations spent.
+
+    An integrator's step control bounds its error at the steps only; its dense output between
+    them (order 7 for DOP853's 8) can be ten times worse, most of all in a long last step. The
+    integral from the step's own start, by Gauss-Legendre, sees that error alone: the error at
+    the step (the same for the dense output and the integral) is the comparison runs' business.
+    """
+    from scipy.special import roots_legendre
+
+    if run.steps is None or run.steps.size < 2:
+        return 0.0, 0
+    t0 = run.steps[:-1, None]
+    x = t0 + np.diff(run.steps)[:, None] * _STEP_FRACTIONS  # (steps, fractions)
+    u, w = roots_legendre(_CHECK_NODES)
+    half = 0.5 * (t0 - x)[..., None]
+    nodes = 0.5 * (t0 + x)[..., None] + half * u
+    integral = np.sum(half * w * ode.g(nodes), axis=-1)
+    miss = run.A * np.abs(np.asarray(run.I(x.ravel())).reshape(x.shape) - run.I(t0[:, 0])[:, None]
+                          - integral)
+    return float(np.max(miss)), nodes.size
+
+
+def piecewise(edges: np.ndarray, pieces: list[Callable[[np.ndarray], np.ndarray]]
+              ) -> Callable[[np.ndarray], np.ndarray]:
+    """I(t) from dense outputs on the segments [edges[k+1], edges[k]] (edges descending)."""
+
+    def dense(t: np.ndarray) -> np.ndarray:
+        t = np.asarray(t, dtype=float)
+        k = np.clip(np.searchsorted(-edges, -t, side="right") - 1, 0, len(pieces) - 1)
+        out = np.empty(t.shape)
+        for j in np.unique(k):
+            out[k == j] = pieces[j](t[k == j])[0]
+        return out
+
+    return dense
 
 
 def refine(
@@ -127,10 +195,10 @@ def refine(
 ) -> tuple[Run, float, Status, str, int, int]:
     """Comparison runs at tolerances tol, tol/16, ... (not below ``floor``) until two agree.
 
-    Returns the last run, the error estimate (the difference of the last two runs), the status,
-    its message, the number of runs and the integrand evaluations summed over them.
+    Returns the last run, the error estimate (the difference of the last two runs plus the
+    returned run's :func:`interpolation_error`), the status, its message, the number of runs and
+    the integrand evaluations summed over them (the checks' included).
     """
-    t = ode.probes()
     tol_k = max(tol, floor)
     prev = run(tol_k)
     runs, nfev, err = 1, prev.nfev, np.inf
@@ -139,7 +207,8 @@ def refine(
     while True:
         tol_next = max(tol_k / TOLERANCE_STEP, floor)
         if tol_next >= tol_k and runs > 1:  # at the floor: no tighter run can confirm tol
-            message = (f"the last runs differ by {err:.3g} > atol + rtol = {tol:.3g}, and "
+            message = (f"the error estimate {err:.3g} (the last runs' difference and the dense "
+                       f"output's error) > atol + rtol = {tol:.3g}, and "
                        f"{floor:.3g} is the tightest integrator tolerance allowed. "
                        f"{Status.max_refinements.value}")
             return prev, err, Status.max_refinements, message, runs, nfev
@@ -151,12 +220,16 @@ def refine(
             return cur, np.inf, Status.solver_failed, cur.message, runs, nfev
         if not (np.isfinite(cur.A) and np.isfinite(prev.A)):
             return cur, np.inf, Status.nonfinite, Status.nonfinite.value, runs, nfev
-        dV = np.max(np.abs(cur.A * np.asarray(cur.I(t)) - prev.A * np.asarray(prev.I(t))))
-        err = max(abs(cur.A - prev.A) / abs(cur.A), float(dV))
+        err = difference(ode, cur, prev)
         if cur.tol > prev.tol:
             cur, prev = prev, cur  # keep the tighter run
         if err <= tol:
-            return cur, err, Status.success, Status.success.value, runs, nfev
+            # The error of the returned run between its steps: at most its error at the step
+            # (bounded by the difference) plus that of its interpolant from there.
+            dense, evaluations = interpolation_error(ode, cur)
+            err, nfev = err + dense, nfev + evaluations
+            if err <= tol:
+                return cur, err, Status.success, Status.success.value, runs, nfev
         prev, tol_k = cur, cur.tol
 
 
@@ -186,9 +259,7 @@ def solve_ode(
     if status is Status.success and n_s > 1:
         fine = run(RadialODE.of(model, 2 * n_s), best.tol)
         runs, evaluations = runs + 1, evaluations + fine.nfev * 2 * n_s
-        t = ode.probes()
-        dV = np.max(np.abs(fine.A * fine.I(t) - best.A * best.I(t))) if fine.ok else np.inf
-        err = max(err, float(dV), abs(fine.A - best.A) / abs(fine.A))
+        err = max(err, difference(ode, fine, best) if fine.ok else np.inf)
         if not err <= tol:
             status = Status.max_refinements
             message = (f"the kernel rule with {n_s} nodes changes V by {err:.3g} > "

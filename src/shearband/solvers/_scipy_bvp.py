@@ -58,7 +58,14 @@ class ScipyBVP(AbstractSolver):
     at tight tolerances (thousands of mesh nodes) and limited to D >= 2 (P is singular at the
     wall for D < 2).
 
-    Options: ``max_mesh`` (solve_bvp's max_nodes), ``max_outer`` outer iterations.
+    Kernel rule (nonlocal kernels): a Gauss rule of 65 nodes in s, doubled after the halving, on
+    the last mesh, until A (relative) and V change by at most atol + rtol; the estimate is the
+    larger of that change and the halving's. (65 nodes miss the rate_scale layer at the wall by
+    7.6e-9 in A at D = 3, p0 = 0.3, rate_scale = 0.01, which no mesh refinement sees.) A rule
+    that would exceed ``max_kernel_nodes`` ends in ``max_refinements``.
+
+    Options: ``max_mesh`` (solve_bvp's max_nodes), ``max_outer`` outer iterations,
+    ``max_kernel_nodes`` the largest kernel rule.
     """
 
     name: ClassVar[str] = "scipy_bvp"
@@ -66,6 +73,7 @@ class ScipyBVP(AbstractSolver):
 
     max_mesh: int = 100_000
     max_outer: int = 200
+    max_kernel_nodes: int = 1040
 
     @classmethod
     def unsupported(cls, model: Model) -> str | None:
@@ -84,7 +92,7 @@ class ScipyBVP(AbstractSolver):
         D, tol = model.dimension, self.atol + self.rtol
         R = truncation_radius(model)
         smoothed, local = density.smoothing > 0.0, model.kernel == "flat"
-        s, w = kernel_nodes(model.kernel, D, kernel_size(model.kernel, 129))
+        n_kernel = kernel_size(model.kernel, 129)
         log_p0 = model.p0.log_p0
 
         # Initial guess: the uniform closed form at phi_inf.
@@ -97,11 +105,12 @@ class ScipyBVP(AbstractSolver):
             return A * r ** (D - 2.0) * np.exp(r ** (D - 1.0) * mean_log)
 
         phi_prev = _Profile(mesh, phi0, density.phi_inf)
-        state = {"phi_prev": phi_prev}
+        state = {"phi_prev": phi_prev, "kernel": kernel_nodes(model.kernel, D, n_kernel)}
 
         def mean_log_p0(r, phi_here):
             if local:
                 return log_p0(phi_here)
+            s, w = state["kernel"]
             return log_p0(state["phi_prev"](r[:, None] * s)) @ w
 
         if smoothed:
@@ -196,6 +205,32 @@ class ScipyBVP(AbstractSolver):
             mesh = np.sort(np.concatenate([sol.x, 0.5 * (sol.x[1:] + sol.x[:-1])]))
             y0, A0 = sol.sol(mesh), sol.p[0]
 
+        # The halving does not see the kernel rule's error: a fixed Gauss rule in s misses a layer
+        # of phi at the wall (the rate_scale layer, at r ~ rate_scale / A for D > 2) once r times
+        # its first node exceeds the layer's width. So a nonlocal kernel's rule is doubled, on the
+        # last mesh (warm-started), until A and V change by at most atol + rtol.
+        mesh_est, change = est, np.inf
+        while status is Status.success and not local:
+            n_kernel = state["kernel"][0].size
+            if 2 * n_kernel > self.max_kernel_nodes:
+                status, note = Status.max_refinements, (
+                    f"the kernel rule with {n_kernel} nodes changes V by {change:.3g} > atol + rtol "
+                    f"= {tol:.3g} (max_kernel_nodes = {self.max_kernel_nodes})")
+                break
+            coarse = (sol.p[0], sol.sol(check)[0])
+            state["kernel"] = kernel_nodes(model.kernel, D, 2 * n_kernel)
+            sol, outer, status, note = level(bvp_tol, sol.x, sol.y, sol.p[0])
+            outer_total += outer
+            if status is not Status.success:
+                break
+            change = max(abs(sol.p[0] - coarse[0]) / abs(sol.p[0]),
+                         float(np.max(np.abs(sol.sol(check)[0] - coarse[1]))))
+            # The doubled rule's own error is far below the change (geometric convergence in
+            # the nodes), and the mesh error is the halving's estimate: the larger of the two.
+            est = max(mesh_est, change)
+            if change <= tol:
+                break
+
         A = float(sol.p[0])
         x = sol.x
         outer = outer_total
@@ -206,6 +241,7 @@ class ScipyBVP(AbstractSolver):
 
         final_phi = _Profile(x, sol.y[1], density.phi_inf) if smoothed else None
         phi_frozen = phi_prev
+        s, w = state["kernel"]
 
         def phi_at(r):
             r = np.asarray(r, dtype=float)

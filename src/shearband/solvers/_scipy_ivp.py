@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import time
 from dataclasses import dataclass
 from typing import ClassVar
@@ -12,7 +13,7 @@ from .._result import Solution
 from ..model import Model
 from ._base import AbstractSolver
 from ._common import OutputGrid
-from ._ode import RadialODE, Run, solve_ode
+from ._ode import RadialODE, Run, piecewise, solve_ode
 
 __all__ = ["ScipyIVP"]
 
@@ -29,13 +30,17 @@ class ScipyIVP(AbstractSolver):
     integration of dI/dt = -g(t), g = q t^(a-1) Pi(t^q), on r = t^q from the quadrature bound T
     to the wall (:mod:`~shearband.solvers._ode`); A = 1/I(0), V = A I. The substitution removes
     the r^(D-2) singularity of K at the wall for 1 < D < 2. The kernel average in ln Pi uses a
-    Gauss(-Jacobi) rule of ``kernel_nodes`` points (one for the flat kernel).
+    Gauss(-Jacobi) rule of ``kernel_nodes`` points (one for the flat kernel). The integration is
+    split at the density's feature radii, each piece a fresh ``solve_ivp`` call, so that no step
+    spans a layer far thinner than the band.
 
     Order: that of ``method``: ``DOP853`` (explicit Runge-Kutta 8(5,3), the default), ``Radau``
     (implicit Runge-Kutta, order 5) or ``LSODA`` (Adams/BDF switching, orders 1-12). Error
     estimate: comparison runs at integrator tolerances atol + rtol, /16, /256, ... until two
-    consecutive runs agree to atol + rtol in A (relative) and V (wall speeds); for a non-flat
-    kernel a last run with twice the kernel nodes is compared as well. Lengths in grain
+    consecutive runs agree to atol + rtol in A (relative) and V (wall speeds), plus the error of
+    the returned run's dense output inside its steps (against a Gauss-Legendre integral of g
+    from each step's start); for a non-flat kernel a last run with twice the kernel nodes is
+    compared as well. Lengths in grain
     diameters, V in wall speeds, P in 1/tau0 per grain diameter.
 
     A failed ``solve_ivp`` returns ``Status.solver_failed`` with its status and message.
@@ -70,16 +75,22 @@ class ScipyIVP(AbstractSolver):
             return np.zeros((1, 1))  # g does not depend on I
 
         extra = {} if self.method == "DOP853" else {"jac": jac}
-        y0 = np.array([float(ode.tail(np.asarray(ode.T)))])
-        sol = solve_ivp(fun, (ode.T, 0.0), y0, method=self.method, rtol=tol,
-                        atol=tol * ode.i_scale, dense_output=True, **extra)
-        message = f"solve_ivp ({self.method}) status {sol.status}: {sol.message}"
-        if not sol.success:
-            return Run(A=np.nan, I=lambda t: np.full_like(t, np.nan), nfev=sol.nfev,
-                       ok=False, message=message, tol=tol)
-        dense = sol.sol
-        return Run(A=1.0 / float(sol.y[0, -1]), I=lambda t: dense(t)[0], nfev=sol.nfev,
-                   ok=True, message=message, tol=tol)
+        y = np.array([float(ode.tail(np.asarray(ode.T)))])
+        edges = ode.breakpoints()
+        pieces, steps, nfev = [], [], 0
+        for t0, t1 in itertools.pairwise(edges):
+            sol = solve_ivp(fun, (t0, t1), y, method=self.method, rtol=tol,
+                            atol=tol * ode.i_scale, dense_output=True, **extra)
+            nfev += sol.nfev
+            message = f"solve_ivp ({self.method}) status {sol.status}: {sol.message}"
+            if not sol.success:
+                return Run(A=np.nan, I=lambda t: np.full_like(t, np.nan), nfev=nfev,
+                           ok=False, message=message, tol=tol)
+            pieces.append(sol.sol)
+            steps.append(sol.t if not steps else sol.t[1:])
+            y = sol.y[:, -1]
+        return Run(A=1.0 / float(y[0]), I=piecewise(edges, pieces), nfev=nfev, ok=True,
+                   message=message, tol=tol, steps=np.concatenate(steps))
 
     def solve(self, model: Model, grid: OutputGrid) -> Solution:
         start = time.perf_counter()
