@@ -71,3 +71,38 @@ def reference(name: str):
     """spectral at 257 nodes (far above what rtol = 1e-10 needs), computed once per session."""
     c = case(name)
     return METHODS["spectral"](nodes=257).solve(c.model, GRID)
+
+
+def local_3d_reference(model, tol: float = 1e-13):
+    """A and V(r) of an unsmoothed coupled model in D = 3 with w(s) = 1 (the uniform kernel, and
+    the hemisphere's at D = 3), by an ODE that shares no discretisation with the solvers.
+
+    With w = 1, ln Pi(r) = r^2 Integral_0^1 ln p0(phi(s r)) ds = r L(r), L(r) = Integral_0^r
+    ln p0(phi(x)) dx, and phi = phi_ss(P), P = A r exp(r L). So for a given A the outward IVP
+
+        L' = ln p0(phi_ss(A r exp(r L))),   J' = r exp(r L),   L(0) = J(0) = 0
+
+    (DOP853 at ``tol``, from the wall to R where ln Pi < -78) gives V(r) = 1 - A J(r), and A is
+    the root of A J(R) = 1 (brentq). Lengths in grain diameters, V in wall speeds.
+    """
+    from scipy.integrate import solve_ivp
+    from scipy.optimize import brentq
+
+    density, log_p0 = model.density, model.p0.log_p0
+    assert model.dimension == 3.0 and density.smoothing == 0.0
+    assert model.kernel == "uniform" or model.kernel == "hemisphere"
+    log_p0_inf = float(log_p0(np.float64(density.phi_inf)))
+    R = 1.3 * np.sqrt(60.0 / -log_p0_inf)
+
+    def run(A: float):
+        def f(r, y):
+            P = A * r * np.exp(r * y[0])
+            return [float(log_p0(np.float64(density.phi_ss(P)))), r * np.exp(r * y[0])]
+
+        return solve_ivp(f, (0.0, R), [0.0, 0.0], method="DOP853", rtol=tol, atol=1e-16,
+                         dense_output=True)
+
+    A0 = -2.0 * log_p0_inf  # the uniform A at phi_inf
+    A = brentq(lambda a: a * run(a).y[1, -1] - 1.0, 0.2 * A0, 5.0 * A0, xtol=1e-16, rtol=1e-15)
+    sol = run(A)
+    return A, R, lambda r: 1.0 - A * sol.sol(np.asarray(r, dtype=float))[1]

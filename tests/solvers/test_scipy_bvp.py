@@ -1,11 +1,13 @@
 """scipy_bvp: closed form, agreement with spectral and picard, solve_bvp failure statuses."""
 
+import numpy as np
 import pytest
 
 from shearband import Status
+from shearband.model import CoupledDensity, FreeVolumeP0, Model
 from shearband.solvers import METHODS
 
-from ._coupled_cases import COUPLED, GRID, case, check_uniform_closed_form, difference
+from ._coupled_cases import COUPLED, GRID, case, check_uniform_closed_form, difference, local_3d_reference
 
 RTOL = 1e-9
 
@@ -36,3 +38,31 @@ def test_mesh_limit_is_reported():
 def test_fractional_dimension_below_two_is_unsupported():
     c = case("dilatancy_coupled_2d", model__dimension=1.5)
     assert "D < 2" in METHODS["scipy_bvp"].unsupported(c.model)
+
+
+def _layer_model(kernel: str) -> Model:
+    """D = 3, p0 = 0.3, delta_phi = 0.05, rate_scale = 0.01: phi_ss(P) changes within r ~ 0.01
+    of the wall, so the kernel average at r ~ 1 sees a layer at s < 0.01."""
+    return Model(3.0, kernel, FreeVolumeP0(p0_ref=0.3, phi_ref=0.6, phi_max=0.64),
+                 CoupledDensity(0.6, 0.05, 0.01, 0.0))
+
+
+@pytest.mark.parametrize("kernel", ["uniform", "hemisphere"])
+def test_kernel_rule_sees_the_rate_scale_layer(kernel):
+    # The 65-node kernel rule alone missed the layer by 1.3e-7 in A, under an estimate of 9e-9
+    # that mesh halving cannot raise; the rule is now refined until A and V stop changing.
+    model = _layer_model(kernel)
+    A_ref, R, V_ref = local_3d_reference(model)
+    rtol = 1e-8
+    sol = METHODS["scipy_bvp"](rtol=rtol).solve(model, GRID)
+    assert sol.status is Status.success, sol.message
+    r = np.linspace(0.0, R, 401)
+    err = max(abs(sol.A / A_ref - 1.0), float(np.max(np.abs(sol.velocity(r) - V_ref(r)))))
+    assert err / rtol <= 1.0
+    assert err <= sol.error_estimate
+
+
+def test_kernel_rule_limit_is_reported():
+    sol = METHODS["scipy_bvp"](rtol=1e-8, max_kernel_nodes=100).solve(_layer_model("uniform"), GRID)
+    assert sol.status is Status.max_refinements
+    assert "max_kernel_nodes = 100" in sol.message

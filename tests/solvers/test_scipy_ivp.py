@@ -5,7 +5,10 @@ import pytest
 import scipy.integrate
 
 from shearband import METHODS, Status, solve
+from shearband.bench._reference import prescribed_reference
+from shearband.model import ExponentialDensity, FreeVolumeP0, Model
 from shearband.solvers import OutputGrid
+from shearband.solvers._ode import RadialODE, interpolation_error
 
 from ._ode_cases import closed_form_errors, coupled_case, quadrature_reference, uniform_case
 
@@ -37,6 +40,57 @@ def test_prescribed_profile_agrees_with_quadrature(method, name):
     assert np.max(np.abs(sol.velocity(ref.r) - ref.V)) / rtol <= 1.0
     # The error estimate is honest: it bounds the true error.
     assert np.max(np.abs(sol.V - ref.V)) <= sol.error_estimate + 1e-12
+
+
+@pytest.mark.parametrize(("method", "rtol"), [("DOP853", 1e-8), ("DOP853", 1e-9), ("DOP853", 1e-10),
+                                             ("LSODA", 1e-9), ("Radau", 1e-9)])
+@pytest.mark.parametrize("name", ["dilatancy_exponential_3d.toml",
+                                  "dilatancy_gaussian_2d_hemisphere.toml"])
+def test_estimate_bounds_the_error_between_steps(method, rtol, name):
+    # On 3001 points, not only at the probes: DOP853's dense output inside a long step is up to
+    # 10x its error at the step (3.2e-10 against an estimate of 2.7e-10 at 1e-9, gaussian case,
+    # before the interpolation check).
+    case, ref = quadrature_reference(name)
+    r = np.linspace(0.0, 30.0, 3001)
+    sol = solve(case, "scipy_ivp", rtol, options={"method": method})
+    assert sol.status is Status.success
+    err = max(abs(sol.A / ref.A - 1.0), float(np.max(np.abs(sol.velocity(r) - ref.velocity(r)))))
+    assert err <= sol.error_estimate + ref.error_estimate
+
+
+@pytest.mark.parametrize("delta_phi", [0.01, 0.05])
+def test_thin_layer_in_a_wide_band_is_resolved(delta_phi):
+    # D = 1.5, p0 = 0.999: a 3-grain dilated layer at the wall of a ~10^6-grain band. Started at
+    # T, both comparison runs stepped over it and agreed (errors 3.6e-7 and 1.3e-6 under
+    # estimates of 4e-11); the integration is now split at the density's feature radii.
+    law = FreeVolumeP0(p0_ref=0.999, phi_ref=0.6, phi_max=0.64)
+    model = Model(1.5, "flat", law, ExponentialDensity(0.6, delta_phi, 3.0))
+    ref = prescribed_reference(model)  # tanh-sinh in u = r^(D-1)
+    rtol = 1e-10
+    sol = METHODS["scipy_ivp"](rtol=rtol).solve(model, OutputGrid(r=tuple(ref.r)))
+    assert sol.status is Status.success, sol.message
+    err = max(ref.errors(sol.A, sol.V))
+    assert err / rtol <= 1.0
+    assert err <= sol.error_estimate
+
+
+def test_interpolation_error_is_that_of_the_dense_output_inside_the_steps():
+    # Uniform p0 in 2-D: g(t) = p0^t, I(t) = p0^t / -ln p0 exactly, so the dense output's error
+    # relative to its step's start, e(x) - e(t_k), is known at every point.
+    p0 = 0.7
+    case = uniform_case(2.0, p0)
+    ode = RadialODE.of(case.model, 1)
+    run = METHODS["scipy_ivp"]()._run(ode, 1e-9)
+    t0 = run.steps[:-1, None]
+    x = t0 + np.diff(run.steps)[:, None] * np.array([0.25, 0.5, 0.75])
+
+    def e(t):
+        return run.A * (run.I(t.ravel()).reshape(t.shape) - p0**t / -np.log(p0))
+
+    exact = float(np.max(np.abs(e(x) - e(t0))))
+    miss, evaluations = interpolation_error(ode, run)
+    assert exact > 0.0 and evaluations > 0
+    assert abs(miss - exact) <= 1e-3 * exact
 
 
 def test_dense_velocity_beyond_the_domain_follows_the_asymptote():
