@@ -249,7 +249,9 @@ def solve_ode(
 
     ``run(ode, tol)`` integrates ``ode`` at integrator tolerance ``tol``. For a non-flat kernel
     the error the tolerance runs cannot see (the kernel rule's) is checked by one more run with
-    twice the kernel nodes at the final tolerance.
+    twice the kernel nodes at the final tolerance. That run is returned, and its estimate is
+    the first run's plus their difference (the triangle inequality: the difference bounds the
+    first rule's error, not the doubled one's, so the doubled one is the run it vouches for).
     """
     n_s = 1 if model.kernel == "flat" else kernel_nodes
     ode = RadialODE.of(model, n_s)
@@ -257,13 +259,17 @@ def solve_ode(
     best, err, status, message, runs, nfev = refine(lambda k: run(ode, k), ode, tol, floor)
     evaluations = nfev * n_s
     if status is Status.success and n_s > 1:
-        fine = run(RadialODE.of(model, 2 * n_s), best.tol)
+        fine_ode = RadialODE.of(model, 2 * n_s)
+        fine = run(fine_ode, best.tol)
         runs, evaluations = runs + 1, evaluations + fine.nfev * 2 * n_s
-        err = max(err, difference(ode, fine, best) if fine.ok else np.inf)
+        change = difference(ode, fine, best) if fine.ok else np.inf
+        err = err + change
+        if fine.ok:
+            ode, best = fine_ode, fine
         if not err <= tol:
             status = Status.max_refinements
-            message = (f"the kernel rule with {n_s} nodes changes V by {err:.3g} > "
-                       f"atol + rtol = {tol:.3g}: try a larger kernel_nodes. {status.value}")
+            message = (f"the kernel rule with {n_s} nodes changes V by {change:.3g}, error estimate "
+                       f"{err:.3g} > atol + rtol = {tol:.3g}: try a larger kernel_nodes. {status.value}")
     return finish(
         method=method,
         grid=grid,
