@@ -74,6 +74,24 @@ def test_thin_layer_in_a_wide_band_is_resolved(delta_phi):
     assert err <= sol.error_estimate
 
 
+@pytest.mark.parametrize(("dimension", "kernel", "p0", "delta_phi"),
+                         [(1.5, "uniform", 0.7, 0.05), (2.0, "hemisphere", 0.7, 0.01),
+                          (2.0, "hemisphere", 0.99, 0.05)])
+def test_estimate_bounds_the_kernel_rules_error(dimension, kernel, p0, delta_phi):
+    # Stability-map cells where the run with 48 kernel nodes was returned under an estimate
+    # 1-50% below its error (the 48/96 difference bounds the 48-node rule's error only up to
+    # the 96-node rule's own); the 96-node run is now returned with the sum as its estimate.
+    law = FreeVolumeP0(p0_ref=p0, phi_ref=0.6, phi_max=0.64)
+    model = Model(dimension, kernel, law, ExponentialDensity(0.6, delta_phi, 3.0))
+    ref = prescribed_reference(model)
+    rtol = 1e-10
+    sol = METHODS["scipy_ivp"](rtol=rtol).solve(model, OutputGrid(r=tuple(ref.r)))
+    assert sol.status is Status.success, sol.message
+    err = max(ref.errors(sol.A, sol.V))
+    assert err / rtol <= 1.0
+    assert err <= sol.error_estimate
+
+
 def test_interpolation_error_is_that_of_the_dense_output_inside_the_steps():
     # Uniform p0 in 2-D: g(t) = p0^t, I(t) = p0^t / -ln p0 exactly, so the dense output's error
     # relative to its step's start, e(x) - e(t_k), is known at every point.

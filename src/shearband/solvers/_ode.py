@@ -29,6 +29,7 @@ split at the features (:meth:`RadialODE.breakpoints`), and each piece starts wit
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -252,17 +253,26 @@ def solve_ode(
     twice the kernel nodes at the final tolerance. That run is returned, and its estimate is
     the first run's plus their difference (the triangle inequality: the difference bounds the
     first rule's error, not the doubled one's, so the doubled one is the run it vouches for).
+    When that sum exceeds atol + rtol only because the tolerance runs used up the budget (the
+    difference is below half of it), the tolerance runs are repeated once to atol + rtol less
+    the difference.
     """
     n_s = 1 if model.kernel == "flat" else kernel_nodes
     ode = RadialODE.of(model, n_s)
-    tol = atol + rtol
-    best, err, status, message, runs, nfev = refine(lambda k: run(ode, k), ode, tol, floor)
-    evaluations = nfev * n_s
-    if status is Status.success and n_s > 1:
+    tol = target = atol + rtol
+    runs = evaluations = 0
+    while True:
+        best, err, status, message, n_runs, nfev = refine(functools.partial(run, ode), ode, target, floor)
+        runs, evaluations = runs + n_runs, evaluations + nfev * n_s
+        if status is not Status.success or n_s == 1:
+            break
         fine_ode = RadialODE.of(model, 2 * n_s)
         fine = run(fine_ode, best.tol)
         runs, evaluations = runs + 1, evaluations + fine.nfev * 2 * n_s
         change = difference(ode, fine, best) if fine.ok else np.inf
+        if err + change > tol and change <= 0.5 * tol and target == tol:
+            target = tol - change
+            continue
         err = err + change
         if fine.ok:
             ode, best = fine_ode, fine
@@ -270,6 +280,7 @@ def solve_ode(
             status = Status.max_refinements
             message = (f"the kernel rule with {n_s} nodes changes V by {change:.3g}, error estimate "
                        f"{err:.3g} > atol + rtol = {tol:.3g}: try a larger kernel_nodes. {status.value}")
+        break
     return finish(
         method=method,
         grid=grid,
