@@ -5,8 +5,9 @@
 One process, side by side, at rtol = 1e-6, 1e-10, 1e-13 (atol = 1e-3 rtol): each method's first
 call, the min and median over warm repeats (after one warm-up call), and compile = first call -
 warm min (the pointwise route is numpy: no JIT; spectral runs first, so its first call also pays
-for building the cached node operators of each new node count, which picard then reuses). Accuracy = max(|A/A_ref - 1|, max_r |V - V_ref|)
-on 0 <= r <= 30 against picard at rtol = 1e-15 (iterated to its round-off floor on 257 nodes).
+for building the cached node operators of each new node count, which picard then reuses).
+Accuracy = max(|A/A_ref - 1|, max_r |V - V_ref|) on 0 <= r <= 30 against picard at rtol = 1e-15
+(iterated to its round-off floor on 257 nodes).
 Ratio = picard's warm min over spectral's, measured in this run.
 """
 
