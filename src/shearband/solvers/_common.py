@@ -101,8 +101,8 @@ def finish(
     V = velocity(r)
     if status is Status.success and not (np.isfinite(V).all() and math.isfinite(A)):
         status, message = Status.nonfinite, Status.nonfinite.value
-    stats = Stats(stats.evaluations, stats.nodes, stats.iterations, stats.residual,
-                  time.perf_counter() - started)
+    stats = Stats(evaluations=stats.evaluations, nodes=stats.nodes, iterations=stats.iterations,
+                  residual=stats.residual, wall_time_s=time.perf_counter() - started)
     return Solution(
         r=r,
         V=V,
