@@ -163,18 +163,20 @@ def test_velocity_beyond_the_domain_follows_the_asymptote():
 
 
 def test_band_radii_are_the_roots_of_the_interpolant():
-    """_radii on V = exp(-t), -dV/dt = A g = exp(-t) at 129 nodes of [0, 40] (D = 2: r = t,
-    g = exp(ln Pi)): r_half = ln 2 and r_1e = 1 to round-off; and a node whose value is exactly
-    the level is returned as the root itself (the Newton iteration never divides by x - x_k = 0)."""
+    """_radii on V = exp(-c t), -dV/dt = A g = c exp(-c t) at 129 nodes of [0, T] (D = 2: r = t,
+    A = 1, ln Pi = ln c - c t): r_half = ln 2 / c to round-off, also when the root lies on a node
+    or within an ulp of one (the Newton iterate then sits on the node: no 0/0 in the sums)."""
     from shearband.solvers._chebyshev import cc_nodes
     from shearband.solvers._quadrature import _radii
 
-    T, A = np.array([40.0]), np.array([2.0])
-    t = 0.5 * T[:, None] * (1.0 + cc_nodes(129))
-    V, log_pi = np.exp(-t), -t - np.log(A[0])
-    r_half, r_1e = _radii(1.0, 1, T, A, V, log_pi)[0]
-    assert abs(r_half - np.log(2.0)) <= 4e-15 and abs(r_1e - 1.0) <= 4e-15
-    k = int(np.argmin(np.abs(t[0] - np.log(2.0))))
-    V_hit = V.copy()
-    V_hit[0, k] = 0.5
-    assert _radii(1.0, 1, T, A, V_hit, log_pi)[0, 0] == t[0, k]
+    errors = []
+    for T in (20.0, 30.0, 40.0, 45.0):
+        t = 0.5 * T * (1.0 + cc_nodes(129))[None, :]
+        for k in range(12, 60):
+            for eps in (0.0, 1e-16, -1e-16, 3e-16, -3e-16):
+                c = np.log(2.0) / t[0, k] * (1.0 + eps)
+                r_half, r_1e = _radii(1.0, 1, np.array([T]), np.ones(1), np.exp(-c * t),
+                                      np.log(c) - c * t)[0]
+                errors += [r_half * c / np.log(2.0) - 1.0, r_1e * c - 1.0]
+    errors = np.abs(errors)
+    assert np.all(np.isfinite(errors)) and errors.max() <= 1e-13, errors.max()

@@ -152,3 +152,28 @@ def test_options_and_support():
     assert cls.unsupported(case.model) is None
     sol = cls(rtol=1e-8).solve(case.model, OutputGrid(r=(0.0, 1.0)))
     assert sol.V[0] == pytest.approx(1.0, abs=1e-8)
+
+
+def test_failed_doubled_kernel_run_is_solver_failed():
+    """The kernel rule is checked by a run with twice its nodes; when that run fails the rule is
+    unchecked, and the solve says so (solver_failed with the run's message), not 'changes V by
+    inf'."""
+    import dataclasses
+    import time
+
+    from shearband.solvers._ode import solve_ode
+    from shearband.solvers._scipy_ivp import ScipyIVP
+
+    model = Model(3.0, "hemisphere", FreeVolumeP0(0.99, 0.6, 0.64), ExponentialDensity(0.6, 0.02, 3.0))
+    solver = ScipyIVP(rtol=1e-8)
+
+    def run(ode, tol):
+        out = solver._run(ode, tol)
+        if ode.n_kernel == 2 * solver.kernel_nodes:
+            return dataclasses.replace(out, ok=False, message="integrator refused (test)")
+        return out
+
+    sol = solve_ode("scipy_ivp", run, model, OutputGrid(r=(1.0,)), rtol=1e-8, atol=0.0,
+                    kernel_nodes=solver.kernel_nodes, floor=2.5e-14, started=time.perf_counter())
+    assert sol.status is Status.solver_failed
+    assert "integrator refused (test)" in sol.message and not np.isfinite(sol.error_estimate)

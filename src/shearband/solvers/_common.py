@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import math
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -99,10 +99,9 @@ def finish(
     r = grid.points(velocity, r_scale)
     phi_r = phi(r)
     V = velocity(r)
-    if status is Status.success and not (np.isfinite(V).all() and math.isfinite(A)):
+    if status is Status.success and not (np.all(np.isfinite(V)) and np.isfinite(A)):
         status, message = Status.nonfinite, Status.nonfinite.value
-    stats = Stats(evaluations=stats.evaluations, nodes=stats.nodes, iterations=stats.iterations,
-                  residual=stats.residual, wall_time_s=time.perf_counter() - started)
+    stats = dataclasses.replace(stats, wall_time_s=time.perf_counter() - started)
     return Solution(
         r=r,
         V=V,

@@ -16,15 +16,18 @@ fixes both A and V, and the integrator's dense output is V everywhere.
 
 The ODE solvers estimate their error by a comparison run: the integration is repeated with the
 tolerance divided by 16 until A (relative) and V of two consecutive runs differ by at most
-atol + rtol. V is compared at 65 Chebyshev probe points in t and, where a run reports its steps,
-at the quarter points of every step of both runs: a step controller bounds the error at its
+atol + rtol. V is compared at 65 Chebyshev probe points in t and, where a run reports its steps
+(``scipy_ivp``), at the step points of both runs. That difference bounds the error of the looser
+run at those points; the tighter one is returned. A step controller bounds the error at its
 steps, not that of its dense output between them, which can be ten times larger in a long last
-step. That difference bounds the error of the looser run; the tighter one is returned.
+step and changes little from one tolerance to the next: so the returned run's dense output is
+also checked inside each of its steps (:func:`interpolation_error`) and that is added.
 
 A density's features (``feature_radii``) can be far thinner than the band (a 3-grain layer at
 the wall of a 10^6-grain band for D = 1.5, p0 -> 1), and a controller that starts at T steps
-over them in every run alike, so the runs agree on a wrong answer. The integration is therefore
-split at the features (:meth:`RadialODE.breakpoints`), and each piece starts with a fresh step.
+over them in every run alike, so the runs agree on a wrong answer. ``scipy_ivp`` therefore splits
+the integration at the features (:meth:`RadialODE.breakpoints`), each piece starting with a
+fresh step; ``diffrax`` integrates in one piece and reports no steps.
 """
 
 from __future__ import annotations
@@ -136,7 +139,8 @@ class Run:
     tol: float
     """The integrator tolerance of this run."""
     steps: np.ndarray | None = None
-    """The run's step points in t, where it reports them; the runs are compared inside them."""
+    """The run's step points in t, where it reports them: the runs are compared there, and the
+    dense output is checked inside each step."""
 
 
 #: Where a step's dense output is checked, as fractions of the step, and the Gauss-Legendre
@@ -250,17 +254,20 @@ def solve_ode(
 
     ``run(ode, tol)`` integrates ``ode`` at integrator tolerance ``tol``. For a non-flat kernel
     the error the tolerance runs cannot see (the kernel rule's) is checked by one more run with
-    twice the kernel nodes at the final tolerance. That run is returned, and its estimate is
-    the first run's plus their difference (the triangle inequality: the difference bounds the
-    first rule's error, not the doubled one's, so the doubled one is the run it vouches for).
-    When that sum exceeds atol + rtol only because the tolerance runs used up the budget (the
-    difference is below half of it), the tolerance runs are repeated once to atol + rtol less
-    the difference.
+    twice the kernel nodes at the final tolerance, and that run is returned. The difference of
+    the two runs bounds the first rule's error; the doubled rule's is far smaller (the rules
+    converge geometrically in their nodes), and the tolerance runs' estimate carries over (same
+    integrator tolerance); so the estimate is the sum of the two, plus the doubled run's own
+    dense-output error (:func:`interpolation_error`). When that exceeds atol + rtol only because
+    the tolerance runs used up the budget (the difference is below half of it), the tolerance
+    runs are repeated once to atol + rtol less the difference. A failed doubled run is
+    ``solver_failed``: the kernel rule is then unchecked.
     """
     n_s = 1 if model.kernel == "flat" else kernel_nodes
     ode = RadialODE.of(model, n_s)
     tol = target = atol + rtol
     runs = evaluations = 0
+    retried = False
     while True:
         best, err, status, message, n_runs, nfev = refine(functools.partial(run, ode), ode, target, floor)
         runs, evaluations = runs + n_runs, evaluations + nfev * n_s
@@ -269,13 +276,17 @@ def solve_ode(
         fine_ode = RadialODE.of(model, 2 * n_s)
         fine = run(fine_ode, best.tol)
         runs, evaluations = runs + 1, evaluations + fine.nfev * 2 * n_s
-        change = difference(ode, fine, best) if fine.ok else np.inf
-        if err + change > tol and change <= 0.5 * tol and target == tol:
-            target = tol - change
+        if not fine.ok:
+            status, err = Status.solver_failed, np.inf
+            message = f"the run with twice the kernel nodes ({2 * n_s}) failed: {fine.message}"
+            break
+        change = difference(ode, fine, best)
+        if err + change > tol and change <= 0.5 * tol and not retried:
+            target, retried = tol - change, True
             continue
-        err = err + change
-        if fine.ok:
-            ode, best = fine_ode, fine
+        dense, checks = interpolation_error(fine_ode, fine)
+        err, evaluations = err + change + dense, evaluations + checks * 2 * n_s
+        ode, best = fine_ode, fine
         if not err <= tol:
             status = Status.max_refinements
             message = (f"the kernel rule with {n_s} nodes changes V by {change:.3g}, error estimate "

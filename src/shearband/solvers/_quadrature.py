@@ -33,6 +33,8 @@ _SUCCESS, _MAXREF, _NONFINITE = (
     status_code(Status.success), status_code(Status.max_refinements), status_code(Status.nonfinite)
 )
 _LEVELS = (0.5, float(np.exp(-1.0)))
+#: Stands in for a zero distance x - x_k in :func:`_radii`'s barycentric sums (see there).
+_NODE_HIT = 1e-280
 
 
 @functools.lru_cache(maxsize=64)
@@ -327,6 +329,12 @@ def _unresolved(model: Model, q: float, log_pi: np.ndarray, half_T: np.ndarray, 
     return np.max(np.where(x < 1.0, miss, 0.0), axis=1), m * n_kernel
 
 
+def integrand(log_pi: Any, t: Any, q: float, a: int, xp: Any = np) -> Any:
+    """g(t) = q t^(a-1) Pi(t^q) from ln Pi at t: the rate integrand in t (K dr = g dt, K in
+    1/grain diameter)."""
+    return q * t ** (a - 1) * xp.exp(log_pi) if a != 1 else q * xp.exp(log_pi)
+
+
 def rate_integral(log_pi: Any, t: Any, half_T: Any, q: float, a: int, xp: Any = np
                   ) -> tuple[Any, Any]:
     """A and V at the nodes from ln Pi at the nodes t (b, n) of [0, T] (``half_T`` = T/2, (b, 1)).
@@ -337,7 +345,7 @@ def rate_integral(log_pi: Any, t: Any, half_T: Any, q: float, a: int, xp: Any = 
     by the Clenshaw-Curtis tail-integration matrix and the tail asymptote
     g(T) T / (a |ln Pi(T)|). Written once for numpy and ``xp = jax.numpy`` (the fit's Jacobian).
     """
-    g = q * t ** (a - 1) * xp.exp(log_pi) if a != 1 else q * xp.exp(log_pi)
+    g = integrand(log_pi, t, q, a, xp)
     n = t.shape[1]
     # vecdot (one dot product per row and node, never split across threads), not matmul: a
     # scene's numbers then depend neither on the other scenes of its batch nor on the BLAS
@@ -435,39 +443,40 @@ def _radii(q: float, a: int, T: np.ndarray, A: np.ndarray, V: np.ndarray, log_pi
     """(b, 2): the radii where V = 1/2 and V = 1/e, the roots of the interpolant of V in t.
 
     Each root is bracketed by the node values and started by linear interpolation on the
-    bracket; Newton steps, kept strictly inside the bracket, take the slope from the
-    interpolant of -dV/dt = A g (g known at the nodes from ln Pi: no new model evaluations).
-    Both interpolants come from one set of barycentric terms.
+    bracket; Newton steps, kept inside the bracket, take the slope from the interpolant of
+    -dV/dt = A g (g known at the nodes from ln Pi: no new model evaluations). Both interpolants
+    come from one set of barycentric terms.
     """
     b, n = V.shape
     nodes = cc_nodes(n)
     t_nodes = 0.5 * T[:, None] * (1.0 + nodes)
     values = np.ones((b, 1, 3, n))  # V, -dV/dt and 1 (for the barycentric denominator)
     values[:, 0, 0] = V
-    values[:, 0, 1] = A[:, None] * (q * t_nodes ** (a - 1) * np.exp(log_pi) if a != 1 else q * np.exp(log_pi))
+    values[:, 0, 1] = A[:, None] * integrand(log_pi, t_nodes, q, a)
     levels = np.asarray(_LEVELS)
     k = np.minimum(np.maximum(np.argmax(V[:, :, None] <= levels, axis=1), 1), n - 1)  # (b, 2)
     i = np.arange(b)[:, None]
     lo, hi, v_lo, v_hi = t_nodes[i, k - 1], t_nodes[i, k], V[i, k - 1], V[i, k]
     tr = lo + (v_lo - levels) * (hi - lo) / (v_lo - v_hi)
-    running = tr < hi  # tr = hi: the node value is the level, the node is the root
+    running = np.ones(tr.shape, dtype=bool)
     weights, scale = barycentric_weights(n), 2.0 / T[:, None]
-    with np.errstate(divide="ignore", invalid="ignore"):  # a node hit occurs only where done
-        for _ in range(8):
-            c = weights / ((scale * tr - 1.0)[:, :, None] - nodes)
-            p = np.vecdot(c[:, :, None, :], values)  # (b, 2, 3); vecdot: see rate_integral
-            step = (p[:, :, 0] / p[:, :, 2] - levels) / (p[:, :, 1] / p[:, :, 2])
-            new = tr + step
-            # A step out of the bracket goes halfway to the end it crossed instead, so every
-            # iterate stays strictly between two nodes.
-            new = np.where(new <= lo, 0.5 * (tr + lo), np.where(new >= hi, 0.5 * (tr + hi), new))
-            tr = np.where(running, new, tr)
-            # Quadratic convergence: after a step of 1e-9 t the error is ~ (1e-9 t)^2 / width,
-            # far below round-off. Each root stops on its own, so a scene's radii do not depend
-            # on the other scenes of its batch.
-            running &= np.abs(step) > 1e-9 * tr
-            if not running.any():
-                break
+    for _ in range(8):
+        d = (scale * tr - 1.0)[:, :, None] - nodes
+        # An iterate on a node (within round-off of a root there): that node's term outweighs
+        # the others by ~1e280 and the sums return its values to round-off, with no 0/0.
+        c = weights / np.where(d == 0.0, _NODE_HIT, d)
+        p = np.vecdot(c[:, :, None, :], values)  # (b, 2, 3); vecdot: see rate_integral
+        step = (p[:, :, 0] / p[:, :, 2] - levels) / (p[:, :, 1] / p[:, :, 2])
+        new = tr + step
+        # A step out of the bracket goes halfway to the end it crossed instead.
+        new = np.where(new < lo, 0.5 * (tr + lo), np.where(new > hi, 0.5 * (tr + hi), new))
+        tr = np.where(running, new, tr)
+        # Quadratic convergence: after a step of 1e-9 t the error is ~ (1e-9 t)^2 / width,
+        # far below round-off. Each root stops on its own, so a scene's radii do not depend
+        # on the other scenes of its batch.
+        running &= np.abs(step) > 1e-9 * tr
+        if not running.any():
+            break
     return tr**q
 
 
@@ -487,15 +496,14 @@ def truncation_radius(model: Model, q: float, a: int, n_kernel: int,
         return float(truncation_radius(model, q, a, n_kernel,
                                        np.array([model.density.phi_range()]), scan)[0])
     T_b = (TRUNCATION / -_max_log_p0(model, phi_ranges)) ** (1.0 / a)
-    steps = _scan_steps(scan)
-    t = T_b[:, None] * steps
+    t = T_b[:, None] * (np.arange(1, scan + 1) / scan)
     above = model.log_pi(t**q if q != 1.0 else t, n_kernel) > -(TRUNCATION + 4.0)
-    # One step past the last point above the bound (the first point when none is).
-    index = np.minimum(np.max(np.where(above, _scan_index(scan), -1), axis=1) + 1, scan - 1)
+    last = scan - 1 - np.argmax(above[:, ::-1], axis=1)
+    index = np.where(np.any(above, axis=1), np.minimum(last + 1, scan - 1), 0)
     # Rounded up to a power of 2^(1/8) (a longer domain still truncates safely, and costs at
     # most 9 % in resolution): scenes of a batch then share node sets and interpolation
     # matrices for their output grid.
-    return np.exp2(np.ceil(8.0 * np.log2(T_b * steps[index])) / 8.0)
+    return np.exp2(np.ceil(8.0 * np.log2(t[np.arange(len(t)), index])) / 8.0)
 
 
 def max_log_p0(model: Model) -> float:
@@ -508,21 +516,6 @@ def _max_log_p0(model: Model, phi_ranges: np.ndarray) -> np.ndarray:
     lo, hi = phi_ranges[:, :1, None], phi_ranges[:, 1:, None]
     phi = lo + (hi - lo) * _unit(65)[:, None]
     return np.max(model.p0.log_p0(phi), axis=(1, 2))
-
-
-@functools.lru_cache(maxsize=8)
-def _scan_steps(scan: int) -> np.ndarray:
-    """(1, 2, ..., scan) / scan: the fractions of T_b that :func:`truncation_radius` scans."""
-    u = np.arange(1, scan + 1) / scan
-    u.setflags(write=False)
-    return u
-
-
-@functools.lru_cache(maxsize=8)
-def _scan_index(scan: int) -> np.ndarray:
-    u = np.arange(scan)
-    u.setflags(write=False)
-    return u
 
 
 @functools.lru_cache(maxsize=8)

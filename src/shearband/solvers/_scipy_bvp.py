@@ -60,7 +60,7 @@ class ScipyBVP(AbstractSolver):
 
     Kernel rule (nonlocal kernels): a Gauss rule of 65 nodes in s, doubled after the halving, on
     the last mesh, until A (relative) and V change by at most atol + rtol; the estimate is the
-    larger of that change and the halving's. (65 nodes miss the rate_scale layer at the wall by
+    sum of that change and the halving's. (65 nodes miss the rate_scale layer at the wall by
     7.6e-9 in A at D = 3, p0 = 0.3, rate_scale = 0.01, which no mesh refinement sees.) A rule
     that would exceed ``max_kernel_nodes`` ends in ``max_refinements``.
 
@@ -226,8 +226,9 @@ class ScipyBVP(AbstractSolver):
             change = max(abs(sol.p[0] - coarse[0]) / abs(sol.p[0]),
                          float(np.max(np.abs(sol.sol(check)[0] - coarse[1]))))
             # The doubled rule's own error is far below the change (geometric convergence in
-            # the nodes), and the mesh error is the halving's estimate: the larger of the two.
-            est = max(mesh_est, change)
+            # the nodes); the mesh error is the halving's estimate, on the coarser rule: the two
+            # add.
+            est = mesh_est + change
             if change <= tol:
                 break
 

@@ -194,7 +194,7 @@ def _pointwise_level(model: Model, T: float, n: int, previous: Level | None) -> 
         return fast
     level = _pointwise_bracketed(model, grid, T, previous)
     level.iterations += steps
-    level.evaluations += steps * n
+    level.evaluations += 3 * steps * n  # ln p0 at the nodes and at phi +- DIFF_PHI per step
     if level.ok:
         level.note = f"{why}; the bracketed route (a root per node, Brent on A) solved it"
     return level
@@ -277,7 +277,8 @@ def _pointwise_newton(model: Model, grid: CoupledGrid, T: float,
         return None, k, f"pointwise Newton reached a root where {BISTABLE} has slope {slope:.3g} >= 1"
     rates = node_rates(phi, grid, model.p0, density, T)
     residual = float(np.max(np.abs(phi - rates.phi_target)))
-    return Level(n, phi, float(rates.A), np.asarray(rates.V), True, k, k * n, residual,
+    # ln p0 at 3n points per step (the nodes and the central differences) and n for the last rates.
+    return Level(n, phi, float(rates.A), np.asarray(rates.V), True, k, (3 * k + 1) * n, residual,
                  floor=step, P=np.asarray(rates.P)), k, ""
 
 
