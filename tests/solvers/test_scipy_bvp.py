@@ -65,4 +65,6 @@ def test_kernel_rule_sees_the_rate_scale_layer(kernel):
 def test_kernel_rule_limit_is_reported():
     sol = METHODS["scipy_bvp"](rtol=1e-8, max_kernel_nodes=100).solve(_layer_model("uniform"), GRID)
     assert sol.status is Status.max_refinements
-    assert "max_kernel_nodes = 100" in sol.message
+    assert "max_kernel_nodes = 100" in sol.message and "unchecked" in sol.message
+    with pytest.raises(ValueError, match="max_kernel_nodes = 0"):
+        METHODS["scipy_bvp"](max_kernel_nodes=0)

@@ -75,6 +75,12 @@ class ScipyBVP(AbstractSolver):
     max_outer: int = 200
     max_kernel_nodes: int = 1040
 
+    def __post_init__(self) -> None:
+        for key, least in (("max_mesh", 2), ("max_outer", 1), ("max_kernel_nodes", 1)):
+            value = getattr(self, key)
+            if value < least:
+                raise ValueError(f"scipy_bvp: {key} = {value}: expected >= {least}")
+
     @classmethod
     def unsupported(cls, model: Model) -> str | None:
         reason = coupled_unsupported(model)
@@ -213,9 +219,11 @@ class ScipyBVP(AbstractSolver):
         while status is Status.success and not local:
             n_kernel = state["kernel"][0].size
             if 2 * n_kernel > self.max_kernel_nodes:
+                what = (f"changes V by {change:.3g} > atol + rtol = {tol:.3g}" if np.isfinite(change)
+                        else "is unchecked: doubling it would exceed the limit")
                 status, note = Status.max_refinements, (
-                    f"the kernel rule with {n_kernel} nodes changes V by {change:.3g} > atol + rtol "
-                    f"= {tol:.3g} (max_kernel_nodes = {self.max_kernel_nodes})")
+                    f"the kernel rule with {n_kernel} nodes {what} "
+                    f"(max_kernel_nodes = {self.max_kernel_nodes})")
                 break
             coarse = (sol.p[0], sol.sol(check)[0])
             state["kernel"] = kernel_nodes(model.kernel, D, 2 * n_kernel)
