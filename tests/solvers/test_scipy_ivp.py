@@ -58,20 +58,25 @@ def test_estimate_bounds_the_error_between_steps(method, rtol, name):
     assert err <= sol.error_estimate + ref.error_estimate
 
 
-@pytest.mark.parametrize("delta_phi", [0.01, 0.05])
-def test_thin_layer_in_a_wide_band_is_resolved(delta_phi):
-    # D = 1.5, p0 = 0.999: a 3-grain dilated layer at the wall of a ~10^6-grain band. Started at
-    # T, both comparison runs stepped over it and agreed (errors 3.6e-7 and 1.3e-6 under
-    # estimates of 4e-11); the integration is now split at the density's feature radii.
-    law = FreeVolumeP0(p0_ref=0.999, phi_ref=0.6, phi_max=0.64)
-    model = Model(1.5, "flat", law, ExponentialDensity(0.6, delta_phi, 3.0))
-    ref = prescribed_reference(model)  # tanh-sinh in u = r^(D-1)
-    rtol = 1e-10
+def assert_within_estimate(dimension, kernel, p0, delta_phi, rtol=1e-10):
+    """scipy_ivp on an exponential dilated layer (length 3) succeeds, within rtol of the
+    tanh-sinh reference in u = r^(D-1), and its error estimate bounds its error."""
+    law = FreeVolumeP0(p0_ref=p0, phi_ref=0.6, phi_max=0.64)
+    model = Model(dimension, kernel, law, ExponentialDensity(0.6, delta_phi, 3.0))
+    ref = prescribed_reference(model)
     sol = METHODS["scipy_ivp"](rtol=rtol).solve(model, OutputGrid(r=tuple(ref.r)))
     assert sol.status is Status.success, sol.message
     err = max(ref.errors(sol.A, sol.V))
     assert err / rtol <= 1.0
     assert err <= sol.error_estimate
+
+
+@pytest.mark.parametrize("delta_phi", [0.01, 0.05])
+def test_thin_layer_in_a_wide_band_is_resolved(delta_phi):
+    # D = 1.5, p0 = 0.999: a 3-grain dilated layer at the wall of a ~10^6-grain band. Started at
+    # T, both comparison runs stepped over it and agreed (errors 3.6e-7 and 1.3e-6 under
+    # estimates of 4e-11); the integration is now split at the density's feature radii.
+    assert_within_estimate(1.5, "flat", 0.999, delta_phi)
 
 
 @pytest.mark.parametrize(("dimension", "kernel", "p0", "delta_phi"),
@@ -81,15 +86,7 @@ def test_estimate_bounds_the_kernel_rules_error(dimension, kernel, p0, delta_phi
     # Stability-map cells where the run with 48 kernel nodes was returned under an estimate
     # 1-50% below its error (the 48/96 difference bounds the 48-node rule's error only up to
     # the 96-node rule's own); the 96-node run is now returned with the sum as its estimate.
-    law = FreeVolumeP0(p0_ref=p0, phi_ref=0.6, phi_max=0.64)
-    model = Model(dimension, kernel, law, ExponentialDensity(0.6, delta_phi, 3.0))
-    ref = prescribed_reference(model)
-    rtol = 1e-10
-    sol = METHODS["scipy_ivp"](rtol=rtol).solve(model, OutputGrid(r=tuple(ref.r)))
-    assert sol.status is Status.success, sol.message
-    err = max(ref.errors(sol.A, sol.V))
-    assert err / rtol <= 1.0
-    assert err <= sol.error_estimate
+    assert_within_estimate(dimension, kernel, p0, delta_phi)
 
 
 def test_interpolation_error_is_that_of_the_dense_output_inside_the_steps():
