@@ -14,12 +14,11 @@ from __future__ import annotations
 
 import argparse
 import os
-import statistics
-import time
 
 import numpy as np
 
 from shearband import load_case
+from shearband.bench._timing import time_call
 from shearband.solvers import METHODS, OutputGrid
 
 CASE = os.path.join(os.path.dirname(__file__), os.pardir, "cases",
@@ -33,15 +32,8 @@ def accuracy(sol, ref) -> float:
 
 
 def timed(solver, model, grid, repeats: int):
-    t0 = time.perf_counter()
-    sol = solver.solve(model, grid)
-    first = time.perf_counter() - t0
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        sol = solver.solve(model, grid)
-        times.append(time.perf_counter() - t0)
-    return sol, first, min(times), statistics.median(times)
+    sol, t = time_call(lambda: solver.solve(model, grid), repeats=repeats, warmup=0)
+    return sol, t.first, t.best, t.median
 
 
 def main() -> None:

@@ -14,13 +14,12 @@ Ratio = picard's warm min over spectral's, measured in this run.
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 
 import numpy as np
 
 from shearband.bench import SCENES
 from shearband.bench._scenes import cases_dir
+from shearband.bench._timing import time_call
 from shearband.solvers import METHODS
 
 R = np.linspace(0.0, 30.0, 601)
@@ -31,16 +30,8 @@ def accuracy(sol, ref) -> float:
 
 
 def timed(solver, model, grid, repeats: int):
-    t0 = time.perf_counter()
-    sol = solver.solve(model, grid)
-    first = time.perf_counter() - t0
-    solver.solve(model, grid)
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        solver.solve(model, grid)
-        times.append(time.perf_counter() - t0)
-    return sol, first, min(times), statistics.median(times)
+    sol, t = time_call(lambda: solver.solve(model, grid), repeats=repeats, warmup=1)
+    return sol, t.first, t.best, t.median
 
 
 def main() -> None:

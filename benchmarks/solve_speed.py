@@ -15,7 +15,6 @@ least as accurate. Run:  python benchmarks/solve_speed.py
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +25,7 @@ sys.path[:0] = [str(ROOT / "src"), str(ROOT / "tests")]
 
 import shearband as sb  # noqa: E402
 from reference import exponential_phi, flat_reference, free_volume_log_p0  # noqa: E402
+from shearband.bench._timing import time_call  # noqa: E402
 from shearband.solvers import OutputGrid, Quadrature  # noqa: E402
 from shearband.solvers._quadrature import radial_power, truncation_radius  # noqa: E402
 
@@ -33,14 +33,8 @@ RADII = (0.5, 3.0, 8.0, 15.0, 25.0)
 
 
 def best_time(fn, repeats: int = 30, warmup: int = 3) -> float:
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
+    """The minimum of ``repeats`` timed calls after ``warmup`` untimed ones (seconds)."""
+    return time_call(fn, repeats=repeats, warmup=warmup - 1)[1].best
 
 
 def main() -> None:

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 import shearband
+from shearband.bench._timing import time_call
 from shearband.solvers import OutputGrid, Quadrature
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -33,13 +34,8 @@ CASE = ROOT / "cases" / "dilatancy_exponential_3d.toml"
 
 
 def best(fn, repeats=3):
-    fn()
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return min(times)
+    """The minimum of ``repeats`` timed calls after one untimed call (seconds)."""
+    return time_call(fn, repeats=repeats, warmup=0)[1].best
 
 
 def main() -> None:
