@@ -26,8 +26,9 @@ sys.path[:0] = [str(ROOT / "src"), str(ROOT / "tests")]
 import shearband as sb  # noqa: E402
 from reference import exponential_phi, flat_reference, free_volume_log_p0  # noqa: E402
 from shearband.bench._timing import time_call  # noqa: E402
+from shearband.numerics._radial import radial_power  # noqa: E402
 from shearband.solvers import OutputGrid, Quadrature  # noqa: E402
-from shearband.solvers._quadrature import radial_power, truncation_radius  # noqa: E402
+from shearband.solvers._quadrature import truncation_radius  # noqa: E402
 
 RADII = (0.5, 3.0, 8.0, 15.0, 25.0)
 

@@ -9,8 +9,8 @@ import pytest
 from shearband import METHODS, Status, load_case, solve
 from shearband._transient import Transient, relax
 from shearband.errors import CaseFileError
+from shearband.numerics._relaxation import RadialGrid, domain_radius
 from shearband.solvers._pypde import relax_to_steady
-from shearband.solvers._relaxation import RadialGrid, domain_radius
 
 CASES = os.path.join(os.path.dirname(__file__), os.pardir, "cases")
 

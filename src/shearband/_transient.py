@@ -10,8 +10,8 @@ import numpy as np
 from ._case import Case
 from ._result import Stats, Status, _readonly
 from .errors import CaseFileError, ConvergenceError
-from .solvers._common import band_radius
-from .solvers._relaxation import RadialGrid, domain_radius, make_pde
+from .numerics._output import band_radius
+from .numerics._relaxation import RadialGrid, domain_radius, make_pde
 
 __all__ = ["Transient", "relax"]
 
@@ -60,7 +60,7 @@ def relax(case: Case, *, throw: bool = True) -> Transient:
         phi'(0) = 0,   phi(R) = phi_inf,
 
     with P[phi] recomputed at every evaluation (the machinery of the ``pypde`` solver,
-    :mod:`~shearband.solvers._relaxation`: ``cells`` cells on [0, R], R the quadrature bound,
+    :mod:`~shearband.numerics._relaxation`: ``cells`` cells on [0, R], R the quadrature bound,
     second order in space) and py-pde's ``scipy`` solver (BDF, rtol 1e-8) in time, recording
     the snapshots. Failure policy as :func:`shearband.solve`: with ``throw=True`` a failed run
     raises ConvergenceError; a case without ``[transient]`` is a CaseFileError.

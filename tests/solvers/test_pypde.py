@@ -7,8 +7,8 @@ import pytest
 from scipy.stats import linregress
 
 from shearband import METHODS, Status, solve
+from shearband.numerics._relaxation import RadialGrid, domain_radius
 from shearband.solvers._pypde import relax_to_steady
-from shearband.solvers._relaxation import RadialGrid, domain_radius
 
 from ._ode_cases import closed_form_errors, coupled_case, quadrature_reference
 

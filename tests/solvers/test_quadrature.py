@@ -18,8 +18,8 @@ from shearband.model import (
     Model,
     UniformDensity,
 )
+from shearband.numerics._radial import radial_power
 from shearband.solvers import OutputGrid, Quadrature
-from shearband.solvers._quadrature import radial_power
 
 
 @pytest.mark.parametrize("kernel", KERNELS)
@@ -166,7 +166,7 @@ def test_band_radii_are_the_roots_of_the_interpolant():
     """_radii on V = exp(-c t), -dV/dt = A g = c exp(-c t) at 129 nodes of [0, T] (D = 2: r = t,
     A = 1, ln Pi = ln c - c t): r_half = ln 2 / c to round-off, also when the root lies on a node
     or within an ulp of one (the Newton iterate then sits on the node: no 0/0 in the sums)."""
-    from shearband.solvers._chebyshev import cc_nodes
+    from shearband.numerics._chebyshev import cc_nodes
     from shearband.solvers._quadrature import _radii
 
     errors = []

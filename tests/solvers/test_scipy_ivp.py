@@ -7,8 +7,8 @@ import scipy.integrate
 from shearband import METHODS, Status, solve
 from shearband.bench._reference import prescribed_reference
 from shearband.model import ExponentialDensity, FreeVolumeP0, Model
+from shearband.numerics._ode import RadialODE, interpolation_error
 from shearband.solvers import OutputGrid
-from shearband.solvers._ode import RadialODE, interpolation_error
 
 from ._ode_cases import closed_form_errors, coupled_case, quadrature_reference, uniform_case
 
@@ -158,7 +158,7 @@ def test_failed_doubled_kernel_run_is_solver_failed():
     import dataclasses
     import time
 
-    from shearband.solvers._ode import solve_ode
+    from shearband.numerics._ode import solve_ode
     from shearband.solvers._scipy_ivp import ScipyIVP
 
     model = Model(3.0, "hemisphere", FreeVolumeP0(0.99, 0.6, 0.64), ExponentialDensity(0.6, 0.02, 3.0))

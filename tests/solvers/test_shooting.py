@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from shearband import Status
+from shearband.numerics._shooting import shooting_unsupported, solve_coupled_shooting
 from shearband.solvers import METHODS
-from shearband.solvers._shooting import shooting_unsupported, solve_coupled_shooting
 
 from ._coupled_cases import GRID, case, difference, uniform_errors
 

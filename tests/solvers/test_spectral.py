@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from shearband import Status
+from shearband.numerics._newton import newton_solver
 from shearband.solvers import METHODS, select_method
-from shearband.solvers._newton import newton_solver
 
 from ._coupled_cases import (
     COUPLED,
@@ -105,14 +105,14 @@ def test_newton_core_vmaps_over_parameters():
     import jax
     import jax.numpy as jnp
 
-    from shearband.solvers._coupled import (
+    from shearband.numerics._coupled import (
         coupled_grid,
         coupled_power,
         first_guess,
         kernel_size,
         truncation,
     )
-    from shearband.solvers._newton import model_params
+    from shearband.numerics._newton import model_params
 
     model = case("dilatancy_coupled_smoothed_3d").model
     T, (q, _), n = truncation(model), coupled_power(model), 49

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from shearband import Status
+from shearband.numerics._coupled import coupled_grid, coupled_power, truncation
 from shearband.solvers import METHODS
 from shearband.solvers import _spectral as spectral
-from shearband.solvers._coupled import coupled_grid, coupled_power, truncation
 
 from ._coupled_cases import GRID, case, difference
 

@@ -5,9 +5,9 @@ import os
 import numpy as np
 
 import shearband
+from shearband.numerics._batch import status_code
+from shearband.numerics._stack import stack_models
 from shearband.solvers import OutputGrid, Quadrature
-from shearband.solvers._batch import status_code
-from shearband.solvers._stack import stack_models
 
 
 def _case(cases_dir, name="dilatancy_exponential_3d.toml"):
@@ -56,7 +56,7 @@ def test_failures_in_a_batch_match_single_solves(cases_dir):
 def test_model_stack_rebuilds_the_models_it_holds(cases_dir):
     import pickle
 
-    from shearband.solvers._stack import make_stack
+    from shearband.numerics._stack import make_stack
 
     case = _case(cases_dir)
     models = [case.with_values({"density.delta_phi": d, "p0.p0_ref": p}).model

@@ -15,8 +15,8 @@ import zarr
 
 import shearband
 from shearband.errors import DataFileError
+from shearband.numerics._batch import STATUSES, status_code
 from shearband.solvers import Quadrature
-from shearband.solvers._batch import STATUSES, status_code
 from shearband.study import load_sweep, run_sweep
 
 VARIABLES = ("A", "r_half", "r_1e", "error_estimate", "V", "phi", "status", "method", "nodes",

@@ -25,8 +25,8 @@ import numpy as np
 from .._case import Case
 from .._result import Solution
 from ..errors import CaseFileError
+from ..numerics._output import band_radius
 from ..solvers import AUTO, METHODS, OutputGrid, make_solver, select_method
-from ..solvers._common import band_radius
 from ._knobs import knob_for
 from ._work_precision import csv_cell
 

@@ -26,8 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model import Model
+from ..numerics._output import band_radius
 from ..solvers import METHODS, OutputGrid, make_solver
-from ..solvers._common import band_radius
 
 __all__ = ["N_POINTS", "REFERENCE_ORDER", "Reference", "closed_form", "method_reference",
            "prescribed_reference", "reference_for"]

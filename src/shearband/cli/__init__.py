@@ -47,6 +47,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (CaseFileError, DataFileError) as exc:
         sys.stderr.write(f"shearband {args.command}: error: {exc}\n")
         return EXIT_USAGE
+    except ModuleNotFoundError as exc:
+        # A package of the base install is missing (an install with --no-deps, or a broken
+        # environment). A module of shearband itself missing is a bug: let it show.
+        if exc.name is None or exc.name.partition(".")[0] == "shearband":
+            raise
+        package = exc.name.partition(".")[0]
+        sys.stderr.write(f"shearband {args.command}: error: the package {package!r} is not installed; "
+                         f"it is part of shearband's base install: run `pip install shearband` "
+                         f"(or `pip install .` in the source tree) again\n")
+        return EXIT_USAGE
     except KeyboardInterrupt:
         sys.stderr.write(f"shearband {args.command}: interrupted\n")
         return 130

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from .._result import Solution
-from ..solvers._common import band_radius
+from ..numerics._output import band_radius
 
 __all__ = ["ForcePDF", "force_pdf", "force_radius", "rho_of_force"]
 

@@ -1,8 +1,8 @@
 """The solver stage: one interface (:class:`AbstractSolver`), one registry (``METHODS``)."""
 
+from ..numerics._output import OutputGrid as OutputGrid
 from ._analytic import Analytic as Analytic
 from ._base import AbstractSolver as AbstractSolver
-from ._common import OutputGrid as OutputGrid
 from ._diffrax import Diffrax as Diffrax
 from ._pypde import PyPDE as PyPDE
 from ._quadrature import Quadrature as Quadrature

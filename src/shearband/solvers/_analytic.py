@@ -10,8 +10,8 @@ import numpy as np
 
 from .._result import Solution, Stats, Status
 from ..model import Model
+from ..numerics._output import OutputGrid, finish
 from ._base import AbstractSolver
-from ._common import OutputGrid, finish
 
 __all__ = ["Analytic"]
 

@@ -11,8 +11,8 @@ import numpy as np
 
 from .._result import Solution
 from ..model import Model
-from ._batch import SolutionBatch
-from ._common import OutputGrid
+from ..numerics._batch import SolutionBatch
+from ..numerics._output import OutputGrid
 
 __all__ = ["AbstractSolver"]
 
@@ -58,7 +58,7 @@ class AbstractSolver(abc.ABC):
 
         The default loops over :meth:`solve`. Methods that can solve a stack at once override
         it (``quadrature``: vectorized numpy over a stack of models; JAX methods: ``jax.vmap``);
-        a sweep groups its points by method and :func:`~shearband.solvers._stack.stack_key`
+        a sweep groups its points by method and :func:`~shearband.numerics._stack.stack_key`
         and calls this once per group. Never raises on numerical failure.
         """
         grid = OutputGrid(r=tuple(float(x) for x in np.asarray(r, dtype=float)))

@@ -1,7 +1,7 @@
 """``diffrax``: the velocity ODE of a prescribed density integrated by diffrax under jax.jit.
 
 Coupled densities (with smoothing > 0) are solved by shooting from the wall
-(:func:`~shearband.solvers._shooting.solve_coupled_shooting`), which detects the growing mode.
+(:func:`~shearband.numerics._shooting.solve_coupled_shooting`), which detects the growing mode.
 """
 
 from __future__ import annotations
@@ -17,11 +17,11 @@ import numpy as np
 from .._jax import jax_modules
 from .._result import Solution, Status
 from ..model import Model, TableDensity, TableP0
+from ..numerics._ode import RadialODE, Run, solve_ode
+from ..numerics._output import OutputGrid
+from ..numerics._radial import radial_power
+from ..numerics._shooting import shooting_unsupported, solve_coupled_shooting
 from ._base import AbstractSolver
-from ._common import OutputGrid
-from ._ode import RadialODE, Run, solve_ode
-from ._quadrature import radial_power
-from ._shooting import shooting_unsupported, solve_coupled_shooting
 
 __all__ = ["Diffrax"]
 
@@ -36,7 +36,7 @@ class Diffrax(AbstractSolver):
 
     Solves dV/dr = -P(r) = -A K(r), V(0) = 1, V(inf) = 0, K = r^(D-2) Pi(r), as the inward
     integration of dI/dt = -g(t), g = q t^(a-1) Pi(t^q), on r = t^q from the quadrature bound T
-    to the wall (:mod:`~shearband.solvers._ode`); A = 1/I(0), V = A I from diffrax's dense
+    to the wall (:mod:`~shearband.numerics._ode`); A = 1/I(0), V = A I from diffrax's dense
     output. ``solver`` is ``tsit5`` (Tsitouras 5(4), order 5) or ``dopri8`` (Dormand-Prince
     8(7), order 8, the default), with a ``PIDController(rtol, atol)``. The kernel average uses
     a Gauss(-Jacobi) rule of ``kernel_nodes`` points (one for the flat kernel).

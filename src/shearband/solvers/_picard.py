@@ -10,9 +10,7 @@ import numpy as np
 
 from .._result import Solution, Status
 from ..model import CoupledDensity, Model
-from ._base import AbstractSolver
-from ._common import OutputGrid
-from ._coupled import (
+from ..numerics._coupled import (
     CoupledGrid,
     coupled_grid,
     coupled_power,
@@ -26,7 +24,9 @@ from ._coupled import (
     smoothing_weight,
     truncation,
 )
-from ._levels import Level, check_nodes, needs_confirmation, run_levels
+from ..numerics._levels import Level, check_nodes, needs_confirmation, run_levels
+from ..numerics._output import OutputGrid
+from ._base import AbstractSolver
 
 __all__ = ["Picard"]
 

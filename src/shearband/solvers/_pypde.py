@@ -10,9 +10,9 @@ import numpy as np
 
 from .._result import Solution, Stats, Status
 from ..model import Model
+from ..numerics._output import OutputGrid, finish
+from ..numerics._relaxation import RadialGrid, domain_radius, make_pde
 from ._base import AbstractSolver
-from ._common import OutputGrid, finish
-from ._relaxation import RadialGrid, domain_radius, make_pde
 
 __all__ = ["PyPDE", "relax_to_steady"]
 
@@ -63,7 +63,7 @@ class PyPDE(AbstractSolver):
         d(phi)/dt = smoothing^2 phi'' - (phi - phi_ss(P[phi](r))),   phi'(0) = 0, phi(R) = phi_inf,
 
     whose steady state is the ``coupled`` solution (MODEL.md); P[phi] = A K[phi] with A = 1 /
-    Integral K is recomputed from phi at every evaluation (:mod:`~shearband.solvers._relaxation`:
+    Integral K is recomputed from phi at every evaluation (:mod:`~shearband.numerics._relaxation`:
     cell-centred grid on [0, R], R where ln Pi <= -ln(1000 / (atol + rtol)) for any phi, midpoint
     rate integral, 3-point Laplacian). Time stepping: py-pde's ``scipy`` solver with ``method``
     (implicit BDF by default: the Laplacian makes the problem stiff). A level is steady when

@@ -7,27 +7,24 @@ iteration for the band radii (:func:`_radii`) serve both.
 
 from __future__ import annotations
 
-import functools
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from fractions import Fraction
 from typing import Any, ClassVar
 
 import numpy as np
 
 from .._result import Solution, Stats, Status
 from ..model import Model
+from ..numerics._batch import STATUSES, SolutionBatch, status_code
+from ..numerics._chebyshev import barycentric_weights, cc_nodes, tail_integration_matrix
+from ..numerics._output import OutputGrid, finish
+from ..numerics._radial import TRUNCATION, max_log_p0_stack, radial_power
+from ..numerics._stack import ModelStack, stack_models, take
 from ._base import AbstractSolver
-from ._batch import STATUSES, SolutionBatch, status_code
-from ._chebyshev import barycentric_weights, cc_nodes, tail_integration_matrix
-from ._common import OutputGrid, finish
-from ._stack import ModelStack, stack_models, take
 
 __all__ = ["Quadrature"]
 
-#: The domain ends where ln Pi <= -TRUNCATION: V there is about exp(-40) ~ 4e-18 wall speeds.
-TRUNCATION = 40.0
 _FIRST_NODES = 33
 _SUCCESS, _MAXREF, _NONFINITE = (
     status_code(Status.success), status_code(Status.max_refinements), status_code(Status.nonfinite)
@@ -35,20 +32,6 @@ _SUCCESS, _MAXREF, _NONFINITE = (
 _LEVELS = (0.5, float(np.exp(-1.0)))
 #: Stands in for a zero distance x - x_k in :func:`_radii`'s barycentric sums (see there).
 _NODE_HIT = 1e-280
-
-
-@functools.lru_cache(maxsize=64)
-def radial_power(dimension: float) -> tuple[float, int]:
-    """The substitution r = t^q and the exponent a = q (D-1), so that N_g = t^a.
-
-    K dr = q t^(a-1) Pi(t^q) dt. For D - 1 = a/q with q <= 4 (D = 1.5, 2, 2.5, 3, ...) q is an
-    integer and the integrand is analytic in t; otherwise q = 1/(D-1), a = 1, which removes the
-    r^(D-2) singularity at the wall and keeps the uniform-p0 integrand an exact exponential.
-    """
-    frac = Fraction(dimension - 1.0).limit_denominator(4)
-    if abs(float(frac) - (dimension - 1.0)) < 1e-13:
-        return float(frac.denominator), frac.numerator
-    return 1.0 / (dimension - 1.0), 1
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -495,7 +478,7 @@ def truncation_radius(model: Model, q: float, a: int, n_kernel: int,
     if phi_ranges is None:
         return float(truncation_radius(model, q, a, n_kernel,
                                        np.array([model.density.phi_range()]), scan)[0])
-    T_b = (TRUNCATION / -_max_log_p0(model, phi_ranges)) ** (1.0 / a)
+    T_b = (TRUNCATION / -max_log_p0_stack(model, phi_ranges)) ** (1.0 / a)
     t = T_b[:, None] * (np.arange(1, scan + 1) / scan)
     above = model.log_pi(t**q if q != 1.0 else t, n_kernel) > -(TRUNCATION + 4.0)
     last = scan - 1 - np.argmax(above[:, ::-1], axis=1)
@@ -504,25 +487,6 @@ def truncation_radius(model: Model, q: float, a: int, n_kernel: int,
     # most 9 % in resolution): scenes of a batch then share node sets and interpolation
     # matrices for their output grid.
     return np.exp2(np.ceil(8.0 * np.log2(t[np.arange(len(t)), index])) / 8.0)
-
-
-def max_log_p0(model: Model) -> float:
-    """The least negative ln p0 over the density's range of phi: ln Pi(r) <= N_g(r) times this."""
-    return float(_max_log_p0(model, np.array([model.density.phi_range()]))[0])
-
-
-def _max_log_p0(model: Model, phi_ranges: np.ndarray) -> np.ndarray:
-    """:func:`max_log_p0` of each scene of a stack (``phi_ranges`` (B, 2)), on 65 points."""
-    lo, hi = phi_ranges[:, :1, None], phi_ranges[:, 1:, None]
-    phi = lo + (hi - lo) * _unit(65)[:, None]
-    return np.max(model.p0.log_p0(phi), axis=(1, 2))
-
-
-@functools.lru_cache(maxsize=8)
-def _unit(n: int) -> np.ndarray:
-    u = np.linspace(0.0, 1.0, n)
-    u.setflags(write=False)
-    return u
 
 
 @dataclass(frozen=True)

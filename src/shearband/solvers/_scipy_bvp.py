@@ -11,9 +11,9 @@ import numpy as np
 from .._result import Solution, Stats, Status
 from ..model import CoupledDensity, Model, kernel_nodes
 from ..model._coupled import local_phi
+from ..numerics._coupled import coupled_unsupported, kernel_size, truncation
+from ..numerics._output import OutputGrid, finish
 from ._base import AbstractSolver
-from ._common import OutputGrid, finish
-from ._coupled import coupled_unsupported, kernel_size, truncation
 
 __all__ = ["ScipyBVP"]
 
@@ -284,7 +284,7 @@ class ScipyBVP(AbstractSolver):
 
 def truncation_radius(model: Model) -> float:
     """R in grain diameters: where ln Pi <= -40 for every reachable phi (see :class:`ScipyBVP`)."""
-    from ._coupled import coupled_power
+    from ..numerics._coupled import coupled_power
 
     return truncation(model) ** coupled_power(model)[0]
 

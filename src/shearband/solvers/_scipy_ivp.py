@@ -11,9 +11,9 @@ import numpy as np
 
 from .._result import Solution
 from ..model import Model
+from ..numerics._ode import RadialODE, Run, piecewise, solve_ode
+from ..numerics._output import OutputGrid
 from ._base import AbstractSolver
-from ._common import OutputGrid
-from ._ode import RadialODE, Run, piecewise, solve_ode
 
 __all__ = ["ScipyIVP"]
 
@@ -28,7 +28,7 @@ class ScipyIVP(AbstractSolver):
 
     Solves dV/dr = -P(r) = -A K(r), V(0) = 1, V(inf) = 0, K = r^(D-2) Pi(r), as the inward
     integration of dI/dt = -g(t), g = q t^(a-1) Pi(t^q), on r = t^q from the quadrature bound T
-    to the wall (:mod:`~shearband.solvers._ode`); A = 1/I(0), V = A I. The substitution removes
+    to the wall (:mod:`~shearband.numerics._ode`); A = 1/I(0), V = A I. The substitution removes
     the r^(D-2) singularity of K at the wall for 1 < D < 2. The kernel average in ln Pi uses a
     Gauss(-Jacobi) rule of ``kernel_nodes`` points (one for the flat kernel). The integration is
     split at the density's feature radii, each piece a fresh ``solve_ivp`` call, so that no step

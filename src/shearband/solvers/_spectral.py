@@ -11,9 +11,7 @@ import numpy as np
 from .._result import Solution
 from ..model import ConstantP0, CoupledDensity, FreeVolumeP0, Model
 from ..model._coupled import local_phi, local_slope
-from ._base import AbstractSolver
-from ._common import OutputGrid
-from ._coupled import (
+from ..numerics._coupled import (
     CoupledGrid,
     coupled_grid,
     coupled_power,
@@ -25,8 +23,10 @@ from ._coupled import (
     resample,
     truncation,
 )
-from ._levels import Level, check_nodes, needs_confirmation, run_levels
-from ._quadrature import TRUNCATION
+from ..numerics._levels import Level, check_nodes, needs_confirmation, run_levels
+from ..numerics._output import OutputGrid
+from ..numerics._radial import TRUNCATION
+from ._base import AbstractSolver
 
 __all__ = ["Spectral"]
 
@@ -130,7 +130,7 @@ def _pointwise(model: Model) -> bool:
 
 def _newton_level(model: Model, T: float, n: int, previous: Level | None) -> Level:
     """One collocation Newton solve at n nodes (continuation in delta_phi if plain Newton fails)."""
-    from ._newton import model_params, newton_solver
+    from ..numerics._newton import model_params, newton_solver
 
     density = model.density
     assert isinstance(density, CoupledDensity)

@@ -1,7 +1,7 @@
 """The study stage: parameter sweeps stored in Zarr (and netCDF), and fits to measured profiles.
 
-Needs the ``study`` extra (xarray, zarr, dask.distributed, tqdm); imported only by the commands
-that use it.
+Uses xarray, zarr, netCDF4 and dask.distributed (all in the base install); imported only by the
+commands that use it, so the numpy-only path never loads them.
 """
 
 from ._engine import SweepReport as SweepReport

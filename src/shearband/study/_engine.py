@@ -22,9 +22,9 @@ import numpy as np
 
 from .._result import Solution, Stats, Status
 from ..model import Model
+from ..numerics._batch import SolutionBatch, status_code
+from ..numerics._stack import make_stack
 from ..solvers import OutputGrid, make_solver
-from ..solvers._batch import SolutionBatch, status_code
-from ..solvers._stack import make_stack
 from ._spec import Sweep, iter_regions
 from ._store import FLOAT_VARS, RegionWriter, create_store, export_netcdf, open_store
 

@@ -31,8 +31,8 @@ import numpy as np
 from .._case import Case, _Parser, _show, load_case, parse_case
 from ..errors import CaseFileError, did_you_mean
 from ..model import Model
+from ..numerics._stack import stack_key
 from ..solvers import AUTO, METHODS, select_method
-from ..solvers._stack import stack_key
 from ._toml import dumps_toml
 
 __all__ = ["Point", "Sweep", "load_sweep", "parse_sweep"]

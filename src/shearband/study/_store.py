@@ -5,7 +5,7 @@ with the axis values as coordinate, plus ``r`` for the profiles.
 
 - ``A``, ``r_half``, ``r_1e``, ``error_estimate`` (float64), ``V``, ``phi`` (float64, with ``r``):
   NaN until computed (the Zarr fill value; unwritten chunks take no space).
-- ``status`` (int8): a code of :data:`~shearband.solvers._batch.STATUSES`, -1 = not computed;
+- ``status`` (int8): a code of :data:`~shearband.numerics._batch.STATUSES`, -1 = not computed;
   the CF attributes ``flag_values``/``flag_meanings`` and ``legend`` give names and messages.
 - ``method`` (int8): index into the attribute ``flag_meanings`` (the method names), -1 = none.
 - ``nodes`` (int32): the resolution the method used (radial nodes), -1 = none.
@@ -26,8 +26,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import DataFileError
+from ..numerics._batch import STATUSES
 from ..solvers import METHODS
-from ..solvers._batch import STATUSES
 from ._spec import Sweep, chunk_shape
 
 __all__ = ["FLOAT_VARS", "RegionWriter", "create_store", "export_netcdf", "open_store"]

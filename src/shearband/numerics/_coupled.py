@@ -34,9 +34,9 @@ from ._chebyshev import (
     interpolation_matrix,
     tail_integration_matrix,
 )
-from ._common import OutputGrid, finish
 from ._levels import LevelRun
-from ._quadrature import TRUNCATION, radial_power
+from ._output import OutputGrid, finish
+from ._radial import TRUNCATION, radial_power
 
 __all__ = [
     "CoupledGrid",

@@ -4,7 +4,7 @@ For a prescribed phi(r) the velocity obeys (MODEL.md)
 
     dV/dr = -P(r) = -A K(r),   K(r) = r^(D-2) Pi(r),   V(0) = 1,   V(inf) = 0.
 
-The substitution r = t^q of :func:`~shearband.solvers._quadrature.radial_power` turns K dr into
+The substitution r = t^q of :func:`~shearband.numerics._radial.radial_power` turns K dr into
 g(t) dt with g(t) = q t^(a-1) Pi(t^q), a = q (D-1), which is analytic at the wall even where
 K ~ r^(D-2) is singular (1 < D < 2). The integrators solve the linear ODE
 
@@ -42,8 +42,8 @@ import numpy as np
 from .._result import Solution, Stats, Status
 from ..model import Model
 from ._chebyshev import cc_nodes
-from ._common import OutputGrid, finish
-from ._quadrature import TRUNCATION, max_log_p0, radial_power
+from ._output import OutputGrid, finish
+from ._radial import TRUNCATION, max_log_p0, radial_power
 
 __all__ = ["RadialODE", "Run", "difference", "piecewise", "refine", "solve_ode"]
 

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from ..model import CoupledDensity, Model, kernel_nodes
-from ._quadrature import TRUNCATION, max_log_p0
+from ._radial import TRUNCATION, max_log_p0
 
 __all__ = ["RadialGrid", "domain_radius", "make_pde"]
 

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from shearband.solvers._relaxation import RadialGrid, domain_radius, make_pde
+from shearband.numerics._relaxation import RadialGrid, domain_radius, make_pde
 
-from ._ode_cases import coupled_case
+from tests.solvers._ode_cases import coupled_case
 
 
 @pytest.mark.parametrize(("dimension", "smoothing", "kernel"), [

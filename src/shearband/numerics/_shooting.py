@@ -15,9 +15,9 @@ import numpy as np
 from .._jax import jax_modules
 from .._result import Solution, Stats, Status
 from ..model import CoupledDensity, Model
-from ._common import OutputGrid, finish
 from ._coupled import coupled_unsupported, truncation
 from ._newton import model_params
+from ._output import OutputGrid, finish
 
 __all__ = ["SHOOTING_SOLVERS", "shooting_unsupported", "solve_coupled_shooting"]
 
