@@ -20,13 +20,14 @@ def test_contract_form(write_sweep):
                                 "p0.p0_ref"]
     assert sweep.axes["density.delta_phi"] == list(np.linspace(0.0, 0.02, 5))
     assert sweep.axes["p0.p0_ref"] == [0.01, 0.1]
-    assert sweep.shape == (5, 3, 2, 2) and len(sweep.points) == 60
+    assert sweep.shape == (5, 3, 2, 2) and sweep.methods.shape == (5, 3, 2, 2)
     # The default r grid is the base case's output grid (r_max = 30, 301 points).
     assert np.array_equal(sweep.r, np.linspace(0.0, 30.0, 301))
     # C order: the last axis varies fastest.
-    assert sweep.points[1].model.p0.p0_ref == 0.1 and sweep.points[2].model.kernel == "hemisphere"
-    assert sweep.points[0].method == "analytic"  # delta_phi = 0 is a uniform packing
-    assert sweep.points[-1].method == "quadrature"
+    assert sweep.model((0, 0, 0, 1)).p0.p0_ref == 0.1
+    assert sweep.model((0, 0, 1, 0)).kernel == "hemisphere"
+    assert np.all(sweep.methods[0] == "analytic")  # delta_phi = 0 is a uniform packing
+    assert np.all(sweep.methods[1:] == "quadrature")
 
 
 def test_inline_base_and_nested_axes(tmp_path):

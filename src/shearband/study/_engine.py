@@ -23,7 +23,6 @@ import numpy as np
 from .._result import Solution, Stats, Status
 from ..model import Model
 from ..numerics._batch import SolutionBatch, status_code
-from ..numerics._stack import make_stack
 from ..solvers import OutputGrid, make_solver
 from ._spec import Sweep, iter_regions
 from ._store import FLOAT_VARS, RegionWriter, create_store, export_netcdf, open_store
@@ -56,24 +55,31 @@ class SweepReport:
 
 
 def plan_jobs(sweep: Sweep, done: np.ndarray | None = None) -> list[Job]:
-    """The batches still to compute (all of them when ``done`` is None)."""
+    """The batches still to compute (all of them when ``done`` is None).
+
+    Each group of a batch is built directly as one stacked model from the sweep's plan: no
+    per-point object, and a stack pickles as a few arrays (cheap to ship to a Dask worker).
+    """
+    plan = sweep.plan
     index = np.arange(sweep.size).reshape(sweep.shape)
     jobs = []
     for region in iter_regions(sweep.shape, sweep.batch_size):
         if done is not None and np.all(done[region]):
             continue
         flat = index[region].ravel()
-        groups: dict[tuple[Any, ...], list[int]] = {}
-        points = sweep.points
-        for pos, i in enumerate(flat.tolist()):
-            groups.setdefault(points[i].group, []).append(pos)
+        of = plan.group_of[region].ravel()
         packed = []
-        for key, pos in groups.items():
-            models = [sweep.points[flat[j]].model for j in pos]
-            # A stack pickles as a few arrays: cheap to ship to a Dask worker.
-            packed.append((key[0], make_stack(models) or tuple(models), np.asarray(pos)))
+        for g in _in_order(of):
+            pos = np.flatnonzero(of == g)
+            packed.append((plan.groups[g].solver, plan.stack(g, flat[pos]), pos))
         jobs.append(Job(region=region, size=len(flat), groups=tuple(packed), r=sweep.r))
     return jobs
+
+
+def _in_order(values: np.ndarray) -> list[int]:
+    """The distinct values, in order of first occurrence."""
+    distinct, first = np.unique(values, return_index=True)
+    return [int(v) for v in distinct[np.argsort(first)]]
 
 
 def _solve_group(key: tuple[Any, ...], models: Sequence[Model], r: np.ndarray) -> SolutionBatch:

@@ -8,10 +8,12 @@
     [sweep]                                     # optional: how the sweep is stored and run
     r = { linspace = [0.0, 30.0, 61] }          # the fixed r grid of V and phi (or a list)
     batch_size = 2048                           # points per batch (and per Zarr chunk)
+    max_points = 1000000                        # the largest sweep it accepts (a size check)
 
-Every point's case is built with :meth:`~shearband.Case.with_values` and validated when the sweep
-is loaded, before anything is solved or written; an error names the sweep file, the axis key and
-the value.
+Every point is validated when the sweep is loaded, before anything is solved or written: the
+axes as arrays, the cases once per combination of the non-numeric axes (see ``_plan``); an error
+names the sweep file, the axis key and the value. A sweep larger than ``max_points`` is refused
+before its axes are even built, with its size estimate in the message.
 """
 
 from __future__ import annotations
@@ -31,27 +33,20 @@ import numpy as np
 from .._case import Case, _Parser, _show, load_case, parse_case
 from ..errors import CaseFileError, did_you_mean
 from ..model import Model
-from ..numerics._stack import stack_key
 from ..solvers import AUTO, METHODS, select_method
+from ._plan import Plan, build_plan
 from ._toml import dumps_toml
 
-__all__ = ["Point", "Sweep", "load_sweep", "parse_sweep"]
+__all__ = ["Sweep", "load_sweep", "parse_sweep"]
 
 TOP_KEYS = ("base", "axes", "sweep")
-SWEEP_KEYS = ("r", "batch_size")
+SWEEP_KEYS = ("r", "batch_size", "max_points")
 DEFAULT_BATCH = 2048
-
-
-@dataclass(frozen=True)
-class Point:
-    """One validated point of a sweep: its model and how to solve it."""
-
-    model: Model
-    method: str
-    solver: tuple[Any, ...]
-    """(method, rtol, atol, sorted options): points with equal keys share a solver."""
-    group: tuple[Any, ...]
-    """(solver, stack key): points with equal groups are solved by one solve_batch call."""
+#: The largest sweep accepted unless ``[sweep] max_points`` says more: 10^6 points is about
+#: 10 s of quadrature at 10^5 solves/s, and a store of 2.6 GB with V and phi at 161 radii.
+DEFAULT_MAX_POINTS = 1_000_000
+#: Bytes per point in the store besides V and phi: four float64, status, method, nodes, done.
+_SCALAR_BYTES = 4 * 8 + 1 + 1 + 4 + 1
 
 
 @dataclass(frozen=True)
@@ -64,8 +59,10 @@ class Sweep:
     axes: dict[str, list[Any]]
     r: np.ndarray
     batch_size: int
-    points: list[Point] = field(repr=False)
-    """Every point in C order of the axes (the last axis varies fastest)."""
+    plan: Plan = field(repr=False)
+    """Every point's model and method, as arrays in C order (the last axis varies fastest)."""
+    inputs: tuple[tuple[str, str], ...] = ()
+    """(path, SHA-256 of its bytes when loaded) of every table file a point reads."""
 
     @property
     def shape(self) -> tuple[int, ...]:
@@ -75,13 +72,26 @@ class Sweep:
     def size(self) -> int:
         return math.prod(self.shape)
 
+    @property
+    def methods(self) -> np.ndarray:
+        """The method each point runs (``auto`` resolved), an array of names of ``shape``."""
+        names = np.array([g.solver[0] for g in self.plan.groups], dtype=object)
+        return names[self.plan.group_of]
+
+    def model(self, index: tuple[int, ...]) -> Model:
+        """The model of the point at ``index`` (one index per axis)."""
+        flat = np.ravel_multi_index(index, self.shape)
+        return self.plan.stack(int(self.plan.group_of[index]), np.array([flat])).stacked
+
     def spec_hash(self) -> str:
-        """A hash of everything that determines the results and the store's layout."""
+        """A hash of everything that determines the results and the store's layout, including
+        the contents of every table file the points read (not only their paths)."""
         spec = {
             "base": _canonical(dict(self.base.data)),
             "axes": {k: _canonical(v) for k, v in self.axes.items()},
             "r": self.r.tolist(),
             "batch_size": self.batch_size,
+            "inputs": [list(item) for item in self.inputs],
         }
         text = json.dumps(spec, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()
@@ -112,6 +122,9 @@ class _SweepParser(_Parser):
 
     def __init__(self, source: str, base_dir: Path):
         super().__init__({}, source, base_dir)
+        self.max_points = DEFAULT_MAX_POINTS
+        self.n_radii = 0
+        self.base_case: Case | None = None
 
     def parse(self, data: Mapping[str, Any]) -> Sweep:
         for key in data:
@@ -119,7 +132,7 @@ class _SweepParser(_Parser):
                 raise self.fail(key, f"unknown key{did_you_mean(key, TOP_KEYS)}; "
                                 f"a sweep file has: {', '.join(TOP_KEYS)}")
         base, base_text = self.base(data.get("base"))
-        axes = self.axes(data.get("axes"))
+        self.base_case = base
         options = data.get("sweep", {})
         if not isinstance(options, dict):
             raise self.bad("sweep", options, "a table [sweep]")
@@ -131,9 +144,27 @@ class _SweepParser(_Parser):
         batch = options.get("batch_size", DEFAULT_BATCH)
         if isinstance(batch, bool) or not isinstance(batch, int) or batch < 1:
             raise self.bad("sweep.batch_size", batch, "an integer >= 1")
-        points = self.points(base, axes)
+        self.max_points = options.get("max_points", DEFAULT_MAX_POINTS)
+        if (isinstance(self.max_points, bool) or not isinstance(self.max_points, int)
+                or self.max_points < 1):
+            raise self.bad("sweep.max_points", self.max_points, "an integer >= 1")
+        self.n_radii = len(r)
+        axes = self.axes(data.get("axes"))
+        self.check_size("axes", math.prod(len(v) for v in axes.values()))
+        plan = build_plan(axes, self.check_point, _resolve, _solver_key)
+        inputs = tuple((path, _digest(path)) for path in plan.files)
         return Sweep(source=self.source, base=base, base_text=base_text, axes=axes, r=r,
-                     batch_size=batch, points=points)
+                     batch_size=batch, plan=plan, inputs=inputs)
+
+    def check_size(self, where: str, n: int) -> None:
+        """Refuse more than ``max_points`` points before any of them is built."""
+        if n <= self.max_points:
+            return
+        store = n * (2 * self.n_radii * 8 + _SCALAR_BYTES)
+        raise self.fail(where, f"{n:,} points: a store of about {store / 1e9:.3g} GB (V and phi "
+                        f"at {self.n_radii} radii) and at least {n / 1e5:.3g} s of solving at "
+                        f"10^5 solves/s; more than [sweep] max_points = {self.max_points:,}: "
+                        "raise max_points to run it")
 
     def base(self, value: Any) -> tuple[Case, str]:
         if value is None:
@@ -167,8 +198,11 @@ class _SweepParser(_Parser):
             axes[key] = self.values(where, spec)
         return axes
 
-    def values(self, where: str, spec: Any) -> list[Any]:
-        if isinstance(spec, dict):
+    def values(self, where: str, spec: Any, sized: bool = True) -> list[Any]:
+        """An axis's values (or, with ``sized=False``, the r grid's, which max_points does not
+        limit)."""
+        if isinstance(spec, dict) and len(spec) == 1 and next(iter(spec)) in ("linspace",
+                                                                                "logspace"):
             ((kind, args),) = spec.items()
             if (not isinstance(args, list) or len(args) != 3
                     or not all(_is_number(x) for x in args[:2])
@@ -176,9 +210,13 @@ class _SweepParser(_Parser):
                     or isinstance(args[2], bool) or not isinstance(args[2], int) or args[2] < 1):
                 raise self.bad(where, spec, f"{{ {kind} = [a, b, n] }} with finite numbers a, b "
                                "and an integer n >= 1")
+            if sized:
+                self.check_size(where, args[2])
             fn = np.linspace if kind == "linspace" else np.logspace
             values = [float(x) for x in fn(float(args[0]), float(args[1]), args[2])]
         elif isinstance(spec, list):
+            if sized:
+                self.check_size(where, len(spec))
             if not spec or any(isinstance(v, dict | list) for v in spec):
                 raise self.bad(where, spec, "a non-empty list of values, or "
                                "{ linspace = [a, b, n] } or { logspace = [a, b, n] }")
@@ -206,7 +244,7 @@ class _SweepParser(_Parser):
                                 "r_max; expected a list of radii or { linspace = [a, b, n] }")
             return np.linspace(0.0, out.r_max, out.n_points)
         if isinstance(spec, dict) and set(spec) == {"linspace"}:
-            r = np.asarray(self.values("sweep.r", spec), dtype=float)
+            r = np.asarray(self.values("sweep.r", spec, sized=False), dtype=float)
         elif isinstance(spec, list) and spec and all(_is_number(v) for v in spec):
             r = np.asarray(spec, dtype=float)
         else:
@@ -215,36 +253,17 @@ class _SweepParser(_Parser):
             raise self.bad("sweep.r", spec, "increasing radii >= 0 (grain diameters)")
         return r
 
-    def points(self, base: Case, axes: dict[str, list[Any]]) -> list[Point]:
-        keys = list(axes)
-        solvers: dict[tuple[Any, ...], tuple[Any, ...]] = {}
-        points = []
-        for combo in itertools.product(*axes.values()):
-            values = dict(zip(keys, combo, strict=True))
-            try:
-                case = base.with_values(values)
-            except CaseFileError as exc:
-                raise self.point_error(values, exc) from None
-            points.append(self.point(case, values, solvers))
-        return points
-
-    def point(self, case: Case, values: dict[str, Any], solvers: dict) -> Point:
-        s = case.solver
-        method = s.method
-        if method == AUTO:
-            try:
-                method, _ = select_method(case.model)
-            except ValueError as exc:
-                raise self.point_error(values, exc) from None
-        elif method in METHODS:
-            why = METHODS[method].unsupported(case.model)
-            if why is not None:
-                raise self.point_error(values, ValueError(f"method {method!r}: {why}"))
-        key = (method, s.rtol, s.atol, tuple(sorted(s.options.items())))
-        key = solvers.setdefault(key, key)
-        group = (key, stack_key(case.model))
-        return Point(model=case.model, method=method, solver=key,
-                     group=solvers.setdefault(group, group))
+    def check_point(self, values: Mapping[str, Any]) -> tuple[Case, str]:
+        """The exact check of one point: its whole case, and the method it runs."""
+        assert self.base_case is not None
+        try:
+            case = self.base_case.with_values(values)
+        except CaseFileError as exc:
+            raise self.point_error(values, exc) from None
+        try:
+            return case, _resolve(case, case.model)
+        except ValueError as exc:
+            raise self.point_error(values, exc) from None
 
     def point_error(self, values: Mapping[str, Any], exc: Exception) -> CaseFileError:
         where = ", ".join(f"{k} = {_show(v)}" for k, v in values.items())
@@ -257,13 +276,39 @@ class _SweepParser(_Parser):
                              key=key)
 
 
+def _resolve(case: Case, model: Model) -> str:
+    """The method ``case``'s solver settings run on ``model``; ValueError if it cannot."""
+    method = case.solver.method
+    if method == AUTO:
+        return select_method(model)[0]
+    if method in METHODS:
+        why = METHODS[method].unsupported(model)
+        if why is not None:
+            raise ValueError(f"method {method!r}: {why}")
+    return method
+
+
+def _solver_key(case: Case, method: str) -> tuple[Any, ...]:
+    """(method, rtol, atol, sorted options): points with equal keys share a solver."""
+    s = case.solver
+    return (method, s.rtol, s.atol, tuple(sorted(s.options.items())))
+
+
+def _digest(path: str) -> str:
+    try:
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    except OSError as exc:
+        raise CaseFileError(f"{path}: cannot read the table file ({exc.strerror})",
+                            file=path) from None
+
+
 def _flatten(table: Mapping[str, Any], prefix: str, out: dict[str, Any]) -> None:
     """``density = { delta_phi = [...] }`` and ``"density.delta_phi" = [...]`` are one axis."""
     for key, value in table.items():
         dotted = f"{prefix}{key}"
         is_spec = isinstance(value, dict) and len(value) == 1 and next(iter(value)) in (
             "linspace", "logspace")
-        if isinstance(value, dict) and not is_spec:
+        if isinstance(value, dict) and value and not is_spec:  # {} is a bad axis, not a table
             _flatten(value, dotted + ".", out)
         else:
             if dotted in out:
