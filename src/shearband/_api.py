@@ -8,6 +8,7 @@ from typing import Any
 from ._case import Case
 from ._result import Solution
 from .errors import CaseFileError, ConvergenceError
+from .numerics._threads import blas_limited
 from .solvers import AUTO, METHODS, make_solver, select_method
 
 __all__ = ["solve"]
@@ -66,7 +67,8 @@ def solve(
         solver = make_solver(name, {"rtol": rtol, "atol": atol, **opts})
     except (TypeError, ValueError) as exc:
         raise CaseFileError(f"{case.source}: solver.options: {exc}", key="solver.options") from None
-    solution = dataclasses.replace(solver.solve(case.model, case.output), method_reason=reason)
+    solution = dataclasses.replace(blas_limited(solver.solve, case.model, case.output),
+                                   method_reason=reason)
     if throw and not solution.success:
         raise ConvergenceError(solution)
     return solution

@@ -24,7 +24,7 @@ VARIABLES = ("A", "r_half", "r_1e", "error_estimate", "V", "phi", "status", "met
 
 
 def _load(path):
-    with xr.open_zarr(path, consolidated=False) as ds:
+    with xr.open_zarr(path) as ds:
         return ds.load()
 
 

@@ -9,6 +9,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from ..errors import DataFileError
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -46,16 +48,31 @@ def _positive(text: str) -> int:
     return n
 
 
+#: How long ``--scheduler`` waits for the scheduler to answer (seconds).
+CONNECT_TIMEOUT_S = 5.0
+
+
 @contextlib.contextmanager
 def dask_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
-    """A distributed Client for ``scheduler`` or a local cluster of ``workers``; else None."""
+    """A distributed Client for ``scheduler`` or a local cluster of ``workers``; else None.
+
+    A scheduler that cannot be reached within :data:`CONNECT_TIMEOUT_S`, or an address that is
+    not one, is a one-line DataFileError (exit 2), raised before any point is solved.
+    """
     if scheduler is None and workers is None:
         yield None
         return
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
-        with Client(scheduler) as client:
+        try:
+            client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+        except (ValueError, TypeError, OSError) as exc:  # TimeoutError is an OSError
+            reason = " ".join(str(exc).split()) or type(exc).__name__
+            raise DataFileError(f"--scheduler {scheduler!r}: cannot connect ({reason}); expected "
+                                "the address of a running dask.distributed scheduler, such as "
+                                "tcp://127.0.0.1:8786") from None
+        with client:
             yield client
         return
     with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,

@@ -11,6 +11,7 @@ composition depend only on the sweep file, so every path gives the same numbers,
 
 from __future__ import annotations
 
+import shutil
 import sys
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -23,9 +24,18 @@ import numpy as np
 from .._result import Solution, Stats, Status
 from ..model import Model
 from ..numerics._batch import SolutionBatch, status_code
+from ..numerics._threads import blas_limited
 from ..solvers import OutputGrid, make_solver
 from ._spec import Sweep, iter_regions
-from ._store import FLOAT_VARS, RegionWriter, create_store, export_netcdf, open_store
+from ._store import (
+    FLOAT_VARS,
+    RegionWriter,
+    check_netcdf_target,
+    consolidate,
+    create_store,
+    export_netcdf,
+    open_store,
+)
 
 __all__ = ["Job", "SweepReport", "plan_jobs", "run_job", "run_sweep"]
 
@@ -114,7 +124,7 @@ def run_job(job: Job) -> dict[str, Any]:
     out["method_index"] = np.zeros(n, dtype=np.int64)
     names: list[str] = []
     for key, models, pos in job.groups:
-        batch = _solve_group(key, models, job.r)
+        batch = blas_limited(_solve_group, key, models, job.r)  # small dense LA: one thread
         names.append(batch.method)
         for name in FLOAT_VARS:
             out[name][pos] = getattr(batch, name)
@@ -166,12 +176,17 @@ def run_sweep(
 
     start = time.perf_counter()
     out = Path(out)
+    if netcdf is not None:
+        check_netcdf_target(Path(netcdf), sweep)
+    done = None
     if out.exists():
         if not resume:
             raise DataFileError(f"{out}: already exists; use --resume to continue it, "
                                 "or a new -o path")
         done = open_store(out, sweep)
-    else:
+        if done is None:  # an unfinished creation of this sweep, with nothing done: redo it
+            shutil.rmtree(out)
+    if done is None:
         create_store(out, sweep)
         done = np.zeros(sweep.shape, dtype=bool)
     already = int(done.sum())
@@ -198,6 +213,7 @@ def run_sweep(
         if pending is not None:
             pending[1].result()
             finished(pending[0])
+    consolidate(out)
     if netcdf is not None:
         export_netcdf(out, Path(netcdf))
     return SweepReport(total=sweep.size, already_done=already, computed=computed,

@@ -1,5 +1,9 @@
 """The sweep store: one Zarr (format 2) group, created whole, filled region by region.
 
+Creation is atomic: the store is laid out under a temporary name beside ``OUT`` and renamed
+onto it when complete, so ``OUT`` is either absent or whole. Its metadata is consolidated at
+creation and after every run that writes to it, so ``xr.open_zarr(OUT)`` opens it directly.
+
 Layout (xarray reads it with ``xr.open_zarr``): one dimension per axis, named by its dotted key,
 with the axis values as coordinate, plus ``r`` for the profiles.
 
@@ -20,6 +24,9 @@ chunks (the local store replaces a chunk file atomically).
 from __future__ import annotations
 
 import json
+import os
+import shutil
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +37,8 @@ from ..numerics._batch import STATUSES
 from ..solvers import METHODS
 from ._spec import Sweep, chunk_shape
 
-__all__ = ["FLOAT_VARS", "RegionWriter", "create_store", "export_netcdf", "open_store"]
+__all__ = ["FLOAT_VARS", "RegionWriter", "check_netcdf_target", "consolidate", "create_store",
+           "export_netcdf", "open_store"]
 
 FLOAT_VARS = ("A", "r_half", "r_1e", "error_estimate")
 PROFILE_VARS = ("V", "phi")
@@ -50,41 +58,37 @@ def _method_names() -> list[str]:
 
 
 def create_store(path: Path, sweep: Sweep) -> None:
-    """Create the store at ``path`` with the full shape: values NaN, codes -1, done False."""
-    import dask.array as da
+    """Create the store at ``path`` with the full shape: values NaN, codes -1, done False.
+
+    It is laid out under ``.NAME.creating`` beside ``path`` (a leftover of a killed creation is
+    replaced) and renamed onto ``path`` once whole. A failure to write is a DataFileError.
+    """
+    tmp = path.with_name(f".{path.name}.creating")
+    try:
+        shutil.rmtree(tmp, ignore_errors=True)
+        _lay_out(tmp, sweep)
+        consolidate(tmp)
+        os.rename(tmp, path)
+    except OSError as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise DataFileError(f"{path}: cannot create the sweep store ({exc.strerror or exc})"
+                            ) from None
+
+
+def _lay_out(path: Path, sweep: Sweep) -> None:
+    """The coordinates and attributes through xarray, the (empty) variables through zarr."""
     import xarray as xr
+    import zarr
 
     from .. import __version__
 
-    dims = tuple(sweep.axes)
+    dims = list(sweep.axes)
     shape = sweep.shape
     chunks = chunk_shape(shape, sweep.batch_size)
-    nr = len(sweep.r)
-    variables: dict[str, Any] = {}
-    for name in FLOAT_VARS:
-        variables[name] = (dims, da.full(shape, np.nan, chunks=chunks))
-    for name in PROFILE_VARS:
-        variables[name] = ((*dims, "r"), da.full((*shape, nr), np.nan, chunks=(*chunks, nr)))
-    for name, dtype in CODE_VARS.items():
-        variables[name] = (dims, da.full(shape, -1, dtype=dtype, chunks=chunks))
-    variables["done"] = (dims, da.zeros(shape, dtype=bool, chunks=chunks))
     coords = {key: np.asarray(values) for key, values in sweep.axes.items()}
     coords["r"] = sweep.r
-    ds = xr.Dataset(variables, coords=coords)
-    for name, (long_name, units) in UNITS.items():
-        ds[name].attrs.update(long_name=long_name, units=units)
+    ds = xr.Dataset(coords=coords)
     ds["r"].attrs.update(long_name="distance from the moving wall", units="grain diameters")
-    ds["status"].attrs.update(
-        flag_values=[-1, *range(len(STATUSES))],
-        flag_meanings=" ".join(["not_computed", *(s.name for s in STATUSES)]),
-        legend=json.dumps({"-1": "not computed yet",
-                           **{str(i): f"{s.name}: {s.value}" for i, s in enumerate(STATUSES)}}),
-    )
-    names = _method_names()
-    ds["method"].attrs.update(flag_values=[-1, *range(len(names))],
-                              flag_meanings=" ".join(["none", *names]))
-    ds["nodes"].attrs.update(long_name="radial nodes (or grid points) the method used")
-    ds["done"].attrs.update(long_name="the point is finished (written after its values)")
     ds.attrs.update(
         title=f"shearband sweep {Path(sweep.source).name}",
         base_case=sweep.base_text,
@@ -94,34 +98,84 @@ def create_store(path: Path, sweep: Sweep) -> None:
         axes=json.dumps(list(sweep.axes)),
         shearband_version=__version__,
     )
-    # Only metadata and the small code arrays are written now: the dask arrays stay lazy.
-    ds.to_zarr(path, mode="w-", compute=False, consolidated=False, zarr_format=2)
-    # compute=False skips every variable; the codes and the done mask must exist on disk
-    # (their fill value is not -1/False), so they are written whole here.
-    import zarr
+    ds.to_zarr(path, mode="w-", consolidated=False, zarr_format=2)
 
     group = zarr.open_group(path, mode="r+", zarr_format=2)
-    for name, dtype in CODE_VARS.items():
-        group[name][...] = np.full(shape, -1, dtype=dtype)
-    group["done"][...] = np.zeros(shape, dtype=bool)
+    names = _method_names()
+    attrs: dict[str, dict[str, Any]] = {
+        name: {"long_name": long_name, "units": units}
+        for name, (long_name, units) in UNITS.items()}
+    attrs["status"] = dict(
+        flag_values=[-1, *range(len(STATUSES))],
+        flag_meanings=" ".join(["not_computed", *(s.name for s in STATUSES)]),
+        legend=json.dumps({"-1": "not computed yet",
+                           **{str(i): f"{s.name}: {s.value}" for i, s in enumerate(STATUSES)}}),
+    )
+    attrs["method"] = dict(flag_values=[-1, *range(len(names))],
+                           flag_meanings=" ".join(["none", *names]))
+    attrs["nodes"] = dict(long_name="radial nodes (or grid points) the method used")
+    attrs["done"] = dict(long_name="the point is finished (written after its values)")
+    nr = len(sweep.r)
+    for name in FLOAT_VARS:
+        group.create_array(name, shape=shape, chunks=chunks, dtype="float64", fill_value=np.nan,
+                           attributes={"_ARRAY_DIMENSIONS": dims, **attrs[name]})
+    for name in PROFILE_VARS:
+        group.create_array(name, shape=(*shape, nr), chunks=(*chunks, nr), dtype="float64",
+                           fill_value=np.nan,
+                           attributes={"_ARRAY_DIMENSIONS": [*dims, "r"], **attrs[name]})
+    # The codes and the done mask get no fill value (xarray would mask it as missing): they
+    # are written whole, -1 and False, one thread per array.
+    initial = {name: np.full(shape, -1, dtype=dtype) for name, dtype in CODE_VARS.items()}
+    initial["done"] = np.zeros(shape, dtype=bool)
+    arrays = [group.create_array(name, shape=shape, chunks=chunks, dtype=value.dtype,
+                                 fill_value=None,
+                                 attributes={"_ARRAY_DIMENSIONS": dims, **attrs[name]})
+              for name, value in initial.items()]
+    with ThreadPoolExecutor(len(arrays), thread_name_prefix="sweep-create") as pool:
+        for future in [pool.submit(a.__setitem__, Ellipsis, initial[a.basename])
+                       for a in arrays]:
+            future.result()
 
 
-def open_store(path: Path, sweep: Sweep) -> np.ndarray:
-    """Check that the store at ``path`` holds ``sweep``; return its done mask."""
+def consolidate(path: Path) -> None:
+    """Write the consolidated metadata xarray looks for first."""
+    import zarr
+
+    zarr.consolidate_metadata(str(path), zarr_format=2)
+
+
+def open_store(path: Path, sweep: Sweep) -> np.ndarray | None:
+    """Check that the store at ``path`` holds ``sweep``; return its done mask, or None when it
+    is an unfinished creation of this same sweep (no point done: :func:`run_sweep` lays it out
+    again)."""
     import zarr
 
     try:
         group = zarr.open_group(path, mode="r", zarr_format=2)
         stored = group.attrs.get("sweep_hash")
-        done = np.asarray(group["done"][...], dtype=bool)
     except Exception as exc:  # any unreadable store: say so in one line
         raise DataFileError(f"{path}: not a shearband sweep store ({exc})") from None
     expected = sweep.spec_hash()
+    if stored is None:
+        raise DataFileError(f"{path}: not a shearband sweep store (no sweep_hash attribute)")
     if stored != expected:
         raise DataFileError(
             f"{path}: created from a different sweep (spec hash {str(stored)[:12]} != "
-            f"{expected[:12]} for {sweep.source}); refusing to resume: use a new -o path"
+            f"{expected[:12]} for {sweep.source}, which covers the base case, the axes, the r "
+            "grid, the batch size and the contents of every table file); refusing to resume: "
+            "use a new -o path"
         )
+    names = (*FLOAT_VARS, *PROFILE_VARS, *CODE_VARS, "done")
+    try:
+        done = np.asarray(group["done"][...], dtype=bool)
+        complete = all(group[name].shape[:len(sweep.shape)] == sweep.shape for name in names)
+    except Exception:  # a variable missing or unreadable: the creation did not finish
+        done, complete = None, False
+    if not complete:
+        if done is not None and done.any():
+            raise DataFileError(f"{path}: damaged sweep store: some variables are missing or "
+                                "misshapen while points are marked done; use a new -o path")
+        return None
     if done.shape != sweep.shape:
         raise DataFileError(f"{path}: shape {done.shape} != the sweep's {sweep.shape}")
     return done
@@ -168,13 +222,44 @@ class RegionWriter:
         self.arrays["done"][region] = np.ones(values["A"].shape, dtype=bool)
 
 
+def check_netcdf_target(target: Path, sweep: Sweep) -> None:
+    """Before a sweep runs: ``target`` can be written, and is not a file that would be lost.
+
+    An existing file is replaced only when it is an export of this same sweep (its
+    ``sweep_hash`` attribute matches); its directory must exist and be writable.
+    """
+    parent = target.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise DataFileError(f"{target}: --netcdf: the directory {str(parent)!r} does not exist "
+                            "or is not writable")
+    if target.is_dir():
+        raise DataFileError(f"{target}: --netcdf: a directory, expected a netCDF file path")
+    if target.exists():
+        if _netcdf_hash(target) != sweep.spec_hash():
+            raise DataFileError(f"{target}: --netcdf: the file exists and is not an export of "
+                                "this sweep; remove it or choose another path")
+        if not os.access(target, os.W_OK):
+            raise DataFileError(f"{target}: --netcdf: the file is not writable")
+
+
+def _netcdf_hash(path: Path) -> str | None:
+    """The ``sweep_hash`` attribute of a netCDF file, or None if it is not one or has none."""
+    import netCDF4
+
+    try:
+        with netCDF4.Dataset(path, "r") as nc:
+            return str(nc.getncattr("sweep_hash"))
+    except (OSError, AttributeError, UnicodeError):
+        return None
+
+
 def export_netcdf(store: Path, target: Path) -> None:
     """Write the store as a netCDF4 file, atomically."""
     import xarray as xr
 
     from ..io import atomic_path
 
-    with xr.open_zarr(store, consolidated=False) as ds, atomic_path(target) as tmp:
+    with xr.open_zarr(store) as ds, atomic_path(target) as tmp:
         ds.load().to_netcdf(tmp, engine="netcdf4")
 
 
