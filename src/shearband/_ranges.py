@@ -52,10 +52,9 @@ def in_range(section: str, key: str, value: np.ndarray, numbers: dict[str, Any])
     rule = RANGES[(section, key)]
     lo = numbers[rule.lo] if isinstance(rule.lo, str) else rule.lo
     hi = numbers[rule.hi] if isinstance(rule.hi, str) else rule.hi
-    ok = np.isfinite(value)
-    ok &= (value >= lo) if rule.lo_closed else (value > lo)
-    ok &= (value <= hi) if rule.hi_closed else (value < hi)
-    return ok
+    above = (value >= lo) if rule.lo_closed else (value > lo)
+    below = (value <= hi) if rule.hi_closed else (value < hi)
+    return np.isfinite(value) & above & below
 
 
 def phi_inside(p0: Any, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -69,5 +68,5 @@ def phi_inside(p0: Any, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     d_lo, d_hi, hi_inclusive = p0.domain()
     inside = (lo >= d_lo) & ((hi <= d_hi) if hi_inclusive else (hi < d_hi))
     if p0.name == "free_volume":
-        inside &= lo > 0.0
+        inside = inside & (lo > 0.0)
     return inside

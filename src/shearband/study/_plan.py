@@ -190,9 +190,15 @@ def _check_combo(case: Case, numeric: list[tuple[int, str, str]], values: list[n
                for section in ("p0", "density")}
     for j, (_, section, name) in enumerate(numeric):
         numbers[section][name] = along(j)
+    # Every number the case gives for the law and the density, not only the axes: a fixed one
+    # may have its bound on an axis (phi_ref < phi_max with phi_max swept).
     ok = np.ones(n_shape, dtype=bool)
-    for j, (_, section, name) in enumerate(numeric):
-        ok &= in_range(section, name, along(j), numbers[section])
+    swept = {(section, name) for _, section, name in numeric}
+    for (section, name) in RANGES:
+        table = case.data.get(section)
+        given = (section, name) in swept or (isinstance(table, dict) and name in table)
+        if given and name in numbers[section]:
+            ok &= in_range(section, name, np.asarray(numbers[section][name]), numbers[section])
 
     # Per distinct density: its phi range and the method (method choice ignores p0 numbers).
     dens = [j for j, (_, section, _) in enumerate(numeric) if section == "density"]
