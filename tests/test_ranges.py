@@ -30,7 +30,7 @@ def _probes(*bounds: float) -> list[float]:
     for b in bounds:
         if math.isfinite(b):
             out.update({b, math.nextafter(b, -math.inf), math.nextafter(b, math.inf)})
-    return sorted(out) + [math.nan]
+    return [*sorted(out), math.nan]
 
 
 def _verdicts(case, keys, grids):

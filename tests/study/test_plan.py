@@ -1,5 +1,6 @@
 """The sweep plan: models and methods built from axes equal those of one Case per point."""
 
+import dataclasses
 import itertools
 import os
 
@@ -11,8 +12,8 @@ from shearband._case import Case
 from shearband.errors import CaseFileError
 from shearband.model import ConstantP0, FreeVolumeP0
 from shearband.solvers import METHODS, select_method
-from shearband.study import load_sweep
 from shearband.study import _plan as plan_module
+from shearband.study import load_sweep
 from shearband.study._spec import _resolve
 
 MIXED = """
@@ -107,8 +108,6 @@ def test_method_choice_ignores_the_p0_numbers(cases_dir):
             continue
         model = shearband.load_case(os.path.join(cases_dir, name)).model
         for changes in alternatives.get(type(model.p0), []):
-            import dataclasses
-
             other = dataclasses.replace(model, p0=dataclasses.replace(model.p0, **changes))
             for cls in METHODS.values():
                 assert cls.unsupported(other) == cls.unsupported(model), (name, cls.name)

@@ -61,6 +61,9 @@ batch_size = 1
         ('[axes]\n"density.length" = { linspace = [1.0, 2.0] }\n', "density.length", "linspace"),
         ('[axes]\n"density.length" = { linspace = [1.0, 2.0, 0] }\n', "density.length", "n >= 1"),
         ('[axes]\n"density.length" = []\n', "density.length", "non-empty"),
+        ('[axes]\n"density.delta_phi" = {}\n', "density.delta_phi", "{}: expected a list"),
+        ('[axes]\n"density.length" = [1.0]\n[sweep]\nmax_points = 0\n', "sweep.max_points",
+         ">= 1"),
         ('[axes]\n"density.length" = [1.0, 1.0]\n', "density.length", "distinct"),
         ('[axes]\n"density.length" = [1.0, "a"]\n', "density.length", "one type"),
         ('[axes]\n"output.r_max" = [1.0]\n', "output.r_max", "[sweep] r"),
@@ -108,3 +111,26 @@ def test_regions_tile_the_sweep_once(shape, batch):
         assert all(s.start % c == 0 for s, c in zip(region, chunks, strict=True))
         seen[region] += 1
     assert np.all(seen == 1)
+
+
+@pytest.mark.parametrize(("body", "count"), [
+    ('"density.length" = { linspace = [1.0, 2.0, 10000000] }\n', "10,000,000 points"),
+    ('"density.length" = { linspace = [1.0, 2.0, 2000] }\n'
+     '"density.delta_phi" = { linspace = [0.0, 0.01, 1000] }\n', "2,000,000 points"),
+])
+def test_sizes_refused_before_the_axes_are_built(write_sweep, body, count):
+    with pytest.raises(CaseFileError) as info:
+        load_sweep(write_sweep("[axes]\n" + body))
+    message = str(info.value)
+    assert count in message and "GB" in message and "max_points = 1,000,000" in message
+    assert "\n" not in message
+
+
+def test_max_points_raises_the_limit(write_sweep):
+    body = '[axes]\n"density.length" = [1.0, 2.0]\n"density.delta_phi" = [0.0, 0.01]\n'
+    with pytest.raises(CaseFileError, match=r"4 points: .*max_points = 3: raise max_points"):
+        load_sweep(write_sweep(body + "[sweep]\nmax_points = 3\n"))
+    sweep = load_sweep(write_sweep(body + "[sweep]\nmax_points = 4\n"))
+    assert sweep.size == 4
+    # The limit is no part of the results: it leaves the spec hash alone.
+    assert sweep.spec_hash() == load_sweep(write_sweep(body, name="t.toml")).spec_hash()

@@ -6,6 +6,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -238,3 +239,129 @@ def test_progress_bar_on_stderr(write_sweep, tmp_path, capsys):
     captured = capsys.readouterr()
     assert "3/3" in captured.err and "pt/s" in captured.err and "<" in captured.err  # rate, ETA
     assert "computed 3 in 3 batches" in captured.out
+
+
+def _small(write_sweep, name="s.toml"):
+    return write_sweep('[axes]\n"density.length" = [1.0, 2.0, 3.0]\n[sweep]\nr = [0.0, 1.0]\n'
+                       'batch_size = 1\n', name=name)
+
+
+def _open_strictly(store):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with xr.open_zarr(store) as ds:
+            return ds.load()
+
+
+def test_store_opens_without_warning_after_a_run_and_a_resume(write_sweep, tmp_path):
+    sweep = load_sweep(_small(write_sweep))
+    out = tmp_path / "o.zarr"
+    run_sweep(sweep, out, progress=False)
+    assert bool(_open_strictly(out).done.all())
+    # A store without consolidated metadata (an older one) gets it from the next resume.
+    (out / ".zmetadata").unlink()
+    again = run_sweep(sweep, out, resume=True, progress=False)
+    assert again.computed == 0
+    assert_identical(_open_strictly(out), _load(out))
+
+
+def test_resume_refuses_an_edited_table(tmp_path, cases_dir):
+    table = tmp_path / "t.csv"
+    table.write_text("phi,p0\n0.5,0.999\n0.6,0.99\n0.64,0.9\n")
+    case = Path(cases_dir, "dilatancy_exponential_3d.toml").read_text()
+    start, end = case.index("[p0]"), case.index("[density]")
+    (tmp_path / "base.toml").write_text(case[:start] + '[p0]\nlaw = "table"\nfile = "t.csv"\n\n'
+                                        + case[end:])
+    path = tmp_path / "s.toml"
+    path.write_text('base = "base.toml"\n[axes]\n"density.length" = [1.0, 2.0]\n[sweep]\n'
+                    'r = [0.0, 3.0]\nbatch_size = 1\n')
+    run_sweep(load_sweep(path), tmp_path / "o.zarr", progress=False)
+    table.write_text("phi,p0\n0.5,0.999\n0.6,0.95\n0.64,0.9\n")  # the path is unchanged
+    with pytest.raises(DataFileError, match=r"different sweep .* contents of every table file"):
+        run_sweep(load_sweep(path), tmp_path / "o.zarr", resume=True, progress=False)
+
+
+def test_interrupted_creation_leaves_no_store(write_sweep, tmp_path, monkeypatch):
+    sweep = load_sweep(_small(write_sweep))
+    out = tmp_path / "o.zarr"
+
+    def interrupted(self, selection, value):
+        raise KeyboardInterrupt
+
+    with monkeypatch.context() as patch:
+        patch.setattr(zarr.Array, "__setitem__", interrupted)
+        with pytest.raises(KeyboardInterrupt):
+            run_sweep(sweep, out, progress=False)
+    assert not out.exists()
+    report = run_sweep(sweep, out, progress=False)  # a fresh run: no "already exists"
+    assert report.computed == sweep.size
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".o.zarr")] == []
+
+
+def test_resume_repairs_a_partial_store(write_sweep, tmp_path):
+    import shutil
+
+    from shearband.cli import main
+
+    path = _small(write_sweep)
+    sweep = load_sweep(path)
+    whole, out = tmp_path / "whole.zarr", tmp_path / "o.zarr"
+    run_sweep(sweep, whole, progress=False)
+    # What an interrupted creation by an older version left: part of the variables, no point
+    # done, no consolidated metadata.
+    shutil.copytree(whole, out)
+    for name in ("A", "done", "phi", ".zmetadata"):
+        shutil.rmtree(out / name) if (out / name).is_dir() else (out / name).unlink()
+    assert main(["sweep", str(path), "-o", str(out), "--no-progress"]) == 2
+    assert main(["sweep", str(path), "-o", str(out), "--resume", "--no-progress"]) == 0
+    assert_identical(_open_strictly(out), _load(whole))
+
+
+def test_resume_refuses_a_damaged_store_with_points_done(write_sweep, tmp_path, capsys):
+    import shutil
+
+    from shearband.cli import main
+
+    path = _small(write_sweep)
+    out = tmp_path / "o.zarr"
+    run_sweep(load_sweep(path), out, progress=False)
+    shutil.rmtree(out / "V")
+    assert main(["sweep", str(path), "-o", str(out), "--resume", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "damaged sweep store" in err and err.count("\n") == 1
+
+
+def test_netcdf_target_checked_before_the_sweep_runs(write_sweep, tmp_path, capsys):
+    from shearband.cli import main
+
+    path = _small(write_sweep)
+    out = tmp_path / "o.zarr"
+    cmd = ["sweep", str(path), "-o", str(out), "--no-progress", "--netcdf"]
+    (tmp_path / "a_file").write_text("")
+    assert main([*cmd, str(tmp_path / "a_file" / "o.nc")]) == 2  # no such directory
+    assert "not writable" in capsys.readouterr().err and not out.exists()
+    unrelated = tmp_path / "keep.nc"
+    unrelated.write_text("precious")
+    assert main([*cmd, str(unrelated)]) == 2
+    assert "not an export of this sweep" in capsys.readouterr().err and not out.exists()
+    assert unrelated.read_text() == "precious"
+    # An export of the same sweep is replaced (exported again after a resume).
+    nc = tmp_path / "o.nc"
+    assert main([*cmd, str(nc)]) == 0
+    assert main([*cmd, str(nc), "--resume"]) == 0
+    with xr.open_dataset(nc) as ds:
+        assert ds.attrs["sweep_hash"] == load_sweep(path).spec_hash()
+
+
+@pytest.mark.parametrize("address", ["garbage", "tcp://127.0.0.1:1"])
+def test_unusable_scheduler_is_a_one_line_error(write_sweep, tmp_path, capsys, monkeypatch,
+                                                address):
+    from shearband.cli import _sweep, main
+
+    monkeypatch.setattr(_sweep, "CONNECT_TIMEOUT_S", 0.5)
+    out = tmp_path / "o.zarr"
+    code = main(["sweep", str(_small(write_sweep)), "-o", str(out), "--no-progress",
+                 "--scheduler", address])
+    err = capsys.readouterr().err
+    assert code == 2 and f"--scheduler {address!r}: cannot connect" in err
+    assert err.count("\n") == 1 and "Traceback" not in err and not out.exists()

@@ -150,8 +150,8 @@ def open_store(path: Path, sweep: Sweep) -> np.ndarray | None:
     again)."""
     import zarr
 
-    try:
-        group = zarr.open_group(path, mode="r", zarr_format=2)
+    try:  # the metadata on disk, not a consolidated copy of it that may be stale
+        group = zarr.open_group(path, mode="r", zarr_format=2, use_consolidated=False)
         stored = group.attrs.get("sweep_hash")
     except Exception as exc:  # any unreadable store: say so in one line
         raise DataFileError(f"{path}: not a shearband sweep store ({exc})") from None
@@ -166,11 +166,12 @@ def open_store(path: Path, sweep: Sweep) -> np.ndarray | None:
             "use a new -o path"
         )
     names = (*FLOAT_VARS, *PROFILE_VARS, *CODE_VARS, "done")
-    try:
+    done: np.ndarray | None = None
+    try:  # a variable missing or unreadable: the creation did not finish
         done = np.asarray(group["done"][...], dtype=bool)
         complete = all(group[name].shape[:len(sweep.shape)] == sweep.shape for name in names)
-    except Exception:  # a variable missing or unreadable: the creation did not finish
-        done, complete = None, False
+    except Exception:
+        complete = False
     if not complete:
         if done is not None and done.any():
             raise DataFileError(f"{path}: damaged sweep store: some variables are missing or "
