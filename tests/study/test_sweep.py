@@ -50,11 +50,18 @@ def test_few_hundred_points_equal_single_solves(write_sweep, tmp_path):
     report = run_sweep(sweep, tmp_path / "o.zarr", progress=False)
     assert (report.computed, report.failed, report.already_done) == (288, 0, 0)
     ds = _load(tmp_path / "o.zarr")
+    _assert_equal_single_solves(sweep, ds)
+    # Both methods occurred: delta_phi = 0 is the closed form, the rest quadrature.
+    names = ds.method.attrs["flag_meanings"].split()
+    assert set(np.unique(ds.method.values)) == {names.index("analytic") - 1,
+                                                names.index("quadrature") - 1}
+
+
+def _assert_equal_single_solves(sweep, ds):
     assert bool(ds.done.all())
     names = ds.method.attrs["flag_meanings"].split()
     base = sweep.base
-    index = np.ndindex(sweep.shape)
-    for idx in index:
+    for idx in np.ndindex(sweep.shape):
         values = {k: v[i] for (k, v), i in zip(sweep.axes.items(), idx, strict=True)}
         sol = shearband.solve(base.with_values(values), throw=False)
         point = ds.isel(dict(zip(sweep.axes, idx, strict=True)))
@@ -65,9 +72,23 @@ def test_few_hundred_points_equal_single_solves(write_sweep, tmp_path):
         assert np.array_equal(point.V.values, sol.velocity(sweep.r)), values
         phi = base.with_values(values).model.density.phi(sweep.r)
         assert np.array_equal(point.phi.values, phi), values
-    # Both methods occurred: delta_phi = 0 is the closed form, the rest quadrature.
-    assert set(np.unique(ds.method.values)) == {names.index("analytic") - 1,
-                                                names.index("quadrature") - 1}
+
+
+def test_mixed_axes_equal_single_solves(write_sweep, tmp_path):
+    # Structural axes (profile, kernel) crossed with numeric ones, one batch holding several
+    # groups: every point equals its own solve.
+    sweep = load_sweep(write_sweep("""
+        [axes]
+        "density.profile" = ["exponential", "gaussian"]
+        "density.delta_phi" = [0.0, 0.02]
+        "model.kernel" = ["flat", "hemisphere"]
+        "p0.p0_ref" = [0.98, 0.99]
+        [sweep]
+        r = { linspace = [0.0, 30.0, 13] }
+        batch_size = 8
+        """))
+    assert run_sweep(sweep, tmp_path / "o.zarr", progress=False).failed == 0
+    _assert_equal_single_solves(sweep, _load(tmp_path / "o.zarr"))
 
 
 def test_batch_of_hemisphere_scenes_equals_single_solves(cases_dir):
