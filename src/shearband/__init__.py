@@ -13,6 +13,7 @@ from ._api import solve as solve
 from ._case import Case as Case
 from ._case import load_case as load_case
 from ._case import parse_case as parse_case
+from ._continuation import continuation as continuation
 from ._result import Solution as Solution
 from ._result import Stats as Stats
 from ._result import Status as Status

@@ -7,10 +7,10 @@ import sys
 from collections.abc import Sequence
 
 from ..errors import CaseFileError, DataFileError
-from . import _bench, _converge, _fit, _forces, _relax, _simulate, _solve, _stability, _sweep
+from . import _bench, _continue, _converge, _fit, _forces, _relax, _simulate, _solve, _stability, _sweep
 
 #: The subcommands, in the order ``--help`` lists them.
-COMMANDS = [_solve, _relax, _forces, _simulate, _sweep, _fit, _converge, _bench, _stability]
+COMMANDS = [_solve, _relax, _continue, _forces, _simulate, _sweep, _fit, _converge, _bench, _stability]
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
