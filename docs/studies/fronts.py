@@ -2,12 +2,13 @@
 
     PYTHONPATH=src python docs/studies/fronts.py [PART ...]
 
-PARTs (default: all, in this order): ``map``, ``smoothing``, ``branch``, ``hysteresis``, ``forces``,
-``timing``. Writes the PNG charts into docs/studies/ and prints the tables the study quotes; the
-numbers are also written to out/studies/fronts.json. The scene (MODEL.md units: r in grain
-diameters, rates in 1/tau0) is the 3-D flat-kernel coupled density of issue 13: free-volume law
-p0 = 0.946 at phi = 0.62, phi_max = 0.64, phi_inf = 0.62, with delta_phi = 0.05 and
-rate_scale = 0.02, inside the region where the local equation has three roots.
+PARTs (default: all, in this order): ``map``, ``smoothing``, ``branch``, ``rate_branch``,
+``hysteresis``, ``forces``, ``timing``. Writes the PNG charts into docs/studies/ and prints the
+tables the study quotes; the numbers go to out/studies/fronts.json (a partial run updates its
+parts). The scene (MODEL.md units: r in grain diameters, rates in 1/tau0) is the 3-D flat-kernel
+coupled density of issue 13: free-volume law p0 = 0.946 at phi = 0.62, phi_max = 0.64,
+phi_inf = 0.62, with delta_phi = 0.05 and rate_scale = 0.02, inside the region where the local
+equation has three roots.
 """
 
 from __future__ import annotations
@@ -69,21 +70,26 @@ def loop_gain(phi, r, A, D, delta_phi, rate_scale):
     return delta_phi * rate_scale * P / (P + rate_scale) ** 2 * r ** (D - 1.0) * -dlp
 
 
-def root_count(D, delta_phi, rate_scale, A_values, r, n_phi=801):
-    """The most roots of h(.; r, A) in [phi_inf - delta_phi, phi_inf] over r and the A values,
-    and the largest loop gain there (sign changes on n_phi points)."""
+def root_count(D, delta_phi, rate_scale, A_values, r, n_phi=401):
+    """The most roots of h(.; r, A) in [phi_inf - delta_phi, phi_inf] over r and the A values
+    (sign changes on n_phi points), and the largest loop gain at a root. A single root has gain
+    < 1 (h rises through it); three roots have a middle one with gain > 1; so the boundary of the
+    several-roots region is where the largest gain at a root is 1 (a fold of the local equation)."""
     phi = np.linspace(PHI_INF - delta_phi, PHI_INF, n_phi)[None, None, :]
     A = np.asarray(A_values)[None, :, None]
     rr = r[:, None, None]
     h = local_h(phi, rr, A, D, delta_phi, rate_scale)
-    count = int((np.diff(np.sign(h), axis=-1) != 0).sum(-1).max())
-    return count, float(np.max(loop_gain(phi, rr, A, D, delta_phi, rate_scale)))
+    change = np.diff(np.sign(h), axis=-1) != 0
+    count = int(change.sum(-1).max())
+    mid = 0.5 * (phi[..., 1:] + phi[..., :-1])
+    gain = np.where(change, loop_gain(mid, rr, A, D, delta_phi, rate_scale), 0.0)
+    return count, float(np.max(gain))
 
 
 def part_map() -> None:
     """Root count and loop gain over (delta_phi, rate_scale) for A in [0.3, 2] x its uniform value
     (the protocol of issue 13), per D; markers: the count at the A of the coupled solution of each
-    kernel (smoothing = 1, so that the solution exists and is unique to solve)."""
+    kernel (smoothing = 1, where the solve is well posed; rtol 1e-4 is ample for a root count)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -97,12 +103,12 @@ def part_map() -> None:
     summary = {}
     for row, D in enumerate((2.0, 3.0)):
         A_uni = -(D - 1.0) * log_p0(PHI_INF)
-        r = np.linspace(1e-3, (40.0 / -log_p0(PHI_INF - 0.08)) ** (1.0 / (D - 1.0)), 300)
+        r = np.linspace(1e-3, (40.0 / -log_p0(PHI_INF - 0.08)) ** (1.0 / (D - 1.0)), 200)
         counts = np.zeros((len(rates), len(dphis)))
         gains = np.zeros_like(counts)
         for i, rs in enumerate(rates):
             for j, dp in enumerate(dphis):
-                counts[i, j], gains[i, j] = root_count(D, dp, rs, A_uni * np.geomspace(0.3, 2.0, 16), r)
+                counts[i, j], gains[i, j] = root_count(D, dp, rs, A_uni * np.geomspace(0.3, 2.0, 12), r)
         summary[f"D={D:g}"] = {"multi_root_cells": int((counts > 1).sum()), "cells": counts.size,
                                "max_gain": float(gains.max())}
         for col, kernel in enumerate(("flat", "hemisphere")):
@@ -110,11 +116,11 @@ def part_map() -> None:
             ax.pcolormesh(dphis, rates, counts, shading="nearest", cmap="Greys", vmin=0, vmax=4)
             if gains.max() > 1.0 > gains.min():
                 ax.contour(dphis, rates, gains, levels=[1.0], colors="C3", linewidths=2)
-            ax.plot([], [], color="C3", lw=2, label="loop gain = 1 (A band)")
+            ax.plot([], [], color="C3", lw=2, label="loop gain at a root = 1")
             marks = {"several": [], "one": [], "failed": []}
             for dp in dphis[1::3]:
                 for rs in rates[::3]:
-                    sol = shearband.solve(scene(1.0, dp, rs, dimension=D, kernel=kernel), rtol=1e-5,
+                    sol = shearband.solve(scene(1.0, dp, rs, dimension=D, kernel=kernel), rtol=1e-4,
                                           throw=False)
                     if not sol.success:
                         marks["failed"].append((dp, rs))
@@ -125,7 +131,8 @@ def part_map() -> None:
                 if marks[name]:
                     x, y = zip(*marks[name], strict=True)
                     ax.plot(x, y, style, color="C0" if name != "failed" else "C1", ms=6,
-                            label=f"own A: {name}" + (" roots" if name != "failed" else " solve"))
+                            label={"several": "own A: several roots", "one": "own A: one root",
+                                   "failed": "own A: solve failed"}[name])
             summary[f"D={D:g} {kernel}"] = {k: len(v) for k, v in marks.items()}
             ax.set(xscale="linear", yscale="log", title=f"D = {D:g}, {kernel} kernel",
                    xlabel="delta_phi", ylabel="rate_scale (1/tau0)")
@@ -315,7 +322,7 @@ def part_branch() -> dict:
     import shearband
 
     branches = {}
-    for s in (1.0, 0.5):
+    for s in (1.0, 0.5, 0.25):
         case = scene(s, delta_phi=0.005)
         t0 = time.perf_counter()
         b = shearband.continuation(case, "density.delta_phi", 0.08, stability=True, max_nodes=513)
@@ -359,6 +366,22 @@ def part_branch() -> dict:
     return branches
 
 
+def part_rate_branch() -> None:
+    """Continuation in rate_scale from 0.1 down to 0.003 at delta_phi = 0.05, smoothing 0.5:
+    across the several-roots boundary of the map in the other direction."""
+    import shearband
+
+    t0 = time.perf_counter()
+    b = shearband.continuation(scene(0.5, rate_scale=0.1), "density.rate_scale", 0.003, stability=True,
+                               max_nodes=513)
+    NUMBERS["rate_branch"] = {"end": b.end.name, "points": len(b.value), "folds": [f.__dict__ for f in b.folds],
+                              "unstable": int(np.sum(~b.stable)), "max_eigenvalue": float(np.max(b.eigenvalue)),
+                              "min_eigenvalue": float(np.min(b.eigenvalue)), "nodes": sorted(set(b.nodes)),
+                              "r_half": [float(b.r_half[0]), float(b.r_half[-1])],
+                              "wall_s": time.perf_counter() - t0}
+    print("rate_scale branch:", json.dumps(NUMBERS["rate_branch"]))
+
+
 # -- hysteresis: the transient equation from the branch states at the neighbouring delta_phi --------
 
 def relax_from(model, phi_start, cells: int, t_end: float):
@@ -392,6 +415,7 @@ def part_hysteresis(branches: dict) -> None:
     fig, ax = plt.subplots(figsize=(6, 4), layout="constrained")
     rows = {}
     steady = b.profiles(idx[target])[2]
+    ends = []
     for name, v in (("from below", below), ("from above", above)):
         start = b.profiles(idx[v])[2]
         t, dist, grid, final = relax_from(model, start, 512, 40.0)
@@ -400,7 +424,9 @@ def part_hysteresis(branches: dict) -> None:
         k = (dist > 1e-7) & (dist < 1e-4)
         rate = float(np.polyfit(t[k], np.log(dist[k]), 1)[0]) if k.sum() > 3 else float("nan")
         rows[name] = {"start": float(b.value[idx[v]]), "end_vs_branch": diff, "decay_rate": rate}
+        ends.append(final)
         ax.semilogy(t, np.maximum(dist, 1e-16), label=f"{name} (delta_phi {b.value[idx[v]]:.4f})")
+    rows["below_vs_above"] = float(np.max(np.abs(ends[0] - ends[1])))
     rows["eigenvalue"] = float(b.eigenvalue[idx[target]])
     rows["value"] = float(b.value[idx[target]])
     NUMBERS["hysteresis"] = rows
@@ -414,16 +440,19 @@ def part_hysteresis(branches: dict) -> None:
 
 # -- forces --------------------------------------------------------------------------------------
 
-def part_forces(sols: dict) -> None:
+def part_forces() -> None:
+    """The sharp band at smoothing 0.5, solved to rtol 1e-9 (the force PDF reaches far into the
+    tail, where the study's rtol = 1e-6 leaves a noise floor near 1e-8), against the Gaussian."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    import shearband
     from shearband.forces import force_pdf, spectrum
 
-    s = min(sols)
-    sharp = sols[s]
+    s = 0.5
+    sharp = shearband.solve(scene(s), rtol=1e-9)
     gauss = gaussian_band(sharp.r_half)
     fig, (ax_p, ax_q) = plt.subplots(1, 2, figsize=(11, 4), layout="constrained")
     rows = {}
@@ -436,9 +465,11 @@ def part_forces(sols: dict) -> None:
         ax_p.semilogy(F, pdf.rho(F), style, label=f"{name} (F0 = {pdf.F0:.3g})")
         ax_q.loglog(spec.omega, spec.Q, style, label=name)
     NUMBERS["forces"] = rows
-    print(f"forces (smoothing {s}, r_half {sharp.r_half:.4f}):")
-    for name, row in rows.items():
-        print(f"  {name}: " + ", ".join(f"{k} {v:.4g}" for k, v in row.items()))
+    NUMBERS["forces"]["sharp_nodes"] = sharp.stats.nodes
+    NUMBERS["forces"]["r_half"] = sharp.r_half
+    print(f"forces (smoothing {s}, rtol 1e-9, {sharp.stats.nodes} nodes, r_half {sharp.r_half:.4f}):")
+    for name in ("sharp", "gaussian"):
+        print(f"  {name}: " + ", ".join(f"{k} {v:.4g}" for k, v in rows[name].items()))
     ax_p.set(xlabel="F", ylabel="rho(F)", title="force PDF (MODEL.md: rho = P / ((D-1) r^(D-2)))")
     ax_q.set(xlabel="omega (1/tau0)", ylabel="Q(omega)", title="power spectrum")
     ax_p.legend()
@@ -481,28 +512,34 @@ def part_timing() -> None:
 
 
 def main(parts: list[str]) -> None:
-    parts = parts or ["map", "smoothing", "branch", "hysteresis", "forces", "timing"]
+    parts = parts or ["map", "smoothing", "branch", "rate_branch", "hysteresis", "forces", "timing"]
     t0 = time.perf_counter()
-    sols = branches = None
+    branches = None
     for part in parts:
         t = time.perf_counter()
         if part == "map":
             part_map()
         elif part == "smoothing":
-            sols = part_smoothing()
+            part_smoothing()
         elif part == "branch":
             branches = part_branch()
+        elif part == "rate_branch":
+            part_rate_branch()
         elif part == "hysteresis":
             part_hysteresis(branches if branches is not None else part_branch())
         elif part == "forces":
-            part_forces(sols if sols is not None else part_smoothing())
+            part_forces()
         elif part == "timing":
             part_timing()
         else:
             raise SystemExit(f"unknown part {part!r}")
         print(f"[{part}: {time.perf_counter() - t:.1f} s]")
     OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / "fronts.json").write_text(json.dumps(NUMBERS, indent=2, default=str) + "\n")
+    path = OUT / "fronts.json"
+    # A partial run updates the parts it ran.
+    numbers = json.loads(path.read_text()) if path.exists() else {}
+    numbers.update(NUMBERS)
+    path.write_text(json.dumps(numbers, indent=2, default=str) + "\n")
     print(f"total {time.perf_counter() - t0:.1f} s; numbers in {OUT / 'fronts.json'}")
 
 
