@@ -233,3 +233,22 @@ def test_resolution_limit_ends_the_branch():
     b = shearband.continuation(make_case(), "density.delta_phi", 0.03, max_nodes=17)
     assert b.end is BranchEnd.start_failed and "max_refinements" in b.message
     assert len(b.value) == 0
+
+
+@pytest.mark.slow
+def test_strong_feedback_branch_has_no_fold():
+    """docs/studies/fronts.md: 3-D flat kernel, rate_scale 0.02, smoothing 1, delta_phi 0.005 ->
+    0.08 crosses into the region where the local equation has three roots; the smoothed branch
+    has no turning point and stays stable, and every point's estimate meets the tolerance."""
+    data = {
+        "model": {"dimension": 3, "kernel": "flat"},
+        "p0": {"law": "free_volume", "p0_ref": 0.946, "phi_ref": 0.62, "phi_max": 0.64},
+        "density": {"profile": "coupled", "phi_inf": 0.62, "delta_phi": 0.005, "rate_scale": 0.02,
+                    "smoothing": 1.0},
+        "solver": {"rtol": 1e-6},
+    }
+    b = shearband.continuation(make_case(data), "density.delta_phi", 0.08, stability=True, max_nodes=513)
+    assert b.end is BranchEnd.completed, b.message
+    assert b.folds == () and bool(np.all(b.stable))
+    assert np.all(np.diff(b.value) > 0) and np.all(np.diff(b.A) < 0)
+    assert np.all(b.error_estimate <= 1e-6)

@@ -441,7 +441,7 @@ def part_hysteresis(branches: dict) -> None:
 # -- forces --------------------------------------------------------------------------------------
 
 def part_forces() -> None:
-    """The sharp band at smoothing 0.5, solved to rtol 1e-9 (the force PDF reaches far into the
+    """The sharp band at smoothing 0.5, solved to rtol 1e-8 (the force PDF reaches far into the
     tail, where the study's rtol = 1e-6 leaves a noise floor near 1e-8), against the Gaussian."""
     import matplotlib
 
@@ -452,7 +452,7 @@ def part_forces() -> None:
     from shearband.forces import force_pdf, spectrum
 
     s = 0.5
-    sharp = shearband.solve(scene(s), rtol=1e-9)
+    sharp = shearband.solve(scene(s), rtol=1e-8)
     gauss = gaussian_band(sharp.r_half)
     fig, (ax_p, ax_q) = plt.subplots(1, 2, figsize=(11, 4), layout="constrained")
     rows = {}
@@ -461,13 +461,13 @@ def part_forces() -> None:
         pdf = force_pdf(sol, 3.0)
         spec = spectrum(sol, 3.0, omega)
         rows[name] = {**pdf.summary(), **spec.summary()}
-        F = np.linspace(0.0, 8.0 * pdf.F0, 801)
+        F = np.linspace(1e-3, 8.0 * pdf.F0, 801)  # rho(0) is 0/0 in 3-D (r = 0)
         ax_p.semilogy(F, pdf.rho(F), style, label=f"{name} (F0 = {pdf.F0:.3g})")
         ax_q.loglog(spec.omega, spec.Q, style, label=name)
     NUMBERS["forces"] = rows
     NUMBERS["forces"]["sharp_nodes"] = sharp.stats.nodes
     NUMBERS["forces"]["r_half"] = sharp.r_half
-    print(f"forces (smoothing {s}, rtol 1e-9, {sharp.stats.nodes} nodes, r_half {sharp.r_half:.4f}):")
+    print(f"forces (smoothing {s}, rtol 1e-8, {sharp.stats.nodes} nodes, r_half {sharp.r_half:.4f}):")
     for name in ("sharp", "gaussian"):
         print(f"  {name}: " + ", ".join(f"{k} {v:.4g}" for k, v in rows[name].items()))
     ax_p.set(xlabel="F", ylabel="rho(F)", title="force PDF (MODEL.md: rho = P / ((D-1) r^(D-2)))")
@@ -481,34 +481,36 @@ def part_forces() -> None:
 
 # -- cost: continuation against a solve per point ------------------------------------------------
 
-def part_timing() -> None:
-    """One branch (smoothing 1, delta_phi 0.005 -> 0.05), warm: the continuation's time per point
-    against spectral solving each of its points from scratch, in the same process."""
+def part_timing(repeats: int = 5) -> None:
+    """One branch (smoothing 1, delta_phi 0.005 -> 0.05), warm (every size compiled first): the
+    continuation's time per point against spectral solving each of its points from scratch, in the
+    same process, interleaved, min and median of ``repeats`` runs."""
     import shearband
 
     case = scene(1.0, delta_phi=0.005)
-    shearband.continuation(case, "density.delta_phi", DELTA_PHI, max_nodes=513)  # compile
-    times = []
-    for _ in range(3):
-        t0 = time.perf_counter()
-        b = shearband.continuation(case, "density.delta_phi", DELTA_PHI, max_nodes=513)
-        times.append(time.perf_counter() - t0)
+    b = shearband.continuation(case, "density.delta_phi", DELTA_PHI, max_nodes=513)  # compile
     cases = [case.with_values({"density.delta_phi": float(v)}) for v in b.value]
     for c in cases:  # compile every size the solves reach
         shearband.solve(c)
-    solve_times = []
-    for _ in range(3):
+    times, solve_times = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        shearband.continuation(case, "density.delta_phi", DELTA_PHI, max_nodes=513)
+        times.append((time.perf_counter() - t0) / len(b.value))
         t0 = time.perf_counter()
         for c in cases:
             shearband.solve(c)
-        solve_times.append(time.perf_counter() - t0)
-    per_branch, per_solve = min(times) / len(b.value), min(solve_times) / len(b.value)
-    NUMBERS["timing"] = {"points": len(b.value), "continuation_per_point_s": per_branch,
-                         "solve_per_point_s": per_solve, "ratio": per_solve / per_branch,
-                         "continuation_runs_s": times, "solve_runs_s": solve_times, "nodes": sorted(set(b.nodes))}
-    print(f"timing: {len(b.value)} points; continuation {per_branch * 1e3:.1f} ms/point, independent "
-          f"spectral solve {per_solve * 1e3:.1f} ms/point (min of 3 warm runs): solve / continuation = "
-          f"{per_solve / per_branch:.2f}")
+        solve_times.append((time.perf_counter() - t0) / len(b.value))
+    row = {"points": len(b.value), "nodes": sorted(set(b.nodes)),
+           "continuation_per_point_s": {"min": min(times), "median": float(np.median(times))},
+           "solve_per_point_s": {"min": min(solve_times), "median": float(np.median(solve_times))},
+           "ratio_min": min(solve_times) / min(times),
+           "ratio_median": float(np.median(solve_times) / np.median(times))}
+    NUMBERS["timing"] = row
+    print(f"timing: {len(b.value)} points, nodes {row['nodes']}; per point: continuation "
+          f"{min(times) * 1e3:.1f} ms (median {np.median(times) * 1e3:.1f}), independent spectral solve "
+          f"{min(solve_times) * 1e3:.1f} ms (median {np.median(solve_times) * 1e3:.1f}); solve / continuation "
+          f"= {row['ratio_min']:.2f} (min), {row['ratio_median']:.2f} (median) of {repeats} warm runs")
 
 
 def main(parts: list[str]) -> None:

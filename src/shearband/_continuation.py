@@ -12,7 +12,7 @@ import numpy as np
 
 from ._case import DENSITY_KEYS, P0_KEYS, Case
 from ._result import _readonly
-from .errors import CaseFileError
+from .errors import CaseFileError, did_you_mean
 from .model import CoupledDensity
 from .numerics._continuation import BranchEnd, ContinuationSettings
 
@@ -109,8 +109,6 @@ def _check(case: Case, key: str, to: float) -> float:
                     "(a prescribed density has no steady-state branch to follow)")
     keys = numeric_keys(case)
     if key not in keys:
-        from .errors import did_you_mean
-
         raise _fail(case, key, f"not a numeric key of this case{did_you_mean(key, keys)}; "
                     f"continuation takes one of: {', '.join(keys)}")
     section, _, name = key.partition(".")
