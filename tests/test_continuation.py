@@ -153,6 +153,17 @@ def test_max_steps_keeps_the_points():
     assert len(trace.points) == 6  # the start and five accepted steps
 
 
+def test_unresolved_point_ends_the_branch_and_keeps_the_points():
+    """A discretisation whose error estimate (here 1e-9 A, 1/tau0) passes the tolerance 1e-10
+    beyond A = 0.1 and that cannot be refined: the branch ends there with max_refinements."""
+    import dataclasses
+
+    disc = dataclasses.replace(local_problem(), estimate=lambda x, lam, floor: 1e-9 * lam)
+    trace = follow(disc, np.array([local_root(0.02)]), 0.02, 0.3, ContinuationSettings(tol=1e-10))
+    assert trace.end is BranchEnd.max_refinements and "error estimate" in trace.message
+    assert len(trace.points) >= 3 and all(p.lam <= 0.1 for p in trace.points)
+
+
 # -- the coupled model ----------------------------------------------------------------------------
 
 
