@@ -28,10 +28,16 @@ import numpy as np
 from ..model import CoupledDensity, Model, kernel_nodes
 from ._radial import TRUNCATION, max_log_p0
 
-__all__ = ["RadialGrid", "domain_radius", "make_pde"]
+__all__ = ["RadialGrid", "dense_memory", "domain_radius", "make_pde"]
 
 #: Kernel rule size for the non-flat kernels (phi is only piecewise linear in s).
 KERNEL_NODES = 16
+
+
+def dense_memory(cells: int) -> int:
+    """Bytes of the dense cells x cells float64 matrices of a run on ``cells`` cells: about 8
+    (identity, Laplacian, rate Jacobian and its products, the implicit solver's matrix and LU)."""
+    return 8 * 8 * cells**2
 
 
 def domain_radius(model: Model, truncation: float = TRUNCATION) -> float:

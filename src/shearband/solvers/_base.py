@@ -39,6 +39,12 @@ class AbstractSolver(abc.ABC):
     def unsupported(cls, model: Model) -> str | None:
         """Why this method cannot solve ``model``, or None when it can."""
 
+    def working_memory(self) -> int | None:
+        """Estimated bytes of the method's largest arrays at the finest resolution its options
+        allow, or None where the method does not estimate it. A case file refuses a solver
+        whose estimate exceeds ``[solver] max_memory`` before anything is allocated."""
+        return None
+
     def check(self, model: Model) -> None:
         """Raise ``ValueError`` naming the method when it cannot solve ``model`` (an input error,
         not a numerical failure: :func:`shearband.solve` checks ``unsupported`` first)."""

@@ -11,7 +11,7 @@ import numpy as np
 from .._result import Solution, Stats, Status
 from ..model import Model
 from ..numerics._output import OutputGrid, finish
-from ..numerics._relaxation import RadialGrid, domain_radius, make_pde
+from ..numerics._relaxation import RadialGrid, dense_memory, domain_radius, make_pde
 from ._base import AbstractSolver
 
 __all__ = ["PyPDE", "relax_to_steady"]
@@ -96,6 +96,10 @@ class PyPDE(AbstractSolver):
         if self.method not in IVP_METHODS:
             raise ValueError(f"pypde: method = {self.method!r}: expected one of: "
                              f"{', '.join(IVP_METHODS)}")
+
+    def working_memory(self) -> int:
+        """The dense matrices of the finest grid, ``max_cells`` cells (see ``dense_memory``)."""
+        return dense_memory(self.max_cells)
 
     @classmethod
     def unsupported(cls, model: Model) -> str | None:

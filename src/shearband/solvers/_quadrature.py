@@ -77,6 +77,13 @@ class Quadrature(AbstractSolver):
         if self.kernel_nodes is not None and self.kernel_nodes < 1:
             raise ValueError(f"quadrature: kernel_nodes = {self.kernel_nodes}: expected >= 1")
 
+    def working_memory(self) -> int:
+        """About 48 n^2 bytes for the n x n tail-integration matrix and its temporaries, plus
+        32 n n_s for ln Pi on n nodes x n_s kernel nodes (a non-flat kernel), n the finest level."""
+        n = self.nodes if self.nodes is not None else self.max_nodes
+        n_s = self.kernel_nodes if self.kernel_nodes is not None else (n + 1) // 2
+        return 48 * n * n + 32 * n * n_s
+
     @classmethod
     def unsupported(cls, model: Model) -> str | None:
         if not model.density.prescribed:

@@ -6,8 +6,14 @@ cheapest method adequate for the density model.
 
 from __future__ import annotations
 
+import dataclasses
+import math
+import reprlib
+import types
+import typing
 from typing import Any
 
+from ..errors import did_you_mean
 from ..model import Model
 from ._analytic import Analytic
 from ._base import AbstractSolver
@@ -58,11 +64,18 @@ def select_method(model: Model, transient: bool = False) -> tuple[str, str]:
     )
 
 
+#: Largest integer an option accepts: every count a method takes fits in 64 bits.
+MAX_OPTION_INT = 2**63 - 1
+
+
 def make_solver(name: str, options: dict[str, Any] | None = None) -> AbstractSolver:
     """An instance of the registered method ``name`` configured with ``options``.
 
-    Raises ``ValueError`` for an unknown name (listing the valid ones) and ``TypeError`` for an
-    unknown option.
+    Raises ``ValueError`` for an unknown name (listing the valid ones), ``TypeError`` for an
+    unknown option (listing the method's options: its dataclass fields, tolerances aside) or a
+    value of the wrong type for the field's annotation (``int``: an integer, not a bool, below
+    2^63; ``float``: a finite number; ``str``: a string), and whatever ``ValueError`` the
+    method's own range checks raise.
     """
     try:
         cls = METHODS[name]
@@ -70,4 +83,39 @@ def make_solver(name: str, options: dict[str, Any] | None = None) -> AbstractSol
         raise ValueError(
             f"unknown method {name!r}; expected one of: {AUTO}, {', '.join(METHODS)}"
         ) from None
-    return cls(**(options or {}))
+    options = dict(options or {})
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    hints = typing.get_type_hints(cls)
+    for key, value in options.items():
+        if key not in fields:
+            takes = [f for f in fields if f not in ("rtol", "atol")]
+            raise TypeError(f"unknown option {key!r} for method {name!r}{did_you_mean(key, takes)}; "
+                            f"it takes: {', '.join(takes) or 'no options'}")
+        expected = _type_error(hints[key], value)
+        if expected is not None:
+            raise TypeError(f"{name}: {key} = {reprlib.repr(value)}: expected {expected}")
+    return cls(**options)
+
+
+def _type_error(hint: Any, value: Any) -> str | None:
+    """What ``value`` should have been for the annotation ``hint``, or None when it fits."""
+    kinds = typing.get_args(hint) if isinstance(hint, types.UnionType) else (hint,)
+    if value is None and type(None) in kinds:
+        return None
+    is_number = isinstance(value, int | float) and not isinstance(value, bool)
+    if int in kinds and isinstance(value, int) and is_number and abs(value) <= MAX_OPTION_INT:
+        return None
+    if float in kinds and is_number and _finite(value):
+        return None
+    if str in kinds and isinstance(value, str):
+        return None
+    names = {int: "an integer below 2^63" if is_number and isinstance(value, int) else "an integer",
+             float: "a finite number", str: "a string"}
+    return " or ".join(names[k] for k in kinds if k in names)
+
+
+def _finite(value: float) -> bool:
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # an integer beyond the float range
+        return False

@@ -9,12 +9,14 @@ naming the file, the row (1-based, as an editor shows it) and the column.
 from __future__ import annotations
 
 import csv
+import io
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from .._text import read_text
 from ..errors import DataFileError
 
 __all__ = ["Measured", "load_measured"]
@@ -35,11 +37,11 @@ class Measured:
 def load_measured(path: str | Path) -> Measured:
     """Read and validate the measured profile at ``path``."""
     path = Path(path)
+    text = read_text(path, "data file", error=DataFileError)
     try:
-        with path.open(newline="", encoding="utf-8") as fh:
-            lines = list(enumerate(csv.reader(fh), start=1))
-    except OSError as exc:
-        raise DataFileError(f"{path}: cannot read the data file ({exc.strerror})") from None
+        lines = list(enumerate(csv.reader(io.StringIO(text, newline="")), start=1))
+    except csv.Error as exc:
+        raise DataFileError(f"{path}: not a CSV file ({exc})") from None
     lines = [(i, row) for i, row in lines if row and not row[0].lstrip().startswith("#")]
     if not lines:
         raise DataFileError(f"{path}: empty; expected a header line 'r,V' or 'r,V,sigma'")

@@ -20,7 +20,6 @@ import hashlib
 import itertools
 import json
 import math
-import tomllib
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,7 +27,10 @@ from typing import Any
 
 import numpy as np
 
-from .._case import Case, _Parser, _show, load_case, parse_case
+from .._case import Case, load_case, parse_case
+from .._case._keys import Keys
+from .._case._keys import show as _show
+from .._text import load_toml
 from ..errors import CaseFileError, did_you_mean
 from ..model import Model
 from ..numerics._stack import stack_key
@@ -90,15 +92,7 @@ class Sweep:
 def load_sweep(path: str | Path) -> Sweep:
     """Read and validate the sweep file at ``path`` (every point is validated)."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise CaseFileError(f"{path}: cannot read the sweep file ({exc.strerror})",
-                            file=str(path)) from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise CaseFileError(f"{path}: not valid TOML: {exc}", file=str(path)) from None
+    data, _ = load_toml(path, "sweep file")
     return parse_sweep(data, source=str(path), base_dir=path.parent)
 
 
@@ -107,11 +101,12 @@ def parse_sweep(data: Mapping[str, Any], *, source: str, base_dir: Path) -> Swee
     return _SweepParser(source, base_dir).parse(data)
 
 
-class _SweepParser(_Parser):
+class _SweepParser(Keys):
     """The case parser's error helpers (``fail``, ``bad``) applied to a sweep file."""
 
     def __init__(self, source: str, base_dir: Path):
-        super().__init__({}, source, base_dir)
+        super().__init__(source)
+        self.base_dir = base_dir
 
     def parse(self, data: Mapping[str, Any]) -> Sweep:
         for key in data:
@@ -144,7 +139,7 @@ class _SweepParser(_Parser):
                 path = self.base_dir / path
             if not path.is_file():
                 raise self.bad("base", value, f"an existing case file (looked for {path})")
-            return load_case(path), path.read_text(encoding="utf-8")
+            return load_case(path), load_toml(path, "case file")[1]
         if isinstance(value, dict):
             case = parse_case(value, source=f"{self.source} [base]", base_dir=self.base_dir)
             return case, dumps_toml(dict(case.data))
