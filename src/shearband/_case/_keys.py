@@ -25,7 +25,10 @@ class Keys:
         self.source = source
 
     def fail(self, key: str, message: str) -> CaseFileError:
-        return CaseFileError(f"{self.source}: {key}: {message}", file=self.source, key=key)
+        # A key is any TOML string: quote one with a newline or other unprintable characters, so
+        # that the message stays one line.
+        shown = key if key.isprintable() else repr(key)
+        return CaseFileError(f"{self.source}: {shown}: {message}", file=self.source, key=key)
 
     def bad(self, key: str, value: Any, expected: str) -> CaseFileError:
         return self.fail(key, f"{show(value)}: expected {expected}")

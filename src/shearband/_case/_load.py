@@ -84,7 +84,7 @@ def parse_case(data: Mapping[str, Any], *, source: str, base_dir: Path | None) -
     density = sections.density(keys, keys.table(data, "density", required=not p0.is_constant), base_dir)
     sections.check_range(keys, p0, density)
     model = Model(dimension=dimension, kernel=kernel, p0=p0, density=density)
-    solver = sections.solver(keys, keys.table(data, "solver", required=False))
+    solver = sections.solver(keys, keys.table(data, "solver", required=False), model)
     output = sections.output(keys, keys.table(data, "output", required=False))
     transient = None
     if "transient" in data:

@@ -25,6 +25,7 @@ from ..model import (
     ExponentialDensity,
     FreeVolumeP0,
     GaussianDensity,
+    Model,
     TableDensity,
     TableP0,
     UniformDensity,
@@ -169,14 +170,19 @@ def check_range(keys: Keys, p0: AbstractP0Law, density: AbstractDensity) -> None
         raise keys.fail("density", f"phi spans [{lo:g}, {hi:g}] but the {p0.name!r} p0 law needs {need} everywhere")
 
 
-def solver(keys: Keys, t: dict[str, Any]) -> SolverSettings:
+def solver(keys: Keys, t: dict[str, Any], model: Model) -> SolverSettings:
     """``[solver]``: method, tolerances, options (validated by the method) and memory budget.
 
-    The method's own estimate of its largest allocation (at the finest resolution its options
-    allow) must fit in ``max_memory`` GiB.
+    An explicit method must be able to solve ``model``. The method's own estimate of its
+    largest allocation (at the finest resolution its options allow) must fit in ``max_memory``
+    GiB.
     """
     keys.check_keys("solver", t, SOLVER_KEYS, "[solver]")
     method = keys.choice("solver", t, "method", (AUTO, *METHODS), default=AUTO)
+    if method != AUTO:
+        why_not = METHODS[method].unsupported(model)
+        if why_not is not None:
+            raise keys.fail("solver.method", f"{method!r} cannot solve this case: {why_not}")
     rtol = keys.number("solver", t, "rtol", "a tolerance in (0, 1)", lambda v: 0.0 < v < 1.0, 1e-10)
     atol = keys.number("solver", t, "atol", "a tolerance in [0, 1)", lambda v: 0.0 <= v < 1.0, 0.0)
     budget = keys.number("solver", t, "max_memory", "a memory budget > 0 (GiB)", lambda v: v > 0.0,

@@ -42,6 +42,8 @@ __all__ = ["Point", "Sweep", "load_sweep", "parse_sweep"]
 TOP_KEYS = ("base", "axes", "sweep")
 SWEEP_KEYS = ("r", "batch_size")
 DEFAULT_BATCH = 2048
+#: Most values one { linspace / logspace = [a, b, n] } axis may generate.
+MAX_AXIS = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -166,13 +168,16 @@ class _SweepParser(Keys):
         if isinstance(spec, dict):
             ((kind, args),) = spec.items()
             if (not isinstance(args, list) or len(args) != 3
-                    or not all(_is_number(x) for x in args[:2])
-                    or not all(math.isfinite(x) for x in args[:2])
-                    or isinstance(args[2], bool) or not isinstance(args[2], int) or args[2] < 1):
+                    or not all(_is_number(x) and _finite(x) for x in args[:2])
+                    or isinstance(args[2], bool) or not isinstance(args[2], int)
+                    or not 1 <= args[2] <= MAX_AXIS):
                 raise self.bad(where, spec, f"{{ {kind} = [a, b, n] }} with finite numbers a, b "
-                               "and an integer n >= 1")
+                               f"and an integer n >= 1 (at most {MAX_AXIS})")
             fn = np.linspace if kind == "linspace" else np.logspace
-            values = [float(x) for x in fn(float(args[0]), float(args[1]), args[2])]
+            with np.errstate(over="ignore"):
+                values = [float(x) for x in fn(float(args[0]), float(args[1]), args[2])]
+            if not all(math.isfinite(v) for v in values):
+                raise self.bad(where, spec, "values within the float range (10^a and 10^b < 1.8e308)")
         elif isinstance(spec, list):
             if not spec or any(isinstance(v, dict | list) for v in spec):
                 raise self.bad(where, spec, "a non-empty list of values, or "
@@ -187,6 +192,8 @@ class _SweepParser(Keys):
         if len(set(values)) != len(values):
             raise self.bad(where, spec, "distinct values (each is a coordinate)")
         if kinds == {"number"} and any(isinstance(v, float) for v in values):
+            if not all(_finite(v) for v in values):
+                raise self.bad(where, spec, "numbers within the float range")
             values = [float(v) for v in values]
         return values
 
@@ -202,7 +209,7 @@ class _SweepParser(Keys):
             return np.linspace(0.0, out.r_max, out.n_points)
         if isinstance(spec, dict) and set(spec) == {"linspace"}:
             r = np.asarray(self.values("sweep.r", spec), dtype=float)
-        elif isinstance(spec, list) and spec and all(_is_number(v) for v in spec):
+        elif isinstance(spec, list) and spec and all(_is_number(v) and _finite(v) for v in spec):
             r = np.asarray(spec, dtype=float)
         else:
             raise self.bad("sweep.r", spec, "a list of radii or { linspace = [a, b, n] }")
@@ -264,6 +271,13 @@ def _flatten(table: Mapping[str, Any], prefix: str, out: dict[str, Any]) -> None
             if dotted in out:
                 raise CaseFileError(f"axes: {dotted!r} is given twice", key=f"axes.{dotted}")
             out[dotted] = value
+
+
+def _finite(v: int | float) -> bool:
+    try:
+        return math.isfinite(v)
+    except OverflowError:  # an integer beyond the float range
+        return False
 
 
 def _is_number(v: Any) -> bool:

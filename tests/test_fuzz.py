@@ -1,0 +1,391 @@
+"""Fuzzing the input schema with hypothesis: case files, sweep files, CSV tables and the CLI.
+
+Each property takes a shipped input (every case in ``cases/``, every sweep in ``cases/sweeps/``,
+a valid table or measured profile) and breaks it: a key dropped or renamed, a value retyped
+(NaN, +-inf, 0, negatives, 1e308, 10**400, strings, arrays and tables where numbers belong), a
+table replaced, random bytes spliced in. Whatever comes out, the loader either raises its
+one-line error (:class:`CaseFileError` / :class:`DataFileError`) or returns a valid object, and
+a case it accepts solves to a :class:`Solution` with a status (``throw=False``). Nothing else
+may escape, and every example runs under a hard time limit (SIGALRM), so a hang fails.
+
+The default run is bounded (``derandomize=True``: the same examples every time, a fixed number
+of them) and solves only the cases ``auto`` gives to the numpy methods (analytic, quadrature);
+the ``slow`` run draws ten times as many examples and solves every accepted case.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import io
+import math
+import os
+import signal
+import tempfile
+import tomllib
+from collections.abc import Iterator
+from datetime import timedelta
+from pathlib import Path
+from typing import Any
+
+import pytest
+from hypothesis import HealthCheck, event, given, settings
+from hypothesis import strategies as st
+
+import shearband as sb
+from shearband import CaseFileError
+from shearband.cli import main
+from shearband.errors import DataFileError
+from shearband.solvers import AUTO, select_method
+from shearband.study import load_sweep
+from shearband.study._data import load_measured
+from shearband.study._toml import dumps_toml
+
+#: Text without lone surrogates (TOML cannot spell them; a few are spliced in as bytes instead).
+TEXT = st.text(st.characters(exclude_categories=("Cs",)), max_size=12)
+ROOT = Path(__file__).resolve().parent.parent
+CASE_FILES = sorted((ROOT / "cases").glob("*.toml"))
+SWEEP_FILES = sorted((ROOT / "cases" / "sweeps").glob("*.toml"))
+CASE_DOCS = {p.name: tomllib.loads(p.read_text()) for p in CASE_FILES}
+SWEEP_DOCS = {p.name: tomllib.loads(p.read_text()) for p in SWEEP_FILES}
+#: Methods cheap enough to run on every accepted case of the default run (numpy only).
+CHEAP = ("analytic", "quadrature")
+#: Hard limit of one example (seconds): far above any cheap example, well below a hang.
+TIME_LIMIT = 120
+
+FEW = settings(max_examples=60, derandomize=True, deadline=timedelta(seconds=TIME_LIMIT),
+               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+MANY = settings(FEW, max_examples=600)
+
+NUMBERS = st.sampled_from([math.nan, math.inf, -math.inf, 0, 0.0, -0.0, -1, -1.5, 1e-308, 1e308, -1e308,
+                           10**400, -(10**400), 2**63, 2**53 + 1, 1, 2, 3, 0.5, 1e9, 1e7])
+HOSTILE = st.one_of(
+    NUMBERS,
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(min_value=-(2**70), max_value=2**70),
+    st.booleans(),
+    TEXT,
+    st.sampled_from(["", "3", "nan", "flat", "auto", "quadrature", "table", "coupled", "../x.csv", "/dev/zero"]),
+    st.lists(NUMBERS, max_size=4),
+    st.lists(st.lists(NUMBERS, max_size=2), max_size=2),
+    st.dictionaries(TEXT, NUMBERS, max_size=3),
+)
+
+
+@contextlib.contextmanager
+def time_limit(seconds: int = TIME_LIMIT) -> Iterator[None]:
+    """Fail (raise TimeoutError) if the block runs longer than ``seconds``: a hang is a defect."""
+    def expire(signum: int, frame: Any) -> None:
+        raise TimeoutError(f"an example ran longer than {seconds} s")
+
+    previous = signal.signal(signal.SIGALRM, expire)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+def leaves(doc: dict[str, Any], prefix: tuple[str, ...] = ()) -> list[tuple[str, ...]]:
+    """Every key path of ``doc``, tables included (("solver",), ("solver", "rtol"), ...)."""
+    out = []
+    for key, value in doc.items():
+        out.append((*prefix, key))
+        if isinstance(value, dict):
+            out.extend(leaves(value, (*prefix, key)))
+    return out
+
+
+def mutate(data: st.DataObject, doc: dict[str, Any], extra_keys: tuple[str, ...] = ()) -> dict[str, Any]:
+    """``doc`` with one to three mutations: a key dropped, renamed or retyped, or one added."""
+    doc = copy.deepcopy(doc)
+    for _ in range(data.draw(st.integers(1, 2), label="mutations")):
+        paths = leaves(doc)
+        op = data.draw(st.sampled_from(["drop", "rename", "retype", "retype", "add", "perturb", "perturb",
+                                        "perturb"]), label="op")
+        if not paths or op == "add":
+            where = data.draw(st.sampled_from([(), *[p for p in paths if isinstance(_get(doc, p), dict)]]),
+                              label="table")
+            key = data.draw(st.sampled_from([*extra_keys, "x", "n_points", "nodes", "max_memory", "file"]))
+            table = _get(doc, where)
+            table[key] = data.draw(HOSTILE, label="value")
+            continue
+        if op == "perturb":
+            paths = [p for p in paths if not isinstance(_get(doc, p), dict)] or paths
+        path = data.draw(st.sampled_from(paths), label="path")
+        parent, key = _get(doc, path[:-1]), path[-1]
+        if op == "perturb":
+            parent[key] = data.draw(plausible(parent[key]), label="value")
+        elif op == "drop":
+            del parent[key]
+        elif op == "rename":
+            parent[data.draw(TEXT.filter(bool), label="new name")] = parent.pop(key)
+        else:
+            parent[key] = data.draw(HOSTILE, label="value")
+    return doc
+
+
+def plausible(value: Any) -> st.SearchStrategy[Any]:
+    """A value of the same kind near ``value``: a scaled or shifted number, a sibling choice."""
+    if isinstance(value, bool) or not isinstance(value, int | float | str):
+        return st.just(value)
+    if isinstance(value, str):
+        return st.sampled_from(["flat", "hemisphere", "uniform", "auto", "quadrature", "analytic", "spectral",
+                                "picard", "scipy_ivp", "diffrax", "scipy_bvp", "pypde", "exponential", "gaussian",
+                                "coupled", "constant", "free_volume", value])
+    scaled = st.floats(0.25, 4.0).map(lambda f: value * f)
+    shifted = st.floats(-1.0, 1.0).map(lambda d: value + d)
+    near = st.one_of(scaled, shifted)
+    if isinstance(value, int):
+        return st.one_of(near.map(lambda v: max(round(v), -5)), st.integers(0, max(8, 2 * value + 8)))
+    return near
+
+
+def _get(doc: dict[str, Any], path: tuple[str, ...]) -> dict[str, Any]:
+    for key in path:
+        doc = doc[key]
+    return doc
+
+
+def text_of(data: st.DataObject, doc: dict[str, Any]) -> bytes:
+    """The TOML bytes of ``doc``, sometimes with random bytes spliced in."""
+    raw = dumps_toml(doc).encode()
+    if data.draw(st.integers(0, 7), label="splice?") == 0:
+        at = data.draw(st.integers(0, len(raw)), label="offset")
+        cut = data.draw(st.integers(0, 8), label="cut")
+        raw = raw[:at] + data.draw(st.binary(max_size=16), label="bytes") + raw[at + cut:]
+    return raw
+
+
+def check_case_file(path: Path, solve_all: bool) -> str:
+    """Load the case at ``path``; solve what it accepts. Returns "refused", "solved" or "loaded"."""
+    with time_limit():
+        try:
+            case = sb.load_case(path)
+        except CaseFileError as exc:
+            assert "\n" not in str(exc) and str(exc).startswith(str(path))
+            return "refused"
+        method = case.solver.method
+        if method == AUTO:
+            method = select_method(case.model, transient=case.transient is not None)[0]
+        if not solve_all and method not in CHEAP:
+            return "loaded"
+        solution = sb.solve(case, throw=False)
+        assert isinstance(solution, sb.Solution) and isinstance(solution.status, sb.Status)
+        assert solution.success == (solution.status is sb.Status.success)
+        return "solved"
+
+
+def case_property(data: st.DataObject, solve_all: bool) -> None:
+    name = data.draw(st.sampled_from(sorted(CASE_DOCS)), label="case")
+    raw = text_of(data, mutate(data, CASE_DOCS[name], ("kernel", "smoothing", "r", "snapshots", "options")))
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / name
+        path.write_bytes(raw)
+        event(check_case_file(path, solve_all))
+
+
+@FEW
+@given(data=st.data())
+def test_mutated_cases_are_refused_or_solved(data):
+    case_property(data, solve_all=False)
+
+
+@pytest.mark.slow
+@MANY
+@given(data=st.data())
+def test_mutated_cases_are_refused_or_solved_many(data):
+    case_property(data, solve_all=True)
+
+
+# -- CSV tables: p0.file, density.file and measured profiles -------------------------------------
+
+P0_CASE = """[model]\ndimension = 2\n[p0]\nlaw = "table"\nfile = "t.csv"\n[density]\nprofile = "exponential"
+phi_inf = 0.60\ndelta_phi = 0.02\nlength = 3.0\n"""
+DENSITY_CASE = """[model]\ndimension = 2\n[p0]\nlaw = "free_volume"\np0_ref = 0.7\nphi_ref = 0.8
+phi_max = 0.84\n[density]\nprofile = "table"\nfile = "t.csv"\n"""
+TABLES = {
+    "p0": (P0_CASE, ["phi", "p0"], [[0.5, 0.999], [0.6, 0.99], [0.7, 0.9]]),
+    "density": (DENSITY_CASE, ["r", "phi"], [[0.0, 0.78], [2.0, 0.795], [5.0, 0.8]]),
+    "measured": (None, ["r", "V", "sigma"], [[0.0, 1.0, 0.01], [1.0, 0.5, 0.01], [2.0, 0.2, 0.02]]),
+}
+CELLS = st.one_of(NUMBERS.map(repr), TEXT, st.sampled_from(["", " ", "#", "1e", "0x10", "\x00"]))
+
+
+def csv_bytes(data: st.DataObject, header: list[str], rows: list[list[float]]) -> bytes:
+    """A valid CSV with some cells, rows or the header broken, or random bytes spliced in."""
+    table = [list(header), *[[repr(v) for v in row] for row in rows]]
+    for _ in range(data.draw(st.integers(0, 3), label="edits")):
+        i = data.draw(st.integers(0, len(table) - 1), label="row")
+        op = data.draw(st.sampled_from(["cell", "cell", "drop row", "add cell", "swap rows"]), label="op")
+        if op == "cell" and table[i]:
+            table[i][data.draw(st.integers(0, len(table[i]) - 1))] = data.draw(CELLS, label="cell")
+        elif op == "drop row":
+            del table[i]
+        elif op == "add cell":
+            table[i].append(data.draw(CELLS, label="cell"))
+        elif len(table) > 1:
+            j = data.draw(st.integers(0, len(table) - 1))
+            table[i], table[j] = table[j], table[i]
+        if not table:
+            break
+    buffer = io.StringIO()
+    for row in table:
+        buffer.write(",".join(row) + "\n")
+    raw = buffer.getvalue().encode("utf-8", "surrogatepass")
+    if data.draw(st.integers(0, 3), label="splice?") == 0:
+        at = data.draw(st.integers(0, len(raw)), label="offset")
+        raw = raw[:at] + data.draw(st.binary(min_size=1, max_size=8), label="bytes") + raw[at:]
+    return raw
+
+
+def csv_property(data: st.DataObject) -> None:
+    kind = data.draw(st.sampled_from(sorted(TABLES)), label="table")
+    case_text, header, rows = TABLES[kind]
+    raw = csv_bytes(data, header, rows)
+    with tempfile.TemporaryDirectory() as tmp:
+        table = Path(tmp) / "t.csv"
+        table.write_bytes(raw)
+        if case_text is None:
+            with time_limit():
+                try:
+                    measured = load_measured(table)
+                except DataFileError as exc:
+                    assert "\n" not in str(exc) and str(exc).startswith(str(table))
+                    event("refused")
+                    return
+            event("loaded")
+            assert measured.r.shape == measured.V.shape and measured.r.size >= 1
+            return
+        path = Path(tmp) / "case.toml"
+        path.write_text(case_text)
+        event(check_case_file(path, solve_all=False))
+
+
+@FEW
+@given(data=st.data())
+def test_mutated_tables_are_refused_or_used(data):
+    csv_property(data)
+
+
+@pytest.mark.slow
+@MANY
+@given(data=st.data())
+def test_mutated_tables_are_refused_or_used_many(data):
+    csv_property(data)
+
+
+# -- sweep files ------------------------------------------------------------------------------
+
+def axis_spec(data: st.DataObject) -> Any:
+    """An axis specification: empty, huge, non-numeric, duplicate or plain wrong."""
+    n = st.one_of(st.integers(-2, 12), st.sampled_from([10**7, 10**9, 2**63, 10**400]), NUMBERS)
+    return data.draw(st.one_of(
+        st.just([]),
+        st.just({}),
+        st.lists(HOSTILE, max_size=4),
+        st.lists(NUMBERS, min_size=2, max_size=3).map(lambda v: v + v[:1]),  # a duplicate
+        st.builds(lambda kind, a, b, k: {kind: [a, b, k]}, st.sampled_from(["linspace", "logspace", "range"]),
+                  NUMBERS, NUMBERS, n),
+        st.builds(lambda a, b, k: {"linspace": [a, b, k]}, st.floats(0.0, 0.05), st.floats(0.0, 0.05),
+                  st.integers(1, 6)),
+        HOSTILE,
+    ), label="axis")
+
+
+def sweep_property(data: st.DataObject) -> None:
+    name = data.draw(st.sampled_from(sorted(SWEEP_DOCS)), label="sweep")
+    doc = copy.deepcopy(SWEEP_DOCS[name])
+    doc["base"] = str(ROOT / "cases" / "sweeps" / doc["base"])
+    axes = doc["axes"]
+    for _ in range(data.draw(st.integers(1, 2), label="mutations")):
+        op = data.draw(st.sampled_from(["axis", "axis", "new axis", "drop axis", "r", "batch", "base", "doc"]))
+        key = data.draw(st.sampled_from(sorted(axes) or ["density.delta_phi"]), label="axis key")
+        if op == "axis":
+            axes[key] = axis_spec(data)
+        elif op == "new axis":
+            axes[data.draw(st.sampled_from(["density.length", "p0.p0_ref", "model.dimension", "output.r",
+                                            "solver.rtol", "x", "density", "model.kernel"]))] = axis_spec(data)
+        elif op == "drop axis" and axes:
+            del axes[key]
+        elif op == "r":
+            doc.setdefault("sweep", {})["r"] = axis_spec(data)
+        elif op == "batch":
+            doc.setdefault("sweep", {})["batch_size"] = data.draw(HOSTILE)
+        elif op == "base":
+            doc["base"] = data.draw(HOSTILE)
+        else:
+            doc = mutate(data, doc)
+            axes = doc.get("axes") if isinstance(doc.get("axes"), dict) else {}
+    raw = text_of(data, doc)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / name
+        path.write_bytes(raw)
+        with time_limit():
+            try:
+                sweep = load_sweep(path)
+            except CaseFileError as exc:
+                assert "\n" not in str(exc)
+                event("refused")
+                return
+        event("validated")
+        assert len(sweep.points) == sweep.size >= 1
+
+
+@FEW
+@given(data=st.data())
+def test_mutated_sweeps_are_refused_or_validated(data):
+    sweep_property(data)
+
+
+@pytest.mark.slow
+@MANY
+@given(data=st.data())
+def test_mutated_sweeps_are_refused_or_validated_many(data):
+    sweep_property(data)
+
+
+# -- the command line -------------------------------------------------------------------------
+
+def cli_property(data: st.DataObject, capsys: pytest.CaptureFixture[str]) -> None:
+    name = data.draw(st.sampled_from([n for n in sorted(CASE_DOCS) if "uniform" in n or "gaussian" in n
+                                      or "exponential" in n]), label="case")
+    raw = text_of(data, mutate(data, CASE_DOCS[name], ("n_points", "r", "options")))
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / name
+        path.write_bytes(raw)
+        out = Path(tmp) / "out"
+        capsys.readouterr()
+        with time_limit():
+            code = main(["solve", str(path), "-o", str(out)])
+        err = capsys.readouterr().err
+        event(f"exit {code}")
+        assert code in (0, 1, 2)
+        assert "Traceback" not in err
+        if code == 2:
+            assert not out.exists()
+            assert err.count("\n") == 1 and err.startswith("shearband solve: error: ")
+        else:
+            assert (out / "summary.json").is_file()
+
+
+@settings(FEW, max_examples=15, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
+                                                       HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_cli_on_mutated_cases_exits_cleanly(data, capsys):
+    cli_property(data, capsys)
+
+
+@pytest.mark.slow
+@settings(FEW, max_examples=150, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
+                                                        HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_cli_on_mutated_cases_exits_cleanly_many(data, capsys):
+    cli_property(data, capsys)
+
+
+def test_time_limit_fails_a_hang():
+    with pytest.raises(TimeoutError), time_limit(1):
+        while True:
+            os.getpid()
