@@ -280,7 +280,7 @@ def test_option_types_come_from_the_solver_fields(tmp_path, method, option, expe
 
 
 def test_option_types_are_checked_by_make_solver_too():
-    with pytest.raises(CaseFileError, match="solver.options: quadrature: nodes = 65.0: expected an integer"):
+    with pytest.raises(CaseFileError, match=r"solver\.options: quadrature: nodes = 65\.0: expected an integer"):
         sb.solve(sb.parse_case(_doc(PRESCRIBED), source="x", base_dir=None), method="quadrature",
                  options={"nodes": 65.0})
 
