@@ -3,12 +3,12 @@
 # then `shearband solve` on every case in cases/ and one sweep. Each command must exit 0 (solved)
 # or 1 (did not converge), and print no traceback. Prints the install time in seconds.
 #
-# Usage: bash .ci/fresh_install.sh [PYTHON]   (PYTHON defaults to python3; the venv and the
+# Usage: bash .ci/fresh_install.sh [PYTHON]   (PYTHON defaults to python; the venv and the
 # outputs live in a temporary directory that is removed on exit). PIP_NO_CACHE_DIR=1 makes pip
 # download every wheel, as on a fresh machine.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-python=${1:-python3}
+python=${1:-python}
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 
