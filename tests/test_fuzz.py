@@ -53,9 +53,9 @@ CHEAP = ("analytic", "quadrature")
 #: Hard limit of one example (seconds): far above any cheap example, well below a hang.
 TIME_LIMIT = 120
 
-FEW = settings(max_examples=60, derandomize=True, deadline=timedelta(seconds=TIME_LIMIT),
+FEW = settings(max_examples=100, derandomize=True, deadline=timedelta(seconds=TIME_LIMIT),
                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
-MANY = settings(FEW, max_examples=600)
+MANY = settings(FEW, max_examples=1000)
 
 NUMBERS = st.sampled_from([math.nan, math.inf, -math.inf, 0, 0.0, -0.0, -1, -1.5, 1e-308, 1e308, -1e308,
                            10**400, -(10**400), 2**63, 2**53 + 1, 1, 2, 3, 0.5, 1e9, 1e7])
@@ -98,12 +98,15 @@ def leaves(doc: dict[str, Any], prefix: tuple[str, ...] = ()) -> list[tuple[str,
 
 
 def mutate(data: st.DataObject, doc: dict[str, Any], extra_keys: tuple[str, ...] = ()) -> dict[str, Any]:
-    """``doc`` with one to three mutations: a key dropped, renamed or retyped, or one added."""
+    """``doc`` with one or two mutations: a key dropped, renamed or retyped, one added, or a value
+    moved to a plausible neighbour (half of the documents get only those, so that many solve)."""
     doc = copy.deepcopy(doc)
+    ops = ["drop", "rename", "retype", "retype", "add", "perturb", "perturb"]
+    if data.draw(st.booleans(), label="plausible only"):
+        ops = ["perturb"]
     for _ in range(data.draw(st.integers(1, 2), label="mutations")):
         paths = leaves(doc)
-        op = data.draw(st.sampled_from(["drop", "rename", "retype", "retype", "add", "perturb", "perturb",
-                                        "perturb"]), label="op")
+        op = data.draw(st.sampled_from(ops), label="op")
         if not paths or op == "add":
             where = data.draw(st.sampled_from([(), *[p for p in paths if isinstance(_get(doc, p), dict)]]),
                               label="table")
@@ -116,7 +119,7 @@ def mutate(data: st.DataObject, doc: dict[str, Any], extra_keys: tuple[str, ...]
         path = data.draw(st.sampled_from(paths), label="path")
         parent, key = _get(doc, path[:-1]), path[-1]
         if op == "perturb":
-            parent[key] = data.draw(plausible(parent[key]), label="value")
+            parent[key] = data.draw(plausible(key, parent[key]), label="value")
         elif op == "drop":
             del parent[key]
         elif op == "rename":
@@ -126,16 +129,25 @@ def mutate(data: st.DataObject, doc: dict[str, Any], extra_keys: tuple[str, ...]
     return doc
 
 
-def plausible(value: Any) -> st.SearchStrategy[Any]:
-    """A value of the same kind near ``value``: a scaled or shifted number, a sibling choice."""
+#: The choices of each string key: a plausible string is a sibling of the current value.
+CHOICES = {
+    "kernel": ["flat", "hemisphere", "uniform"],
+    "method": ["auto", "analytic", "quadrature", "spectral", "picard", "scipy_bvp", "scipy_ivp", "diffrax",
+               "pypde"],
+    "profile": ["uniform", "exponential", "gaussian", "coupled", "table"],
+    "law": ["constant", "free_volume", "table"],
+}
+
+
+def plausible(key: str, value: Any) -> st.SearchStrategy[Any]:
+    """A value of the same kind near ``value``: a number scaled by 0.8-1.25 or shifted by up to
+    10% of itself, a sibling choice for a string."""
     if isinstance(value, bool) or not isinstance(value, int | float | str):
         return st.just(value)
     if isinstance(value, str):
-        return st.sampled_from(["flat", "hemisphere", "uniform", "auto", "quadrature", "analytic", "spectral",
-                                "picard", "scipy_ivp", "diffrax", "scipy_bvp", "pypde", "exponential", "gaussian",
-                                "coupled", "constant", "free_volume", value])
-    scaled = st.floats(0.25, 4.0).map(lambda f: value * f)
-    shifted = st.floats(-1.0, 1.0).map(lambda d: value + d)
+        return st.sampled_from(CHOICES.get(key, [value]))
+    scaled = st.floats(0.8, 1.25).map(lambda f: value * f)
+    shifted = st.floats(-0.1, 0.1).map(lambda d: value + d * abs(value))
     near = st.one_of(scaled, shifted)
     if isinstance(value, int):
         return st.one_of(near.map(lambda v: max(round(v), -5)), st.integers(0, max(8, 2 * value + 8)))
@@ -370,7 +382,7 @@ def cli_property(data: st.DataObject, capsys: pytest.CaptureFixture[str]) -> Non
             assert (out / "summary.json").is_file()
 
 
-@settings(FEW, max_examples=15, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
+@settings(FEW, max_examples=20, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
                                                        HealthCheck.function_scoped_fixture])
 @given(data=st.data())
 def test_cli_on_mutated_cases_exits_cleanly(data, capsys):
