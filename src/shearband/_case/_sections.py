@@ -217,10 +217,11 @@ def output(keys: Keys, t: dict[str, Any]) -> OutputGrid:
         if "r_max" in t or "n_points" in t:
             raise keys.fail("output.r", "give either r or r_max/n_points, not both")
         r = t["r"]
+        if isinstance(r, list):
+            _check_points(keys, "output.r", len(r), most)
         if (not isinstance(r, list) or not r or any(isinstance(v, bool) or not isinstance(v, int | float)
                                                     or not 0 <= v <= MAX_RADIUS for v in r)):
             raise keys.bad("output.r", r, f"a non-empty list of radii in [0, {MAX_RADIUS:g}] (grain diameters)")
-        _check_points(keys, "output.r", len(r), most)
         return OutputGrid(r=tuple(float(v) for v in r))
     r_max = None
     if "r_max" in t:
