@@ -334,3 +334,13 @@ def test_a_key_with_a_newline_is_quoted_in_one_line(tmp_path):
     message = refused(write(tmp_path, UNIFORM.replace("dimension = 3", 'dimension = 3\n"di\\nm" = 3')),
                       key="model.di\nm")
     assert "'model.di\\nm': unknown key" in message
+
+
+def test_numpy_scalars_are_numbers_to_the_option_check():
+    import numpy as np
+
+    from shearband.solvers import make_solver
+    assert make_solver("quadrature", {"nodes": np.int64(65)}).nodes == 65
+    assert make_solver("picard", {"damping": np.float64(0.5)}).damping == 0.5
+    with pytest.raises(TypeError, match="expected an integer"):
+        make_solver("quadrature", {"nodes": np.bool_(True)})

@@ -8,10 +8,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import reprlib
 import types
 import typing
 from typing import Any
+
+import numpy as np
 
 from ..errors import did_you_mean
 from ..model import Model
@@ -102,19 +105,20 @@ def _type_error(hint: Any, value: Any) -> str | None:
     kinds = typing.get_args(hint) if isinstance(hint, types.UnionType) else (hint,)
     if value is None and type(None) in kinds:
         return None
-    is_number = isinstance(value, int | float) and not isinstance(value, bool)
-    if int in kinds and isinstance(value, int) and is_number and abs(value) <= MAX_OPTION_INT:
+    # numbers.Integral / Real: numpy scalars count too; bool is an int to Python, not here.
+    is_int = isinstance(value, numbers.Integral) and not isinstance(value, bool | np.bool_)
+    if int in kinds and is_int and abs(value) <= MAX_OPTION_INT:
         return None
-    if float in kinds and is_number and _finite(value):
+    if float in kinds and isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_) and _finite(value):
         return None
     if str in kinds and isinstance(value, str):
         return None
-    names = {int: "an integer below 2^63" if is_number and isinstance(value, int) else "an integer",
+    names = {int: "an integer below 2^63" if is_int else "an integer",
              float: "a finite number", str: "a string"}
     return " or ".join(names[k] for k in kinds if k in names)
 
 
-def _finite(value: float) -> bool:
+def _finite(value: numbers.Real) -> bool:
     try:
         return math.isfinite(value)
     except OverflowError:  # an integer beyond the float range
