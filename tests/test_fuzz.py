@@ -8,9 +8,10 @@ one-line error (:class:`CaseFileError` / :class:`DataFileError`) or returns a va
 a case it accepts solves to a :class:`Solution` with a status (``throw=False``). Nothing else
 may escape, and every example runs under a hard time limit (SIGALRM), so a hang fails.
 
-The default run is bounded (``derandomize=True``: the same examples every time, a fixed number
-of them) and solves only the cases ``auto`` gives to the numpy methods (analytic, quadrature);
-the ``slow`` run draws ten times as many examples and solves every accepted case.
+The default run is bounded (``derandomize=True``: the same examples every time; 100 per property,
+20 CLI runs) and solves only the cases ``auto`` gives to the numpy methods (analytic,
+quadrature); the ``slow`` run draws 1000 per property (150 CLI runs) and solves every accepted
+case, JAX and py-pde methods included.
 """
 
 from __future__ import annotations
