@@ -2,10 +2,9 @@
 
 import numpy as np
 import pytest
+from tests.solvers._ode_cases import coupled_case
 
 from shearband.numerics._relaxation import RadialGrid, domain_radius, make_pde
-
-from tests.solvers._ode_cases import coupled_case
 
 
 @pytest.mark.parametrize(("dimension", "smoothing", "kernel"), [

@@ -22,7 +22,6 @@ import hashlib
 import itertools
 import json
 import math
-import tomllib
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,7 +29,10 @@ from typing import Any
 
 import numpy as np
 
-from .._case import Case, _Parser, _show, load_case, parse_case
+from .._case import Case, load_case, parse_case
+from .._case._keys import Keys
+from .._case._keys import show as _show
+from .._text import load_toml
 from ..errors import CaseFileError, did_you_mean
 from ..model import Model
 from ..solvers import AUTO, METHODS, select_method
@@ -47,6 +49,8 @@ DEFAULT_BATCH = 2048
 DEFAULT_MAX_POINTS = 1_000_000
 #: Bytes per point in the store besides V and phi: four float64, status, method, nodes, done.
 _SCALAR_BYTES = 4 * 8 + 1 + 1 + 4 + 1
+#: Most radii a { linspace = [a, b, n] } output grid may hold (the axes are limited by max_points).
+MAX_AXIS = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -100,15 +104,7 @@ class Sweep:
 def load_sweep(path: str | Path) -> Sweep:
     """Read and validate the sweep file at ``path`` (every point is validated)."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise CaseFileError(f"{path}: cannot read the sweep file ({exc.strerror})",
-                            file=str(path)) from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise CaseFileError(f"{path}: not valid TOML: {exc}", file=str(path)) from None
+    data, _ = load_toml(path, "sweep file")
     return parse_sweep(data, source=str(path), base_dir=path.parent)
 
 
@@ -117,11 +113,12 @@ def parse_sweep(data: Mapping[str, Any], *, source: str, base_dir: Path) -> Swee
     return _SweepParser(source, base_dir).parse(data)
 
 
-class _SweepParser(_Parser):
+class _SweepParser(Keys):
     """The case parser's error helpers (``fail``, ``bad``) applied to a sweep file."""
 
     def __init__(self, source: str, base_dir: Path):
-        super().__init__({}, source, base_dir)
+        super().__init__(source)
+        self.base_dir = base_dir
         self.max_points = DEFAULT_MAX_POINTS
         self.n_radii = 0
         self.base_case: Case | None = None
@@ -175,7 +172,7 @@ class _SweepParser(_Parser):
                 path = self.base_dir / path
             if not path.is_file():
                 raise self.bad("base", value, f"an existing case file (looked for {path})")
-            return load_case(path), path.read_text(encoding="utf-8")
+            return load_case(path), load_toml(path, "case file")[1]
         if isinstance(value, dict):
             case = parse_case(value, source=f"{self.source} [base]", base_dir=self.base_dir)
             return case, dumps_toml(dict(case.data))
@@ -205,15 +202,19 @@ class _SweepParser(_Parser):
                                                                                 "logspace"):
             ((kind, args),) = spec.items()
             if (not isinstance(args, list) or len(args) != 3
-                    or not all(_is_number(x) for x in args[:2])
-                    or not all(math.isfinite(x) for x in args[:2])
+                    or not all(_is_number(x) and _finite(x) for x in args[:2])
                     or isinstance(args[2], bool) or not isinstance(args[2], int) or args[2] < 1):
                 raise self.bad(where, spec, f"{{ {kind} = [a, b, n] }} with finite numbers a, b "
                                "and an integer n >= 1")
             if sized:
                 self.check_size(where, args[2])
+            elif args[2] > MAX_AXIS:
+                raise self.bad(where, spec, f"at most {MAX_AXIS:,} radii")
             fn = np.linspace if kind == "linspace" else np.logspace
-            values = [float(x) for x in fn(float(args[0]), float(args[1]), args[2])]
+            with np.errstate(over="ignore"):
+                values = [float(x) for x in fn(float(args[0]), float(args[1]), args[2])]
+            if not all(math.isfinite(v) for v in values):
+                raise self.bad(where, spec, "values within the float range (10^a and 10^b < 1.8e308)")
         elif isinstance(spec, list):
             if sized:
                 self.check_size(where, len(spec))
@@ -230,6 +231,8 @@ class _SweepParser(_Parser):
         if len(set(values)) != len(values):
             raise self.bad(where, spec, "distinct values (each is a coordinate)")
         if kinds == {"number"} and any(isinstance(v, float) for v in values):
+            if not all(_finite(v) for v in values):
+                raise self.bad(where, spec, "numbers within the float range")
             values = [float(v) for v in values]
         return values
 
@@ -245,7 +248,7 @@ class _SweepParser(_Parser):
             return np.linspace(0.0, out.r_max, out.n_points)
         if isinstance(spec, dict) and set(spec) == {"linspace"}:
             r = np.asarray(self.values("sweep.r", spec, sized=False), dtype=float)
-        elif isinstance(spec, list) and spec and all(_is_number(v) for v in spec):
+        elif isinstance(spec, list) and spec and all(_is_number(v) and _finite(v) for v in spec):
             r = np.asarray(spec, dtype=float)
         else:
             raise self.bad("sweep.r", spec, "a list of radii or { linspace = [a, b, n] }")
@@ -314,6 +317,13 @@ def _flatten(table: Mapping[str, Any], prefix: str, out: dict[str, Any]) -> None
             if dotted in out:
                 raise CaseFileError(f"axes: {dotted!r} is given twice", key=f"axes.{dotted}")
             out[dotted] = value
+
+
+def _finite(v: int | float) -> bool:
+    try:
+        return math.isfinite(v)
+    except OverflowError:  # an integer beyond the float range
+        return False
 
 
 def _is_number(v: Any) -> bool:
