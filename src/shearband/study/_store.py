@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from .._text import read_text
 from ..errors import DataFileError
 from ..numerics._batch import STATUSES
 from ..solvers import METHODS
@@ -92,7 +93,7 @@ def _lay_out(path: Path, sweep: Sweep) -> None:
     ds.attrs.update(
         title=f"shearband sweep {Path(sweep.source).name}",
         base_case=sweep.base_text,
-        sweep_file=Path(sweep.source).read_text(encoding="utf-8")
+        sweep_file=read_text(sweep.source, "sweep file")
         if Path(sweep.source).is_file() else "",
         sweep_hash=sweep.spec_hash(),
         axes=json.dumps(list(sweep.axes)),
