@@ -15,7 +15,8 @@ import difflib
 from collections.abc import Iterable
 from typing import Any
 
-__all__ = ["CaseFileError", "ConvergenceError", "DataFileError", "ShearbandError", "did_you_mean"]
+__all__ = ["CaseFileError", "ConvergenceError", "DataFileError", "OutputPathError", "ShearbandError",
+           "did_you_mean"]
 
 
 class ShearbandError(Exception):
@@ -37,6 +38,10 @@ class CaseFileError(ShearbandError, ValueError):
 
 class DataFileError(ShearbandError, ValueError):
     """A data file (a CSV table, measured data) is invalid: one line naming file, column and row."""
+
+
+class OutputPathError(ShearbandError, ValueError):
+    """An output path cannot be written (empty, an existing file, no permission): one line."""
 
 
 class ConvergenceError(ShearbandError, RuntimeError):

@@ -6,13 +6,14 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from ..errors import CaseFileError, DataFileError
+from .._interrupt import Interrupted, handling_signals
+from ..errors import CaseFileError, DataFileError, OutputPathError
 from . import _bench, _converge, _fit, _forces, _relax, _simulate, _solve, _stability, _sweep
 
 #: The subcommands, in the order ``--help`` lists them.
 COMMANDS = [_solve, _relax, _forces, _simulate, _sweep, _fit, _converge, _bench, _stability]
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
 class _Parser(argparse.ArgumentParser):
@@ -40,11 +41,23 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; return the exit code (0 ok, 1 numerical failure, 2 bad input)."""
+    """Run the command line; return the exit code (0 ok, 1 numerical failure, 2 bad input,
+    130 / 143 interrupted by SIGINT / SIGTERM).
+
+    SIGINT and SIGTERM only set a flag while a command runs (:mod:`shearband._interrupt`); the
+    command stops at its next safe point, removes its temporary files and writes nothing.
+    """
     args = build_parser().parse_args(argv)
     try:
-        return int(args.run(args))
-    except (CaseFileError, DataFileError) as exc:
+        with handling_signals(restore=argv is not None):
+            return int(args.run(args))
+    except Interrupted as exc:
+        sys.stderr.write(f"shearband {args.command}: interrupted ({exc}); nothing written\n")
+        return exc.exit_code
+    except KeyboardInterrupt:
+        sys.stderr.write(f"shearband {args.command}: interrupted; nothing written\n")
+        return EXIT_INTERRUPTED
+    except (CaseFileError, DataFileError, OutputPathError) as exc:
         sys.stderr.write(f"shearband {args.command}: error: {exc}\n")
         return EXIT_USAGE
     except ModuleNotFoundError as exc:
@@ -57,6 +70,3 @@ def main(argv: Sequence[str] | None = None) -> int:
                          f"it is part of shearband's base install: run `pip install shearband` "
                          f"(or `pip install .` in the source tree) again\n")
         return EXIT_USAGE
-    except KeyboardInterrupt:
-        sys.stderr.write(f"shearband {args.command}: interrupted\n")
-        return 130

@@ -6,6 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from ._common import add_outdir_argument, outdir, summary
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     from ..bench import SCENES
@@ -20,10 +22,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "OUT/<scene>.png and OUT/summary.md. Scenes: " + ", ".join(SCENES) + " (default: all).",
     )
     p.add_argument("scenes", nargs="*", metavar="SCENE", help="scene names (default: all)")
-    p.add_argument("-o", "--outdir", type=Path, default=Path("out/bench"), help="output directory")
+    add_outdir_argument(p, "out/bench")
     p.add_argument("--methods", default=None,
                    help="comma-separated methods to run (default: every registered method)")
-    p.add_argument("--cases", type=Path, default=None, help="the cases directory (default: ./cases)")
+    p.add_argument("--cases", type=Path, default=None,
+                   help="the cases directory (default: ./cases, else the source tree's cases/)")
     p.set_defaults(run=run)
 
 
@@ -42,7 +45,7 @@ def parse_methods(command: str, text: str | None) -> tuple[list[str] | None, boo
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..bench import SCENES, run_bench
+    from ..bench import SCENES, cases_dir, run_bench
     from . import EXIT_USAGE
 
     scenes = list(args.scenes) or list(SCENES)
@@ -57,8 +60,22 @@ def run(args: argparse.Namespace) -> int:
     if args.cases is not None and not args.cases.is_dir():
         sys.stderr.write(f"shearband bench: error: --cases {args.cases}: not a directory\n")
         return EXIT_USAGE
-    result = run_bench(scenes, args.outdir, methods, args.cases)
+    out = outdir(args, "out/bench")
+    # Scenes whose case file is missing are skipped with a note, but a run that would skip the
+    # scenes asked for by name, or all of them, benchmarks nothing: an input error.
+    directory = cases_dir() if args.cases is None else args.cases
+    missing = [s for s in scenes if not (directory / SCENES[s].case).is_file()]
+    if missing and (args.scenes or len(missing) == len(scenes)):
+        sys.stderr.write(f"shearband bench: error: --cases {directory}: no case file "
+                         f"{SCENES[missing[0]].case!r} (scene {missing[0]!r}"
+                         f"{f' and {len(missing) - 1} more' if len(missing) > 1 else ''}): expected "
+                         "the cases/ directory of the source tree; run from there or pass --cases\n")
+        return EXIT_USAGE
+    result = run_bench(scenes, out, methods, directory)
     print()
     print(result.summary)
-    print(f"bench: {result.seconds:.0f} s; wrote {len(result.files)} files to {args.outdir}")
+    runs = sum(len(p) for p in result.points.values())
+    summary(args, ", ".join(scenes), "success",
+            f"{runs} runs on {len(result.points)} scenes ({len(result.notes)} skipped), "
+            f"{result.seconds:.0f} s, {len(result.files)} files", out)
     return 0

@@ -1,4 +1,4 @@
-"""Pieces the subcommands that start from a solved profile share."""
+"""Pieces the subcommands share: the case and output arguments, the summary line."""
 
 from __future__ import annotations
 
@@ -8,12 +8,38 @@ from pathlib import Path
 from typing import Any
 
 
+def add_outdir_argument(p: argparse.ArgumentParser, default_out: str, required: bool = False) -> None:
+    """``-o/--outdir``, kept as the text given (``-o ""`` must stay empty to be refused)."""
+    p.add_argument("-o", "--outdir", default=None, required=required,
+                   help="output directory" + ("" if required else f" (default: {default_out})"))
+
+
 def add_case_arguments(p: argparse.ArgumentParser, default_out: str) -> None:
     """The positional case file, ``-o/--outdir`` and ``--method``."""
     p.add_argument("case", type=Path, help="the case file (TOML)")
-    p.add_argument("-o", "--outdir", type=Path, default=None,
-                   help=f"output directory (default: {default_out})")
+    add_outdir_argument(p, default_out)
     p.add_argument("--method", default=None, help="override [solver] method (default: the case's)")
+
+
+def outdir(args: argparse.Namespace, default: str | Path) -> Path:
+    """The output directory of ``args`` (``default`` without ``-o``), checked before any work:
+    an empty path, an existing file or a place where no file can be created is an
+    OutputPathError (exit 2, nothing done)."""
+    from ..io import check_outdir
+
+    return check_outdir(default if args.outdir is None else args.outdir)
+
+
+def summary(args: argparse.Namespace, subject: Any, status: str, details: str,
+            target: Path | None) -> None:
+    """Print the command's one summary line, the last line of its stdout:
+
+        shearband COMMAND: SUBJECT: STATUS; DETAILS -> TARGET
+
+    (``-> TARGET`` only when something was written). Explanations of a failure go to stderr.
+    """
+    arrow = f" -> {target}" if target is not None else ""
+    print(f"shearband {args.command}: {subject}: {status}; {details}{arrow}")
 
 
 def solve_or_report(args: argparse.Namespace) -> tuple[Any, Any] | None:
@@ -29,5 +55,6 @@ def solve_or_report(args: argparse.Namespace) -> tuple[Any, Any] | None:
     if not sol.success:
         sys.stderr.write(f"shearband {args.command}: {sol.method} did not converge "
                          f"({sol.status.name}): {sol.message}; nothing written\n")
+        summary(args, args.case, sol.status.name, f"{sol.method}; nothing written", None)
         return None
     return case, sol

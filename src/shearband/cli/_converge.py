@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ._common import add_outdir_argument, outdir, summary
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -18,8 +20,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("case", type=Path, help="the case file (TOML)")
     p.add_argument("--method", default=None, help="the method (default: the case's, auto resolved)")
-    p.add_argument("-o", "--outdir", type=Path, default=None,
-                   help="output directory (default: out/<case name>/converge)")
+    add_outdir_argument(p, "out/<case name>/converge")
     p.set_defaults(run=run)
 
 
@@ -29,12 +30,12 @@ def run(args: argparse.Namespace) -> int:
     from .. import load_case
     from ..bench._charts import convergence_png
     from ..bench._converge import converge, resolve_method
-    from ..io import write_bytes, write_text
+    from ..io import output_set
 
+    out = outdir(args, Path("out") / args.case.stem / "converge")
     case = load_case(args.case)
     method = resolve_method(case, args.method)
     result, _ = converge(case, method)
-    outdir = args.outdir if args.outdir is not None else Path("out") / args.case.stem / "converge"
     x = np.array([r.value for r in result.rows])
     label = result.rows[0].setting.partition("=")[0] if result.kind != "exact" else "run"
     verdict = result.verdict if len(result.verdict) <= 90 else result.verdict[:87] + "..."
@@ -42,10 +43,11 @@ def run(args: argparse.Namespace) -> int:
                           np.array([max(r.change_A, r.change_V) for r in result.rows]),
                           np.array([r.error_estimate for r in result.rows]), label,
                           logx=result.kind == "tolerance" or result.rate_name == "order")
-    print(f"{args.case}: {method}, refining its {result.kind}")
+    with output_set(out) as files:
+        files.text("convergence.csv", result.csv())
+        files.bytes("convergence.png", png)
     print(result.table())
-    print(result.verdict)
-    write_text(outdir / "convergence.csv", result.csv())
-    write_bytes(outdir / "convergence.png", png)
-    print(f"-> {outdir}")
+    status = "converging" if result.converging else "NOT CONVERGING"
+    why = result.verdict.removeprefix(f"{status}: ")
+    summary(args, args.case, status, f"{method}, refining its {result.kind}: {why}", out)
     return 0 if result.converging else 1

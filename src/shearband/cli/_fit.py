@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import CaseFileError, ConvergenceError
+from ._common import add_outdir_argument, outdir, summary
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -31,7 +32,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="comma-separated dotted keys to fit, e.g. p0.p0_ref,density.delta_phi")
     p.add_argument("--bounds", nargs="*", default=[], metavar="KEY=LO:HI",
                    help="bounds of free keys (default: the range the case validation allows)")
-    p.add_argument("-o", "--outdir", type=Path, required=True, help="output directory")
+    add_outdir_argument(p, "", required=True)
     p.set_defaults(run=run)
 
 
@@ -55,10 +56,11 @@ def parse_bounds(items: list[str]) -> dict[str, tuple[float, float]]:
 
 def run(args: argparse.Namespace) -> int:
     from .. import load_case
-    from ..io import write_bytes, write_json, write_text
+    from ..io import output_set
     from ..study._data import load_measured
     from ..study._fit import fit_profile
 
+    out = outdir(args, "")
     case = load_case(args.case)
     data = load_measured(args.data)
     free = [k.strip() for k in args.free.split(",") if k.strip()]
@@ -66,17 +68,19 @@ def run(args: argparse.Namespace) -> int:
         result = fit_profile(case, data, free, parse_bounds(args.bounds))
     except ConvergenceError as exc:
         sys.stderr.write(f"shearband fit: a model solve failed during the fit: {exc}\n")
+        summary(args, args.case, "solver_failed", f"fit to {args.data}; nothing written", None)
         return 1
-    summary = {"case": str(args.case), "data": str(args.data), **result.to_json()}
+    report = {"case": str(args.case), "data": str(args.data), **result.to_json()}
     table = _table(data, result)
     png = plot_fit(case, data, result)
-    write_json(args.outdir / "fit.json", summary)
-    write_text(args.outdir / "fit.csv", table)
-    write_bytes(args.outdir / "fit.png", png)
+    with output_set(out) as files:
+        files.json("fit.json", report)
+        files.text("fit.csv", table)
+        files.bytes("fit.png", png)
     line = ", ".join(f"{k} = {v:.8g} +- {result.stderr[k]:.2g}" for k, v in result.params.items())
-    print(f"{args.case}: fit to {args.data} ({len(data.r)} points): {line}; "
-          f"chi2/dof = {result.reduced_chi2:.3g}; jacobian: {result.jacobian.split(' (')[0]} "
-          f"-> {args.outdir}")
+    summary(args, args.case, "success" if result.success else "not_converged",
+            f"fit to {args.data} ({len(data.r)} points): {line}; chi2/dof = "
+            f"{result.reduced_chi2:.3g}; jacobian: {result.jacobian.split(' (')[0]}", out)
     return 0 if result.success else 1
 
 

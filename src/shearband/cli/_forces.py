@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ._common import add_case_arguments, solve_or_report
+from ._common import add_case_arguments, outdir, solve_or_report, summary
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -28,6 +28,7 @@ def run(args: argparse.Namespace) -> int:
     from ..forces import force_statistics
     from ..io import write_forces
 
+    out = outdir(args, Path("out") / args.case.stem)
     solved = solve_or_report(args)
     if solved is None:
         return 1
@@ -37,10 +38,10 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:  # e.g. a profile that never decays: no finite force range
         sys.stderr.write(f"shearband forces: {exc}; nothing written\n")
         return 1
-    outdir = args.outdir if args.outdir is not None else Path("out") / args.case.stem
-    write_forces(stats, case, outdir)
+    write_forces(stats, case, out)
     pdf, spec = stats.pdf, stats.spectrum
-    print(f"{args.case}: {sol.method}; F0 = {pdf.F0:.10g}, max |rho/rho_exp - 1| = "
-          f"{pdf.max_rel_departure:.3g}, KL = {pdf.kl_divergence:.3g}; Q0 = {spec.Q0:.10g}, "
-          f"c_inf = {spec.c_inf:.10g}, w_c = {spec.crossover:.6g} -> {outdir}")
+    summary(args, args.case, "success",
+            f"{sol.method}; F0 = {pdf.F0:.10g}, max |rho/rho_exp - 1| = "
+            f"{pdf.max_rel_departure:.3g}, KL = {pdf.kl_divergence:.3g}; Q0 = {spec.Q0:.10g}, "
+            f"c_inf = {spec.c_inf:.10g}, w_c = {spec.crossover:.6g}", out)
     return 0

@@ -6,6 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from ._common import add_outdir_argument, outdir, summary
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -19,8 +21,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "written).",
     )
     p.add_argument("case", type=Path, help="the case file (TOML) with a [transient] table")
-    p.add_argument("-o", "--outdir", type=Path, default=None,
-                   help="output directory (default: out/<case name>)")
+    add_outdir_argument(p, "out/<case name>")
     p.set_defaults(run=run)
 
 
@@ -29,13 +30,14 @@ def run(args: argparse.Namespace) -> int:
     from .._transient import relax
     from ..io._relax import write_relax
 
+    out = outdir(args, Path("out") / args.case.stem)
     case = load_case(args.case)
     result = relax(case, throw=False)
-    outdir = args.outdir if args.outdir is not None else Path("out") / args.case.stem
-    write_relax(result, case, outdir)
-    print(f"{args.case}: pypde transient: {result.status.name}; {result.message}; "
-          f"r_half {result.r_half[0]:.6g} -> {result.r_half[-1]:.6g} d_g, "
-          f"{result.stats.wall_time_s:.3g} s -> {outdir}")
+    write_relax(result, case, out)
+    r_half = (f"r_half {result.r_half[0]:.6g} to {result.r_half[-1]:.6g} d_g"
+              if len(result.t) else "no snapshot")
+    summary(args, args.case, result.status.name,
+            f"pypde transient; {result.message}; {r_half}, {result.stats.wall_time_s:.3g} s", out)
     if not result.success:
         sys.stderr.write(f"shearband relax: the transient run failed: {result.message}\n")
         return 1

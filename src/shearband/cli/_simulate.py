@@ -7,7 +7,10 @@ import math
 import sys
 from pathlib import Path
 
-from ._common import add_case_arguments, solve_or_report
+from ._common import add_case_arguments, outdir, solve_or_report, summary
+
+#: Default limits of a run, raised with --max-memory and --max-hours.
+MAX_MEMORY_GIB, MAX_HOURS = 4.0, 1.0
 
 
 def _number(kind: str, test, expected: str):
@@ -53,15 +56,24 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--nperseg", type=_number(int, lambda v: v >= 8, "an integer >= 8"),
                    default=None, help="Welch segment length in samples (default: ~200 tau0)")
     p.add_argument("--no-signal", action="store_true", help="do not write signal.npz")
+    p.add_argument("--max-memory", type=_number(float, lambda v: v > 0.0, "a size > 0 (GiB)"),
+                   default=MAX_MEMORY_GIB, metavar="GIB",
+                   help=f"refuse a run whose estimated working memory exceeds this (GiB, "
+                   f"default {MAX_MEMORY_GIB:g})")
+    p.add_argument("--max-hours", type=_number(float, lambda v: v > 0.0, "a time > 0 (hours)"),
+                   default=MAX_HOURS, metavar="H",
+                   help=f"refuse a run whose estimated time exceeds this (hours, default "
+                   f"{MAX_HOURS:g})")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="show a progress bar (default: when stderr is a terminal)")
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..forces import check_simulation, layers, simulate
-    from ..io import npz_stream, write_simulation
+    from ..forces import estimate_simulation, layers, simulate
+    from ..io import npz_stream, output_set, write_simulation
 
+    out = outdir(args, Path("out") / args.case.stem / "simulate")
     solved = solve_or_report(args)
     if solved is None:
         return 1
@@ -72,28 +84,60 @@ def run(args: argparse.Namespace) -> int:
         sys.stderr.write(f"shearband simulate: {exc}; nothing written\n")
         return 1
     try:
-        n_samples, _, _ = check_simulation(lay, args.duration, args.dt, args.pulses, args.nperseg)
+        cost = estimate_simulation(lay, args.duration, args.dt, args.pulses, args.nperseg)
     except ValueError as exc:
         sys.stderr.write(f"shearband simulate: error: {exc}\n")
         return 2
-    outdir = args.outdir if args.outdir is not None else Path("out") / args.case.stem / "simulate"
+    refused = _refusal(args, cost, out)
+    if refused:
+        sys.stderr.write(f"shearband simulate: error: {refused}; nothing written\n")
+        return 2
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     options = dict(dt=args.dt, seed=args.seed, pulses=args.pulses, nperseg=args.nperseg,
                    progress=progress)
-    if args.no_signal:
-        sim = simulate(lay, args.duration, **options)
-    else:
-        result = {}
+    # OUTDIR appears only with the finished files: an interrupt leaves nothing behind.
+    with output_set(out) as files:
+        if args.no_signal:
+            sim = simulate(lay, args.duration, **options)
+        else:
+            result = {}
 
-        def extras():
-            s = result["sim"]
-            return {"dt": s.dt, "layer_r": lay.r, "layer_F": lay.F, "layer_P": lay.P,
-                    "peak_counts": s.counts, "seed": s.seed}
+            def extras():
+                s = result["sim"]
+                return {"dt": s.dt, "layer_r": lay.r, "layer_F": lay.F, "layer_P": lay.P,
+                        "peak_counts": s.counts, "seed": s.seed}
 
-        with npz_stream(outdir / "signal.npz", "signal", n_samples, extras) as write:
-            result["sim"] = sim = simulate(lay, args.duration, sink=write, **options)
-    write_simulation(sim, outdir, extra={"case": case.source, "method": sol.method})
-    print(f"{args.case}: {lay.n} layers, {sim.n_samples} samples, {sim.n_segments} Welch "
-          f"segments; mean {sim.mean_signal:.6g} (expected {sim.expected_mean:.6g} +- "
-          f"{sim.mean_se:.2g}); {sim.n_samples * sim.dt / sim.wall_time_s:.3g} tau0/s -> {outdir}")
+            with npz_stream(files.path("signal.npz"), "signal", cost.n_samples, extras) as write:
+                result["sim"] = sim = simulate(lay, args.duration, sink=write, **options)
+        write_simulation(sim, files, extra={"case": case.source, "method": sol.method})
+    summary(args, args.case, "success",
+            f"{lay.n} layers, {sim.n_samples} samples, {sim.n_segments} Welch segments; mean "
+            f"{sim.mean_signal:.6g} (expected {sim.expected_mean:.6g} +- {sim.mean_se:.2g}); "
+            f"{sim.n_samples * sim.dt / sim.wall_time_s:.3g} tau0/s", out)
     return 0
+
+
+def _refusal(args: argparse.Namespace, cost, out: Path) -> str | None:
+    """Why the estimated run exceeds a limit (None: it does not), with the estimate."""
+    import shutil
+
+    sizes = (f"duration {args.duration:g} / dt {args.dt:g} = {cost.n_samples:.3g} samples, "
+             f"{cost.events:.3g} switch events")
+    memory = cost.memory_bytes / 2**30
+    if memory > args.max_memory:
+        return (f"{sizes} need about {memory:.3g} GiB of memory (a chunk of samples), over "
+                f"--max-memory {args.max_memory:g}: use a larger --dt or a smaller --nperseg, "
+                f"or raise --max-memory")
+    hours = cost.seconds / 3600.0
+    if hours > args.max_hours:
+        return (f"{sizes} take about {hours:.3g} h, over --max-hours {args.max_hours:g}: use a "
+                f"shorter --duration or a larger --dt, or raise --max-hours")
+    if not args.no_signal:
+        place = out
+        while not place.exists():
+            place = place.parent
+        free = shutil.disk_usage(place).free
+        if cost.signal_bytes > free:
+            return (f"{sizes}: signal.npz would take {cost.signal_bytes / 2**30:.3g} GiB, "
+                    f"{free / 2**30:.3g} GiB free in {place}: use --no-signal or a larger --dt")
+    return None

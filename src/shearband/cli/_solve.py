@@ -6,6 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from ._common import add_case_arguments, outdir, summary
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -16,10 +18,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "Exit code 0 on success, 1 when the solver did not converge (outputs written, "
         "status recorded), 2 on bad input (nothing written).",
     )
-    p.add_argument("case", type=Path, help="the case file (TOML)")
-    p.add_argument("-o", "--outdir", type=Path, default=None,
-                   help="output directory (default: out/<case name>)")
-    p.add_argument("--method", default=None, help="override [solver] method (default: the case's)")
+    add_case_arguments(p, "out/<case name>")
     p.add_argument("--rtol", type=_tolerance, default=None, help="override [solver] rtol")
     p.set_defaults(run=run)
 
@@ -38,14 +37,14 @@ def run(args: argparse.Namespace) -> int:
     from .. import load_case, solve
     from ..io import write_profile
 
+    out = outdir(args, Path("out") / args.case.stem)
     case = load_case(args.case)
     sol = solve(case, method=args.method, rtol=args.rtol, throw=False)
-    outdir = args.outdir if args.outdir is not None else Path("out") / args.case.stem
-    write_profile(sol, case, outdir)
-    line = (f"{args.case}: {sol.method} ({sol.method_reason}): {sol.status.name}; "
-            f"A = {sol.A:.12g}, r_half = {sol.r_half:.10g}, r_1e = {sol.r_1e:.10g}, "
-            f"error estimate {sol.error_estimate:.2g}, {sol.stats.wall_time_s * 1e3:.3g} ms -> {outdir}")
-    print(line)
+    write_profile(sol, case, out)
+    summary(args, args.case, sol.status.name,
+            f"{sol.method} ({sol.method_reason}); A = {sol.A:.12g}, r_half = {sol.r_half:.10g}, "
+            f"r_1e = {sol.r_1e:.10g}, error estimate {sol.error_estimate:.2g}, "
+            f"{sol.stats.wall_time_s * 1e3:.3g} ms", out)
     if not sol.success:
         sys.stderr.write(f"shearband solve: {sol.method} did not converge: {sol.message}\n")
         return 1

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
+
+from ._common import add_outdir_argument, outdir, summary
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -17,7 +18,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "an independent reference. Writes OUT/stability.csv, OUT/stability_<method>.png and "
         "OUT/stability.md. Exit code 1 when any cell is silently wrong.",
     )
-    p.add_argument("-o", "--outdir", type=Path, default=Path("out/stability"), help="output directory")
+    add_outdir_argument(p, "out/stability")
     p.add_argument("--reduced", action="store_true", help="the small grid of the test suite")
     p.add_argument("--methods", default=None, help="comma-separated methods (default: all)")
     p.set_defaults(run=run)
@@ -32,10 +33,13 @@ def run(args: argparse.Namespace) -> int:
     methods, ok = parse_methods("stability", args.methods)
     if not ok:
         return EXIT_USAGE
+    out = outdir(args, "out/stability")
     grid = REDUCED if args.reduced else FULL
     started = time.perf_counter()
     cells = run_stability(grid, methods)
-    summary = write_stability(cells, grid, args.outdir)
-    print(summary)
-    print(f"stability: {len(cells)} cells in {time.perf_counter() - started:.0f} s -> {args.outdir}")
-    return 1 if any(c.cls == "silently wrong" for c in cells) else 0
+    print(write_stability(cells, grid, out))
+    wrong = sum(c.cls == "silently wrong" for c in cells)
+    summary(args, "reduced grid" if args.reduced else "full grid",
+            "silently_wrong" if wrong else "success",
+            f"{len(cells)} cells, {wrong} silently wrong, {time.perf_counter() - started:.0f} s", out)
+    return 1 if wrong else 0

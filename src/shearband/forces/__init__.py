@@ -10,6 +10,7 @@ from ._pdf import force_pdf as force_pdf
 from ._pdf import rho_of_force as rho_of_force
 from ._simulate import Simulation as Simulation
 from ._simulate import check_simulation as check_simulation
+from ._simulate import estimate_simulation as estimate_simulation
 from ._simulate import sampled_spectrum as sampled_spectrum
 from ._simulate import sampled_telegraph as sampled_telegraph
 from ._simulate import simulate as simulate

@@ -49,6 +49,7 @@ from typing import Any
 
 import numpy as np
 
+from .._interrupt import check as check_interrupt
 from ._layers import Layers
 from ._spectrum import PULSES, paper_from_one_sided
 
@@ -57,6 +58,7 @@ __all__ = [
     "band_edges",
     "check_simulation",
     "default_nperseg",
+    "estimate_simulation",
     "sampled_spectrum",
     "sampled_telegraph",
     "simulate",
@@ -70,6 +72,12 @@ CHUNK_SAMPLES = 1 << 20
 HEAD_SAMPLES = 1 << 13
 #: Images summed on each side in :func:`sampled_spectrum` (the error falls like ALIASES^-3).
 ALIASES = 64
+#: Working memory of :func:`simulate` per sample of a chunk and per switch event in it (bytes;
+#: tracemalloc peaks measured 40-72 B per sample once the events' 48 B are counted).
+BYTES_PER_SAMPLE, BYTES_PER_EVENT = 64, 48
+#: Its cost per sample and per switch event (seconds; measured 50-100 ns and 0.6-1.2 us on one
+#: core of the development machine, rounded up): the time estimate before a run starts.
+SECONDS_PER_SAMPLE, SECONDS_PER_EVENT = 1e-7, 1e-6
 
 
 def band_edges(nfreq: int, n_bands: int = 12, first: int = 3) -> np.ndarray:
@@ -321,6 +329,37 @@ def check_simulation(lay: Layers, duration: float, dt: float, pulses: str,
     return n_samples, nperseg, chunk
 
 
+@dataclass(frozen=True)
+class SimulationCost:
+    """What :func:`simulate` will need, estimated from the sizes before it starts."""
+
+    n_samples: int
+    events: float
+    """Expected switch events: duration * sum_i 2 nu_i, nu_i = P_i / (1 + P_i) cycles per tau0."""
+    memory_bytes: float
+    """Peak working memory: one chunk of samples and its events."""
+    seconds: float
+    signal_bytes: float
+    """Size of signal.npz (8 bytes a sample)."""
+
+
+def estimate_simulation(lay: Layers, duration: float, dt: float, pulses: str,
+                        nperseg: int | None = None, chunk: int | None = None) -> SimulationCost:
+    """The memory, time and signal size of :func:`simulate` with these arguments (validated as
+    there): memory = chunk (BYTES_PER_SAMPLE + BYTES_PER_EVENT dt sum 2 nu_i), time =
+    n_samples SECONDS_PER_SAMPLE + events SECONDS_PER_EVENT."""
+    n_samples, _, chunk = check_simulation(lay, duration, dt, pulses, nperseg, chunk)
+    rate = float(np.sum(2.0 * lay.P / (1.0 + lay.P)))
+    chunk = min(chunk, n_samples)
+    return SimulationCost(
+        n_samples=n_samples,
+        events=duration * rate,
+        memory_bytes=chunk * (BYTES_PER_SAMPLE + BYTES_PER_EVENT * dt * rate),
+        seconds=n_samples * SECONDS_PER_SAMPLE + duration * rate * SECONDS_PER_EVENT,
+        signal_bytes=8.0 * n_samples,
+    )
+
+
 def simulate(
     lay: Layers,
     duration: float,
@@ -369,6 +408,7 @@ def simulate(
         bar = tqdm(total=round(n_samples * dt), unit="tau0", unit_scale=True, desc="simulate")
     try:
         for k0, k1 in itertools.pairwise(bounds):
+            check_interrupt()
             y = _chunk(state, counts, k0, k1, dt)
             total += float(y.sum())
             usable = (y.size // nperseg) * nperseg

@@ -10,7 +10,7 @@ import numpy as np
 
 from .._case import Case
 from ..forces import ForceStatistics
-from ._atomic import write_bytes, write_json, write_text
+from ._atomic import output_set
 from ._figure import png_bytes
 
 __all__ = ["csv_text", "force_grid", "plot_forces", "write_forces"]
@@ -61,10 +61,11 @@ def write_forces(stats: ForceStatistics, case: Case, outdir: str | Path,
     texts = (csv_text("F,rho", F, stats.pdf.rho(F)), csv_text("omega,Q", spec.omega, spec.Q))
     png = plot_forces(stats, case)
     paths = [outdir / n for n in ("forces.csv", "spectrum.csv", "forces.json", "forces.png")]
-    write_text(paths[0], texts[0])
-    write_text(paths[1], texts[1])
-    write_json(paths[2], summary)
-    write_bytes(paths[3], png)
+    with output_set(outdir) as out:
+        out.text("forces.csv", texts[0])
+        out.text("spectrum.csv", texts[1])
+        out.json("forces.json", summary)
+        out.bytes("forces.png", png)
     return paths
 
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from .._case import Case
 from .._result import Solution
-from ._atomic import write_bytes, write_json, write_text
+from ._atomic import output_set
 
 __all__ = ["write_profile"]
 
@@ -41,9 +41,10 @@ def write_profile(sol: Solution, case: Case, outdir: str | Path, extra: dict[str
     # Everything is rendered before the first file is written: a failure writes nothing.
     csv_text, png = profile_csv(sol), plot_profile(sol, case)
     paths = [outdir / "profile.csv", outdir / "summary.json", outdir / "profile.png"]
-    write_text(paths[0], csv_text)
-    write_json(paths[1], summary)
-    write_bytes(paths[2], png)
+    with output_set(outdir) as out:
+        out.text("profile.csv", csv_text)
+        out.json("summary.json", summary)
+        out.bytes("profile.png", png)
     return paths
 
 

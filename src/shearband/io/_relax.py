@@ -11,7 +11,7 @@ import numpy as np
 
 from .._case import Case
 from .._transient import Transient
-from ._atomic import atomic_path, write_bytes
+from ._atomic import output_set
 
 __all__ = ["relax_dataset", "write_relax"]
 
@@ -56,9 +56,9 @@ def write_relax(result: Transient, case: Case, outdir: str | Path) -> list[Path]
     ds = relax_dataset(result, case)
     png = plot_relax(result, case)  # rendered before the first file is written
     paths = [outdir / "relax.nc", outdir / "relax.png"]
-    with atomic_path(paths[0]) as tmp:
-        ds.to_netcdf(tmp, engine="netcdf4")
-    write_bytes(paths[1], png)
+    with output_set(outdir) as out:
+        ds.to_netcdf(out.path("relax.nc"), engine="netcdf4")
+        out.bytes("relax.png", png)
     return paths
 
 

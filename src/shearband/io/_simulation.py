@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from ..forces import Simulation
-from ._atomic import atomic_path, write_bytes, write_json, write_text
+from ._atomic import OutputSet, output_set
 from ._figure import png_bytes
 from ._forces import csv_text
 
@@ -23,14 +23,15 @@ __all__ = ["npz_stream", "plot_simulation", "write_simulation"]
 def npz_stream(target: str | Path, name: str, length: int,
                extras: Callable[[], Mapping[str, np.ndarray]] | None = None,
                ) -> Iterator[Callable[[np.ndarray], None]]:
-    """Stream a 1-D float64 array ``name`` of ``length`` values into the .npz ``target``.
+    """Stream a 1-D float64 array ``name`` of ``length`` values into the .npz file ``target``.
 
     Yields ``write(chunk)``; the chunks must add up to ``length`` values. The .npy member is
-    written piece by piece (memory stays bounded), the small arrays ``extras()`` returns at the
-    end are added, and the file appears atomically (readable with ``numpy.load``).
+    written piece by piece (memory stays bounded) and the small arrays ``extras()`` returns at
+    the end are added (readable with ``numpy.load``). ``target`` is written in place: give it a
+    staged path (:meth:`OutputSet.path`) for the file to appear atomically with its set.
     """
     written = 0
-    with atomic_path(target) as tmp, zipfile.ZipFile(tmp, "w", allowZip64=True) as zf:
+    with zipfile.ZipFile(target, "w", allowZip64=True) as zf:
         with zf.open(f"{name}.npy", "w", force_zip64=True) as member:
             header = {"descr": "<f8", "fortran_order": False, "shape": (length,)}
             np.lib.format.write_array_header_2_0(member, header)
@@ -49,15 +50,16 @@ def npz_stream(target: str | Path, name: str, length: int,
             zf.writestr(f"{key}.npy", buf.getvalue())
 
 
-def write_simulation(sim: Simulation, outdir: str | Path,
+def write_simulation(sim: Simulation, outdir: str | Path | OutputSet,
                      extra: dict[str, Any] | None = None) -> list[Path]:
     """Write sim_spectrum.csv (omega,Q_sim,Q_theory,...), peaks.csv, simulation.json and .png.
 
     ``Q_theory`` is the layer sum of the simulated pulse shape, bin-averaged and aliased like the
     sampled signal (what the Welch estimate converges to); ``Q_layers`` the same sum without
     sampling; ``Q_other`` the sampled layer sum of the other pulse shape, for comparison.
+    Given an OutputSet, the files join it (published when the set is).
     """
-    outdir = Path(outdir)
+    base = Path(outdir.outdir if isinstance(outdir, OutputSet) else outdir)
     other = "fixed" if sim.pulses == "exponential" else "exponential"
     lay = sim.layers
     spectrum_csv = csv_text("omega,Q_sim,Q_theory,Q_layers,Q_other", sim.omega, sim.Q_sim,
@@ -67,12 +69,13 @@ def write_simulation(sim: Simulation, outdir: str | Path,
                          sim.counts.astype(float), expected)
     summary = {**sim.summary(), "other_pulses": other, **(extra or {})}
     png = plot_simulation(sim)
-    paths = [outdir / n for n in ("sim_spectrum.csv", "peaks.csv", "simulation.json",
-                                  "simulation.png")]
-    write_text(paths[0], spectrum_csv)
-    write_text(paths[1], peaks_csv)
-    write_json(paths[2], summary)
-    write_bytes(paths[3], png)
+    paths = [base / n for n in ("sim_spectrum.csv", "peaks.csv", "simulation.json",
+                                "simulation.png")]
+    with output_set(outdir) as out:
+        out.text("sim_spectrum.csv", spectrum_csv)
+        out.text("peaks.csv", peaks_csv)
+        out.json("simulation.json", summary)
+        out.bytes("simulation.png", png)
     return paths
 
 

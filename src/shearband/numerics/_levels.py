@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._interrupt import check as check_interrupt
 from .._result import Status
 from ._chebyshev import cc_nodes
 
@@ -129,6 +130,7 @@ def run_levels(solve_level: Callable[[int, Level | None], Level], tol: float,
     previous, count, iterations, evaluations = None, 0, 0, 0
     last_change = np.inf if confirm else 0.0
     while True:
+        check_interrupt()
         level = solve_level(n, previous)
         count += 1
         iterations += level.iterations

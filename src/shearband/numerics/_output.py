@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._interrupt import check as check_interrupt
 from .._result import Solution, Stats, Status
 
 __all__ = ["OutputGrid", "band_radius", "finish"]
@@ -92,6 +93,7 @@ def finish(
     ``r_scale`` is the band's width scale used to bracket the band radii; ``started`` the
     ``time.perf_counter()`` reading when the solve began (the wall time runs to the end of this).
     """
+    check_interrupt()
     if r_half is None:
         r_half = band_radius(velocity, 0.5, r_scale)
     if r_1e is None:

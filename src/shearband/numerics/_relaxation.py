@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from .._interrupt import check as check_interrupt
 from ..model import CoupledDensity, Model, kernel_nodes
 from ._radial import TRUNCATION, max_log_p0
 
@@ -196,6 +197,7 @@ def make_pde(grid: RadialGrid, relaxation_time: float) -> tuple[Any, Any]:
         """tau d(phi)/dt = smoothing^2 phi'' - (phi - phi_ss(P[phi])), P recomputed each call."""
 
         def rate_data(self, phi: np.ndarray, t: float = 0.0) -> np.ndarray:
+            check_interrupt()
             out = density.phi_ss(grid.rate(phi)) - phi
             if laplace is not None:
                 out = out + smoothing2 * laplace(phi)

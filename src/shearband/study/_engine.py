@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from .._interrupt import check as check_interrupt
 from .._result import Solution, Stats, Status
 from ..model import Model
 from ..numerics._batch import SolutionBatch, status_code
@@ -124,6 +125,7 @@ def run_job(job: Job) -> dict[str, Any]:
 
 def _in_process(jobs: Iterable[Job]) -> Iterator[tuple[Job, dict[str, Any]]]:
     for job in jobs:
+        check_interrupt()
         yield job, run_job(job)
 
 

@@ -1,0 +1,76 @@
+"""Clean interrupts: SIGINT and SIGTERM set a flag that the long loops check at safe points.
+
+Python's default SIGINT handler raises KeyboardInterrupt wherever the main thread is, including
+inside the callbacks XLA runs (``_xla_gc_callback``): there the exception is swallowed and the run
+goes on, or it leaves XLA in a state that segfaults at exit. :func:`handling_signals` (the
+``shearband`` command runs inside it) replaces the handlers by one that only records the signal;
+:func:`check` raises :class:`Interrupted` at the places where stopping is safe: between solver
+levels, at the end of every solve, between simulation chunks and batches, and before any output
+file is renamed into place. A second signal raises at once (for a user who cannot wait).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+from collections.abc import Iterator
+
+__all__ = ["Interrupted", "check", "handling_signals", "pending"]
+
+_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+_received: int | None = None
+
+
+class Interrupted(BaseException):
+    """The run was stopped by a signal. A BaseException, like KeyboardInterrupt, so that the
+    ``except Exception`` of code that reports failures as statuses lets it through.
+
+    ``exit_code`` is the shell's convention: 128 + the signal number (130 SIGINT, 143 SIGTERM).
+    """
+
+    def __init__(self, signum: int):
+        self.signum = signum
+        self.exit_code = 128 + signum
+        super().__init__(f"interrupted by {signal.Signals(signum).name}")
+
+
+def _record(signum: int, frame: object) -> None:
+    global _received
+    if _received is not None:
+        raise Interrupted(_received)
+    _received = signum
+
+
+def pending() -> bool:
+    """Whether a signal has arrived since :func:`handling_signals` started."""
+    return _received is not None
+
+
+def check() -> None:
+    """Raise :class:`Interrupted` if a signal has arrived (a no-op otherwise)."""
+    if _received is not None:
+        raise Interrupted(_received)
+
+
+@contextlib.contextmanager
+def handling_signals(restore: bool = True) -> Iterator[None]:
+    """Record SIGINT and SIGTERM instead of the default handlers, for the duration of the block.
+
+    ``restore=False`` (the ``shearband`` process itself) keeps recording after the block, so
+    that a signal during the interpreter's exit cannot raise into it either. Outside the main
+    thread (where Python cannot install handlers) the block runs unchanged.
+    """
+    global _received
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    _received = None
+    previous = {s: signal.signal(s, _record) for s in _SIGNALS}
+    try:
+        yield
+    finally:
+        if restore:
+            for s, handler in previous.items():
+                signal.signal(s, handler)
+            _received = None
