@@ -16,10 +16,11 @@ import signal
 import threading
 from collections.abc import Iterator
 
-__all__ = ["Interrupted", "check", "handling_signals", "pending"]
+__all__ = ["Interrupted", "check", "handling_signals", "immediate", "pending"]
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _received: int | None = None
+_immediate = False
 
 
 class Interrupted(BaseException):
@@ -37,9 +38,12 @@ class Interrupted(BaseException):
 
 def _record(signum: int, frame: object) -> None:
     global _received
-    if _received is not None:
+    first = _received is None
+    if first:
+        _received = signum
+    # The flag stays set even if the raise below lands in a callback that swallows it.
+    if _immediate or not first:
         raise Interrupted(_received)
-    _received = signum
 
 
 def pending() -> bool:
@@ -51,6 +55,22 @@ def check() -> None:
     """Raise :class:`Interrupted` if a signal has arrived (a no-op otherwise)."""
     if _received is not None:
         raise Interrupted(_received)
+
+
+@contextlib.contextmanager
+def immediate() -> Iterator[None]:
+    """A block where a signal raises :class:`Interrupted` at once (a pending one on entry).
+
+    For long stretches of plain Python, numpy or matplotlib work (charts, CSV text, files)
+    that have no safe point of their own, so that Ctrl-C does not wait for them.
+    """
+    global _immediate
+    check()
+    outer, _immediate = _immediate, True
+    try:
+        yield
+    finally:
+        _immediate = outer
 
 
 @contextlib.contextmanager

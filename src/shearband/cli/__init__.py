@@ -7,6 +7,7 @@ import sys
 from collections.abc import Sequence
 
 from .._interrupt import Interrupted, handling_signals
+from .._interrupt import check as check_interrupt
 from ..errors import CaseFileError, DataFileError, OutputPathError
 from . import _bench, _converge, _fit, _forces, _relax, _simulate, _solve, _stability, _sweep
 
@@ -47,15 +48,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     SIGINT and SIGTERM only set a flag while a command runs (:mod:`shearband._interrupt`); the
     command stops at its next safe point, removes its temporary files and writes nothing.
     """
-    args = build_parser().parse_args(argv)
+    # The handlers go in first: building the parser imports the subcommands (a second or so).
+    with handling_signals(restore=argv is not None):
+        try:
+            args = build_parser().parse_args(argv)
+            check_interrupt()
+        except Interrupted as exc:
+            sys.stderr.write(f"shearband: {exc}; nothing written\n")
+            return exc.exit_code
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
     try:
-        with handling_signals(restore=argv is not None):
-            return int(args.run(args))
+        return int(args.run(args))
     except Interrupted as exc:
-        sys.stderr.write(f"shearband {args.command}: interrupted ({exc}); nothing written\n")
+        kept = ("; the store keeps its finished batches (continue with --resume)"
+                if args.command == "sweep" else "; nothing written")
+        sys.stderr.write(f"shearband {args.command}: {exc}{kept}\n")
         return exc.exit_code
     except KeyboardInterrupt:
-        sys.stderr.write(f"shearband {args.command}: interrupted; nothing written\n")
+        sys.stderr.write(f"shearband {args.command}: interrupted; no output file half-written\n")
         return EXIT_INTERRUPTED
     except (CaseFileError, DataFileError, OutputPathError) as exc:
         sys.stderr.write(f"shearband {args.command}: error: {exc}\n")

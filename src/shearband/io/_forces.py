@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from .._case import Case
+from .._interrupt import immediate
 from ..forces import ForceStatistics
 from ._atomic import output_set
 from ._figure import png_bytes
@@ -58,14 +59,15 @@ def write_forces(stats: ForceStatistics, case: Case, outdir: str | Path,
         **(extra or {}),
     }
     # Render everything first: a failure writes nothing.
-    texts = (csv_text("F,rho", F, stats.pdf.rho(F)), csv_text("omega,Q", spec.omega, spec.Q))
-    png = plot_forces(stats, case)
-    paths = [outdir / n for n in ("forces.csv", "spectrum.csv", "forces.json", "forces.png")]
-    with output_set(outdir) as out:
-        out.text("forces.csv", texts[0])
-        out.text("spectrum.csv", texts[1])
-        out.json("forces.json", summary)
-        out.bytes("forces.png", png)
+    with immediate():
+        texts = (csv_text("F,rho", F, stats.pdf.rho(F)), csv_text("omega,Q", spec.omega, spec.Q))
+        png = plot_forces(stats, case)
+        paths = [outdir / n for n in ("forces.csv", "spectrum.csv", "forces.json", "forces.png")]
+        with output_set(outdir) as out:
+            out.text("forces.csv", texts[0])
+            out.text("spectrum.csv", texts[1])
+            out.json("forces.json", summary)
+            out.bytes("forces.png", png)
     return paths
 
 

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from .._case import Case
+from .._interrupt import immediate
 from .._result import Solution
 from ._atomic import output_set
 
@@ -39,12 +40,13 @@ def write_profile(sol: Solution, case: Case, outdir: str | Path, extra: dict[str
         **(extra or {}),
     }
     # Everything is rendered before the first file is written: a failure writes nothing.
-    csv_text, png = profile_csv(sol), plot_profile(sol, case)
-    paths = [outdir / "profile.csv", outdir / "summary.json", outdir / "profile.png"]
-    with output_set(outdir) as out:
-        out.text("profile.csv", csv_text)
-        out.json("summary.json", summary)
-        out.bytes("profile.png", png)
+    with immediate():
+        csv_text, png = profile_csv(sol), plot_profile(sol, case)
+        paths = [outdir / "profile.csv", outdir / "summary.json", outdir / "profile.png"]
+        with output_set(outdir) as out:
+            out.text("profile.csv", csv_text)
+            out.json("summary.json", summary)
+            out.bytes("profile.png", png)
     return paths
 
 

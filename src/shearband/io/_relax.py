@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from .._case import Case
+from .._interrupt import immediate
 from .._transient import Transient
 from ._atomic import output_set
 
@@ -53,12 +54,13 @@ def relax_dataset(result: Transient, case: Case) -> Any:
 def write_relax(result: Transient, case: Case, outdir: str | Path) -> list[Path]:
     """Write OUTDIR/relax.nc and OUTDIR/relax.png, each atomically; return the paths."""
     outdir = Path(outdir)
-    ds = relax_dataset(result, case)
-    png = plot_relax(result, case)  # rendered before the first file is written
-    paths = [outdir / "relax.nc", outdir / "relax.png"]
-    with output_set(outdir) as out:
-        ds.to_netcdf(out.path("relax.nc"), engine="netcdf4")
-        out.bytes("relax.png", png)
+    with immediate():
+        ds = relax_dataset(result, case)
+        png = plot_relax(result, case)  # rendered before the first file is written
+        paths = [outdir / "relax.nc", outdir / "relax.png"]
+        with output_set(outdir) as out:
+            ds.to_netcdf(out.path("relax.nc"), engine="netcdf4")
+            out.bytes("relax.png", png)
     return paths
 
 

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from .._interrupt import immediate
 from ..forces import Simulation
 from ._atomic import OutputSet, output_set
 from ._figure import png_bytes
@@ -62,20 +63,21 @@ def write_simulation(sim: Simulation, outdir: str | Path | OutputSet,
     base = Path(outdir.outdir if isinstance(outdir, OutputSet) else outdir)
     other = "fixed" if sim.pulses == "exponential" else "exponential"
     lay = sim.layers
-    spectrum_csv = csv_text("omega,Q_sim,Q_theory,Q_layers,Q_other", sim.omega, sim.Q_sim,
-                            sim.theory(), lay.spectrum(sim.omega, sim.pulses), sim.theory(other))
-    expected = sim.counts.sum() * lay.pmf
-    peaks_csv = csv_text("layer_r,F,P,count,expected", lay.r, lay.F, lay.P,
-                         sim.counts.astype(float), expected)
-    summary = {**sim.summary(), "other_pulses": other, **(extra or {})}
-    png = plot_simulation(sim)
-    paths = [base / n for n in ("sim_spectrum.csv", "peaks.csv", "simulation.json",
-                                "simulation.png")]
-    with output_set(outdir) as out:
-        out.text("sim_spectrum.csv", spectrum_csv)
-        out.text("peaks.csv", peaks_csv)
-        out.json("simulation.json", summary)
-        out.bytes("simulation.png", png)
+    with immediate():
+        spectrum_csv = csv_text("omega,Q_sim,Q_theory,Q_layers,Q_other", sim.omega, sim.Q_sim,
+                                sim.theory(), lay.spectrum(sim.omega, sim.pulses), sim.theory(other))
+        expected = sim.counts.sum() * lay.pmf
+        peaks_csv = csv_text("layer_r,F,P,count,expected", lay.r, lay.F, lay.P,
+                             sim.counts.astype(float), expected)
+        summary = {**sim.summary(), "other_pulses": other, **(extra or {})}
+        png = plot_simulation(sim)
+        paths = [base / n for n in ("sim_spectrum.csv", "peaks.csv", "simulation.json",
+                                    "simulation.png")]
+        with output_set(outdir) as out:
+            out.text("sim_spectrum.csv", spectrum_csv)
+            out.text("peaks.csv", peaks_csv)
+            out.json("simulation.json", summary)
+            out.bytes("simulation.png", png)
     return paths
 
 

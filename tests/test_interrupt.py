@@ -1,0 +1,52 @@
+"""The signal flag: a signal only records, check() raises, Exception handlers let it through."""
+
+import os
+import signal
+
+import pytest
+
+from shearband import _interrupt
+from shearband._interrupt import Interrupted, check, handling_signals, pending
+
+
+@pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_signal_sets_the_flag_and_check_raises(signum, code):
+    before = signal.getsignal(signum)
+    with handling_signals():
+        check()  # nothing pending: a no-op
+        os.kill(os.getpid(), signum)  # delivered at the next bytecode: recorded, not raised
+        assert pending()
+        with pytest.raises(Interrupted) as info:
+            check()
+        assert info.value.exit_code == code and info.value.signum == signum
+    assert signal.getsignal(signum) is before and not pending()
+
+
+def test_interrupted_passes_except_exception():
+    """Code that turns failures into statuses (``except Exception``) must not swallow it."""
+    with pytest.raises(Interrupted):
+        try:
+            raise Interrupted(signal.SIGINT)
+        except Exception:
+            pytest.fail("an interrupt was caught as a failure")
+
+
+def test_a_second_signal_raises_at_once():
+    with handling_signals(), pytest.raises(Interrupted):
+        os.kill(os.getpid(), signal.SIGINT)
+        os.kill(os.getpid(), signal.SIGINT)
+        for _ in range(1000):  # the handler runs between bytecodes
+            pass
+    assert _interrupt._received is None
+
+
+def test_immediate_raises_at_once_and_keeps_the_flag():
+    with handling_signals():
+        with pytest.raises(Interrupted), _interrupt.immediate():
+            os.kill(os.getpid(), signal.SIGINT)
+            for _ in range(1000):
+                pass
+            pytest.fail("the signal did not raise inside immediate()")
+        assert pending()  # a raise swallowed by a callback would still be seen by check()
+        with pytest.raises(Interrupted), _interrupt.immediate():  # pending on entry
+            pytest.fail("entered with a signal pending")
