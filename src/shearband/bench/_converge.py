@@ -1,7 +1,9 @@
 """``shearband converge``: refine one method on one case and judge the sequence.
 
-The method's resolution (or, without one, its tolerance) is refined in the steps of its
-:mod:`._knobs` entry. Each run is compared with the finest: max |V - V_finest| on 100 points
+The method is the one ``solve`` runs (``auto`` resolved as there, a transient scene included).
+Its resolution (or, without one, its tolerance) is refined in the steps of its :mod:`._knobs`
+entry, continued up to the resolution ``solve`` reaches and one step beyond (:func:`ladder`),
+with the case's tolerances and options. Each run is compared with the finest: max |V - V_finest| on 100 points
 from the wall to where V_finest = 1e-10, and |A/A_finest - 1|. The local order between
 consecutive runs is
 
@@ -19,18 +21,20 @@ import csv
 import io
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from .._case import Case
-from .._result import Solution
+from .._result import Solution, Status
 from ..errors import CaseFileError
+from ..numerics._levels import SIZES
 from ..numerics._output import band_radius
 from ..solvers import AUTO, METHODS, OutputGrid, make_solver, select_method
-from ._knobs import knob_for
+from ._knobs import Setting, knob_for
 from ._work_precision import csv_cell
 
-__all__ = ["ROUNDOFF", "Convergence", "converge", "resolve_method"]
+__all__ = ["ROUNDOFF", "Convergence", "converge", "ladder", "resolve_method", "solve_options"]
 
 #: Changes below this (wall speeds, relative for A) are round-off, not a trend.
 ROUNDOFF = 1e-13
@@ -89,7 +93,7 @@ def resolve_method(case: Case, method: str | None) -> str:
     name = case.solver.method if method is None else method
     if name == AUTO:
         try:
-            name, _ = select_method(case.model)
+            name, _ = select_method(case.model, transient=case.transient is not None)
         except ValueError as exc:
             raise CaseFileError(f"{case.source}: method 'auto': {exc}", key="solver.method") from None
     if name not in METHODS:
@@ -100,13 +104,58 @@ def resolve_method(case: Case, method: str | None) -> str:
     return name
 
 
+def solve_options(case: Case, method: str) -> dict[str, Any]:
+    """The options ``solve`` would give ``method`` on ``case``: the case's rtol and atol, and its
+    ``[solver] options`` when they are meant for this method."""
+    options = {"rtol": case.solver.rtol, "atol": case.solver.atol}
+    if case.solver.method == method:
+        options.update(case.solver.options)
+    return options
+
+
+def _finer(levels: list[int]) -> int:
+    """The next resolution after ``levels``, in the method's own sequence: the adaptive node
+    counts (``SIZES``) of the collocation methods, n -> 2n - 1 for 2^m + 1 nodes, else 2n."""
+    n = levels[-1]
+    if all(v in SIZES for v in levels) and n < SIZES[-1]:
+        return next(v for v in SIZES if v > n)
+    if all(v > 1 and (v - 1) & (v - 2) == 0 for v in levels):
+        return 2 * n - 1
+    return 2 * n
+
+
+def ladder(case: Case, method: str) -> tuple[str, list[Setting]]:
+    """What :func:`converge` runs: (kind, settings), over the range of resolutions ``solve`` uses.
+
+    For a resolution, the adaptive solve (the one ``solve`` runs) is done first; the ladder is the
+    method's refinement levels, continued in its own sequence up to the resolution that solve
+    reached and one step beyond it (within the method's cap, ``max_<resolution>``), every run
+    with ``solve``'s tolerances and options (:func:`solve_options`). The finest run is then at
+    least as fine as what ``solve`` returns, and the table shows solve's error against it.
+    """
+    knob = knob_for(method)
+    if knob.bench == "none":
+        return "exact", knob.bench_settings()
+    kind, settings = knob.refinement()
+    if kind != "resolution":
+        return kind, settings
+    options = solve_options(case, method)
+    name = knob.resolution
+    adaptive = {k: v for k, v in options.items() if k not in (name, *knob.tied)}
+    solver = make_solver(method, adaptive)
+    cap = int(getattr(solver, f"max_{name}", max(knob.levels)))
+    used = solver.solve(case.model, OutputGrid(r=(0.0,))).stats.nodes
+    levels = [n for n in knob.levels if n <= cap]
+    while levels[-1] <= used and _finer(levels) <= cap:
+        levels.append(_finer(levels))
+    return kind, [Setting({**adaptive, **dict.fromkeys((name, *knob.tied), n)}, float(n),
+                          f"{name}={n}") for n in levels]
+
+
 def converge(case: Case, method: str) -> tuple[Convergence, list[Solution]]:
     """Run the refinement sequence of ``method`` on ``case`` (see the module docstring)."""
     knob = knob_for(method)
-    if knob.bench == "none":
-        kind, settings = "exact", knob.bench_settings()
-    else:
-        kind, settings = knob.refinement()
+    kind, settings = ladder(case, method)
     sols = []
     for s in settings:
         try:
@@ -167,7 +216,10 @@ def _verdict(kind, settings, sols, c) -> tuple[bool, str]:
     if bad:
         return False, f"NOT CONVERGING: no finite result at {', '.join(bad)}"
     finest = sols[-1]
-    if not finest.success:
+    # At a resolution the ladder fixes, max_refinements only says the method's own estimate
+    # missed the tolerance there (pypde has none from a single grid): the ladder measures it.
+    fixed = kind == "resolution" and finest.status is Status.max_refinements
+    if not (finest.success or fixed):
         return False, (f"NOT CONVERGING: the finest run ({settings[-1].label}) ended with "
                        f"{finest.status.name}: {finest.message}")
     cs = c[:-1]
@@ -178,8 +230,10 @@ def _verdict(kind, settings, sols, c) -> tuple[bool, str]:
     if len(cs) >= 2 and cs[0] > ROUNDOFF and cs[-1] >= cs[0]:
         return False, f"NOT CONVERGING: the change against the finest run does not decrease ({cs[0]:.2e} throughout)"
     last = cs[-1] if len(cs) else 0.0
+    own = (f"the finest reports an error estimate of {finest.error_estimate:.2e}"
+           if math.isfinite(finest.error_estimate) else "the finest has no estimate of its own")
     return True, (f"converging: the second-finest run ({settings[-2].label}) differs from the finest "
-                  f"by {last:.2e}; the finest reports an error estimate of {finest.error_estimate:.2e}")
+                  f"by {last:.2e}; {own}")
 
 
 def _row(setting, sol, change, finest, order) -> Row:

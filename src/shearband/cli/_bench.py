@@ -61,11 +61,11 @@ def run(args: argparse.Namespace) -> int:
         sys.stderr.write(f"shearband bench: error: --cases {args.cases}: not a directory\n")
         return EXIT_USAGE
     out = outdir(args, "out/bench")
-    # Scenes whose case file is missing are skipped with a note, but a run that would skip the
-    # scenes asked for by name, or all of them, benchmarks nothing: an input error.
+    # A scene whose case file is missing is skipped with a note, but a run that would skip every
+    # scene (outside the source tree, say) benchmarks nothing: an input error.
     directory = cases_dir() if args.cases is None else args.cases
     missing = [s for s in scenes if not (directory / SCENES[s].case).is_file()]
-    if missing and (args.scenes or len(missing) == len(scenes)):
+    if len(missing) == len(scenes):
         sys.stderr.write(f"shearband bench: error: --cases {directory}: no case file "
                          f"{SCENES[missing[0]].case!r} (scene {missing[0]!r}"
                          f"{f' and {len(missing) - 1} more' if len(missing) > 1 else ''}): expected "
