@@ -18,6 +18,12 @@ __all__ = ["Transient", "relax"]
 #: solve_ivp (BDF) tolerances of the time integration: phi is a packing fraction of order 0.5
 #: that varies by delta_phi ~ 1e-2, so these keep the time error near 1e-8 of delta_phi.
 TIME_RTOL, TIME_ATOL = 1e-8, 1e-11
+#: Limits checked before a run starts. Beyond a million relaxation times the state has been
+#: steady to round-off for ages, and py-pde's stepper fails there (t_end = 1e10 tau0 with
+#: relaxation_time = 10: an AttributeError from inside py-pde).
+MAX_RELAXATION_TIMES = 1e6
+#: The recorded snapshots (phi, V on the faces, and the cell values) at 8 bytes a number.
+MAX_SNAPSHOT_BYTES = 2**30
 
 
 @dataclass(frozen=True, eq=False)
@@ -51,6 +57,25 @@ class Transient:
         return self.status is Status.success
 
 
+def check_limits(case: Case) -> None:
+    """CaseFileError, with the estimate, when the transient run exceeds a limit (see relax)."""
+    settings = case.transient
+    assert settings is not None
+    spans = settings.t_end / settings.relaxation_time
+    if spans > MAX_RELAXATION_TIMES:
+        raise CaseFileError(
+            f"{case.source}: transient.t_end = {settings.t_end:g}: {spans:.3g} relaxation times "
+            f"(relaxation_time = {settings.relaxation_time:g} tau0): expected at most "
+            f"{MAX_RELAXATION_TIMES:g} (t_end <= {MAX_RELAXATION_TIMES * settings.relaxation_time:g} "
+            "tau0); the state is steady long before", file=case.source, key="transient.t_end")
+    size = 8.0 * len(settings.snapshots) * (3 * (settings.cells + 1) + 2)
+    if size > MAX_SNAPSHOT_BYTES:
+        raise CaseFileError(
+            f"{case.source}: transient.snapshots: {len(settings.snapshots)} snapshots of "
+            f"{settings.cells} cells need {size / 2**30:.3g} GiB: expected at most "
+            f"{MAX_SNAPSHOT_BYTES / 2**30:g} GiB", file=case.source, key="transient.snapshots")
+
+
 def relax(case: Case, *, throw: bool = True) -> Transient:
     """Run the transient scene of ``case`` (its ``[transient]`` table) and return a Transient.
 
@@ -63,29 +88,45 @@ def relax(case: Case, *, throw: bool = True) -> Transient:
     :mod:`~shearband.numerics._relaxation`: ``cells`` cells on [0, R], R the quadrature bound,
     second order in space) and py-pde's ``scipy`` solver (BDF, rtol 1e-8) in time, recording
     the snapshots. Failure policy as :func:`shearband.solve`: with ``throw=True`` a failed run
-    raises ConvergenceError; a case without ``[transient]`` is a CaseFileError.
+    raises ConvergenceError; a case without ``[transient]`` is a CaseFileError, and so is a run
+    beyond the limits checked before it starts (``t_end`` over MAX_RELAXATION_TIMES relaxation
+    times, snapshots over MAX_SNAPSHOT_BYTES). The last snapshot is t_end itself: py-pde can
+    reach t_end without recording it, and then the final state is that snapshot.
     """
     import pde
     settings = case.transient
     if settings is None:
         raise CaseFileError(f"{case.source}: transient: missing table [transient] "
                             "(relax runs the transient scene)", file=case.source, key="transient")
+    check_limits(case)
     start = time.perf_counter()
     grid = RadialGrid(case.model, settings.cells, domain_radius(case.model))
     eq, state = make_pde(grid, settings.relaxation_time)
     storage = pde.MemoryStorage()
     tracker = storage.tracker(interrupts=pde.FixedInterrupts(list(settings.snapshots)))
     status, message = Status.success, Status.success.value
+    final = None
     try:
-        _, info = eq.solve(state, t_range=settings.t_end, tracker=[tracker], backend="scipy",
-                           solver="scipy", method="BDF", jac=eq.jac, rtol=TIME_RTOL, atol=TIME_ATOL,
-                           ret_info=True)
+        final, info = eq.solve(state, t_range=settings.t_end, tracker=[tracker], backend="scipy",
+                               solver="scipy", method="BDF", jac=eq.jac, rtol=TIME_RTOL,
+                               atol=TIME_ATOL, ret_info=True)
         nfev = int(info.get("solver", {}).get("steps", 0))
+        reached = info.get("controller", {}).get("t_final") == settings.t_end
     except (RuntimeError, FloatingPointError) as exc:  # py-pde's solver errors, NaN in the rate
-        status, nfev = Status.solver_failed, 0
+        status, nfev, reached = Status.solver_failed, 0, False
         message = f"py-pde scipy solver (BDF) failed: {exc}. {status.value}"
-    t = np.array(storage.times, dtype=float)
-    phis = np.array([np.asarray(d) for d in storage.data]).reshape(len(t), grid.cells)
+    times = [float(v) for v in storage.times]
+    data = [np.asarray(d) for d in storage.data]
+    if reached and len(times) == len(settings.snapshots) - 1 and final is not None:
+        times.append(settings.t_end)
+        data.append(np.asarray(final.data))
+    if status is Status.success and len(times) != len(settings.snapshots):
+        status = Status.solver_failed
+        message = (f"py-pde recorded {len(times)} of the {len(settings.snapshots)} snapshots "
+                   f"(to t = {times[-1] if times else 0.0:.4g} of t_end = {settings.t_end:.4g} "
+                   f"tau0). {status.value}")
+    t = np.array(times, dtype=float)
+    phis = np.array(data).reshape(len(t), grid.cells)
     faces = grid.faces
     n = len(t)
     phi_f, V, A, r_half = (np.empty((n, faces.size)), np.empty((n, faces.size)),

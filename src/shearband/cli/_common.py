@@ -42,6 +42,20 @@ def summary(args: argparse.Namespace, subject: Any, status: str, details: str,
     print(f"shearband {args.command}: {subject}: {status}; {details}{arrow}")
 
 
+def check_forces(case: Any, sol: Any, n_layers: int | None = None) -> None:
+    """CaseFileError (exit 2) when the case's wall forces r^(D-1) do not fit in float64."""
+    from ..errors import CaseFileError
+    from ..forces import check_force_range
+
+    try:
+        check_force_range(sol, case.model.dimension, n_layers)
+    except ValueError as exc:
+        if "model.dimension" not in str(exc):  # a profile that never decays: the caller's call
+            return
+        raise CaseFileError(f"{case.source}: {exc}", file=case.source,
+                            key="model.dimension") from None
+
+
 def solve_or_report(args: argparse.Namespace) -> tuple[Any, Any] | None:
     """(case, solution) of ``args.case``; None (after a one-line message) if it did not converge.
 

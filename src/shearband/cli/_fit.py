@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import CaseFileError, ConvergenceError
+from ..errors import CaseFileError, ConvergenceError, DataFileError
 from ._common import add_outdir_argument, outdir, summary
 
 
@@ -34,6 +34,22 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="bounds of free keys (default: the range the case validation allows)")
     add_outdir_argument(p, "", required=True)
     p.set_defaults(run=run)
+
+
+#: The largest measured |V| (wall speeds) a fit accepts. The model gives 0 <= V <= 1; this allows
+#: any noise, while V = 1e308 overflowed the least-squares cost (and the chart's axis).
+MAX_VELOCITY = 1e3
+
+
+def check_velocities(data: Any) -> None:
+    """DataFileError naming the file, column, value and row (by its r) for |V| > MAX_VELOCITY."""
+    big = np.flatnonzero(np.abs(data.V) > MAX_VELOCITY)
+    if big.size:
+        k = int(big[0])
+        raise DataFileError(f"{data.source}: column V at r = {float(data.r[k])!r}: "
+                            f"{float(data.V[k])!r}: "
+                            f"expected a velocity in wall speeds, |V| <= {MAX_VELOCITY:g} (the "
+                            "model gives 0 <= V <= 1)")
 
 
 def parse_bounds(items: list[str]) -> dict[str, tuple[float, float]]:
@@ -63,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
     out = outdir(args, "")
     case = load_case(args.case)
     data = load_measured(args.data)
+    check_velocities(data)
     free = [k.strip() for k in args.free.split(",") if k.strip()]
     try:
         result = fit_profile(case, data, free, parse_bounds(args.bounds))

@@ -7,7 +7,7 @@ import math
 import sys
 from pathlib import Path
 
-from ._common import add_case_arguments, outdir, solve_or_report, summary
+from ._common import add_case_arguments, check_forces, outdir, solve_or_report, summary
 
 #: Default limits of a run, raised with --max-memory and --max-hours.
 MAX_MEMORY_GIB, MAX_HOURS = 4.0, 1.0
@@ -78,10 +78,12 @@ def run(args: argparse.Namespace) -> int:
     if solved is None:
         return 1
     case, sol = solved
+    check_forces(case, sol, args.layers)
     try:
         lay = layers(sol, case.model.dimension, args.layers)
     except ValueError as exc:  # e.g. a profile that never decays: no finite layer count
         sys.stderr.write(f"shearband simulate: {exc}; nothing written\n")
+        summary(args, args.case, "no_statistics", f"{sol.method}; nothing written", None)
         return 1
     try:
         cost = estimate_simulation(lay, args.duration, args.dt, args.pulses, args.nperseg)

@@ -3,6 +3,7 @@ stochastic simulation of the telegraph signal that checks both (paper section 3)
 
 from ._layers import LAYER_TAIL as LAYER_TAIL
 from ._layers import Layers as Layers
+from ._layers import check_force_range as check_force_range
 from ._layers import compare_sum_integral as compare_sum_integral
 from ._layers import layers as layers
 from ._pdf import ForcePDF as ForcePDF

@@ -27,10 +27,13 @@ from .._result import Solution
 from ._pdf import ForcePDF, force_radius
 from ._spectrum import LAYER_SPECTRA, Spectrum
 
-__all__ = ["LAYER_TAIL", "Layers", "compare_sum_integral", "layers"]
+__all__ = ["LAYER_TAIL", "MAX_FORCE", "Layers", "check_force_range", "compare_sum_integral", "layers"]
 
 #: Layers are kept while the fractures beyond them carry more than this probability (V(r_N) <=).
 LAYER_TAIL = 1e-12
+#: The largest wall force F = r^(D-1) (one-grain forces) the statistics accept: the spectrum sums
+#: F^2 P, which overflows float64 beyond F ~ 1e154.
+MAX_FORCE = 1e150
 
 
 @dataclass(frozen=True)
@@ -86,12 +89,31 @@ class Layers:
                 float(np.sum(F2P / g**2)))
 
 
+def check_force_range(sol: Solution, dimension: float, n: int | None = None) -> None:
+    """ValueError (naming the dimension) when the largest layer force r^(D-1) exceeds MAX_FORCE.
+
+    A very large D makes the band a step at r = 1 (r_half -> 1): the layers beyond it carry
+    forces r^(D-1) that no float64 holds (D = 1e6: F ~ 10^176091 at r = 1.5).
+    """
+    if n is None:
+        n = int(np.ceil(force_radius(sol, LAYER_TAIL)))
+    r_last = max(n, 1) - 0.5
+    log10_F = (dimension - 1.0) * np.log10(r_last) if r_last > 1.0 else 0.0
+    if not log10_F <= np.log10(MAX_FORCE):
+        raise ValueError(
+            f"model.dimension = {dimension:g}: the force of the outermost grain layer, "
+            f"F = r^(D-1) at r = {r_last:g}, is 10^{log10_F:.6g}, beyond the {MAX_FORCE:g} "
+            f"float64 can hold in F^2: expected D <= {1.0 + np.log10(MAX_FORCE) / np.log10(r_last):.4g} "
+            "for this band")
+
+
 def layers(sol: Solution, dimension: float, n: int | None = None) -> Layers:
     """The layers r_i = i + 1/2, i < n, of ``sol``; by default n = ceil(r) where V(r) = 1e-12."""
     if n is None:
         n = int(np.ceil(force_radius(sol, LAYER_TAIL)))
     if n < 1:
         raise ValueError(f"layers: n = {n}: expected at least one layer")
+    check_force_range(sol, dimension, n)
     r = np.arange(n) + 0.5
     P = np.asarray(sol.rate(r), dtype=float)
     return Layers(r=r, F=r ** (dimension - 1.0), P=P)

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from .._result import Solution
-from ._layers import Layers, compare_sum_integral, layers
+from ._layers import Layers, check_force_range, compare_sum_integral, layers
 from ._pdf import ForcePDF, force_pdf
 from ._spectrum import Spectrum, spectrum
 
@@ -43,7 +43,12 @@ class ForceStatistics:
 
 def force_statistics(sol: Solution, dimension: float, omega: Any = None,
                      n_layers: int | None = None) -> ForceStatistics:
-    """:func:`force_pdf`, :func:`spectrum`, :func:`layers` and their comparison for ``sol``."""
+    """:func:`force_pdf`, :func:`spectrum`, :func:`layers` and their comparison for ``sol``.
+
+    A ValueError names what makes the statistics undefined (a profile that never decays, forces
+    beyond float64: :func:`check_force_range`).
+    """
+    check_force_range(sol, dimension, n_layers)
     pdf = force_pdf(sol, dimension)
     spec = spectrum(sol, dimension, omega)
     lay = layers(sol, dimension, n_layers)
