@@ -50,3 +50,19 @@ def test_immediate_raises_at_once_and_keeps_the_flag():
         assert pending()  # a raise swallowed by a callback would still be seen by check()
         with pytest.raises(Interrupted), _interrupt.immediate():  # pending on entry
             pytest.fail("entered with a signal pending")
+
+
+def test_immediate_never_raises_inside_jax_code():
+    """A signal landing in a JAX frame (``_xla_gc_callback`` runs in any allocation) only sets
+    the flag there: raising inside it was swallowed ("Exception ignored") or crashed XLA."""
+    namespace = {"os": os, "signal": signal}
+    code = compile("def _xla_gc_callback():\n"
+                   "    os.kill(os.getpid(), signal.SIGINT)\n"
+                   "    for _ in range(1000):\n"
+                   "        pass\n", os.path.join("site-packages", "jax", "_src", "lib.py"), "exec")
+    exec(code, namespace)
+    with handling_signals(), _interrupt.immediate():
+        namespace["_xla_gc_callback"]()  # returns normally: nothing raised inside it
+        assert pending()
+        with pytest.raises(Interrupted):
+            check()

@@ -6,7 +6,10 @@ goes on, or it leaves XLA in a state that segfaults at exit. :func:`handling_sig
 ``shearband`` command runs inside it) replaces the handlers by one that only records the signal;
 :func:`check` raises :class:`Interrupted` at the places where stopping is safe: between solver
 levels, at the end of every solve, between simulation chunks and batches, and before any output
-file is renamed into place. A second signal raises at once (for a user who cannot wait).
+file is renamed into place. Inside :func:`immediate` (rendering and writing outputs: numpy and
+matplotlib work) a signal raises at once unless it lands in JAX code (its gc callback fires in
+any allocation once jax is imported), and a second signal raises at once anywhere (for a user
+who cannot wait).
 """
 
 from __future__ import annotations
@@ -15,10 +18,13 @@ import contextlib
 import signal
 import threading
 from collections.abc import Iterator
+from pathlib import Path
+from types import FrameType
 
 __all__ = ["Interrupted", "check", "handling_signals", "immediate", "pending"]
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
+_JAX_PARTS = {"jax", "jaxlib"}
 _received: int | None = None
 _immediate = False
 
@@ -36,13 +42,23 @@ class Interrupted(BaseException):
         super().__init__(f"interrupted by {signal.Signals(signum).name}")
 
 
-def _record(signum: int, frame: object) -> None:
+def _in_jax(frame: FrameType | None) -> bool:
+    """Whether the interrupted code runs inside JAX (e.g. its gc callback, which can fire in
+    any allocation once jax is imported): raising there is what went wrong before."""
+    while frame is not None:
+        if _JAX_PARTS & set(Path(frame.f_code.co_filename).parts):
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _record(signum: int, frame: FrameType | None) -> None:
     global _received
     first = _received is None
     if first:
         _received = signum
-    # The flag stays set even if the raise below lands in a callback that swallows it.
-    if _immediate or not first:
+    # The flag stays set even if a raise is swallowed; inside JAX the next check() raises.
+    if (_immediate and not _in_jax(frame)) or not first:
         raise Interrupted(_received)
 
 
