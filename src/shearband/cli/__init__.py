@@ -6,13 +6,15 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from ..errors import CaseFileError, DataFileError
+from .._interrupt import Interrupted, handling_signals
+from .._interrupt import check as check_interrupt
+from ..errors import CaseFileError, DataFileError, OutputPathError
 from . import _bench, _continue, _converge, _fit, _forces, _relax, _simulate, _solve, _stability, _sweep
 
 #: The subcommands, in the order ``--help`` lists them.
 COMMANDS = [_solve, _relax, _continue, _forces, _simulate, _sweep, _fit, _converge, _bench, _stability]
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
 class _Parser(argparse.ArgumentParser):
@@ -40,11 +42,35 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; return the exit code (0 ok, 1 numerical failure, 2 bad input)."""
-    args = build_parser().parse_args(argv)
+    """Run the command line; return the exit code (0 ok, 1 numerical failure, 2 bad input,
+    130 / 143 interrupted by SIGINT / SIGTERM).
+
+    SIGINT and SIGTERM only set a flag while a command runs (:mod:`shearband._interrupt`); the
+    command stops at its next safe point, removes its temporary files and writes nothing.
+    """
+    # The handlers go in first: building the parser imports the subcommands (a second or so).
+    with handling_signals(restore=argv is not None):
+        try:
+            args = build_parser().parse_args(argv)
+            check_interrupt()
+        except Interrupted as exc:
+            sys.stderr.write(f"shearband: {exc}; nothing written\n")
+            return exc.exit_code
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
     try:
         return int(args.run(args))
-    except (CaseFileError, DataFileError) as exc:
+    except Interrupted as exc:
+        kept = ("; the store keeps its finished batches (continue with --resume)"
+                if args.command == "sweep" else "; nothing written")
+        sys.stderr.write(f"shearband {args.command}: {exc}{kept}\n")
+        return exc.exit_code
+    except KeyboardInterrupt:
+        sys.stderr.write(f"shearband {args.command}: interrupted; no output file half-written\n")
+        return EXIT_INTERRUPTED
+    except (CaseFileError, DataFileError, OutputPathError) as exc:
         sys.stderr.write(f"shearband {args.command}: error: {exc}\n")
         return EXIT_USAGE
     except ModuleNotFoundError as exc:
@@ -57,6 +83,3 @@ def main(argv: Sequence[str] | None = None) -> int:
                          f"it is part of shearband's base install: run `pip install shearband` "
                          f"(or `pip install .` in the source tree) again\n")
         return EXIT_USAGE
-    except KeyboardInterrupt:
-        sys.stderr.write(f"shearband {args.command}: interrupted\n")
-        return 130

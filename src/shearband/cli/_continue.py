@@ -6,6 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from ._common import add_outdir_argument, outdir, summary
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -28,7 +30,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--stability", action="store_true",
                    help="leading eigenvalue of the linearised transient equation at each point")
     p.add_argument("--rtol", type=float, default=None, help="override [solver] rtol")
-    p.add_argument("-o", "--outdir", type=Path, default=None, help="output directory (default: out/<case name>)")
+    add_outdir_argument(p, "out/<case name>")
     p.set_defaults(run=run)
 
 
@@ -37,14 +39,15 @@ def run(args: argparse.Namespace) -> int:
     from .._continuation import continuation
     from ..io._branch import write_branch
 
+    out = outdir(args, Path("out") / args.case.stem)
     case = load_case(args.case)
     branch = continuation(case, args.param, args.to, step=args.step, max_steps=args.max_steps,
                           stability=args.stability, rtol=args.rtol)
-    outdir = args.outdir if args.outdir is not None else Path("out") / args.case.stem
-    write_branch(branch, outdir)
+    write_branch(branch, out)
     folds = ", ".join(f"{f.value:.10g}" for f in branch.folds) or "none"
-    print(f"{args.case}: {args.param} {branch.start:g} -> {branch.to:g}: {branch.end.name}; "
-          f"{len(branch.value)} points, folds at {folds}, {branch.stats['wall_time_s']:.3g} s -> {outdir}")
+    summary(args, args.case, branch.end.name,
+            f"{args.param} {branch.start:g} -> {branch.to:g}, {len(branch.value)} points, folds at "
+            f"{folds}, {branch.stats['wall_time_s']:.3g} s", out)
     if not branch.success:
         sys.stderr.write(f"shearband continue: the branch ended early: {branch.message}\n")
         return 1

@@ -11,7 +11,8 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import CaseFileError, ConvergenceError
+from ..errors import CaseFileError, ConvergenceError, DataFileError
+from ._common import add_outdir_argument, outdir, summary
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -31,8 +32,24 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="comma-separated dotted keys to fit, e.g. p0.p0_ref,density.delta_phi")
     p.add_argument("--bounds", nargs="*", default=[], metavar="KEY=LO:HI",
                    help="bounds of free keys (default: the range the case validation allows)")
-    p.add_argument("-o", "--outdir", type=Path, required=True, help="output directory")
+    add_outdir_argument(p, "", required=True)
     p.set_defaults(run=run)
+
+
+#: The largest measured |V| (wall speeds) a fit accepts. The model gives 0 <= V <= 1; this allows
+#: any noise, while V = 1e308 overflowed the least-squares cost (and the chart's axis).
+MAX_VELOCITY = 1e3
+
+
+def check_velocities(data: Any) -> None:
+    """DataFileError naming the file, column, value and row (by its r) for |V| > MAX_VELOCITY."""
+    big = np.flatnonzero(np.abs(data.V) > MAX_VELOCITY)
+    if big.size:
+        k = int(big[0])
+        raise DataFileError(f"{data.source}: column V at r = {float(data.r[k])!r}: "
+                            f"{float(data.V[k])!r}: "
+                            f"expected a velocity in wall speeds, |V| <= {MAX_VELOCITY:g} (the "
+                            "model gives 0 <= V <= 1)")
 
 
 def parse_bounds(items: list[str]) -> dict[str, tuple[float, float]]:
@@ -55,28 +72,32 @@ def parse_bounds(items: list[str]) -> dict[str, tuple[float, float]]:
 
 def run(args: argparse.Namespace) -> int:
     from .. import load_case
-    from ..io import write_bytes, write_json, write_text
+    from ..io import output_set
     from ..study._data import load_measured
     from ..study._fit import fit_profile
 
+    out = outdir(args, "")
     case = load_case(args.case)
     data = load_measured(args.data)
+    check_velocities(data)
     free = [k.strip() for k in args.free.split(",") if k.strip()]
     try:
         result = fit_profile(case, data, free, parse_bounds(args.bounds))
     except ConvergenceError as exc:
         sys.stderr.write(f"shearband fit: a model solve failed during the fit: {exc}\n")
+        summary(args, args.case, "solver_failed", f"fit to {args.data}; nothing written", None)
         return 1
-    summary = {"case": str(args.case), "data": str(args.data), **result.to_json()}
+    report = {"case": str(args.case), "data": str(args.data), **result.to_json()}
     table = _table(data, result)
     png = plot_fit(case, data, result)
-    write_json(args.outdir / "fit.json", summary)
-    write_text(args.outdir / "fit.csv", table)
-    write_bytes(args.outdir / "fit.png", png)
+    with output_set(out) as files:
+        files.json("fit.json", report)
+        files.text("fit.csv", table)
+        files.bytes("fit.png", png)
     line = ", ".join(f"{k} = {v:.8g} +- {result.stderr[k]:.2g}" for k, v in result.params.items())
-    print(f"{args.case}: fit to {args.data} ({len(data.r)} points): {line}; "
-          f"chi2/dof = {result.reduced_chi2:.3g}; jacobian: {result.jacobian.split(' (')[0]} "
-          f"-> {args.outdir}")
+    summary(args, args.case, "success" if result.success else "not_converged",
+            f"fit to {args.data} ({len(data.r)} points): {line}; chi2/dof = "
+            f"{result.reduced_chi2:.3g}; jacobian: {result.jacobian.split(' (')[0]}", out)
     return 0 if result.success else 1
 
 

@@ -3,6 +3,7 @@ stochastic simulation of the telegraph signal that checks both (paper section 3)
 
 from ._layers import LAYER_TAIL as LAYER_TAIL
 from ._layers import Layers as Layers
+from ._layers import check_force_range as check_force_range
 from ._layers import compare_sum_integral as compare_sum_integral
 from ._layers import layers as layers
 from ._pdf import ForcePDF as ForcePDF
@@ -10,6 +11,7 @@ from ._pdf import force_pdf as force_pdf
 from ._pdf import rho_of_force as rho_of_force
 from ._simulate import Simulation as Simulation
 from ._simulate import check_simulation as check_simulation
+from ._simulate import estimate_simulation as estimate_simulation
 from ._simulate import sampled_spectrum as sampled_spectrum
 from ._simulate import sampled_telegraph as sampled_telegraph
 from ._simulate import simulate as simulate

@@ -10,7 +10,8 @@ from typing import Any
 import numpy as np
 
 from .._continuation import Branch
-from ._atomic import write_bytes, write_json, write_text
+from .._interrupt import immediate
+from ._atomic import output_set
 from ._figure import png_bytes
 
 __all__ = ["branch_csv", "branch_summary", "plot_branch", "write_branch"]
@@ -86,11 +87,13 @@ def plot_branch(branch: Branch) -> bytes:
 
 
 def write_branch(branch: Branch, outdir: str | Path) -> list[Path]:
-    """Write OUTDIR/branch.csv, branch.json and branch.png atomically; return the paths."""
+    """Write OUTDIR/branch.csv, branch.json and branch.png, published together; return the paths."""
     outdir = Path(outdir)
-    png = plot_branch(branch)  # rendered before the first file is written
-    paths = [outdir / "branch.csv", outdir / "branch.json", outdir / "branch.png"]
-    write_text(paths[0], branch_csv(branch))
-    write_json(paths[1], branch_summary(branch))
-    write_bytes(paths[2], png)
-    return paths
+    # Everything is rendered before the first file is staged: a failure writes nothing.
+    with immediate():
+        csv_text, summary, png = branch_csv(branch), branch_summary(branch), plot_branch(branch)
+        with output_set(outdir) as out:
+            out.text("branch.csv", csv_text)
+            out.json("branch.json", summary)
+            out.bytes("branch.png", png)
+    return [outdir / "branch.csv", outdir / "branch.json", outdir / "branch.png"]
