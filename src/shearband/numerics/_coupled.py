@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from .._result import Solution, Stats, Status
-from ..model import CoupledDensity, Model, kernel_nodes
+from ..model import KERNELS, CoupledDensity, Model
 from ._chebyshev import (
     barycentric_weights,
     cc_nodes,
@@ -42,6 +42,7 @@ __all__ = [
     "CoupledGrid",
     "NodeRates",
     "coupled_grid",
+    "coupled_kernel_rule",
     "coupled_power",
     "coupled_unsupported",
     "dense_profiles",
@@ -61,9 +62,10 @@ class CoupledGrid:
     """The T-independent operators of one discretisation (n radial nodes, m kernel nodes).
 
     ``x``: nodes on [-1, 1] (t = T (1 + x) / 2); ``interp``: (n, m, n) interpolation to the kernel
-    points; ``w``: kernel weights; ``cum``: tail-integration matrix on [-1, 1]; ``d1``, ``d2``:
-    first and second derivative on [-1, 1]; ``r_pow``: (1 + x)^(q (D - 2)) with its wall value
-    replaced by 1 (the wall limit is applied separately, see :func:`node_rates`).
+    points; ``s``, ``w``: the kernel rule (:func:`coupled_kernel_rule`); ``cum``: tail-integration
+    matrix on [-1, 1]; ``d1``, ``d2``: first and second derivative on [-1, 1]; ``r_pow``:
+    (1 + x)^(q (D - 2)) with its wall value replaced by 1 (the wall limit is applied separately,
+    see :func:`node_rates`).
     """
 
     n: int
@@ -74,6 +76,7 @@ class CoupledGrid:
     a: float
     x: np.ndarray
     interp: np.ndarray
+    s: np.ndarray
     w: np.ndarray
     cum: np.ndarray
     d1: np.ndarray
@@ -103,12 +106,47 @@ def coupled_power(model: Model) -> tuple[float, float]:
     return 2.0 * q, 2.0 * a
 
 
+@functools.lru_cache(maxsize=64)
+def coupled_kernel_rule(kernel: str, dimension: float, m: int, q: float) -> tuple[np.ndarray, np.ndarray]:
+    """Nodes s_j = u_j^q and weights w_j (sum 1) of Integral_0^1 w(s) f(s) ds, by Gauss-Jacobi in u.
+
+    The kernel points s r_i are at t = u t_i in the collocation coordinate (r = t^q), so phi(s r)
+    = phi(t u) is analytic in u wherever phi is analytic in t, whereas in s it has a branch point
+    s^(1/q) at s = 0 when phi is not analytic in r itself (D < 2: phi is a function of
+    r^(1/2)): a Gauss rule in s then converges only algebraically (measured: errors of 1e-7 under
+    coefficient-tail estimates of 1e-12 at D = 1.5). With s = u^q,
+
+        w(s) ds = w(u^q) q u^(q-1) du,   hemisphere: (1 - s^2)^alpha = (1 - u)^alpha phi_q(u)^alpha,
+        phi_q(u) = (1 - u^(2q)) / (1 - u) > 0 analytic on [0, 1],  alpha = (D - 3) / 2,
+
+    so Gauss-Jacobi with weight (1 - y)^alpha (1 + y)^(q-1), u = (1 + y) / 2, leaves only the
+    analytic factor phi_q^alpha in the weights. The flat kernel: the single node s = 1.
+    """
+    from scipy.special import roots_jacobi
+
+    if kernel not in KERNELS:
+        raise ValueError(f"unknown kernel {kernel!r}; expected one of {KERNELS}")
+    if kernel == "flat":
+        s, w = np.ones(1), np.ones(1)
+    else:
+        alpha = 0.5 * (dimension - 3.0) if kernel == "hemisphere" else 0.0
+        y, w = roots_jacobi(m, alpha, q - 1.0)
+        u = 0.5 * (1.0 + y)
+        if alpha != 0.0:
+            w = w * (-np.expm1(2.0 * q * np.log(u)) / (1.0 - u)) ** alpha
+        s = u**q
+        w = w / w.sum()
+    for arr in (s, w):
+        arr.setflags(write=False)
+    return s, w
+
+
 @functools.lru_cache(maxsize=32)
 def coupled_grid(n: int, m: int, dimension: float, kernel: str, q: float) -> CoupledGrid:
     """The operators for n radial and m kernel nodes in r = t^q (cached per configuration)."""
     a = q * (dimension - 1.0)
     x = cc_nodes(n)
-    s, w = kernel_nodes(kernel, dimension, m)
+    s, w = coupled_kernel_rule(kernel, dimension, m, q)
     # x of the point s_j^(1/q) t_i, independent of T; clipped against round-off outside [-1, 1].
     xs = np.clip(s[None, :] ** (1.0 / q) * (1.0 + x[:, None]) - 1.0, -1.0, 1.0)
     interp = interpolation_matrix(n, xs).reshape(n, len(s), n)
@@ -119,7 +157,7 @@ def coupled_grid(n: int, m: int, dimension: float, kernel: str, q: float) -> Cou
         arr.setflags(write=False)
     return CoupledGrid(
         n=n, m=len(s), dimension=dimension, kernel=kernel, q=q, a=float(a), x=x, interp=interp,
-        w=w, cum=tail_integration_matrix(n), d1=differentiation_matrix(n, 1),
+        s=s, w=w, cum=tail_integration_matrix(n), d1=differentiation_matrix(n, 1),
         d2=differentiation_matrix(n, 2), r_pow=r_pow,
     )
 
@@ -241,7 +279,7 @@ def dense_profiles(model: Model, grid: CoupledGrid, T: float, phi: np.ndarray, A
     bw = barycentric_weights(grid.n)
     V_interp = BarycentricInterpolator(t_nodes, V, wi=bw)
     phi_interp = BarycentricInterpolator(t_nodes, phi, wi=bw)
-    s, w = kernel_nodes(model.kernel, model.dimension, grid.m)
+    s, w = grid.s, grid.w
     phi_inf = model.density.phi_far
     q, a = grid.q, grid.a
 
