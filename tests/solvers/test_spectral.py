@@ -112,19 +112,20 @@ def test_newton_core_vmaps_over_parameters():
         kernel_size,
         truncation,
     )
-    from shearband.numerics._newton import model_params
+    from shearband.numerics._newton import grid_arrays, model_params
 
     model = case("dilatancy_coupled_smoothed_3d").model
     T, (q, _), n = truncation(model), coupled_power(model), 49
     m = kernel_size(model.kernel, n)
     newton = newton_solver(n, m, model.dimension, model.kernel, q, type(model.p0), True)
-    phi0 = first_guess(model, coupled_grid(n, m, model.dimension, model.kernel, q), T)
+    grid = coupled_grid(n, m, model.dimension, model.kernel, q)
+    phi0, arrays = first_guess(model, grid, T), grid_arrays(grid)
     singles = [model_params(model, T, d) for d in (0.01, 0.02)]
     batch = jax.tree.map(lambda *xs: jnp.stack(xs), *singles)
-    out = jax.vmap(newton, in_axes=(None, 0))(phi0, batch)
+    out = jax.vmap(newton, in_axes=(None, 0, None))(phi0, batch, arrays)
     assert bool(np.all(out["converged"]))
     for phi, A, params in zip(out["phi"], out["A"], singles, strict=True):
-        alone = newton(phi0, params)
+        alone = newton(phi0, params, arrays)
         np.testing.assert_allclose(phi, alone["phi"], rtol=0, atol=1e-12)
         assert abs(A - alone["A"]) <= 1e-12 * abs(alone["A"])
 
@@ -132,9 +133,10 @@ def test_newton_core_vmaps_over_parameters():
 @pytest.mark.parametrize(("dimension", "rtol"), [(1.5, 1e-6), (2.5, RTOL)])
 def test_fractional_dimension_agrees_with_picard(dimension, rtol):
     # r = t^q with q from D - 1 = 1/2 or 3/2 (doubled without smoothing); for D < 2 P(0) is
-    # infinite and the wall node takes the limit phi = phi_inf - delta_phi. There the kernel
-    # average converges algebraically, each level is confirmed by the next size, and 257 nodes
-    # reach about 1e-8: the comparison runs at 1e-6.
+    # infinite and the wall node takes the limit phi = phi_inf - delta_phi. The kernel rule in
+    # u = s^(1/q) keeps the kernel average geometric there too (it converged algebraically in
+    # s, to about 1e-8 at 257 nodes); the D = 1.5 comparison still runs at 1e-6 here, and
+    # test_spectral_layers checks D = 1.5 to 1e-8 against an independent reference.
     check_agreement(case("dilatancy_coupled_2d", model__dimension=dimension),
                     ("spectral", {"rtol": rtol}), ("picard", {"rtol": rtol}))
 

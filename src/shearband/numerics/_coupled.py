@@ -34,7 +34,8 @@ from ._chebyshev import (
     interpolation_matrix,
     tail_integration_matrix,
 )
-from ._levels import LevelRun
+from ._levels import Level, LevelRun
+from ._map import IDENTITY, NodeMap
 from ._output import OutputGrid, finish
 from ._radial import TRUNCATION, radial_power
 
@@ -49,7 +50,11 @@ __all__ = [
     "finish_coupled",
     "first_guess",
     "kernel_size",
+    "layer_map",
+    "level_map",
+    "map_note",
     "node_band_radii",
+    "node_interpolant",
     "node_rates",
     "resample",
     "smoothing_operator",
@@ -57,11 +62,20 @@ __all__ = [
 ]
 
 
+#: Layers and fronts wider than this (in xi = 2 t / T in [0, 2]) get no clustering.
+MAP_WIDTH = 0.1
+#: The narrowest feature width a map is built for (a jump between local roots is narrower).
+MIN_WIDTH = 1e-9
+#: Samples of the profile on which :func:`layer_map` looks for a front.
+FRONT_SAMPLES = 8193
+
+
 @dataclass(frozen=True, eq=False)
 class CoupledGrid:
     """The T-independent operators of one discretisation (n radial nodes, m kernel nodes).
 
-    ``x``: nodes on [-1, 1] (t = T (1 + x) / 2); ``interp``: (n, m, n) interpolation to the kernel
+    ``x``: nodes on [-1, 1]; ``xi`` = 1 + x, computed without round-off near the wall (t = T xi / 2);
+    ``node_map``: the map of the nodes (:mod:`._map`); ``interp``: (n, m, n) interpolation to the kernel
     points; ``s``, ``w``: the kernel rule (:func:`coupled_kernel_rule`); ``cum``: tail-integration
     matrix on [-1, 1]; ``d1``, ``d2``: first and second derivative on [-1, 1]; ``r_pow``:
     (1 + x)^(q (D - 2)) with its wall value replaced by 1 (the wall limit is applied separately,
@@ -75,6 +89,8 @@ class CoupledGrid:
     q: float
     a: float
     x: np.ndarray
+    xi: np.ndarray
+    node_map: NodeMap
     interp: np.ndarray
     s: np.ndarray
     w: np.ndarray
@@ -142,23 +158,39 @@ def coupled_kernel_rule(kernel: str, dimension: float, m: int, q: float) -> tupl
 
 
 @functools.lru_cache(maxsize=32)
-def coupled_grid(n: int, m: int, dimension: float, kernel: str, q: float) -> CoupledGrid:
-    """The operators for n radial and m kernel nodes in r = t^q (cached per configuration)."""
+def coupled_grid(n: int, m: int, dimension: float, kernel: str, q: float,
+                 node_map: NodeMap = IDENTITY) -> CoupledGrid:
+    """The operators for n radial and m kernel nodes in r = t^q (cached per configuration).
+
+    The nodes are xi_i = g(1 + y_i) (``node_map``, :mod:`._map`; the identity by default), y_i the
+    Chebyshev extreme points; every operator acts on the interpolant in y, so with
+    xi' = dxi/deta:  Integral f dxi = Integral f xi' dy,  f_xi = f_y / xi',
+    f_xixi = f_yy / xi'^2 - xi'' f_y / xi'^3.
+    """
     a = q * (dimension - 1.0)
-    x = cc_nodes(n)
+    # 1 + y (y the Chebyshev extreme points) without the cancellation of -cos near the wall.
+    eta = 2.0 * np.sin(0.5 * np.pi * np.arange(n) / (n - 1)) ** 2
+    xi = node_map.xi(eta)
     s, w = coupled_kernel_rule(kernel, dimension, m, q)
-    # x of the point s_j^(1/q) t_i, independent of T; clipped against round-off outside [-1, 1].
-    xs = np.clip(s[None, :] ** (1.0 / q) * (1.0 + x[:, None]) - 1.0, -1.0, 1.0)
-    interp = interpolation_matrix(n, xs).reshape(n, len(s), n)
+    # y of the point s_j^(1/q) t_i (xi = u_j xi_i), independent of T.
+    ys = np.clip(node_map.eta(np.asarray(s)[None, :] ** (1.0 / q) * xi[:, None]) - 1.0, -1.0, 1.0)
+    interp = interpolation_matrix(n, ys).reshape(n, len(s), n)
+    cum, d1, d2 = tail_integration_matrix(n), differentiation_matrix(n, 1), differentiation_matrix(n, 2)
+    if not node_map.identity:
+        dh, d2h = node_map.dh(xi), node_map.dh(xi, 2)
+        dxi = 1.0 / dh  # xi'(eta)
+        d2xi = -d2h * dxi**3  # xi''(eta)
+        cum = cum * dxi[None, :]
+        d1, d2 = d1 / dxi[:, None], d2 / dxi[:, None] ** 2 - (d2xi / dxi**3)[:, None] * d1
     # (1 + x)^(q (D-2)) with the wall node set to 1 (0 or infinite there: applied separately).
     r_pow = np.ones(n)
-    r_pow[1:] = (1.0 + x[1:]) ** (q * (dimension - 2.0))
-    for arr in (interp, r_pow):
+    r_pow[1:] = xi[1:] ** (q * (dimension - 2.0))
+    x = xi - 1.0
+    for arr in (interp, r_pow, xi, x, cum, d1, d2):
         arr.setflags(write=False)
     return CoupledGrid(
-        n=n, m=len(s), dimension=dimension, kernel=kernel, q=q, a=float(a), x=x, interp=interp,
-        s=s, w=w, cum=tail_integration_matrix(n), d1=differentiation_matrix(n, 1),
-        d2=differentiation_matrix(n, 2), r_pow=r_pow,
+        n=n, m=len(s), dimension=dimension, kernel=kernel, q=q, a=float(a), x=x, xi=xi,
+        node_map=node_map, interp=interp, s=s, w=w, cum=cum, d1=d1, d2=d2, r_pow=r_pow,
     )
 
 
@@ -197,7 +229,7 @@ def node_rates(phi: Any, grid: CoupledGrid, p0: Any, density: CoupledDensity, T:
     """
     if mean_log_p0 is None:
         mean_log_p0 = mean_log_p0_at_nodes(phi, grid, p0, xp)
-    t = 0.5 * T * (1.0 + grid.x)
+    t = 0.5 * T * grid.xi
     log_pi = t**grid.a * mean_log_p0
     g = grid.q * t ** (grid.a - 1.0) * xp.exp(log_pi)
     # The tail beyond T from the asymptote of the integrand (as in the quadrature solver).
@@ -230,7 +262,7 @@ def interpolated(phi: Any, grid: CoupledGrid, xp: Any = np) -> Any:
 
 def smoothing_weight(grid: CoupledGrid, T: Any) -> Any:
     """q^2 t^(2q-1) at the nodes: the factor by which :func:`smoothing_operator` rows are scaled."""
-    t = 0.5 * T * (1.0 + grid.x)
+    t = 0.5 * T * grid.xi
     return grid.q**2 * t ** (2.0 * grid.q - 1.0)
 
 
@@ -252,7 +284,7 @@ def smoothing_operator(grid: CoupledGrid, smoothing: Any, T: Any, xp: Any = np) 
     if q not in (1.0, 2.0):
         raise ValueError(f"smoothing needs the collocation exponent q = 1 or 2, not {q:g}")
     scale = 2.0 / T
-    t = 0.5 * T * (1.0 + grid.x)
+    t = 0.5 * T * grid.xi
     d1, d2 = scale * grid.d1, scale**2 * grid.d2
     inner = smoothing**2 * (t[1:-1, None] * d2[1:-1] - (q - 1.0) * d1[1:-1])
     inner = inner - xp.eye(grid.n)[1:-1] * smoothing_weight(grid, T)[1:-1, None]
@@ -264,21 +296,88 @@ def smoothing_operator(grid: CoupledGrid, smoothing: Any, T: Any, xp: Any = np) 
     return xp.concatenate([wall, inner, far], axis=0)
 
 
+def node_interpolant(grid: CoupledGrid, values: np.ndarray, T: float):
+    """The interpolant of node values (in the grid's Chebyshev variable y), as a function of t."""
+    from scipy.interpolate import BarycentricInterpolator
+
+    interp = BarycentricInterpolator(cc_nodes(grid.n), values, wi=barycentric_weights(grid.n))
+    return lambda t: interp(np.clip(grid.node_map.eta(2.0 * np.asarray(t) / T) - 1.0, -1.0, 1.0))
+
+
+def layer_map(model: Model, T: float, A: float, phi_of_t) -> NodeMap | None:
+    """A node map clustered at the wall layer and at the steepest internal front (or None).
+
+    Wall layer (D != 2, smoothing = 0): near the wall P ~ A r^(D-2), and phi_ss(P) has its pole
+    where P = -rate_scale, at |t| = l = (A / rate_scale)^(1 / (q (2 - D))) on the imaginary axis
+    of the collocation variable; the feature (xi = 0, eps = 2 l / T) when eps < ``MAP_WIDTH``.
+    Front: phi_of_t (the level's profile, or for the pointwise route the exact local root at A)
+    on ``FRONT_SAMPLES`` points beyond the wall layer; at the largest |dphi/dxi| the feature
+    (xi_f, eps_f) with eps_f half the half-width at half maximum of |dphi/dxi| (measured: twice
+    or half that needs more nodes for the same error), when eps_f < ``MAP_WIDTH`` / 2 and the
+    peak is inside the sampled range (not the wall layer's flank).
+    """
+    density = model.density
+    assert isinstance(density, CoupledDensity)
+    q, _ = coupled_power(model)
+    features: list[tuple[float, float]] = []
+    start = 0.0
+    if model.dimension != 2.0 and density.smoothing == 0.0 and np.isfinite(A) and A > 0.0:
+        eps = 2.0 * (A / density.rate_scale) ** (1.0 / (q * (2.0 - model.dimension))) / T
+        if eps < MAP_WIDTH:
+            features.append((0.0, max(eps, MIN_WIDTH)))
+            start = 10.0 * eps
+    xi = np.linspace(start, 2.0, FRONT_SAMPLES)
+    with np.errstate(all="ignore"):
+        phi = np.asarray(phi_of_t(0.5 * T * xi), dtype=float)
+    if np.all(np.isfinite(phi)):
+        slope = np.abs(np.gradient(phi, xi))
+        i = int(np.argmax(slope))
+        above = slope > 0.5 * slope[i]
+        lo = i - int(np.argmin(above[i::-1])) if not np.all(above[: i + 1]) else 0
+        hi = i + int(np.argmin(above[i:])) if not np.all(above[i:]) else len(xi) - 1
+        eps = max(0.25 * (xi[hi] - xi[lo]), MIN_WIDTH)
+        if 0 < lo and hi < len(xi) - 1 and eps < 0.5 * MAP_WIDTH:
+            features.append((float(xi[i]), float(eps)))
+    return NodeMap(tuple(features)) if features else None
+
+
+def level_map(model: Model, T: float, level: Level) -> NodeMap | None:
+    """:func:`layer_map` for a solved level: its A, and for its profile the exact local root at
+    that A where the equation is local (flat kernel, smoothing = 0), else the level's interpolant.
+    """
+    from ..model._coupled import local_phi
+
+    q, _ = coupled_power(model)
+    density = model.density
+    assert isinstance(density, CoupledDensity)
+    if model.kernel == "flat" and density.smoothing == 0.0:
+        def phi_of_t(t):
+            return local_phi(model, t**q, level.A)
+    else:
+        grid = coupled_grid(level.n, kernel_size(model.kernel, level.n), model.dimension,
+                            model.kernel, q, level.node_map)
+        phi_of_t = node_interpolant(grid, level.phi, T)
+    return layer_map(model, T, level.A, phi_of_t)
+
+
+def map_note(level: Level) -> str:
+    """The route's remark on the level's node map ("" for the identity)."""
+    if level.node_map.identity:
+        return ""
+    return f", nodes clustered at {level.node_map.describe()}"
+
+
 def dense_profiles(model: Model, grid: CoupledGrid, T: float, phi: np.ndarray, A: float,
                    V: np.ndarray, P: np.ndarray):
     """Callables V(r), P(r), phi(r) at any r >= 0 from a node solution (numpy).
 
     Inside [0, T] V, phi and P (node values ``V``, ``phi``, ``P``) are the barycentric
-    interpolants in t for D >= 2 (P is as smooth in t as phi); for D < 2 P(0) is infinite and P
-    is recomputed from the interpolated phi by the kernel rule instead. Beyond T phi = phi_inf,
-    V follows the asymptote A g(t) t / (a |ln Pi(t)|) and P = A K (both below ~1e-17).
+    interpolants in the grid's Chebyshev variable y (:func:`node_interpolant`) for D >= 2 (P is
+    as smooth as phi); for D < 2 P(0) is infinite and P is recomputed from the interpolated phi
+    by the kernel rule instead. Beyond T phi = phi_inf, V follows the asymptote
+    A g(t) t / (a |ln Pi(t)|) and P = A K (both below ~1e-17).
     """
-    from scipy.interpolate import BarycentricInterpolator
-
-    t_nodes = 0.5 * T * (1.0 + grid.x)
-    bw = barycentric_weights(grid.n)
-    V_interp = BarycentricInterpolator(t_nodes, V, wi=bw)
-    phi_interp = BarycentricInterpolator(t_nodes, phi, wi=bw)
+    V_interp, phi_interp = node_interpolant(grid, V, T), node_interpolant(grid, phi, T)
     s, w = grid.s, grid.w
     phi_inf = model.density.phi_far
     q, a = grid.q, grid.a
@@ -315,7 +414,7 @@ def dense_profiles(model: Model, grid: CoupledGrid, T: float, phi: np.ndarray, A
 
     if model.dimension < 2.0:
         return velocity, rate_kernel, phi_at
-    P_interp = BarycentricInterpolator(t_nodes, P, wi=bw)
+    P_interp = node_interpolant(grid, P, T)
 
     def rate(r: np.ndarray) -> np.ndarray:
         return piecewise(r, P_interp, lambda r_out, _: rate_kernel(r_out))
@@ -377,14 +476,18 @@ def coupled_unsupported(model: Model) -> str | None:
     return None
 
 
-def resample(phi: np.ndarray, n_new: int) -> np.ndarray:
-    """Node values on another level, by Chebyshev interpolation."""
-    return _resampling(len(phi), n_new) @ np.asarray(phi)
+def resample(phi: np.ndarray, n_new: int, old_map: NodeMap = IDENTITY,
+             new_map: NodeMap = IDENTITY) -> np.ndarray:
+    """Node values on another level (and node map), by Chebyshev interpolation in y."""
+    return _resampling(len(phi), n_new, old_map, new_map) @ np.asarray(phi)
 
 
 @functools.lru_cache(maxsize=64)
-def _resampling(n_old: int, n_new: int) -> np.ndarray:
-    return interpolation_matrix(n_old, cc_nodes(n_new))
+def _resampling(n_old: int, n_new: int, old_map: NodeMap, new_map: NodeMap) -> np.ndarray:
+    if old_map == new_map:
+        return interpolation_matrix(n_old, cc_nodes(n_new))
+    eta = 2.0 * np.sin(0.5 * np.pi * np.arange(n_new) / (n_new - 1)) ** 2
+    return interpolation_matrix(n_old, np.clip(old_map.eta(new_map.xi(eta)) - 1.0, -1.0, 1.0))
 
 
 def first_guess(model: Model, grid: CoupledGrid, T: float) -> np.ndarray:
@@ -401,14 +504,14 @@ def finish_coupled(method: str, model: Model, grid: OutputGrid, T: float, run: L
     level, tol_text = run.level, ""
     q, _ = coupled_power(model)
     cgrid = coupled_grid(level.n, kernel_size(model.kernel, level.n), model.dimension,
-                         model.kernel, q)
+                         model.kernel, q, level.node_map)
     if run.status is Status.max_refinements:
         tol_text = f"error estimate {run.estimate:.3g} at {level.n} nodes. "
     note = f"; {level.note}" if level.note else ""
     message = f"{tol_text}{run.status.value}{note} (route: {route}, {level.n} nodes)"
     P_nodes = level.P if level.P is not None else np.full(level.n, np.nan)
     velocity, rate, phi_at = dense_profiles(model, cgrid, T, level.phi, level.A, level.V, P_nodes)
-    r_nodes = (0.5 * T * (1.0 + cgrid.x)) ** q
+    r_nodes = (0.5 * T * cgrid.xi) ** q
     r_half, r_1e = node_band_radii(velocity, rate, r_nodes, level.V, (0.5, float(np.exp(-1.0))))
     return finish(
         method=method, grid=grid, velocity=velocity, rate=rate, phi=phi_at,

@@ -23,11 +23,16 @@ import numpy as np
 
 from .._result import Status
 from ._chebyshev import cc_nodes
+from ._map import IDENTITY, NodeMap
 
 __all__ = ["SIZES", "Level", "LevelRun", "check_nodes", "needs_confirmation", "run_levels", "tail_estimate"]
 
 SIZES = (17, 25, 33, 49, 65, 97, 129, 193, 257, 385, 513)
 FIRST = 33
+#: A level whose coefficients predict more nodes than this asks the solver for a clustering map.
+REMAP_NEED = 129
+#: How many times a run may ask for a map.
+MAX_REMAPS = 2
 
 
 def check_nodes(method: str, nodes: int | None, max_nodes: int) -> None:
@@ -57,6 +62,8 @@ class Level:
     """The status to report when ``ok`` is False."""
     P: np.ndarray | None = None
     """P at the nodes (None: not computed)."""
+    node_map: NodeMap = IDENTITY
+    """The map of the nodes (:mod:`._map`) the level was solved on."""
 
 
 @functools.lru_cache(maxsize=32)
@@ -114,12 +121,29 @@ def _change(fine: Level, coarse: Level) -> float:
     return float(max(abs(fine.A / coarse.A - 1.0), np.max(np.abs(V_f - coarse.V))))
 
 
-def run_levels(solve_level: Callable[[int, Level | None], Level], tol: float,
-               nodes: int | None, max_nodes: int, confirm: bool = False) -> LevelRun:
+def _need(n: int, est: float, decay: float, tol: float) -> int:
+    """The n the coefficient decay predicts for the tolerance (n + 1 when it predicts nothing)."""
+    if 0.0 < decay < 0.999:
+        return n + int(np.ceil(np.log(2.0 * est / tol) / -np.log(decay)))
+    return n + 1
+
+
+def run_levels(solve_level: Callable[[int, Level | None, NodeMap], Level], tol: float,
+               nodes: int | None, max_nodes: int, confirm: bool = False,
+               remap: Callable[[Level], NodeMap | None] | None = None) -> LevelRun:
     """Solve at increasing n until the tail estimate is at most ``tol`` (or n = ``max_nodes``).
 
-    ``solve_level(n, previous)`` solves at n nodes, starting from the previous level if given.
-    With ``nodes`` fixed, one level at that n.
+    ``solve_level(n, previous, node_map)`` solves at n nodes on the node map ``node_map``,
+    starting from the previous level if given (on its own map). With ``nodes`` fixed, one level
+    at that n.
+
+    ``remap`` (optional, adaptive n only): given a level that misses ``tol`` and whose coefficient
+    decay predicts more than ``REMAP_NEED`` nodes (or any such level on a map already), returns
+    a node map clustered at the layers and fronts it finds (None: none found). When that map
+    differs from the current one (``NodeMap.close_to``) the run starts again from ``FIRST``
+    nodes on it, seeded with the level. At most ``MAX_REMAPS`` times: the second look sees the
+    front where the first mapped level, with its better A, puts it. With ``nodes`` fixed the
+    nodes are the plain Chebyshev points.
 
     ``confirm`` (see :func:`needs_confirmation`): a level whose tail estimate passes is accepted
     only when the next size agrees with it to ``tol``; the estimate is then that change (a bound
@@ -128,20 +152,28 @@ def run_levels(solve_level: Callable[[int, Level | None], Level], tol: float,
     n = nodes if nodes is not None else min(FIRST, max_nodes)
     previous, count, iterations, evaluations = None, 0, 0, 0
     last_change = np.inf if confirm else 0.0
+    node_map, remaps = IDENTITY, 0 if remap is not None else MAX_REMAPS
     while True:
-        level = solve_level(n, previous)
+        level = solve_level(n, previous, node_map)
         count += 1
         iterations += level.iterations
         evaluations += level.evaluations
         if not level.ok:
             return LevelRun(level, np.inf, level.status, count, iterations, evaluations)
         est, decay = tail_estimate(level)
+        if est > tol and nodes is None and remaps < MAX_REMAPS and (
+                not node_map.identity or _need(n, est, decay, tol) > REMAP_NEED):
+            remaps += 1
+            found = remap(level)  # type: ignore[misc]
+            if found is not None and not found.close_to(node_map):
+                node_map, previous, n = found, level, min(FIRST, max_nodes)
+                continue
         if est <= tol and confirm and nodes is None:
             bigger = [s for s in SIZES if s > level.n and s <= max_nodes]
             if not bigger:  # unconfirmed: the last measured change is the honest estimate
                 return LevelRun(level, max(est, last_change), Status.max_refinements, count,
                                 iterations, evaluations)
-            check = solve_level(bigger[0], level)
+            check = solve_level(bigger[0], level, node_map)
             count += 1
             iterations += check.iterations
             evaluations += check.evaluations
@@ -160,9 +192,7 @@ def run_levels(solve_level: Callable[[int, Level | None], Level], tol: float,
             return LevelRun(level, est, Status.success, count, iterations, evaluations)
         if nodes is not None or n >= max_nodes:
             return LevelRun(level, est, Status.max_refinements, count, iterations, evaluations)
-        need = n + 1
-        if 0.0 < decay < 0.999:
-            need = n + int(np.ceil(np.log(2.0 * est / tol) / -np.log(decay)))
+        need = _need(n, est, decay, tol)
         bigger = [s for s in SIZES if s > n and s <= max_nodes]
         n = next((s for s in bigger if s >= need), bigger[-1])
         previous = level

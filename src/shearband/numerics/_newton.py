@@ -15,7 +15,7 @@ from typing import Any
 from .._jax import jax_modules
 from ..model import CoupledDensity, Model
 from ._coupled import (
-    coupled_grid,
+    CoupledGrid,
     interpolated,
     mean_log_p0_at_nodes,
     node_rates,
@@ -23,7 +23,7 @@ from ._coupled import (
     smoothing_weight,
 )
 
-__all__ = ["MAX_NEWTON", "STEP_TOL", "model_params", "newton_solver"]
+__all__ = ["MAX_NEWTON", "STEP_TOL", "grid_arrays", "model_params", "newton_solver"]
 
 #: Newton stops when the largest update of phi falls below this (phi is O(1)).
 STEP_TOL = 1e-13
@@ -44,11 +44,26 @@ def model_params(model: Model, T: float, delta_phi: float | None = None) -> dict
     return {"p0": law, "density": fields, "T": float(T)}
 
 
+#: The array fields of a CoupledGrid, passed to the compiled solver as arguments (so that a new
+#: node map is new data, not a new compile); the rest of the grid is static.
+GRID_ARRAYS = ("x", "xi", "interp", "s", "w", "cum", "d1", "d2", "r_pow")
+
+
+@functools.lru_cache(maxsize=32)
+def grid_arrays(grid: CoupledGrid) -> dict[str, Any]:
+    """The arrays of ``grid`` that ``newton_solver``'s function takes as its third argument, as
+    JAX arrays (cached per grid, itself cached: the (n, m, n) interpolation tensor is copied to
+    the device once, not at every solve)."""
+    _, jnp = jax_modules()
+    return {name: jnp.asarray(getattr(grid, name)) for name in GRID_ARRAYS}
+
+
 @functools.lru_cache(maxsize=64)
 def newton_solver(n: int, m: int, dimension: float, kernel: str, q: float, law_cls: type,
                   smoothed: bool):
-    """The jitted ``newton(phi0, params) -> dict``: phi, iterations, converged, residual, floor
-    (round-off level of phi), and A, V, P at the nodes.
+    """The jitted ``newton(phi0, params, arrays) -> dict``: phi, iterations, converged, residual,
+    floor (round-off level of phi), and A, V, P at the nodes; ``arrays`` = ``grid_arrays(grid)``
+    of the n-node grid of this configuration, on any node map.
 
     Residual R(phi) (n equations for the n node values):
       smoothing = 0:  R_i = phi_i - phi_ss(P_i[phi])
@@ -61,12 +76,13 @@ def newton_solver(n: int, m: int, dimension: float, kernel: str, q: float, law_c
     costs n m n, whereas jacfwd through the (n m, n) interpolation would cost n times more.
     """
     jax, jnp = jax_modules()
-    grid = coupled_grid(n, m, dimension, kernel, q)
+    static = {"n": n, "m": m, "dimension": dimension, "kernel": kernel, "q": q,
+              "a": q * (dimension - 1.0), "node_map": None}
 
     def parts(params):
         return law_cls(**params["p0"]), CoupledDensity(**params["density"]), params["T"]
 
-    def residual(phi, mlp, params):
+    def residual(phi, mlp, params, grid):
         p0, density, T = parts(params)
         rates = node_rates(phi, grid, p0, density, T, jnp, mean_log_p0=mlp, profile=False)
         if not smoothed:
@@ -78,22 +94,24 @@ def newton_solver(n: int, m: int, dimension: float, kernel: str, q: float, law_c
 
     jac_parts = jax.jacfwd(residual, argnums=(0, 1))
 
-    def full_residual(phi, params):
+    def full_residual(phi, params, grid):
         p0, _, _ = parts(params)
-        return residual(phi, mean_log_p0_at_nodes(phi, grid, p0, jnp), params)
+        return residual(phi, mean_log_p0_at_nodes(phi, grid, p0, jnp), params, grid)
 
-    def step(phi, params):
+    def step(phi, params, grid):
         p0, _, _ = parts(params)
         u = interpolated(phi, grid, jnp)
         logp, dlogp = jax.jvp(lambda v: p0.log_p0(v, jnp), (u,), (jnp.ones_like(u),))
         mlp = logp @ grid.w
-        R = residual(phi, mlp, params)
-        J_phi, J_mlp = jac_parts(phi, mlp, params)
+        R = residual(phi, mlp, params, grid)
+        J_phi, J_mlp = jac_parts(phi, mlp, params, grid)
         dmlp = jnp.einsum("ij,ijk->ik", dlogp * grid.w, grid.interp)
         delta = jnp.linalg.solve(J_phi + J_mlp @ dmlp, -R)
         return phi + delta, jnp.max(jnp.abs(delta))
 
-    def newton(phi0, params):
+    def newton(phi0, params, arrays):
+        grid = CoupledGrid(**static, **arrays)
+
         def cond(state):
             _, k, last, prev = state
             # Stop at STEP_TOL, or when a small step no longer shrinks quadratically: the
@@ -103,12 +121,12 @@ def newton_solver(n: int, m: int, dimension: float, kernel: str, q: float, law_c
 
         def body(state):
             phi, k, last, _ = state
-            phi, new = step(phi, params)
+            phi, new = step(phi, params, grid)
             return phi, k + 1, new, last
 
         one = jnp.asarray(1.0)
         phi, k, last, prev = jax.lax.while_loop(cond, body, (phi0, 0, one, one))
-        res = jnp.max(jnp.abs(full_residual(phi, params)))
+        res = jnp.max(jnp.abs(full_residual(phi, params, grid)))
         converged = (last <= STEP_TOL) | ((last < STALL_TOL) & (last > 0.1 * prev))
         p0, density, T = parts(params)
         rates = node_rates(phi, grid, p0, density, T, jnp)

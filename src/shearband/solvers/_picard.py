@@ -18,6 +18,8 @@ from ..numerics._coupled import (
     finish_coupled,
     first_guess,
     kernel_size,
+    level_map,
+    map_note,
     node_rates,
     resample,
     smoothing_operator,
@@ -25,6 +27,7 @@ from ..numerics._coupled import (
     truncation,
 )
 from ..numerics._levels import Level, check_nodes, needs_confirmation, run_levels
+from ..numerics._map import NodeMap
 from ..numerics._output import OutputGrid
 from ._base import AbstractSolver
 
@@ -93,19 +96,23 @@ class Picard(AbstractSolver):
         self.check(model)
         T = truncation(model)
         tol = self.atol + self.rtol
-        run = run_levels(lambda n, prev: self._level(model, T, n, prev, tol), tol, self.nodes,
-                         self.max_nodes, confirm=needs_confirmation(model.dimension, model.kernel))
+        run = run_levels(lambda n, prev, node_map: self._level(model, T, n, prev, tol, node_map),
+                         tol, self.nodes, self.max_nodes,
+                         confirm=needs_confirmation(model.dimension, model.kernel),
+                         remap=lambda level: level_map(model, T, level))
         mixing = f"Anderson({self.anderson})" if self.anderson else f"damping {self.damping:g}"
-        return finish_coupled(self.name, model, grid, T, run, f"Picard, {mixing}", start)
+        return finish_coupled(self.name, model, grid, T, run,
+                              f"Picard, {mixing}{map_note(run.level)}", start)
 
     def _level(self, model: Model, T: float, n: int, previous: Level | None,
-               tol: float) -> Level:
+               tol: float, node_map: NodeMap) -> Level:
         density = model.density
         assert isinstance(density, CoupledDensity)
         m = kernel_size(model.kernel, n)
-        grid = coupled_grid(n, m, model.dimension, model.kernel, coupled_power(model)[0])
+        grid = coupled_grid(n, m, model.dimension, model.kernel, coupled_power(model)[0], node_map)
         sweep = _sweep(model, grid, T)
-        phi = first_guess(model, grid, T) if previous is None else resample(previous.phi, n)
+        phi = (first_guess(model, grid, T) if previous is None
+               else resample(previous.phi, n, previous.node_map, node_map))
         history: list[tuple[np.ndarray, np.ndarray]] = []
         smallest, last, err, since_min = np.inf, np.inf, np.inf, 0
         for k in range(1, self.max_iterations + 1):
@@ -118,7 +125,8 @@ class Picard(AbstractSolver):
                        if not np.isfinite(d) else
                        f"the increment grew from {smallest:.3g} to {d:.3g}")
                 return self._failed(n, phi, k, n * m * k, d, Status.diverged,
-                                    f"Picard diverged at iteration {k} on {n} nodes: {why}")
+                                    f"Picard diverged at iteration {k} on {n} nodes: {why}",
+                                    node_map)
             if d < smallest:
                 smallest, since_min = d, 0
             else:
@@ -138,11 +146,12 @@ class Picard(AbstractSolver):
             return self._failed(n, phi, self.max_iterations, n * m * self.max_iterations, d,
                                 Status.max_iterations,
                                 f"Picard did not converge in {self.max_iterations} iterations on "
-                                f"{n} nodes (last increment {d:.3g})")
+                                f"{n} nodes (last increment {d:.3g})", node_map)
         phi = g
         rates = node_rates(phi, grid, model.p0, density, T)
         return Level(n, phi, float(rates.A), np.asarray(rates.V), True, k, n * m * k, d,
-                     floor=max(err, d) if np.isfinite(err) else d, P=np.asarray(rates.P))
+                     floor=max(err, d) if np.isfinite(err) else d, P=np.asarray(rates.P),
+                     node_map=node_map)
 
     def _mix(self, phi: np.ndarray, g: np.ndarray, f: np.ndarray,
              history: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
@@ -162,9 +171,10 @@ class Picard(AbstractSolver):
 
     @staticmethod
     def _failed(n: int, phi: np.ndarray, k: int, evaluations: int, d: float, status: Status,
-                note: str) -> Level:
+                note: str, node_map: NodeMap) -> Level:
         nan = np.full(n, np.nan)
-        return Level(n, phi, np.nan, nan, False, k, evaluations, d, note=note, status=status)
+        return Level(n, phi, np.nan, nan, False, k, evaluations, d, note=note, status=status,
+                     node_map=node_map)
 
 
 def _sweep(model: Model, grid: CoupledGrid, T: float):

@@ -19,11 +19,14 @@ from ..numerics._coupled import (
     finish_coupled,
     first_guess,
     kernel_size,
+    level_map,
+    map_note,
     node_rates,
     resample,
     truncation,
 )
 from ..numerics._levels import Level, check_nodes, needs_confirmation, run_levels
+from ..numerics._map import NodeMap
 from ..numerics._output import OutputGrid
 from ..numerics._radial import TRUNCATION
 from ._base import AbstractSolver
@@ -116,10 +119,11 @@ class Spectral(AbstractSolver):
             smoothed = model.density.smoothing > 0.0  # type: ignore[attr-defined]
             route = "collocation Newton" + (" with smoothing" if smoothed else "")
             solve_level = _newton_level
-        run = run_levels(lambda n, prev: solve_level(model, T, n, prev), self.atol + self.rtol,
-                         self.nodes, self.max_nodes,
-                         confirm=needs_confirmation(model.dimension, model.kernel))
-        return finish_coupled(self.name, model, grid, T, run, route, start)
+        run = run_levels(lambda n, prev, node_map: solve_level(model, T, n, prev, node_map),
+                         self.atol + self.rtol, self.nodes, self.max_nodes,
+                         confirm=needs_confirmation(model.dimension, model.kernel),
+                         remap=lambda level: level_map(model, T, level))
+        return finish_coupled(self.name, model, grid, T, run, route + map_note(run.level), start)
 
 
 def _pointwise(model: Model) -> bool:
@@ -128,18 +132,25 @@ def _pointwise(model: Model) -> bool:
             and density.smoothing == 0.0)
 
 
-def _newton_level(model: Model, T: float, n: int, previous: Level | None) -> Level:
+def _newton_level(model: Model, T: float, n: int, previous: Level | None,
+                  node_map: NodeMap) -> Level:
     """One collocation Newton solve at n nodes (continuation in delta_phi if plain Newton fails)."""
-    from ..numerics._newton import model_params, newton_solver
+    from ..numerics._newton import grid_arrays, model_params, newton_solver
 
     density = model.density
     assert isinstance(density, CoupledDensity)
     q, _ = coupled_power(model)
     m = kernel_size(model.kernel, n)
-    grid = coupled_grid(n, m, model.dimension, model.kernel, q)
-    newton = newton_solver(n, m, model.dimension, model.kernel, q, type(model.p0),
+    grid = coupled_grid(n, m, model.dimension, model.kernel, q, node_map)
+    solver = newton_solver(n, m, model.dimension, model.kernel, q, type(model.p0),
                            density.smoothing > 0.0)
-    guess = first_guess(model, grid, T) if previous is None else resample(previous.phi, n)
+    arrays = grid_arrays(grid)
+
+    def newton(phi0, params):
+        return solver(phi0, params, arrays)
+
+    guess = (first_guess(model, grid, T) if previous is None
+             else resample(previous.phi, n, previous.node_map, node_map))
     iterations = evaluations = 0
     params = {None: model_params(model, T, None)}
 
@@ -171,9 +182,11 @@ def _newton_level(model: Model, T: float, n: int, previous: Level | None) -> Lev
     if not ok:
         return Level(n, phi, np.nan, np.full(n, np.nan), False, iterations, evaluations, res,
                      note=(f"Newton did not converge at {n} nodes (residual {res:.3g}), not even "
-                           f"with continuation in delta_phi over {MAX_CONTINUATION} steps"))
+                           f"with continuation in delta_phi over {MAX_CONTINUATION} steps"),
+                     node_map=node_map)
     return Level(n, phi, float(out["A"]), np.asarray(out["V"]), True, iterations, evaluations,
-                 res, floor=float(out["floor"]), note=note, P=np.asarray(out["P"]))
+                 res, floor=float(out["floor"]), note=note, P=np.asarray(out["P"]),
+                 node_map=node_map)
 
 
 def pointwise_A_bracket(model: Model) -> tuple[float, float]:
@@ -186,9 +199,10 @@ def pointwise_A_bracket(model: Model) -> tuple[float, float]:
     return 0.99 * min(lo, hi), 1.01 * max(lo, hi)
 
 
-def _pointwise_level(model: Model, T: float, n: int, previous: Level | None) -> Level:
+def _pointwise_level(model: Model, T: float, n: int, previous: Level | None,
+                     node_map: NodeMap) -> Level:
     """Flat kernel, smoothing 0: Newton on the node values; the bracketed route if it fails."""
-    grid = coupled_grid(n, 1, model.dimension, model.kernel, coupled_power(model)[0])
+    grid = coupled_grid(n, 1, model.dimension, model.kernel, coupled_power(model)[0], node_map)
     fast, steps, why = _pointwise_newton(model, grid, T, previous)
     if fast is not None:
         return fast
@@ -238,7 +252,7 @@ def _pointwise_newton(model: Model, grid: CoupledGrid, T: float,
     density = model.density
     assert isinstance(density, CoupledDensity)
     n, D = grid.n, model.dimension
-    t = 0.5 * T * (1.0 + grid.x)
+    t = 0.5 * T * grid.xi
     r = t**grid.q
     lo, hi = density.phi_range()
     # The free nodes: all for D = 2, else all but the wall (x = -1, the first node), where phi
@@ -248,7 +262,8 @@ def _pointwise_newton(model: Model, grid: CoupledGrid, T: float,
     # Quadrature weights in r: Integral_0^T g dt + tail = W . K with g = K dr/dt.
     W = 0.5 * T * grid.cum[0, free] * grid.q * t ** (grid.q - 1.0)
     W[-1] += T * grid.q * t[-1] ** (grid.q - 1.0) / (grid.a * TRUNCATION)
-    phi = first_guess(model, grid, T) if previous is None else resample(previous.phi, n)
+    phi = (first_guess(model, grid, T) if previous is None
+           else resample(previous.phi, n, previous.node_map, grid.node_map))
     phi[free] = np.clip(phi[free], lo, hi)
     step = last = np.inf
     for k in range(1, POINT_MAX_NEWTON + 1):
@@ -279,7 +294,7 @@ def _pointwise_newton(model: Model, grid: CoupledGrid, T: float,
     residual = float(np.max(np.abs(phi - rates.phi_target)))
     # ln p0 at 3n points per step (the nodes and the central differences) and n for the last rates.
     return Level(n, phi, float(rates.A), np.asarray(rates.V), True, k, (3 * k + 1) * n, residual,
-                 floor=step, P=np.asarray(rates.P)), k, ""
+                 floor=step, P=np.asarray(rates.P), node_map=grid.node_map), k, ""
 
 
 def _pointwise_bracketed(model: Model, grid: CoupledGrid, T: float, previous: Level | None) -> Level:
@@ -289,7 +304,7 @@ def _pointwise_bracketed(model: Model, grid: CoupledGrid, T: float, previous: Le
     density = model.density
     assert isinstance(density, CoupledDensity)
     n = grid.n
-    r = (0.5 * T * (1.0 + grid.x)) ** grid.q
+    r = (0.5 * T * grid.xi) ** grid.q
     calls = 0
 
     def mismatch(A: float) -> float:
@@ -310,7 +325,7 @@ def _pointwise_bracketed(model: Model, grid: CoupledGrid, T: float, previous: Le
     if not (np.isfinite(f_lo) and np.isfinite(f_hi)) or f_lo * f_hi > 0.0:
         return Level(n, nan, np.nan, nan, False, calls, calls * n, note=(
             f"A Integral K(A) - 1 does not change sign on the bracket [{A_lo:.6g}, {A_hi:.6g}] "
-            f"at {n} nodes (values {f_lo:.3g}, {f_hi:.3g})"))
+            f"at {n} nodes (values {f_lo:.3g}, {f_hi:.3g})"), node_map=grid.node_map)
     A = brentq(mismatch, A_lo, A_hi, xtol=1e-16 * A_hi, rtol=8.9e-16, maxiter=200)
     phi = local_phi(model, r, A)
     rates = node_rates(phi, grid, model.p0, density, T)
@@ -318,6 +333,7 @@ def _pointwise_bracketed(model: Model, grid: CoupledGrid, T: float, previous: Le
     if not slope < 1.0:
         return Level(n, phi, np.nan, nan, False, calls, calls * n, note=(
             f"{BISTABLE} has slope {slope:.3g} >= 1 somewhere: its root may not be unique "
-            "(bistable dilatancy)"))
+            "(bistable dilatancy)"), node_map=grid.node_map)
     return Level(n, phi, A, np.asarray(rates.V), True, calls, calls * n,
-                 residual=abs(A / float(rates.A) - 1.0), P=np.asarray(rates.P))
+                 residual=abs(A / float(rates.A) - 1.0), P=np.asarray(rates.P),
+                 node_map=grid.node_map)
