@@ -66,8 +66,10 @@ __all__ = [
 MAP_WIDTH = 0.1
 #: The narrowest feature width a map is built for (a jump between local roots is narrower).
 MIN_WIDTH = 1e-9
-#: Samples of the profile on which :func:`layer_map` looks for a front.
+#: Samples of the profile on which :func:`layer_map` looks for a front, and the least change of
+#: phi across it (a fraction of delta_phi) that makes it one.
 FRONT_SAMPLES = 8193
+FRONT_CHANGE = 1e-3
 
 
 @dataclass(frozen=True, eq=False)
@@ -313,8 +315,9 @@ def layer_map(model: Model, T: float, A: float, phi_of_t) -> NodeMap | None:
     Front: phi_of_t (the level's profile, or for the pointwise route the exact local root at A)
     on ``FRONT_SAMPLES`` points beyond the wall layer; at the largest |dphi/dxi| the feature
     (xi_f, eps_f) with eps_f half the half-width at half maximum of |dphi/dxi| (measured: twice
-    or half that needs more nodes for the same error), when eps_f < ``MAP_WIDTH`` / 2 and the
-    peak is inside the sampled range (not the wall layer's flank).
+    or half that needs more nodes for the same error), when eps_f < ``MAP_WIDTH`` / 2, the
+    peak is inside the sampled range (not the wall layer's flank) and phi changes across it by
+    more than ``FRONT_CHANGE`` delta_phi.
     """
     density = model.density
     assert isinstance(density, CoupledDensity)
@@ -330,14 +333,19 @@ def layer_map(model: Model, T: float, A: float, phi_of_t) -> NodeMap | None:
     with np.errstate(all="ignore"):
         phi = np.asarray(phi_of_t(0.5 * T * xi), dtype=float)
     if np.all(np.isfinite(phi)):
-        slope = np.abs(np.gradient(phi, xi))
+        slope = np.abs(np.diff(phi))  # times the uniform spacing, at the midpoints
+        mid = 0.5 * (xi[1:] + xi[:-1])
         i = int(np.argmax(slope))
         above = slope > 0.5 * slope[i]
         lo = i - int(np.argmin(above[i::-1])) if not np.all(above[: i + 1]) else 0
-        hi = i + int(np.argmin(above[i:])) if not np.all(above[i:]) else len(xi) - 1
-        eps = max(0.25 * (xi[hi] - xi[lo]), MIN_WIDTH)
-        if 0 < lo and hi < len(xi) - 1 and eps < 0.5 * MAP_WIDTH:
-            features.append((float(xi[i]), float(eps)))
+        hi = i + int(np.argmin(above[i:])) if not np.all(above[i:]) else len(mid) - 1
+        eps = max(0.25 * (mid[hi] - mid[lo]), MIN_WIDTH)
+        # A front: a peak inside the range, narrow, across which phi changes by a visible part
+        # of delta_phi (not round-off in a flat profile).
+        change = abs(phi[hi] - phi[lo + 1])
+        if (0 < lo and hi < len(mid) - 1 and eps < 0.5 * MAP_WIDTH
+                and change > FRONT_CHANGE * density.delta_phi):
+            features.append((float(mid[i]), float(eps)))
     return NodeMap(tuple(features)) if features else None
 
 
