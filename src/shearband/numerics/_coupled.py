@@ -70,6 +70,9 @@ MIN_WIDTH = 1e-9
 #: phi across it (a fraction of delta_phi) that makes it one.
 FRONT_SAMPLES = 8193
 FRONT_CHANGE = 1e-3
+#: The front's half-maximum width must span this many samples, refined up to FRONT_ZOOMS times.
+FRONT_RESOLVED = 16
+FRONT_ZOOMS = 4
 
 
 @dataclass(frozen=True, eq=False)
@@ -329,10 +332,26 @@ def layer_map(model: Model, T: float, A: float, phi_of_t) -> NodeMap | None:
         if eps < MAP_WIDTH:
             features.append((0.0, max(eps, MIN_WIDTH)))
             start = 10.0 * eps
-    xi = np.linspace(start, 2.0, FRONT_SAMPLES)
-    with np.errstate(all="ignore"):
-        phi = np.asarray(phi_of_t(0.5 * T * xi), dtype=float)
-    if np.all(np.isfinite(phi)):
+    front = _front(lambda xi: phi_of_t(0.5 * T * xi), start, density.delta_phi)
+    if front is not None:
+        features.append(front)
+    return NodeMap(tuple(features)) if features else None
+
+
+def _front(phi_of_xi, start: float, delta_phi: float) -> tuple[float, float] | None:
+    """(xi_f, eps_f) of the steepest front of phi on [start, 2] (see :func:`layer_map`), or None.
+
+    The samples are refined around the peak (``FRONT_SAMPLES`` points on 8 old spacings, up to
+    ``FRONT_ZOOMS`` times) until its full width at half maximum spans ``FRONT_RESOLVED`` of them:
+    a front near a fold can be far narrower than the first spacing.
+    """
+    lo_xi, hi_xi, found = start, 2.0, None
+    for zoom in range(FRONT_ZOOMS + 1):
+        xi = np.linspace(lo_xi, hi_xi, FRONT_SAMPLES)
+        with np.errstate(all="ignore"):
+            phi = np.asarray(phi_of_xi(xi), dtype=float)
+        if not np.all(np.isfinite(phi)):
+            return found
         slope = np.abs(np.diff(phi))  # times the uniform spacing, at the midpoints
         mid = 0.5 * (xi[1:] + xi[:-1])
         i = int(np.argmax(slope))
@@ -340,13 +359,19 @@ def layer_map(model: Model, T: float, A: float, phi_of_t) -> NodeMap | None:
         lo = i - int(np.argmin(above[i::-1])) if not np.all(above[: i + 1]) else 0
         hi = i + int(np.argmin(above[i:])) if not np.all(above[i:]) else len(mid) - 1
         eps = max(0.25 * (mid[hi] - mid[lo]), MIN_WIDTH)
-        # A front: a peak inside the range, narrow, across which phi changes by a visible part
-        # of delta_phi (not round-off in a flat profile).
-        change = abs(phi[hi] - phi[lo + 1])
-        if (0 < lo and hi < len(mid) - 1 and eps < 0.5 * MAP_WIDTH
-                and change > FRONT_CHANGE * density.delta_phi):
-            features.append((float(mid[i]), float(eps)))
-    return NodeMap(tuple(features)) if features else None
+        if zoom == 0:
+            # A front: a peak inside the range, narrow, across which phi changes by a visible
+            # part of delta_phi (not round-off in a flat profile).
+            change = abs(phi[hi] - phi[lo + 1])
+            if not (0 < lo and hi < len(mid) - 1 and eps < 0.5 * MAP_WIDTH
+                    and change > FRONT_CHANGE * delta_phi):
+                return None
+        found = (float(mid[i]), float(eps))
+        step = xi[1] - xi[0]
+        if hi - lo >= FRONT_RESOLVED or eps <= MIN_WIDTH:
+            return found
+        lo_xi, hi_xi = max(start, mid[i] - 4.0 * step), min(2.0, mid[i] + 4.0 * step)
+    return found
 
 
 def level_map(model: Model, T: float, level: Level) -> NodeMap | None:
