@@ -151,18 +151,21 @@ def test_mapped_convergence_is_geometric_and_beats_the_plain_nodes():
 
 def test_layer_map_finds_the_wall_layer_from_a_and_rate_scale():
     # D = 1.5: phi_ss(P) has its pole where A t^-2 = -rate_scale (r = t^4, Pi ~ 1), at
-    # |t| = (A / rate_scale)^(1/2); in xi = 2 t / T that is the feature's width.
+    # |t| = (A / rate_scale)^(1/2); in xi = 2 t / T that is the feature's width. Scored against
+    # the plain nodes on the local profile, the wall map wins.
+    from shearband.model._coupled import local_phi
+
     model = _wall_model()
-    T = truncation(model)
-    A = 5.0e-4
-    node_map = layer_map(model, T, A, lambda t: np.full(np.shape(t), 0.6))
+    T, (q, _) = truncation(model), coupled_power(model)
+    A = 5.0025e-4
+    node_map = layer_map(model, T, A, lambda t: local_phi(model, t**q, A))
     assert node_map is not None
     (xi0, eps), = node_map.features
     assert xi0 == 0.0
     assert abs(eps / (2.0 * np.sqrt(A / 1.0) / T) - 1.0) < 1e-14
-    # No layer, no front: no map.
-    smooth = Model(3.0, "flat", FRONT_LAW, CoupledDensity(0.62, 0.005, 1.0, 0.0))
-    assert layer_map(smooth, truncation(smooth), 0.1, lambda t: 0.62 - 1e-3 * np.exp(-t)) is None
+    # A flat profile and no wall layer (D = 2): nothing to cluster at, no map.
+    smooth = Model(2.0, "flat", FRONT_LAW, CoupledDensity(0.62, 0.005, 1.0, 0.0))
+    assert layer_map(smooth, truncation(smooth), 0.1, lambda t: np.full(np.shape(t), 0.62)) is None
 
 
 def test_node_map_inverse_and_derivatives():

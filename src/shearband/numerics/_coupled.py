@@ -62,8 +62,10 @@ __all__ = [
 ]
 
 
-#: Layers and fronts wider than this (in xi = 2 t / T in [0, 2]) get no clustering.
+#: Fronts wider than half this (in xi = 2 t / T in [0, 2]) get no clustering.
 MAP_WIDTH = 0.1
+#: The node count at which :func:`layer_map` scores its candidate maps.
+SCORE_NODES = 129
 #: The narrowest feature width a map is built for (a jump between local roots is narrower).
 MIN_WIDTH = 1e-9
 #: Samples of the profile on which :func:`layer_map` looks for a front, and the least change of
@@ -310,32 +312,54 @@ def node_interpolant(grid: CoupledGrid, values: np.ndarray, T: float):
 
 
 def layer_map(model: Model, T: float, A: float, phi_of_t) -> NodeMap | None:
-    """A node map clustered at the wall layer and at the steepest internal front (or None).
+    """A node map clustered at the wall layer and/or the steepest internal front (or None).
 
-    Wall layer (D != 2, smoothing = 0): near the wall P ~ A r^(D-2), and phi_ss(P) has its pole
-    where P = -rate_scale, at |t| = l = (A / rate_scale)^(1 / (q (2 - D))) on the imaginary axis
-    of the collocation variable; the feature (xi = 0, eps = 2 l / T) when eps < ``MAP_WIDTH``.
-    Front: phi_of_t (the level's profile, or for the pointwise route the exact local root at A)
-    on ``FRONT_SAMPLES`` points beyond the wall layer; at the largest |dphi/dxi| the feature
-    (xi_f, eps_f) with eps_f half the half-width at half maximum of |dphi/dxi| (measured: twice
-    or half that needs more nodes for the same error), when eps_f < ``MAP_WIDTH`` / 2, the
-    peak is inside the sampled range (not the wall layer's flank) and phi changes across it by
-    more than ``FRONT_CHANGE`` delta_phi.
+    Candidates:
+
+    - wall layer (D != 2, smoothing = 0): near the wall P ~ A r^(D-2), and phi_ss(P) has its
+      pole where P = -rate_scale, at |t| = l = (A / rate_scale)^(1 / (q (2 - D))) on the
+      imaginary axis of the collocation variable: the feature (xi = 0, eps = 2 l / T);
+    - front: phi_of_t (the level's profile, or for the pointwise route the exact local root at
+      A) sampled on [0, 2], or beyond 10 eps of the wall layer; at the largest |dphi/dxi| the
+      feature (xi_f, eps_f), eps_f half the half-width at half maximum of |dphi/dxi| (measured:
+      twice or half that needs more nodes for the same error), when eps_f < ``MAP_WIDTH`` / 2,
+      the peak is inside the sampled range and phi changes across it by more than
+      ``FRONT_CHANGE`` delta_phi;
+    - the wall layer and the front beyond it together.
+
+    Each candidate and the plain nodes are scored by the Chebyshev coefficient tail of phi_of_t
+    at ``SCORE_NODES`` of their nodes (the error estimate's measure); the best wins, None when
+    it is the plain nodes. The score settles what the estimates of eps cannot: a wall layer
+    whose flank looks like a front, or a layer too wide to need the map.
     """
+    from ._levels import coefficient_tail
+
     density = model.density
     assert isinstance(density, CoupledDensity)
     q, _ = coupled_power(model)
-    features: list[tuple[float, float]] = []
-    start = 0.0
+    phi_of_xi = lambda xi: phi_of_t(0.5 * T * xi)  # noqa: E731
+    candidates = [IDENTITY]
     if model.dimension != 2.0 and density.smoothing == 0.0 and np.isfinite(A) and A > 0.0:
         eps = 2.0 * (A / density.rate_scale) ** (1.0 / (q * (2.0 - model.dimension))) / T
-        if eps < MAP_WIDTH:
-            features.append((0.0, max(eps, MIN_WIDTH)))
-            start = 10.0 * eps
-    front = _front(lambda xi: phi_of_t(0.5 * T * xi), start, density.delta_phi)
+        if eps < 1.0:
+            wall = (0.0, max(eps, MIN_WIDTH))
+            candidates.append(NodeMap((wall,)))
+            beyond = _front(phi_of_xi, 10.0 * eps, density.delta_phi) if eps < 0.1 else None
+            if beyond is not None:
+                candidates.append(NodeMap((wall, beyond)))
+    front = _front(phi_of_xi, 0.0, density.delta_phi)
     if front is not None:
-        features.append(front)
-    return NodeMap(tuple(features)) if features else None
+        candidates.append(NodeMap((front,)))
+    if len(candidates) == 1:
+        return None
+    eta = 2.0 * np.sin(0.5 * np.pi * np.arange(SCORE_NODES) / (SCORE_NODES - 1)) ** 2
+    scores = []
+    for candidate in candidates:
+        with np.errstate(all="ignore"):
+            values = np.asarray(phi_of_xi(candidate.xi(eta)), dtype=float)
+        scores.append(coefficient_tail(values) if np.all(np.isfinite(values)) else np.inf)
+    best = candidates[int(np.argmin(scores))]
+    return None if best.identity else best
 
 
 def _front(phi_of_xi, start: float, delta_phi: float) -> tuple[float, float] | None:

@@ -25,7 +25,8 @@ from .._result import Status
 from ._chebyshev import cc_nodes
 from ._map import IDENTITY, NodeMap
 
-__all__ = ["SIZES", "Level", "LevelRun", "check_nodes", "needs_confirmation", "run_levels", "tail_estimate"]
+__all__ = ["SIZES", "Level", "LevelRun", "check_nodes", "coefficient_tail", "needs_confirmation", "run_levels",
+           "tail_estimate"]
 
 SIZES = (17, 25, 33, 49, 65, 97, 129, 193, 257, 385, 513)
 FIRST = 33
@@ -71,6 +72,12 @@ def _to_coefficients(n: int) -> np.ndarray:
     from numpy.polynomial import chebyshev as C
 
     return np.linalg.inv(C.chebvander(cc_nodes(n), n - 1))
+
+
+def coefficient_tail(values: np.ndarray) -> float:
+    """max |c_k| over the last n/8 (at least 3) Chebyshev coefficients of n node values."""
+    c = np.abs(_to_coefficients(len(values)) @ values)
+    return float(c[-max(3, len(values) // 8):].max())
 
 
 def tail_estimate(level: Level) -> tuple[float, float]:
