@@ -70,11 +70,13 @@ SCORE_NODES = 129
 MIN_WIDTH = 1e-9
 #: Samples of the profile on which :func:`layer_map` looks for a front, and the least change of
 #: phi across it (a fraction of delta_phi) that makes it one.
-FRONT_SAMPLES = 8193
+FRONT_SAMPLES = 1025
 FRONT_CHANGE = 1e-3
 #: The front's half-maximum width must span this many samples, refined up to FRONT_ZOOMS times.
 FRONT_RESOLVED = 16
 FRONT_ZOOMS = 4
+#: Bisection steps of the front sampler's local root: 0.1 / 2^56 ~ 1e-18.
+LOCAL_BISECTIONS = 56
 
 
 @dataclass(frozen=True, eq=False)
@@ -398,18 +400,37 @@ def _front(phi_of_xi, start: float, delta_phi: float) -> tuple[float, float] | N
     return found
 
 
-def level_map(model: Model, T: float, level: Level) -> NodeMap | None:
-    """:func:`layer_map` for a solved level: its A, and for its profile the exact local root at
-    that A where the equation is local (flat kernel, smoothing = 0), else the level's interpolant.
-    """
-    from ..model._coupled import local_phi
+def _local_root(model: Model, r: np.ndarray, A: float) -> np.ndarray:
+    """A root of phi = phi_ss(A r^(D-2) exp(r^(D-1) ln p0(phi))) at each r (flat kernel), by
+    ``LOCAL_BISECTIONS`` vectorised bisection steps on [phi_inf - delta_phi, phi_inf] (where the
+    left side is negative and the right positive). For locating fronts, where the Python
+    overhead of a general bracketed solver per call would dominate a solve; the wall node of
+    D != 2 takes its limit, as in :func:`node_rates`."""
+    density = model.density
+    assert isinstance(density, CoupledDensity)
+    D = model.dimension
+    lo = np.full(np.shape(r), density.phi_inf - density.delta_phi)
+    hi = np.full(np.shape(r), density.phi_inf)
+    with np.errstate(all="ignore"):
+        for _ in range(LOCAL_BISECTIONS):
+            mid = 0.5 * (lo + hi)
+            P = A * r ** (D - 2.0) * np.exp(r ** (D - 1.0) * model.p0.log_p0(mid))
+            negative = mid - density.phi_ss(P) < 0.0
+            lo, hi = np.where(negative, mid, lo), np.where(negative, hi, mid)
+    return 0.5 * (lo + hi)
 
+
+def level_map(model: Model, T: float, level: Level) -> NodeMap | None:
+    """:func:`layer_map` for a solved level: its A, and for its profile the local root at that A
+    where the equation is local (flat kernel, smoothing = 0: :func:`_local_root`), else the
+    level's interpolant.
+    """
     q, _ = coupled_power(model)
     density = model.density
     assert isinstance(density, CoupledDensity)
     if model.kernel == "flat" and density.smoothing == 0.0:
         def phi_of_t(t):
-            return local_phi(model, t**q, level.A)
+            return _local_root(model, np.asarray(t) ** q, level.A)
     else:
         grid = coupled_grid(level.n, kernel_size(model.kernel, level.n), model.dimension,
                             model.kernel, q, level.node_map)

@@ -29,8 +29,10 @@ import numpy as np
 
 __all__ = ["IDENTITY", "NodeMap"]
 
-#: Bisection steps of the inverse map: 2 / 2^100 is far below any node spacing.
-BISECTIONS = 100
+#: Bisection steps of the inverse map (to 2 / 2^48 ~ 7e-15), then Newton steps (h' is known),
+#: which restore the relative precision of nodes within 1e-9 of the wall.
+BISECTIONS = 48
+NEWTON_STEPS = 3
 
 
 @dataclass(frozen=True)
@@ -81,7 +83,8 @@ class NodeMap:
         return out if self.identity else self._scale() * out
 
     def xi(self, eta: np.ndarray) -> np.ndarray:
-        """xi = g(eta), the inverse of h, by bisection (h is increasing on [0, 2])."""
+        """xi = g(eta), the inverse of h: bisection (h is increasing on [0, 2]), then Newton
+        steps kept inside the last bracket."""
         eta = np.asarray(eta, dtype=float)
         if self.identity:
             return eta.copy()
@@ -91,6 +94,8 @@ class NodeMap:
             below = self.eta(mid) < eta
             lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
         out = 0.5 * (lo + hi)
+        for _ in range(NEWTON_STEPS):
+            out = np.clip(out - (self.eta(out) - eta) / self.dh(out), lo, hi)
         out[eta <= 0.0] = 0.0
         out[eta >= 2.0] = 2.0
         return out
