@@ -75,8 +75,8 @@ FRONT_CHANGE = 1e-3
 #: The front's half-maximum width must span this many samples, refined up to FRONT_ZOOMS times.
 FRONT_RESOLVED = 16
 FRONT_ZOOMS = 4
-#: Bisection steps of the front sampler's local root: 0.1 / 2^56 ~ 1e-18.
-LOCAL_BISECTIONS = 56
+#: Bisection steps of the front sampler's local root: 0.1 / 2^40 ~ 1e-13 (it locates fronts only).
+LOCAL_BISECTIONS = 40
 
 
 @dataclass(frozen=True, eq=False)

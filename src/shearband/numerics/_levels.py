@@ -90,7 +90,9 @@ def tail_estimate(level: Level) -> tuple[float, float]:
     env = np.maximum.accumulate((cV + cphi)[::-1])[::-1]
     half = np.arange(level.n // 2, level.n)
     logs = np.log(np.maximum(env[half], 1e-300))
-    slope = np.polyfit(half, logs, 1)[0] if np.all(np.isfinite(logs)) else 0.0
+    # The least-squares slope in closed form (np.polyfit's LAPACK call costs more than the solve).
+    dx = half - half.mean()
+    slope = float(dx @ (logs - logs.mean()) / (dx @ dx)) if np.all(np.isfinite(logs)) else 0.0
     return float(est), float(np.exp(slope))
 
 
@@ -201,5 +203,7 @@ def run_levels(solve_level: Callable[[int, Level | None, NodeMap], Level], tol: 
             return LevelRun(level, est, Status.max_refinements, count, iterations, evaluations)
         need = _need(n, est, decay, tol)
         bigger = [s for s in SIZES if s > n and s <= max_nodes]
-        n = next((s for s in bigger if s >= need), bigger[-1])
+        # With confirm, keep a larger size for the confirming level.
+        targets = bigger[:-1] if confirm and len(bigger) > 1 else bigger
+        n = next((s for s in targets if s >= need), targets[-1])
         previous = level
