@@ -25,8 +25,7 @@ from .._result import Status
 from ._chebyshev import cc_nodes
 from ._map import IDENTITY, NodeMap
 
-__all__ = ["SIZES", "Level", "LevelRun", "check_nodes", "coefficient_tail", "needs_confirmation", "run_levels",
-           "tail_estimate"]
+__all__ = ["SIZES", "Level", "LevelRun", "check_nodes", "coefficient_tail", "run_levels", "tail_estimate"]
 
 SIZES = (17, 25, 33, 49, 65, 97, 129, 193, 257, 385, 513)
 FIRST = 33
@@ -108,28 +107,6 @@ class LevelRun:
     evaluations: int
 
 
-def needs_confirmation(dimension: float, kernel: str) -> bool:
-    """Whether a level's tail estimate must be confirmed by the next size (see run_levels).
-
-    D < 2 with a nonlocal kernel: P ~ r^(D-2) is infinite at the wall, phi_ss(P) has a
-    non-analytic wall layer, and the kernel average over s converges algebraically in the kernel
-    rule, which the Chebyshev coefficients in r do not see. Measured on the stability grid:
-    errors of 1e-7 under tail estimates of 1e-12 (D = 1.5, hemisphere kernel).
-    """
-    return dimension < 2.0 and kernel != "flat"
-
-
-def _change(fine: Level, coarse: Level) -> float:
-    """max(|A_f/A_c - 1|, max |V_f - V_c|) with V_f interpolated to the coarse nodes."""
-    from scipy.interpolate import BarycentricInterpolator
-
-    from ._chebyshev import barycentric_weights
-
-    V_f = BarycentricInterpolator(cc_nodes(fine.n), fine.V, wi=barycentric_weights(fine.n))(
-        cc_nodes(coarse.n))
-    return float(max(abs(fine.A / coarse.A - 1.0), np.max(np.abs(V_f - coarse.V))))
-
-
 def _need(n: int, est: float, decay: float, tol: float) -> int:
     """The n the coefficient decay predicts for the tolerance (n + 1 when it predicts nothing)."""
     if 0.0 < decay < 0.999:
@@ -138,7 +115,7 @@ def _need(n: int, est: float, decay: float, tol: float) -> int:
 
 
 def run_levels(solve_level: Callable[[int, Level | None, NodeMap], Level], tol: float,
-               nodes: int | None, max_nodes: int, confirm: bool = False,
+               nodes: int | None, max_nodes: int,
                remap: Callable[[Level], NodeMap | None] | None = None) -> LevelRun:
     """Solve at increasing n until the tail estimate is at most ``tol`` (or n = ``max_nodes``).
 
@@ -153,14 +130,9 @@ def run_levels(solve_level: Callable[[int, Level | None, NodeMap], Level], tol: 
     nodes on it, seeded with the level. At most ``MAX_REMAPS`` times: the second look sees the
     front where the first mapped level, with its better A, puts it. With ``nodes`` fixed the
     nodes are the plain Chebyshev points.
-
-    ``confirm`` (see :func:`needs_confirmation`): a level whose tail estimate passes is accepted
-    only when the next size agrees with it to ``tol``; the estimate is then that change (a bound
-    on the coarser level's error) and the finer level is returned.
     """
     n = nodes if nodes is not None else min(FIRST, max_nodes)
     previous, count, iterations, evaluations = None, 0, 0, 0
-    last_change = np.inf if confirm else 0.0
     node_map, remaps = IDENTITY, 0 if remap is not None else MAX_REMAPS
     while True:
         level = solve_level(n, previous, node_map)
@@ -177,33 +149,11 @@ def run_levels(solve_level: Callable[[int, Level | None, NodeMap], Level], tol: 
             if found is not None and not found.close_to(node_map):
                 node_map, previous, n = found, level, min(FIRST, max_nodes)
                 continue
-        if est <= tol and confirm and nodes is None:
-            bigger = [s for s in SIZES if s > level.n and s <= max_nodes]
-            if not bigger:  # unconfirmed: the last measured change is the honest estimate
-                return LevelRun(level, max(est, last_change), Status.max_refinements, count,
-                                iterations, evaluations)
-            check = solve_level(bigger[0], level, node_map)
-            count += 1
-            iterations += check.iterations
-            evaluations += check.evaluations
-            if not check.ok:
-                return LevelRun(check, np.inf, check.status, count, iterations, evaluations)
-            change = _change(check, level)
-            if change <= tol:
-                return LevelRun(check, max(change, tail_estimate(check)[0]), Status.success, count,
-                                iterations, evaluations)
-            level, est, last_change = check, max(est, change), change
-            if level.n >= max_nodes:
-                return LevelRun(level, est, Status.max_refinements, count, iterations, evaluations)
-            previous, n = level, next(s for s in SIZES if s > level.n)
-            continue
         if est <= tol:
             return LevelRun(level, est, Status.success, count, iterations, evaluations)
         if nodes is not None or n >= max_nodes:
             return LevelRun(level, est, Status.max_refinements, count, iterations, evaluations)
         need = _need(n, est, decay, tol)
         bigger = [s for s in SIZES if s > n and s <= max_nodes]
-        # With confirm, keep a larger size for the confirming level.
-        targets = bigger[:-1] if confirm and len(bigger) > 1 else bigger
-        n = next((s for s in targets if s >= need), targets[-1])
+        n = next((s for s in bigger if s >= need), bigger[-1])
         previous = level

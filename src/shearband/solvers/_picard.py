@@ -26,7 +26,7 @@ from ..numerics._coupled import (
     smoothing_weight,
     truncation,
 )
-from ..numerics._levels import Level, check_nodes, needs_confirmation, run_levels
+from ..numerics._levels import Level, check_nodes, run_levels
 from ..numerics._map import NodeMap
 from ..numerics._output import OutputGrid
 from ._base import AbstractSolver
@@ -98,7 +98,6 @@ class Picard(AbstractSolver):
         tol = self.atol + self.rtol
         run = run_levels(lambda n, prev, node_map: self._level(model, T, n, prev, tol, node_map),
                          tol, self.nodes, self.max_nodes,
-                         confirm=needs_confirmation(model.dimension, model.kernel),
                          remap=lambda level: level_map(model, T, level))
         mixing = f"Anderson({self.anderson})" if self.anderson else f"damping {self.damping:g}"
         return finish_coupled(self.name, model, grid, T, run,

@@ -25,7 +25,7 @@ from ..numerics._coupled import (
     resample,
     truncation,
 )
-from ..numerics._levels import Level, check_nodes, needs_confirmation, run_levels
+from ..numerics._levels import Level, check_nodes, run_levels
 from ..numerics._map import NodeMap
 from ..numerics._output import OutputGrid
 from ..numerics._radial import TRUNCATION
@@ -121,7 +121,6 @@ class Spectral(AbstractSolver):
             solve_level = _newton_level
         run = run_levels(lambda n, prev, node_map: solve_level(model, T, n, prev, node_map),
                          self.atol + self.rtol, self.nodes, self.max_nodes,
-                         confirm=needs_confirmation(model.dimension, model.kernel),
                          remap=lambda level: level_map(model, T, level))
         return finish_coupled(self.name, model, grid, T, run, route + map_note(run.level), start)
 
