@@ -1,8 +1,11 @@
 """The discretised coupled-dilatancy problem, shared by ``spectral``, ``picard`` and ``scipy_bvp``.
 
-The unknown is the packing fraction phi at n Chebyshev extreme points t_i of [0, T], r = t^q
+The unknown is the packing fraction phi at n nodes t_i of [0, T], r = t^q
 (:func:`coupled_power`: the quadrature solver's exponent, doubled without smoothing) and the
-quadrature solver's truncation bound ``TRUNCATION``.
+quadrature solver's truncation bound ``TRUNCATION``: the Chebyshev extreme points, or their image
+under a clustering map (:mod:`._map`, chosen by :func:`layer_map`) with every operator acting on
+the interpolant in the Chebyshev variable. The kernel rule is Gauss-Jacobi in u = s^(1/q)
+(:func:`coupled_kernel_rule`).
 Given phi at the nodes, the rate operator P[phi] is
 
     ln p0 at s_j r_i:   phi(s_j r_i) = sum_k E[i, j, k] phi_k    (barycentric interpolation, t_ij =
@@ -87,7 +90,7 @@ class CoupledGrid:
     ``node_map``: the map of the nodes (:mod:`._map`); ``interp``: (n, m, n) interpolation to the kernel
     points; ``s``, ``w``: the kernel rule (:func:`coupled_kernel_rule`); ``cum``: tail-integration
     matrix on [-1, 1]; ``d1``, ``d2``: first and second derivative on [-1, 1]; ``r_pow``:
-    (1 + x)^(q (D - 2)) with its wall value replaced by 1 (the wall limit is applied separately,
+    xi^(q (D - 2)) with its wall value replaced by 1 (the wall limit is applied separately,
     see :func:`node_rates`).
     """
 

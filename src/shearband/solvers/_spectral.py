@@ -68,11 +68,14 @@ class Spectral(AbstractSolver):
     wastes no nodes far out and needs no map length scale; r = t^q keeps the integrand analytic
     at the wall for fractional D; and the Clenshaw-Curtis weights come with the nodes.
 
-    Unknowns: phi at n extreme points (A eliminated as A = 1 / Integral K). Kernel averages by
-    barycentric interpolation from the nodes to s_j r_i and a Gauss(-Jacobi) kernel rule of
-    max(8, (n+1)/2) points; smoothing > 0 by Chebyshev differentiation matrices with the rows
-    phi'(0) = 0 and smoothing phi'(T) + phi(T) = phi_inf (the decaying mode: P(T) ~ 0).
-    Newton with the exact Jacobian from JAX autodiff (float64),
+    Unknowns: phi at n nodes (A eliminated as A = 1 / Integral K): the Chebyshev extreme points,
+    or where a level asks for it a clustering map of them at the wall layer and the steepest
+    front (``_map``, ``_coupled.layer_map``: geometric convergence whatever the layer width).
+    Kernel averages by barycentric interpolation from the nodes to s_j r_i and a Gauss-Jacobi
+    kernel rule of max(8, (n+1)/2) points in u = s^(1/q) (``_coupled.coupled_kernel_rule``:
+    phi(s r) = phi(u t) is analytic in u, also at D < 2); smoothing > 0 by Chebyshev
+    differentiation matrices with the rows phi'(0) = 0 and smoothing phi'(T) + phi(T) = phi_inf
+    (the decaying mode: P(T) ~ 0). Newton with the exact Jacobian from JAX autodiff (float64),
     compiled once per (n, kernel nodes, D, kernel, q, law) with the physical parameters as
     arguments (``_newton.newton_solver``); when a plain Newton solve fails, continuation in
     delta_phi (2, 4, ..., 32 steps). Error estimate: the Chebyshev coefficient tail of V and phi
@@ -86,8 +89,8 @@ class Spectral(AbstractSolver):
     an unstable local root, the bracketed route (``_pointwise_bracketed``: a bracketed root of
     the local equation at each node inside Brent's method on A), as robust as before.
 
-    Options: ``nodes`` fixes n (one of 17, 25, 33, 49, 65, 97, 129, 193, 257, 385, 513),
-    ``max_nodes`` caps the adaptive n.
+    Options: ``nodes`` fixes n (one of 17, 25, 33, 49, 65, 97, 129, 193, 257, 385, 513) on the
+    plain Chebyshev points, ``max_nodes`` caps the adaptive n.
     """
 
     name: ClassVar[str] = "spectral"
