@@ -13,7 +13,7 @@ from shearband import Status
 from shearband.bench import reference_for
 from shearband.bench._stability import REDUCED, classify, run_cell, run_stability
 from shearband.model import ExponentialDensity, FreeVolumeP0, Model
-from shearband.solvers import METHODS, OutputGrid, Quadrature, _registry
+from shearband.solvers import METHODS, Quadrature, _registry
 
 
 @pytest.fixture(scope="module")
@@ -93,12 +93,14 @@ def test_stability_cli_writes_map(tmp_path, capsys):
 
 @pytest.mark.parametrize("method", ["spectral", "picard"])
 def test_coupled_wall_singularity_is_not_silent(method):
-    """D = 1.5, hemisphere kernel: the Chebyshev tails said 1e-12 while the error was 1e-7 (the
-    kernel average converges algebraically near the singular wall). Each level is now confirmed
-    by the next size, so the solve ends in an honest max_refinements near 1e-8."""
+    """D = 1.5, hemisphere kernel: the Chebyshev tails once said 1e-12 while the error was 1e-7
+    (a kernel rule in s converges algebraically, phi(s r) being a function of s^(1/4)). With the
+    rule in u = s^(1/q) the solve succeeds, and its error against the other method's reference
+    (the stability map's) is within the map's bound: correct, not silently wrong."""
     from shearband.model import CoupledDensity
 
     model = Model(1.5, "hemisphere", FreeVolumeP0(0.7, 0.6, 0.64), CoupledDensity(0.6, 0.01, 0.1, 0.0))
-    sol = METHODS[method]().solve(model, OutputGrid(r=(0.5, 2.0, 5.0)))
-    assert sol.status is Status.max_refinements
-    assert 1e-10 < sol.error_estimate < 1e-6
+    cls, status, error, estimate, tol, reason = run_cell(method, model, reference_for(model, method))
+    assert status == "success", reason
+    assert cls == "correct", (error, estimate)
+    assert error <= tol
