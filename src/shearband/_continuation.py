@@ -195,7 +195,8 @@ def continuation(
     settings = ContinuationSettings(step=first, max_step=max(MAX_STEP, first), max_steps=max_steps,
                                     tol=atol + rtol, stability=stability)
     problem = CoupledBranch(model, key, T, x_scale=x_scale, max_nodes=max_nodes)
-    run = run_levels(lambda n, prev: _newton_level(model, T, n, prev), atol + rtol, None, max_nodes)
+    run = run_levels(lambda n, prev, node_map: _newton_level(model, T, n, prev, node_map),
+                     atol + rtol, None, max_nodes)
     record = {"key": key, "start": start, "to": to, "step": first * span, "max_steps": max_steps,
               "stability": stability, "rtol": rtol, "atol": atol, "max_nodes": max_nodes, "truncation_T": T,
               "x_scale": x_scale, "max_step": settings.max_step * span, "miss": settings.miss}

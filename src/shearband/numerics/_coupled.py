@@ -1,8 +1,11 @@
 """The discretised coupled-dilatancy problem, shared by ``spectral``, ``picard`` and ``scipy_bvp``.
 
-The unknown is the packing fraction phi at n Chebyshev extreme points t_i of [0, T], r = t^q
+The unknown is the packing fraction phi at n nodes t_i of [0, T], r = t^q
 (:func:`coupled_power`: the quadrature solver's exponent, doubled without smoothing) and the
-quadrature solver's truncation bound ``TRUNCATION``.
+quadrature solver's truncation bound ``TRUNCATION``: the Chebyshev extreme points, or their image
+under a clustering map (:mod:`._map`, chosen by :func:`layer_map`) with every operator acting on
+the interpolant in the Chebyshev variable. The kernel rule is Gauss-Jacobi in u = s^(1/q)
+(:func:`coupled_kernel_rule`).
 Given phi at the nodes, the rate operator P[phi] is
 
     ln p0 at s_j r_i:   phi(s_j r_i) = sum_k E[i, j, k] phi_k    (barycentric interpolation, t_ij =
@@ -26,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from .._result import Solution, Stats, Status
-from ..model import CoupledDensity, Model, kernel_nodes
+from ..model import KERNELS, CoupledDensity, Model
 from ._chebyshev import (
     barycentric_weights,
     cc_nodes,
@@ -34,7 +37,8 @@ from ._chebyshev import (
     interpolation_matrix,
     tail_integration_matrix,
 )
-from ._levels import LevelRun
+from ._levels import Level, LevelRun
+from ._map import IDENTITY, NodeMap
 from ._output import OutputGrid, finish
 from ._radial import TRUNCATION, radial_power
 
@@ -42,13 +46,18 @@ __all__ = [
     "CoupledGrid",
     "NodeRates",
     "coupled_grid",
+    "coupled_kernel_rule",
     "coupled_power",
     "coupled_unsupported",
     "dense_profiles",
     "finish_coupled",
     "first_guess",
     "kernel_size",
+    "layer_map",
+    "level_map",
+    "map_note",
     "node_band_radii",
+    "node_interpolant",
     "node_rates",
     "resample",
     "smoothing_operator",
@@ -56,14 +65,33 @@ __all__ = [
 ]
 
 
+#: Fronts wider than half this (in xi = 2 t / T in [0, 2]) get no clustering.
+MAP_WIDTH = 0.1
+#: The node count at which :func:`layer_map` scores its candidate maps.
+SCORE_NODES = 129
+#: The narrowest feature width a map is built for (a jump between local roots is narrower).
+MIN_WIDTH = 1e-9
+#: Samples of the profile on which :func:`layer_map` looks for a front, and the least change of
+#: phi across it (a fraction of delta_phi) that makes it one.
+FRONT_SAMPLES = 1025
+FRONT_CHANGE = 1e-3
+#: The front's half-maximum width must span this many samples, refined up to FRONT_ZOOMS times.
+FRONT_RESOLVED = 16
+FRONT_ZOOMS = 4
+#: Bisection steps of the front sampler's local root: 0.1 / 2^40 ~ 1e-13 (it locates fronts only).
+LOCAL_BISECTIONS = 40
+
+
 @dataclass(frozen=True, eq=False)
 class CoupledGrid:
     """The T-independent operators of one discretisation (n radial nodes, m kernel nodes).
 
-    ``x``: nodes on [-1, 1] (t = T (1 + x) / 2); ``interp``: (n, m, n) interpolation to the kernel
-    points; ``w``: kernel weights; ``cum``: tail-integration matrix on [-1, 1]; ``d1``, ``d2``:
-    first and second derivative on [-1, 1]; ``r_pow``: (1 + x)^(q (D - 2)) with its wall value
-    replaced by 1 (the wall limit is applied separately, see :func:`node_rates`).
+    ``x``: nodes on [-1, 1]; ``xi`` = 1 + x, computed without round-off near the wall (t = T xi / 2);
+    ``node_map``: the map of the nodes (:mod:`._map`); ``interp``: (n, m, n) interpolation to the kernel
+    points; ``s``, ``w``: the kernel rule (:func:`coupled_kernel_rule`); ``cum``: tail-integration
+    matrix on [-1, 1]; ``d1``, ``d2``: first and second derivative on [-1, 1]; ``r_pow``:
+    xi^(q (D - 2)) with its wall value replaced by 1 (the wall limit is applied separately,
+    see :func:`node_rates`).
     """
 
     n: int
@@ -73,7 +101,10 @@ class CoupledGrid:
     q: float
     a: float
     x: np.ndarray
+    xi: np.ndarray
+    node_map: NodeMap
     interp: np.ndarray
+    s: np.ndarray
     w: np.ndarray
     cum: np.ndarray
     d1: np.ndarray
@@ -103,24 +134,75 @@ def coupled_power(model: Model) -> tuple[float, float]:
     return 2.0 * q, 2.0 * a
 
 
+@functools.lru_cache(maxsize=64)
+def coupled_kernel_rule(kernel: str, dimension: float, m: int, q: float) -> tuple[np.ndarray, np.ndarray]:
+    """Nodes s_j = u_j^q and weights w_j (sum 1) of Integral_0^1 w(s) f(s) ds, by Gauss-Jacobi in u.
+
+    The kernel points s r_i are at t = u t_i in the collocation coordinate (r = t^q), so phi(s r)
+    = phi(t u) is analytic in u wherever phi is analytic in t, whereas in s it has a branch point
+    s^(1/q) at s = 0 when phi is not analytic in r itself (D < 2: phi is a function of
+    r^(1/2)): a Gauss rule in s then converges only algebraically (measured: errors of 1e-7 under
+    coefficient-tail estimates of 1e-12 at D = 1.5). With s = u^q,
+
+        w(s) ds = w(u^q) q u^(q-1) du,   hemisphere: (1 - s^2)^alpha = (1 - u)^alpha phi_q(u)^alpha,
+        phi_q(u) = (1 - u^(2q)) / (1 - u) > 0 analytic on [0, 1],  alpha = (D - 3) / 2,
+
+    so Gauss-Jacobi with weight (1 - y)^alpha (1 + y)^(q-1), u = (1 + y) / 2, leaves only the
+    analytic factor phi_q^alpha in the weights. The flat kernel: the single node s = 1.
+    """
+    from scipy.special import roots_jacobi
+
+    if kernel not in KERNELS:
+        raise ValueError(f"unknown kernel {kernel!r}; expected one of {KERNELS}")
+    if kernel == "flat":
+        s, w = np.ones(1), np.ones(1)
+    else:
+        alpha = 0.5 * (dimension - 3.0) if kernel == "hemisphere" else 0.0
+        y, w = roots_jacobi(m, alpha, q - 1.0)
+        u = 0.5 * (1.0 + y)
+        if alpha != 0.0:
+            w = w * (-np.expm1(2.0 * q * np.log(u)) / (1.0 - u)) ** alpha
+        s = u**q
+        w = w / w.sum()
+    for arr in (s, w):
+        arr.setflags(write=False)
+    return s, w
+
+
 @functools.lru_cache(maxsize=32)
-def coupled_grid(n: int, m: int, dimension: float, kernel: str, q: float) -> CoupledGrid:
-    """The operators for n radial and m kernel nodes in r = t^q (cached per configuration)."""
+def coupled_grid(n: int, m: int, dimension: float, kernel: str, q: float,
+                 node_map: NodeMap = IDENTITY) -> CoupledGrid:
+    """The operators for n radial and m kernel nodes in r = t^q (cached per configuration).
+
+    The nodes are xi_i = g(1 + y_i) (``node_map``, :mod:`._map`; the identity by default), y_i the
+    Chebyshev extreme points; every operator acts on the interpolant in y, so with
+    xi' = dxi/deta:  Integral f dxi = Integral f xi' dy,  f_xi = f_y / xi',
+    f_xixi = f_yy / xi'^2 - xi'' f_y / xi'^3.
+    """
     a = q * (dimension - 1.0)
-    x = cc_nodes(n)
-    s, w = kernel_nodes(kernel, dimension, m)
-    # x of the point s_j^(1/q) t_i, independent of T; clipped against round-off outside [-1, 1].
-    xs = np.clip(s[None, :] ** (1.0 / q) * (1.0 + x[:, None]) - 1.0, -1.0, 1.0)
-    interp = interpolation_matrix(n, xs).reshape(n, len(s), n)
+    # 1 + y (y the Chebyshev extreme points) without the cancellation of -cos near the wall.
+    eta = 2.0 * np.sin(0.5 * np.pi * np.arange(n) / (n - 1)) ** 2
+    xi = node_map.xi(eta)
+    s, w = coupled_kernel_rule(kernel, dimension, m, q)
+    # y of the point s_j^(1/q) t_i (xi = u_j xi_i), independent of T.
+    ys = np.clip(node_map.eta(np.asarray(s)[None, :] ** (1.0 / q) * xi[:, None]) - 1.0, -1.0, 1.0)
+    interp = interpolation_matrix(n, ys).reshape(n, len(s), n)
+    cum, d1, d2 = tail_integration_matrix(n), differentiation_matrix(n, 1), differentiation_matrix(n, 2)
+    if not node_map.identity:
+        dh, d2h = node_map.dh(xi), node_map.dh(xi, 2)
+        dxi = 1.0 / dh  # xi'(eta)
+        d2xi = -d2h * dxi**3  # xi''(eta)
+        cum = cum * dxi[None, :]
+        d1, d2 = d1 / dxi[:, None], d2 / dxi[:, None] ** 2 - (d2xi / dxi**3)[:, None] * d1
     # (1 + x)^(q (D-2)) with the wall node set to 1 (0 or infinite there: applied separately).
     r_pow = np.ones(n)
-    r_pow[1:] = (1.0 + x[1:]) ** (q * (dimension - 2.0))
-    for arr in (interp, r_pow):
+    r_pow[1:] = xi[1:] ** (q * (dimension - 2.0))
+    x = xi - 1.0
+    for arr in (interp, r_pow, xi, x, cum, d1, d2):
         arr.setflags(write=False)
     return CoupledGrid(
-        n=n, m=len(s), dimension=dimension, kernel=kernel, q=q, a=float(a), x=x, interp=interp,
-        w=w, cum=tail_integration_matrix(n), d1=differentiation_matrix(n, 1),
-        d2=differentiation_matrix(n, 2), r_pow=r_pow,
+        n=n, m=len(s), dimension=dimension, kernel=kernel, q=q, a=float(a), x=x, xi=xi,
+        node_map=node_map, interp=interp, s=s, w=w, cum=cum, d1=d1, d2=d2, r_pow=r_pow,
     )
 
 
@@ -159,7 +241,7 @@ def node_rates(phi: Any, grid: CoupledGrid, p0: Any, density: CoupledDensity, T:
     """
     if mean_log_p0 is None:
         mean_log_p0 = mean_log_p0_at_nodes(phi, grid, p0, xp)
-    t = 0.5 * T * (1.0 + grid.x)
+    t = 0.5 * T * grid.xi
     log_pi = t**grid.a * mean_log_p0
     g = grid.q * t ** (grid.a - 1.0) * xp.exp(log_pi)
     # The tail beyond T from the asymptote of the integrand (as in the quadrature solver).
@@ -192,7 +274,7 @@ def interpolated(phi: Any, grid: CoupledGrid, xp: Any = np) -> Any:
 
 def smoothing_weight(grid: CoupledGrid, T: Any) -> Any:
     """q^2 t^(2q-1) at the nodes: the factor by which :func:`smoothing_operator` rows are scaled."""
-    t = 0.5 * T * (1.0 + grid.x)
+    t = 0.5 * T * grid.xi
     return grid.q**2 * t ** (2.0 * grid.q - 1.0)
 
 
@@ -214,7 +296,7 @@ def smoothing_operator(grid: CoupledGrid, smoothing: Any, T: Any, xp: Any = np) 
     if q not in (1.0, 2.0):
         raise ValueError(f"smoothing needs the collocation exponent q = 1 or 2, not {q:g}")
     scale = 2.0 / T
-    t = 0.5 * T * (1.0 + grid.x)
+    t = 0.5 * T * grid.xi
     d1, d2 = scale * grid.d1, scale**2 * grid.d2
     inner = smoothing**2 * (t[1:-1, None] * d2[1:-1] - (q - 1.0) * d1[1:-1])
     inner = inner - xp.eye(grid.n)[1:-1] * smoothing_weight(grid, T)[1:-1, None]
@@ -226,22 +308,158 @@ def smoothing_operator(grid: CoupledGrid, smoothing: Any, T: Any, xp: Any = np) 
     return xp.concatenate([wall, inner, far], axis=0)
 
 
+def node_interpolant(grid: CoupledGrid, values: np.ndarray, T: float):
+    """The interpolant of node values (in the grid's Chebyshev variable y), as a function of t."""
+    from scipy.interpolate import BarycentricInterpolator
+
+    interp = BarycentricInterpolator(cc_nodes(grid.n), values, wi=barycentric_weights(grid.n))
+    return lambda t: interp(np.clip(grid.node_map.eta(2.0 * np.asarray(t) / T) - 1.0, -1.0, 1.0))
+
+
+def layer_map(model: Model, T: float, A: float, phi_of_t) -> NodeMap | None:
+    """A node map clustered at the wall layer and/or the steepest internal front (or None).
+
+    Candidates:
+
+    - wall layer (D != 2, smoothing = 0): near the wall P ~ A r^(D-2), and phi_ss(P) has its
+      pole where P = -rate_scale, at |t| = l = (A / rate_scale)^(1 / (q (2 - D))) on the
+      imaginary axis of the collocation variable: the feature (xi = 0, eps = 2 l / T);
+    - front: phi_of_t (the level's profile, or for the pointwise route the exact local root at
+      A) sampled on [0, 2], or beyond 10 eps of the wall layer; at the largest |dphi/dxi| the
+      feature (xi_f, eps_f), eps_f half the half-width at half maximum of |dphi/dxi| (measured:
+      twice or half that needs more nodes for the same error), when eps_f < ``MAP_WIDTH`` / 2,
+      the peak is inside the sampled range and phi changes across it by more than
+      ``FRONT_CHANGE`` delta_phi;
+    - the wall layer and the front beyond it together.
+
+    Each candidate and the plain nodes are scored by the Chebyshev coefficient tail of phi_of_t
+    at ``SCORE_NODES`` of their nodes (the error estimate's measure); the best wins, None when
+    it is the plain nodes. The score settles what the estimates of eps cannot: a wall layer
+    whose flank looks like a front, or a layer too wide to need the map.
+    """
+    from ._levels import coefficient_tail
+
+    density = model.density
+    assert isinstance(density, CoupledDensity)
+    q, _ = coupled_power(model)
+    phi_of_xi = lambda xi: phi_of_t(0.5 * T * xi)  # noqa: E731
+    candidates = [IDENTITY]
+    if model.dimension != 2.0 and density.smoothing == 0.0 and np.isfinite(A) and A > 0.0:
+        eps = 2.0 * (A / density.rate_scale) ** (1.0 / (q * (2.0 - model.dimension))) / T
+        if eps < 1.0:
+            wall = (0.0, max(eps, MIN_WIDTH))
+            candidates.append(NodeMap((wall,)))
+            beyond = _front(phi_of_xi, 10.0 * eps, density.delta_phi) if eps < 0.1 else None
+            if beyond is not None:
+                candidates.append(NodeMap((wall, beyond)))
+    front = _front(phi_of_xi, 0.0, density.delta_phi)
+    if front is not None:
+        candidates.append(NodeMap((front,)))
+    if len(candidates) == 1:
+        return None
+    eta = 2.0 * np.sin(0.5 * np.pi * np.arange(SCORE_NODES) / (SCORE_NODES - 1)) ** 2
+    scores = []
+    for candidate in candidates:
+        with np.errstate(all="ignore"):
+            values = np.asarray(phi_of_xi(candidate.xi(eta)), dtype=float)
+        scores.append(coefficient_tail(values) if np.all(np.isfinite(values)) else np.inf)
+    best = candidates[int(np.argmin(scores))]
+    return None if best.identity else best
+
+
+def _front(phi_of_xi, start: float, delta_phi: float) -> tuple[float, float] | None:
+    """(xi_f, eps_f) of the steepest front of phi on [start, 2] (see :func:`layer_map`), or None.
+
+    The samples are refined around the peak (``FRONT_SAMPLES`` points on 8 old spacings, up to
+    ``FRONT_ZOOMS`` times) until its full width at half maximum spans ``FRONT_RESOLVED`` of them:
+    a front near a fold can be far narrower than the first spacing.
+    """
+    lo_xi, hi_xi, found = start, 2.0, None
+    for zoom in range(FRONT_ZOOMS + 1):
+        xi = np.linspace(lo_xi, hi_xi, FRONT_SAMPLES)
+        with np.errstate(all="ignore"):
+            phi = np.asarray(phi_of_xi(xi), dtype=float)
+        if not np.all(np.isfinite(phi)):
+            return found
+        slope = np.abs(np.diff(phi))  # times the uniform spacing, at the midpoints
+        mid = 0.5 * (xi[1:] + xi[:-1])
+        i = int(np.argmax(slope))
+        above = slope > 0.5 * slope[i]
+        lo = i - int(np.argmin(above[i::-1])) if not np.all(above[: i + 1]) else 0
+        hi = i + int(np.argmin(above[i:])) if not np.all(above[i:]) else len(mid) - 1
+        eps = max(0.25 * (mid[hi] - mid[lo]), MIN_WIDTH)
+        if zoom == 0:
+            # A front: a peak inside the range, narrow, across which phi changes by a visible
+            # part of delta_phi (not round-off in a flat profile).
+            change = abs(phi[hi] - phi[lo + 1])
+            if not (0 < lo and hi < len(mid) - 1 and eps < 0.5 * MAP_WIDTH
+                    and change > FRONT_CHANGE * delta_phi):
+                return None
+        found = (float(mid[i]), float(eps))
+        step = xi[1] - xi[0]
+        if hi - lo >= FRONT_RESOLVED or eps <= MIN_WIDTH:
+            return found
+        lo_xi, hi_xi = max(start, mid[i] - 4.0 * step), min(2.0, mid[i] + 4.0 * step)
+    return found
+
+
+def _local_root(model: Model, r: np.ndarray, A: float) -> np.ndarray:
+    """A root of phi = phi_ss(A r^(D-2) exp(r^(D-1) ln p0(phi))) at each r (flat kernel), by
+    ``LOCAL_BISECTIONS`` vectorised bisection steps on [phi_inf - delta_phi, phi_inf] (where the
+    left side is negative and the right positive). For locating fronts, where the Python
+    overhead of a general bracketed solver per call would dominate a solve; the wall node of
+    D != 2 takes its limit, as in :func:`node_rates`."""
+    density = model.density
+    assert isinstance(density, CoupledDensity)
+    D = model.dimension
+    lo = np.full(np.shape(r), density.phi_inf - density.delta_phi)
+    hi = np.full(np.shape(r), density.phi_inf)
+    with np.errstate(all="ignore"):
+        for _ in range(LOCAL_BISECTIONS):
+            mid = 0.5 * (lo + hi)
+            P = A * r ** (D - 2.0) * np.exp(r ** (D - 1.0) * model.p0.log_p0(mid))
+            negative = mid - density.phi_ss(P) < 0.0
+            lo, hi = np.where(negative, mid, lo), np.where(negative, hi, mid)
+    return 0.5 * (lo + hi)
+
+
+def level_map(model: Model, T: float, level: Level) -> NodeMap | None:
+    """:func:`layer_map` for a solved level: its A, and for its profile the local root at that A
+    where the equation is local (flat kernel, smoothing = 0: :func:`_local_root`), else the
+    level's interpolant.
+    """
+    q, _ = coupled_power(model)
+    density = model.density
+    assert isinstance(density, CoupledDensity)
+    if model.kernel == "flat" and density.smoothing == 0.0:
+        def phi_of_t(t):
+            return _local_root(model, np.asarray(t) ** q, level.A)
+    else:
+        grid = coupled_grid(level.n, kernel_size(model.kernel, level.n), model.dimension,
+                            model.kernel, q, level.node_map)
+        phi_of_t = node_interpolant(grid, level.phi, T)
+    return layer_map(model, T, level.A, phi_of_t)
+
+
+def map_note(level: Level) -> str:
+    """The route's remark on the level's node map ("" for the identity)."""
+    if level.node_map.identity:
+        return ""
+    return f", nodes clustered at {level.node_map.describe()}"
+
+
 def dense_profiles(model: Model, grid: CoupledGrid, T: float, phi: np.ndarray, A: float,
                    V: np.ndarray, P: np.ndarray):
     """Callables V(r), P(r), phi(r) at any r >= 0 from a node solution (numpy).
 
     Inside [0, T] V, phi and P (node values ``V``, ``phi``, ``P``) are the barycentric
-    interpolants in t for D >= 2 (P is as smooth in t as phi); for D < 2 P(0) is infinite and P
-    is recomputed from the interpolated phi by the kernel rule instead. Beyond T phi = phi_inf,
-    V follows the asymptote A g(t) t / (a |ln Pi(t)|) and P = A K (both below ~1e-17).
+    interpolants in the grid's Chebyshev variable y (:func:`node_interpolant`) for D >= 2 (P is
+    as smooth as phi); for D < 2 P(0) is infinite and P is recomputed from the interpolated phi
+    by the kernel rule instead. Beyond T phi = phi_inf, V follows the asymptote
+    A g(t) t / (a |ln Pi(t)|) and P = A K (both below ~1e-17).
     """
-    from scipy.interpolate import BarycentricInterpolator
-
-    t_nodes = 0.5 * T * (1.0 + grid.x)
-    bw = barycentric_weights(grid.n)
-    V_interp = BarycentricInterpolator(t_nodes, V, wi=bw)
-    phi_interp = BarycentricInterpolator(t_nodes, phi, wi=bw)
-    s, w = kernel_nodes(model.kernel, model.dimension, grid.m)
+    V_interp, phi_interp = node_interpolant(grid, V, T), node_interpolant(grid, phi, T)
+    s, w = grid.s, grid.w
     phi_inf = model.density.phi_far
     q, a = grid.q, grid.a
 
@@ -277,7 +495,7 @@ def dense_profiles(model: Model, grid: CoupledGrid, T: float, phi: np.ndarray, A
 
     if model.dimension < 2.0:
         return velocity, rate_kernel, phi_at
-    P_interp = BarycentricInterpolator(t_nodes, P, wi=bw)
+    P_interp = node_interpolant(grid, P, T)
 
     def rate(r: np.ndarray) -> np.ndarray:
         return piecewise(r, P_interp, lambda r_out, _: rate_kernel(r_out))
@@ -339,14 +557,18 @@ def coupled_unsupported(model: Model) -> str | None:
     return None
 
 
-def resample(phi: np.ndarray, n_new: int) -> np.ndarray:
-    """Node values on another level, by Chebyshev interpolation."""
-    return _resampling(len(phi), n_new) @ np.asarray(phi)
+def resample(phi: np.ndarray, n_new: int, old_map: NodeMap = IDENTITY,
+             new_map: NodeMap = IDENTITY) -> np.ndarray:
+    """Node values on another level (and node map), by Chebyshev interpolation in y."""
+    return _resampling(len(phi), n_new, old_map, new_map) @ np.asarray(phi)
 
 
 @functools.lru_cache(maxsize=64)
-def _resampling(n_old: int, n_new: int) -> np.ndarray:
-    return interpolation_matrix(n_old, cc_nodes(n_new))
+def _resampling(n_old: int, n_new: int, old_map: NodeMap, new_map: NodeMap) -> np.ndarray:
+    if old_map == new_map:
+        return interpolation_matrix(n_old, cc_nodes(n_new))
+    eta = 2.0 * np.sin(0.5 * np.pi * np.arange(n_new) / (n_new - 1)) ** 2
+    return interpolation_matrix(n_old, np.clip(old_map.eta(new_map.xi(eta)) - 1.0, -1.0, 1.0))
 
 
 def first_guess(model: Model, grid: CoupledGrid, T: float) -> np.ndarray:
@@ -363,14 +585,14 @@ def finish_coupled(method: str, model: Model, grid: OutputGrid, T: float, run: L
     level, tol_text = run.level, ""
     q, _ = coupled_power(model)
     cgrid = coupled_grid(level.n, kernel_size(model.kernel, level.n), model.dimension,
-                         model.kernel, q)
+                         model.kernel, q, level.node_map)
     if run.status is Status.max_refinements:
         tol_text = f"error estimate {run.estimate:.3g} at {level.n} nodes. "
     note = f"; {level.note}" if level.note else ""
     message = f"{tol_text}{run.status.value}{note} (route: {route}, {level.n} nodes)"
     P_nodes = level.P if level.P is not None else np.full(level.n, np.nan)
     velocity, rate, phi_at = dense_profiles(model, cgrid, T, level.phi, level.A, level.V, P_nodes)
-    r_nodes = (0.5 * T * (1.0 + cgrid.x)) ** q
+    r_nodes = (0.5 * T * cgrid.xi) ** q
     r_half, r_1e = node_band_radii(velocity, rate, r_nodes, level.V, (0.5, float(np.exp(-1.0))))
     return finish(
         method=method, grid=grid, velocity=velocity, rate=rate, phi=phi_at,

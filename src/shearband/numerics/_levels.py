@@ -24,11 +24,16 @@ import numpy as np
 from .._interrupt import check as check_interrupt
 from .._result import Status
 from ._chebyshev import cc_nodes
+from ._map import IDENTITY, NodeMap
 
-__all__ = ["SIZES", "Level", "LevelRun", "check_nodes", "needs_confirmation", "run_levels", "tail_estimate"]
+__all__ = ["SIZES", "Level", "LevelRun", "check_nodes", "coefficient_tail", "run_levels", "tail_estimate"]
 
 SIZES = (17, 25, 33, 49, 65, 97, 129, 193, 257, 385, 513)
 FIRST = 33
+#: A level whose coefficients predict more nodes than this asks the solver for a clustering map.
+REMAP_NEED = 129
+#: How many times a run may ask for a map.
+MAX_REMAPS = 2
 
 
 def check_nodes(method: str, nodes: int | None, max_nodes: int) -> None:
@@ -58,6 +63,8 @@ class Level:
     """The status to report when ``ok`` is False."""
     P: np.ndarray | None = None
     """P at the nodes (None: not computed)."""
+    node_map: NodeMap = IDENTITY
+    """The map of the nodes (:mod:`._map`) the level was solved on."""
 
 
 @functools.lru_cache(maxsize=32)
@@ -65,6 +72,12 @@ def _to_coefficients(n: int) -> np.ndarray:
     from numpy.polynomial import chebyshev as C
 
     return np.linalg.inv(C.chebvander(cc_nodes(n), n - 1))
+
+
+def coefficient_tail(values: np.ndarray) -> float:
+    """max |c_k| over the last n/8 (at least 3) Chebyshev coefficients of n node values."""
+    c = np.abs(_to_coefficients(len(values)) @ values)
+    return float(c[-max(3, len(values) // 8):].max())
 
 
 def tail_estimate(level: Level) -> tuple[float, float]:
@@ -77,7 +90,9 @@ def tail_estimate(level: Level) -> tuple[float, float]:
     env = np.maximum.accumulate((cV + cphi)[::-1])[::-1]
     half = np.arange(level.n // 2, level.n)
     logs = np.log(np.maximum(env[half], 1e-300))
-    slope = np.polyfit(half, logs, 1)[0] if np.all(np.isfinite(logs)) else 0.0
+    # The least-squares slope in closed form (np.polyfit's LAPACK call costs more than the solve).
+    dx = half - half.mean()
+    slope = float(dx @ (logs - logs.mean()) / (dx @ dx)) if np.all(np.isfinite(logs)) else 0.0
     return float(est), float(np.exp(slope))
 
 
@@ -93,78 +108,54 @@ class LevelRun:
     evaluations: int
 
 
-def needs_confirmation(dimension: float, kernel: str) -> bool:
-    """Whether a level's tail estimate must be confirmed by the next size (see run_levels).
-
-    D < 2 with a nonlocal kernel: P ~ r^(D-2) is infinite at the wall, phi_ss(P) has a
-    non-analytic wall layer, and the kernel average over s converges algebraically in the kernel
-    rule, which the Chebyshev coefficients in r do not see. Measured on the stability grid:
-    errors of 1e-7 under tail estimates of 1e-12 (D = 1.5, hemisphere kernel).
-    """
-    return dimension < 2.0 and kernel != "flat"
+def _need(n: int, est: float, decay: float, tol: float) -> int:
+    """The n the coefficient decay predicts for the tolerance (n + 1 when it predicts nothing)."""
+    if 0.0 < decay < 0.999:
+        return n + int(np.ceil(np.log(2.0 * est / tol) / -np.log(decay)))
+    return n + 1
 
 
-def _change(fine: Level, coarse: Level) -> float:
-    """max(|A_f/A_c - 1|, max |V_f - V_c|) with V_f interpolated to the coarse nodes."""
-    from scipy.interpolate import BarycentricInterpolator
-
-    from ._chebyshev import barycentric_weights
-
-    V_f = BarycentricInterpolator(cc_nodes(fine.n), fine.V, wi=barycentric_weights(fine.n))(
-        cc_nodes(coarse.n))
-    return float(max(abs(fine.A / coarse.A - 1.0), np.max(np.abs(V_f - coarse.V))))
-
-
-def run_levels(solve_level: Callable[[int, Level | None], Level], tol: float,
-               nodes: int | None, max_nodes: int, confirm: bool = False) -> LevelRun:
+def run_levels(solve_level: Callable[[int, Level | None, NodeMap], Level], tol: float,
+               nodes: int | None, max_nodes: int,
+               remap: Callable[[Level], NodeMap | None] | None = None) -> LevelRun:
     """Solve at increasing n until the tail estimate is at most ``tol`` (or n = ``max_nodes``).
 
-    ``solve_level(n, previous)`` solves at n nodes, starting from the previous level if given.
-    With ``nodes`` fixed, one level at that n.
+    ``solve_level(n, previous, node_map)`` solves at n nodes on the node map ``node_map``,
+    starting from the previous level if given (on its own map). With ``nodes`` fixed, one level
+    at that n.
 
-    ``confirm`` (see :func:`needs_confirmation`): a level whose tail estimate passes is accepted
-    only when the next size agrees with it to ``tol``; the estimate is then that change (a bound
-    on the coarser level's error) and the finer level is returned.
+    ``remap`` (optional, adaptive n only): given a level that misses ``tol`` and whose coefficient
+    decay predicts more than ``REMAP_NEED`` nodes (or any such level on a map already), returns
+    a node map clustered at the layers and fronts it finds (None: none found). When that map
+    differs from the current one (``NodeMap.close_to``) the run starts again from ``FIRST``
+    nodes on it, seeded with the level. At most ``MAX_REMAPS`` times: the second look sees the
+    front where the first mapped level, with its better A, puts it. With ``nodes`` fixed the
+    nodes are the plain Chebyshev points.
     """
     n = nodes if nodes is not None else min(FIRST, max_nodes)
     previous, count, iterations, evaluations = None, 0, 0, 0
-    last_change = np.inf if confirm else 0.0
+    node_map, remaps = IDENTITY, 0 if remap is not None else MAX_REMAPS
     while True:
         check_interrupt()
-        level = solve_level(n, previous)
+        level = solve_level(n, previous, node_map)
         count += 1
         iterations += level.iterations
         evaluations += level.evaluations
         if not level.ok:
             return LevelRun(level, np.inf, level.status, count, iterations, evaluations)
         est, decay = tail_estimate(level)
-        if est <= tol and confirm and nodes is None:
-            bigger = [s for s in SIZES if s > level.n and s <= max_nodes]
-            if not bigger:  # unconfirmed: the last measured change is the honest estimate
-                return LevelRun(level, max(est, last_change), Status.max_refinements, count,
-                                iterations, evaluations)
-            check = solve_level(bigger[0], level)
-            count += 1
-            iterations += check.iterations
-            evaluations += check.evaluations
-            if not check.ok:
-                return LevelRun(check, np.inf, check.status, count, iterations, evaluations)
-            change = _change(check, level)
-            if change <= tol:
-                return LevelRun(check, max(change, tail_estimate(check)[0]), Status.success, count,
-                                iterations, evaluations)
-            level, est, last_change = check, max(est, change), change
-            if level.n >= max_nodes:
-                return LevelRun(level, est, Status.max_refinements, count, iterations, evaluations)
-            previous, n = level, next(s for s in SIZES if s > level.n)
-            continue
+        if est > tol and nodes is None and remaps < MAX_REMAPS and (
+                not node_map.identity or _need(n, est, decay, tol) > REMAP_NEED):
+            remaps += 1
+            found = remap(level)  # type: ignore[misc]
+            if found is not None and not found.close_to(node_map):
+                node_map, previous, n = found, level, min(FIRST, max_nodes)
+                continue
         if est <= tol:
             return LevelRun(level, est, Status.success, count, iterations, evaluations)
         if nodes is not None or n >= max_nodes:
             return LevelRun(level, est, Status.max_refinements, count, iterations, evaluations)
-        need = n + 1
-        if 0.0 < decay < 0.999:
-            need = n + int(np.ceil(np.log(2.0 * est / tol) / -np.log(decay)))
+        need = _need(n, est, decay, tol)
         bigger = [s for s in SIZES if s > n and s <= max_nodes]
         n = next((s for s in bigger if s >= need), bigger[-1])
         previous = level
