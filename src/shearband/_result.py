@@ -28,6 +28,12 @@ class Status(enum.Enum):
     nonfinite = "A non-finite value (inf or NaN) appeared in the solution."
     unstable = "The integration is unstable on this domain: the result cannot be trusted."
     solver_failed = "The underlying solver reported a failure; see the message."
+    non_unique = (
+        "The steady state is not unique: the local equation phi = phi_ss(A K(r, phi)) has several "
+        "roots at some r, and a profile may jump between its branches there. Set smoothing > 0, "
+        "which selects one solution (a front of width ~ smoothing)."
+    )
+    # Append new statuses here: a member's position is its code in sweep stores (STATUSES).
 
     @property
     def success_flag(self) -> bool:

@@ -7,7 +7,8 @@ pointwise, so for a given A the packing fraction at each r solves one scalar equ
 
 h(phi) = phi - phi_ss(P(phi)) is negative at phi_inf - delta_phi and positive at phi_inf (phi_ss
 lies between the two), so the root is bracketed; it is unique when phi_ss(P(phi)) has slope < 1
-(no bistable branch), which :func:`local_slope` lets a caller check.
+(no bistable branch), which :func:`local_slope` lets a caller check. :func:`local_root_count`
+counts the roots themselves (where the slope exceeds 1 the equation may have three).
 """
 
 from __future__ import annotations
@@ -17,7 +18,13 @@ import numpy as np
 from ._density import CoupledDensity
 from ._model import Model
 
-__all__ = ["local_phi", "local_slope"]
+__all__ = ["LOG_RATE_SPAN", "LOG_RATE_STEP", "local_phi", "local_root_count", "local_slope"]
+
+#: The root count samples x = ln P on ln rate_scale +- LOG_RATE_SPAN (beyond it phi_ss is within
+#: e^-40 delta_phi of its end values, so G below has slope 1 and no root can hide there) ...
+LOG_RATE_SPAN = 40.0
+#: ... at this spacing: the features of G have the width ~1 of the logistic phi_ss(e^x).
+LOG_RATE_STEP = 0.05
 
 
 def _rate(model: Model, r: np.ndarray, A: float, phi: np.ndarray) -> np.ndarray:
@@ -75,3 +82,77 @@ def local_slope(model: Model, r: np.ndarray, A: float, phi: np.ndarray) -> np.nd
     down = density.phi_ss(_rate(model, ri, A, pi - h))
     out[inside] = (up - down) / (2.0 * h)
     return out
+
+
+def local_root_count(model: Model, r: np.ndarray, A: float, margin: float) -> np.ndarray:
+    """The number of roots of the local equation phi = phi_ss(A K(r, phi)) at each r > 0.
+
+    Counted in x = ln P, where the equation reads (flat kernel, r in d_g, P in 1/tau0)
+
+        G(x) = x - ln A - (D-2) ln r - r^(D-1) L(x) = 0,   L(x) = ln p0(phi_ss(e^x)),
+
+    one root per root phi = phi_ss(e^x) (the map phi -> ln P is monotone). L does not depend
+    on r, so one evaluation of the law on the x samples serves every r. Outside ln rate_scale
+    +- LOG_RATE_SPAN, L is constant to e^-40 and G has slope 1, so at most one root lies there
+    and G's signs at -inf and +inf are -1 and +1. G' = 1 - r^(D-1) L'(x) is the loop gain's
+    complement: where r^(D-1) max L' < 1, G is increasing and the root unique (no sampling
+    needed). Elsewhere G is sampled every LOG_RATE_STEP and every discrete local extremum is
+    refined (SciPy ``elementwise.find_minimum``), so that a narrow dip between two samples is not
+    missed. A sample counts as positive (negative) when G > margin (G < -margin); the roots are
+    the sign alternations of that sequence between -1 at -inf and +1 at +inf (1, 3, ...). An
+    extremum within ``margin`` of zero is a tangency at the accuracy G is known (``margin``: the
+    caller's bound on |d ln A| plus round-off): the boundary between one and three roots, not
+    counted, so neither a touching branch is mis-flagged nor a crossing beyond the margin missed.
+    """
+    from scipy.optimize import elementwise
+
+    density = model.density
+    if not isinstance(density, CoupledDensity):
+        raise TypeError(f"local_root_count needs the coupled density, not {density.name!r}")
+    r = np.asarray(r, dtype=float)
+    if np.any(r <= 0.0):
+        raise ValueError("local_root_count needs r > 0 (the wall value is fixed by its limit)")
+    D = model.dimension
+    x = float(np.log(density.rate_scale)) + np.arange(
+        -LOG_RATE_SPAN, LOG_RATE_SPAN + 0.5 * LOG_RATE_STEP, LOG_RATE_STEP)
+
+    def law(xx: np.ndarray) -> np.ndarray:
+        return model.p0.log_p0(density.phi_ss(np.exp(xx)))
+
+    L = law(x)
+    counts = np.ones(r.shape, dtype=int)
+    # Loop gain r^(D-1) L' < 1 at every x: G is monotone (a 10% allowance covers the sampling).
+    gain = 1.1 * float(np.max(np.diff(L) / LOG_RATE_STEP)) * r ** (D - 1.0)
+    rows = np.nonzero(gain >= 1.0)[0]
+    if rows.size == 0:
+        return counts
+    shift = np.log(A) + (D - 2.0) * np.log(r[rows])
+    ng = r[rows] ** (D - 1.0)
+    G = x[None, :] - shift[:, None] - ng[:, None] * L[None, :]
+    # Discrete extrema: a minimum above -margin or a maximum below +margin could hide a pair of
+    # roots between samples. The sampled extremum is within |G''| h^2 / 8 of the true one
+    # (twice that bound used); those that close are refined to the true extremum value.
+    inner = G[:, 1:-1]
+    curv = float(np.max(np.abs(np.diff(L, 2)))) / LOG_RATE_STEP**2
+    near = margin + 0.25 * ng[:, None] * curv * LOG_RATE_STEP**2
+    low = (inner <= G[:, :-2]) & (inner <= G[:, 2:]) & (inner > -margin) & (inner < near)
+    high = (inner >= G[:, :-2]) & (inner >= G[:, 2:]) & (inner < margin) & (inner > -near)
+    for mask, sign in ((low, 1.0), (high, -1.0)):
+        i, j = np.nonzero(mask)
+        if i.size == 0:
+            continue
+
+        def f(xx, s, n, sg=sign):
+            return sg * (xx - s - n * law(xx))
+
+        res = elementwise.find_minimum(f, (x[j], x[j + 1], x[j + 2]), args=(shift[i], ng[i]))
+        best = np.minimum(np.where(np.isfinite(res.f_x), res.f_x, np.inf), sign * inner[i, j])
+        G[i, j + 1] = sign * best
+    signs = np.where(G > margin, 1, np.where(G < -margin, -1, 0))
+    signs = np.concatenate([-np.ones((rows.size, 1), int), signs, np.ones((rows.size, 1), int)],
+                           axis=1)
+    # Carry the last nonzero sign over the zeros (within the margin), then count the changes.
+    idx = np.where(signs != 0, np.arange(signs.shape[1])[None, :], 0)
+    filled = np.take_along_axis(signs, np.maximum.accumulate(idx, axis=1), axis=1)
+    counts[rows] = np.count_nonzero(filled[:, 1:] != filled[:, :-1], axis=1)
+    return counts

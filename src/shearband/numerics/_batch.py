@@ -17,7 +17,9 @@ from .._result import Solution, Status
 
 __all__ = ["STATUSES", "SolutionBatch", "status_code"]
 
-#: Status codes used in arrays (a sweep's ``status`` variable): the index in this tuple.
+#: Status codes used in arrays (a sweep's ``status`` variable): the index in this tuple, in the
+#: enum's definition order. New statuses are appended (``non_unique`` is 7), so stored codes keep
+#: their meaning.
 STATUSES: tuple[Status, ...] = tuple(Status)
 _CODE = {s: i for i, s in enumerate(STATUSES)}
 

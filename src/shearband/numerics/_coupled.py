@@ -37,6 +37,7 @@ from ._chebyshev import (
 from ._levels import LevelRun
 from ._output import OutputGrid, finish
 from ._radial import TRUNCATION, radial_power
+from ._uniqueness import check_unique
 
 __all__ = [
     "CoupledGrid",
@@ -372,7 +373,7 @@ def finish_coupled(method: str, model: Model, grid: OutputGrid, T: float, run: L
     velocity, rate, phi_at = dense_profiles(model, cgrid, T, level.phi, level.A, level.V, P_nodes)
     r_nodes = (0.5 * T * (1.0 + cgrid.x)) ** q
     r_half, r_1e = node_band_radii(velocity, rate, r_nodes, level.V, (0.5, float(np.exp(-1.0))))
-    return finish(
+    solution = finish(
         method=method, grid=grid, velocity=velocity, rate=rate, phi=phi_at,
         log_p0=model.p0.log_p0, A=level.A, r_scale=r_nodes[-1] / 40.0 ** (
             1.0 / (model.dimension - 1.0)),
@@ -383,3 +384,5 @@ def finish_coupled(method: str, model: Model, grid: OutputGrid, T: float, run: L
         r_half=r_half,
         r_1e=r_1e,
     )
+    # Issue 10, item 3: a non-unique steady state is reported as such, whatever the run found.
+    return check_unique(solution, model, r_nodes)

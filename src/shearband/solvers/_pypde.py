@@ -12,6 +12,7 @@ from .._result import Solution, Stats, Status
 from ..model import Model
 from ..numerics._output import OutputGrid, finish
 from ..numerics._relaxation import RadialGrid, domain_radius, make_pde
+from ..numerics._uniqueness import check_unique, early_non_unique
 from ._base import AbstractSolver
 
 __all__ = ["PyPDE", "relax_to_steady"]
@@ -114,6 +115,11 @@ class PyPDE(AbstractSolver):
         self.check(model)
         tol = self.atol + self.rtol
         R = domain_radius(model, truncation=float(np.log(1e3 / tol)))
+        scale = R / np.log(1e3 / tol) ** (1.0 / (model.dimension - 1.0))
+        # A front between the branches of a non-unique local root relaxes for tens of seconds.
+        early = early_non_unique(self.name, model, grid, start, scale)
+        if early is not None:
+            return early
         residual_tol = max(RESIDUAL_FRACTION * tol, _RESIDUAL_FLOOR)
 
         previous = None
@@ -151,8 +157,7 @@ class PyPDE(AbstractSolver):
                        f"{cells} cells. {status.value}")
         rg = RadialGrid(model, cells, R)
         A, velocity, rate, density = rg.dense(phi)
-        scale = R / np.log(1e3 / tol) ** (1.0 / (model.dimension - 1.0))
-        return finish(
+        return check_unique(finish(
             method=self.name,
             grid=grid,
             velocity=velocity,
@@ -167,4 +172,4 @@ class PyPDE(AbstractSolver):
             stats=Stats(evaluations=evaluations, nodes=cells, iterations=levels,
                         residual=residual),
             started=start,
-        )
+        ), model, rg.x)

@@ -13,6 +13,7 @@ from ..model import CoupledDensity, Model, kernel_nodes
 from ..model._coupled import local_phi
 from ..numerics._coupled import coupled_unsupported, kernel_size, truncation
 from ..numerics._output import OutputGrid, finish
+from ..numerics._uniqueness import check_unique, early_non_unique
 from ._base import AbstractSolver
 
 __all__ = ["ScipyBVP"]
@@ -100,6 +101,12 @@ class ScipyBVP(AbstractSolver):
         smoothed, local = density.smoothing > 0.0, model.kernel == "flat"
         n_kernel = kernel_size(model.kernel, 129)
         log_p0 = model.p0.log_p0
+
+        # A profile jumping between the branches of a non-unique local root is discontinuous,
+        # and solve_bvp would refine its mesh at the jump up to max_mesh (minutes): check first.
+        early = early_non_unique(self.name, model, grid, start, R / 40.0 ** (1.0 / (D - 1.0)))
+        if early is not None:
+            return early
 
         # Initial guess: the uniform closed form at phi_inf.
         A0 = -(D - 1.0) * float(log_p0(np.float64(density.phi_inf)))
@@ -272,14 +279,14 @@ class ScipyBVP(AbstractSolver):
             r = np.asarray(r, dtype=float)
             return np.where(r <= R, sol.sol(np.minimum(r, R))[0], 0.0)
 
-        return finish(
+        return check_unique(finish(
             method=self.name, grid=grid, velocity=velocity, rate=rate_at, phi=phi_at,
             log_p0=log_p0, A=A, r_scale=R / 40.0 ** (1.0 / (D - 1.0)), status=status,
             message=message, error_estimate=est,
             stats=Stats(evaluations=int(x.size * outer * len(s)), nodes=int(x.size),
                         iterations=outer, residual=float(np.max(sol.rms_residuals))),
             started=start,
-        )
+        ), model, x)
 
 
 def truncation_radius(model: Model) -> float:

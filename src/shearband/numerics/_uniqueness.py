@@ -1,0 +1,184 @@
+"""Non-unique steady states of the coupled density: the check every coupled method runs.
+
+Flat kernel, smoothing = 0: for the solution's A, phi(r) solves phi = phi_ss(A K(r, phi)) at each
+r, and where that scalar equation has several roots (loop gain d phi_ss / d phi > 1: looser
+packing, more slip, faster shear, looser still) a profile may jump between its branches: the
+steady state is not unique (MODEL.md, numerical notes). The roots are counted by
+:func:`~shearband.model._coupled.local_root_count` on a fine r grid and at the method's own radii.
+If the self-consistent A has several roots somewhere, switching the branch on a small r interval
+changes A only slightly and the roots persist, so another solution exists: ``Status.non_unique``,
+whatever the method itself concluded (it is an answer, not a failure, and neither ``success`` nor
+``max_refinements``).
+
+Nonlocal kernels (hemisphere, uniform) with smoothing = 0 are not flagged, on purpose: w(s) has no
+atom at s = 1, so K(r) depends on phi over [0, r) only, and for a given A the equation
+phi(r) = phi_ss(A K[phi](r)) is a Volterra equation of the second kind, marched from the wall to a
+unique profile. Their loop gain acts through the one scalar A = 1 / Integral K; a fold there is a
+fold of the whole solution branch in a parameter, which a single solve cannot see. smoothing > 0
+selects one solution (a front of width ~ smoothing) for any kernel: not flagged either.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._result import Solution, Stats, Status
+from ..model import CoupledDensity, Model
+from ..model._coupled import local_root_count
+from ._output import OutputGrid, finish
+from ._radial import TRUNCATION, max_log_p0
+
+__all__ = ["PILOT_NODES", "ROOT_GRID", "UNCONVERGED_ACCURACY", "Pilot", "applies", "check_unique",
+           "early_non_unique", "multiple_root_radii", "non_unique_note", "pilot_solution"]
+
+#: Radii of the root count: r = R u^2 on this many u in (0, 1] (clustered at the wall, where
+#: the layer of width rate_scale / A sits), R the truncation bound of every coupled method.
+ROOT_GRID = 513
+#: The relative accuracy assumed for the A of a run that did not converge and has no finite
+#: error estimate (an unconverged A is still close: the methods' A agree to ~0.5% on such cells).
+UNCONVERGED_ACCURACY = 1e-2
+#: Chebyshev nodes of :func:`pilot_A` (its A is good to ~1e-3 on the layered cells: enough).
+PILOT_NODES = 65
+
+
+def applies(model: Model) -> bool:
+    """Whether the local root count decides uniqueness: flat kernel, smoothing 0, delta_phi > 0."""
+    density = model.density
+    return (isinstance(density, CoupledDensity) and model.kernel == "flat"
+            and density.smoothing == 0.0 and density.delta_phi != 0.0)
+
+
+def multiple_root_radii(model: Model, A: float, accuracy: float,
+                        r_extra: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(radii, root counts) where the local equation has more than one root for this A.
+
+    ``accuracy`` bounds the relative error of A (so of ln A, the shift of G): an extremum of G
+    within it of zero is a tangency, not counted. ``r_extra``: further radii (the method's nodes).
+    """
+    R = (TRUNCATION / -max_log_p0(model)) ** (1.0 / (model.dimension - 1.0))
+    r = R * np.linspace(0.0, 1.0, ROOT_GRID)[1:] ** 2
+    if r_extra is not None:
+        extra = np.asarray(r_extra, dtype=float)
+        r = np.unique(np.concatenate([r, extra[(extra > 0.0) & np.isfinite(extra)]]))
+    counts = local_root_count(model, r, A, accuracy)
+    several = counts > 1
+    return r[several], counts[several]
+
+
+def non_unique_note(model: Model, A: float, accuracy: float,
+                    r_extra: np.ndarray | None = None) -> str | None:
+    """Where the local equation has several roots for this A, as a sentence naming the radii
+    (None: the local root is unique everywhere, or the check does not apply)."""
+    if not (applies(model) and math.isfinite(A) and A > 0.0):
+        return None
+    radii, counts = multiple_root_radii(model, A, accuracy, r_extra)
+    if radii.size == 0:
+        return None
+    # Contiguous runs of flagged radii (a gap wider than 3 grid steps starts a new run).
+    order = np.sort(radii)
+    gaps = np.nonzero(np.diff(order) > 3.0 * order[-1] / ROOT_GRID)[0]
+    starts, ends = np.r_[order[0], order[gaps + 1]], np.r_[order[gaps], order[-1]]
+    spans = ", ".join(f"[{a:.4g}, {b:.4g}]" for a, b in zip(starts[:3], ends[:3], strict=True))
+    more = f" and {len(starts) - 3} more intervals" if len(starts) > 3 else ""
+    return (f"The local equation has {int(counts.max())} roots for r in {spans}{more} grain "
+            f"diameters (A = {A:.6g}).")
+
+
+@dataclass(frozen=True, eq=False)
+class Pilot:
+    """A rough solution of the flat unsmoothed problem: A, dense V, P, phi and its node radii."""
+
+    A: float
+    velocity: Callable[[np.ndarray], np.ndarray]
+    rate: Callable[[np.ndarray], np.ndarray]
+    phi: Callable[[np.ndarray], np.ndarray]
+    r: np.ndarray
+
+
+def pilot_solution(model: Model) -> Pilot | None:
+    """A rough self-consistent solution, for a uniqueness check before a costly solve.
+
+    A = 1 / Integral_0^inf K(r; phi_A) dr with phi_A(r) the bracketed local root at each of
+    ``PILOT_NODES`` Chebyshev nodes (``local_phi``; the coupled quadrature of ``spectral``), A by
+    Brent's method on the bracket of the uniform values at phi_inf - delta_phi and phi_inf.
+    None when the mismatch does not change sign there.
+    """
+    from scipy.optimize import brentq
+
+    from ..model._coupled import local_phi
+    from ._coupled import coupled_grid, coupled_power, dense_profiles, node_rates, truncation
+
+    density = model.density
+    assert isinstance(density, CoupledDensity)
+    T = truncation(model)
+    grid = coupled_grid(PILOT_NODES, 1, model.dimension, "flat", coupled_power(model)[0])
+    r = (0.5 * T * (1.0 + grid.x)) ** grid.q
+
+    def mismatch(A: float) -> float:
+        phi = local_phi(model, r, A)
+        return A / float(node_rates(phi, grid, model.p0, density, T, profile=False).A) - 1.0
+
+    dm1 = model.dimension - 1.0
+    ends = [-dm1 * float(model.p0.log_p0(np.float64(phi))) for phi in density.phi_range()]
+    lo, hi = 0.99 * min(ends), 1.01 * max(ends)
+    f_lo, f_hi = mismatch(lo), mismatch(hi)
+    if not (np.isfinite(f_lo) and np.isfinite(f_hi) and f_lo * f_hi <= 0.0):
+        return None
+    A = float(brentq(mismatch, lo, hi, xtol=1e-6 * hi, rtol=1e-6))
+    phi = local_phi(model, r, A)
+    rates = node_rates(phi, grid, model.p0, density, T)
+    velocity, rate, phi_at = dense_profiles(model, grid, T, phi, A, np.asarray(rates.V),
+                                            np.asarray(rates.P))
+    return Pilot(A=A, velocity=velocity, rate=rate, phi=phi_at, r=r)
+
+
+def early_non_unique(method: str, model: Model, grid: OutputGrid, started: float,
+                     r_scale: float) -> Solution | None:
+    """A ``non_unique`` solution from the pilot when its A shows several local roots, else None.
+
+    For the methods whose own run would be long on such a case (``scipy_bvp`` refines its mesh at
+    a jump between branches to max_mesh; ``pypde`` relaxes a front for tens of seconds): they call
+    this first. The profile reported is the pilot's; its error estimate is not known (inf).
+    """
+    if not applies(model):
+        return None
+    pilot = pilot_solution(model)
+    why = None if pilot is None else non_unique_note(model, pilot.A, UNCONVERGED_ACCURACY, pilot.r)
+    if pilot is None or why is None:
+        return None
+    return finish(
+        method=method, grid=grid, velocity=pilot.velocity, rate=pilot.rate, phi=pilot.phi,
+        log_p0=model.p0.log_p0, A=pilot.A, r_scale=r_scale, status=Status.non_unique,
+        error_estimate=math.inf, started=started,
+        message=(f"{Status.non_unique.value} {why} (checked at the A of a {PILOT_NODES}-node "
+                 f"pilot before running {method}; the profile is the pilot's)"),
+        stats=Stats(evaluations=PILOT_NODES, nodes=PILOT_NODES))
+
+
+def check_unique(solution: Solution, model: Model, r_extra: np.ndarray | None = None) -> Solution:
+    """``solution`` with status ``non_unique`` if the local equation has several roots at its A.
+
+    A is taken to be known to the solution's error estimate (a bound on its relative error, for
+    a success at most atol + rtol), or to ``UNCONVERGED_ACCURACY`` when that is not finite. A run
+    that ended without a finite A (a diverged iteration) is checked at the pilot's A instead.
+    ``r_extra``: the method's own radii, checked besides the fixed grid.
+    """
+    if not applies(model):
+        return solution
+    A, est, at = solution.A, solution.error_estimate, ""
+    if not (math.isfinite(A) and A > 0.0):
+        pilot = pilot_solution(model)
+        A, est, at = (math.nan if pilot is None else pilot.A), math.inf, " (at a pilot's A)"
+    accuracy = est if math.isfinite(est) else UNCONVERGED_ACCURACY
+    note = non_unique_note(model, A, accuracy, r_extra)
+    if note is None:
+        return solution
+    was = (f" ({solution.method} converged on one of the profiles)" if solution.success else
+           f" ({solution.method} ended {solution.status.name}{at}: {solution.message})")
+    return dataclasses.replace(solution, status=Status.non_unique,
+                               message=f"{Status.non_unique.value} {note}{was}")
