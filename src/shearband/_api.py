@@ -8,7 +8,7 @@ from typing import Any
 from ._case import Case
 from ._result import Solution
 from .errors import CaseFileError, ConvergenceError
-from .solvers import AUTO, METHODS, make_solver, select_method
+from .solvers import AUTO, METHODS, fallback_chain, make_solver, solve_auto
 
 __all__ = ["solve"]
 
@@ -26,7 +26,9 @@ def solve(
 
     ``method``, ``rtol``, ``atol`` and ``options`` override the case file's ``[solver]`` table
     (options given here replace the file's). ``method="auto"`` (the default) runs the cheapest
-    method adequate for the scene and records why in ``Solution.method_reason``.
+    method adequate for the scene and, when it fails, the next adequate one
+    (:func:`~shearband.solvers.fallback_chain`); ``Solution.method_reason`` says why and
+    ``Solution.attempts`` lists every method run with its status and time.
 
     Failure policy: with ``throw=True`` a non-success status raises
     :class:`~shearband.errors.ConvergenceError` (its ``solution`` attribute holds the result);
@@ -43,15 +45,25 @@ def solve(
     if not (0.0 <= atol < 1.0):
         raise CaseFileError(f"atol = {atol!r}: expected a tolerance in [0, 1)", key="solver.atol")
     if name == AUTO:
+        transient = case.transient is not None
         try:
-            name, reason = select_method(case.model, transient=case.transient is not None)
+            fallback_chain(case.model, transient=transient)
         except ValueError as exc:
             raise CaseFileError(f"{case.source}: solver.method = 'auto': {exc}",
                                 key="solver.method") from None
         if opts:
             raise CaseFileError("options need an explicit method", key="solver.options")
+        solution = solve_auto(case.model, case.output, rtol=rtol, atol=atol, transient=transient)
+        assert solution is not None  # the chain is not empty
     else:
-        reason = "requested"
+        solution = _solve_with(name, case, rtol, atol, opts)
+    if throw and not solution.success:
+        raise ConvergenceError(solution)
+    return solution
+
+
+def _solve_with(name: str, case: Case, rtol: float, atol: float, opts: dict[str, Any]) -> Solution:
+    """The explicit method ``name`` on ``case`` (its name, model and options checked first)."""
     if name not in METHODS:
         raise CaseFileError(
             f"{case.source}: method = {name!r}: expected one of: {AUTO}, {', '.join(METHODS)}",
@@ -66,7 +78,4 @@ def solve(
         solver = make_solver(name, {"rtol": rtol, "atol": atol, **opts})
     except (TypeError, ValueError) as exc:
         raise CaseFileError(f"{case.source}: solver.options: {exc}", key="solver.options") from None
-    solution = dataclasses.replace(solver.solve(case.model, case.output), method_reason=reason)
-    if throw and not solution.success:
-        raise ConvergenceError(solution)
-    return solution
+    return dataclasses.replace(solver.solve(case.model, case.output), method_reason="requested")

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Solution", "Stats", "Status"]
+__all__ = ["Attempt", "Solution", "Stats", "Status"]
 
 
 class Status(enum.Enum):
@@ -56,6 +56,21 @@ class Stats:
     """Wall time of the solve in seconds."""
 
 
+@dataclass(frozen=True)
+class Attempt:
+    """One method ``auto`` ran for a solution: how it ended and what it cost."""
+
+    method: str
+    status: Status
+    wall_time_s: float
+    """Wall time of that method's solve in seconds."""
+    error_estimate: float
+
+    def summary(self) -> dict[str, Any]:
+        return {"method": self.method, "status": self.status.name,
+                "wall_time_s": self.wall_time_s, "error_estimate": self.error_estimate}
+
+
 def _readonly(a: Any) -> np.ndarray:
     a = np.array(a, dtype=float)
     a.setflags(write=False)
@@ -86,6 +101,8 @@ class Solution:
     error_estimate: float
     stats: Stats
     method_reason: str = ""
+    attempts: tuple[Attempt, ...] = ()
+    """Every method ``auto`` ran, in order (its fallback chain); empty for an explicit method."""
     _velocity: Callable[[np.ndarray], np.ndarray] | None = field(
         default=None, repr=False, compare=False
     )
@@ -121,6 +138,7 @@ class Solution:
             "r_1e": self.r_1e,
             "method": self.method,
             "method_reason": self.method_reason,
+            "attempts": [a.summary() for a in self.attempts],
             "status": self.status.name,
             "message": self.message,
             "success": self.success,

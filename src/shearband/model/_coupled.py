@@ -120,14 +120,20 @@ def local_root_count(model: Model, r: np.ndarray, A: float, margin: float) -> np
         return model.p0.log_p0(density.phi_ss(np.exp(xx)))
 
     L = law(x)
+    slope = np.gradient(L, LOG_RATE_STEP)
     counts = np.ones(r.shape, dtype=int)
-    # Loop gain r^(D-1) L' < 1 at every x: G is monotone (a 10% allowance covers the sampling).
-    gain = 1.1 * float(np.max(np.diff(L) / LOG_RATE_STEP)) * r ** (D - 1.0)
-    rows = np.nonzero(gain >= 1.0)[0]
+    # Loop gain r^(D-1) L' < 1 at every x: G is monotone (a factor 2 covers the sampling of L').
+    rows = np.nonzero(2.0 * float(np.max(slope)) * r ** (D - 1.0) >= 1.0)[0]
     if rows.size == 0:
         return counts
     shift = np.log(A) + (D - 2.0) * np.log(r[rows])
     ng = r[rows] ** (D - 1.0)
+    # Where even the largest r^(D-1) has gain below 1/2, G increases on every row: only the
+    # window where some row may turn back needs samples (plus one on each side). G's sign
+    # pattern outside it is -1 ... then +1 (at most one crossing), as the ends below assume.
+    cols = np.nonzero(2.0 * float(np.max(ng)) * slope >= 1.0)[0]
+    window = slice(max(int(cols[0]) - 1, 0), min(int(cols[-1]) + 2, x.size))
+    x, L = x[window], L[window]
     G = x[None, :] - shift[:, None] - ng[:, None] * L[None, :]
     # Discrete extrema: a minimum above -margin or a maximum below +margin could hide a pair of
     # roots between samples. The sampled extremum is within |G''| h^2 / 8 of the true one
@@ -148,7 +154,10 @@ def local_root_count(model: Model, r: np.ndarray, A: float, margin: float) -> np
         res = elementwise.find_minimum(f, (x[j], x[j + 1], x[j + 2]), args=(shift[i], ng[i]))
         best = np.minimum(np.where(np.isfinite(res.f_x), res.f_x, np.inf), sign * inner[i, j])
         G[i, j + 1] = sign * best
-    signs = np.where(G > margin, 1, np.where(G < -margin, -1, 0))
+    # Round-off of G: 64 eps times its largest term on the row.
+    tiny = margin + 64.0 * np.finfo(float).eps * (
+        np.abs(shift) + ng * float(np.max(np.abs(L))) + float(np.max(np.abs(x))))[:, None]
+    signs = np.where(G > tiny, 1, np.where(G < -tiny, -1, 0))
     signs = np.concatenate([-np.ones((rows.size, 1), int), signs, np.ones((rows.size, 1), int)],
                            axis=1)
     # Carry the last nonzero sign over the zeros (within the margin), then count the changes.

@@ -38,7 +38,7 @@ __all__ = ["PILOT_NODES", "ROOT_GRID", "UNCONVERGED_ACCURACY", "Pilot", "applies
 
 #: Radii of the root count: r = R u^2 on this many u in (0, 1] (clustered at the wall, where
 #: the layer of width rate_scale / A sits), R the truncation bound of every coupled method.
-ROOT_GRID = 513
+ROOT_GRID = 257
 #: The relative accuracy assumed for the A of a run that did not converge and has no finite
 #: error estimate (an unconverged A is still close: the methods' A agree to ~0.5% on such cells).
 UNCONVERGED_ACCURACY = 1e-2
@@ -55,7 +55,7 @@ def applies(model: Model) -> bool:
 
 def multiple_root_radii(model: Model, A: float, accuracy: float,
                         r_extra: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """(radii, root counts) where the local equation has more than one root for this A.
+    """(r, root counts) on the check's radii: ``ROOT_GRID`` points and ``r_extra`` (sorted).
 
     ``accuracy`` bounds the relative error of A (so of ln A, the shift of G): an extremum of G
     within it of zero is a tangency, not counted. ``r_extra``: further radii (the method's nodes).
@@ -65,9 +65,7 @@ def multiple_root_radii(model: Model, A: float, accuracy: float,
     if r_extra is not None:
         extra = np.asarray(r_extra, dtype=float)
         r = np.unique(np.concatenate([r, extra[(extra > 0.0) & np.isfinite(extra)]]))
-    counts = local_root_count(model, r, A, accuracy)
-    several = counts > 1
-    return r[several], counts[several]
+    return r, local_root_count(model, r, A, accuracy)
 
 
 def non_unique_note(model: Model, A: float, accuracy: float,
@@ -76,13 +74,13 @@ def non_unique_note(model: Model, A: float, accuracy: float,
     (None: the local root is unique everywhere, or the check does not apply)."""
     if not (applies(model) and math.isfinite(A) and A > 0.0):
         return None
-    radii, counts = multiple_root_radii(model, A, accuracy, r_extra)
-    if radii.size == 0:
+    r, counts = multiple_root_radii(model, A, accuracy, r_extra)
+    several = counts > 1
+    if not np.any(several):
         return None
-    # Contiguous runs of flagged radii (a gap wider than 3 grid steps starts a new run).
-    order = np.sort(radii)
-    gaps = np.nonzero(np.diff(order) > 3.0 * order[-1] / ROOT_GRID)[0]
-    starts, ends = np.r_[order[0], order[gaps + 1]], np.r_[order[gaps], order[-1]]
+    # Runs of consecutive flagged radii: the intervals of r with several roots.
+    edges = np.diff(np.r_[0, several.astype(int), 0])
+    starts, ends = r[edges[:-1] == 1], r[np.nonzero(edges[1:] == -1)[0]]
     spans = ", ".join(f"[{a:.4g}, {b:.4g}]" for a, b in zip(starts[:3], ends[:3], strict=True))
     more = f" and {len(starts) - 3} more intervals" if len(starts) > 3 else ""
     return (f"The local equation has {int(counts.max())} roots for r in {spans}{more} grain "
@@ -142,13 +140,16 @@ def early_non_unique(method: str, model: Model, grid: OutputGrid, started: float
     """A ``non_unique`` solution from the pilot when its A shows several local roots, else None.
 
     For the methods whose own run would be long on such a case (``scipy_bvp`` refines its mesh at
-    a jump between branches to max_mesh; ``pypde`` relaxes a front for tens of seconds): they call
-    this first. The profile reported is the pilot's; its error estimate is not known (inf).
+    a jump between branches to max_mesh: 230 s on the issue's 3-D cell delta_phi = 0.03,
+    rate_scale = 0.01; ``pypde`` relaxes a front for tens of seconds): they call this first. The
+    pilot's A is off by up to ~5e-3 on layered cells, so any crossing at it counts (margin:
+    round-off only): near a tangency this errs on the side of ``non_unique``, where a miss would
+    cost minutes. The profile reported is the pilot's; its error estimate is not known (inf).
     """
     if not applies(model):
         return None
     pilot = pilot_solution(model)
-    why = None if pilot is None else non_unique_note(model, pilot.A, UNCONVERGED_ACCURACY, pilot.r)
+    why = None if pilot is None else non_unique_note(model, pilot.A, 0.0, pilot.r)
     if pilot is None or why is None:
         return None
     return finish(

@@ -1,14 +1,22 @@
 """The explicit registry of solvers, and the ``auto`` choice.
 
 ``auto`` models no more than the scene needs: the closed form where p0 is uniform, otherwise the
-cheapest method adequate for the density model.
+cheapest method adequate for the density model. It never gives up while another adequate method
+may succeed: :func:`fallback_chain` orders the adequate methods of a scene, and
+:func:`solve_auto` runs the next one whenever a method ends in a failure status (``RETRY``),
+recording every attempt on the solution. ``non_unique`` is an answer, not a failure: not retried.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
+from collections.abc import Sequence
 from typing import Any
 
+from .._result import Attempt, Solution, Status
 from ..model import Model
+from ..numerics._output import OutputGrid
 from ._analytic import Analytic
 from ._base import AbstractSolver
 from ._diffrax import Diffrax
@@ -19,7 +27,7 @@ from ._scipy_bvp import ScipyBVP
 from ._scipy_ivp import ScipyIVP
 from ._spectral import Spectral
 
-__all__ = ["AUTO", "METHODS", "make_solver", "select_method"]
+__all__ = ["AUTO", "METHODS", "RETRY", "fallback_chain", "make_solver", "select_method", "solve_auto"]
 
 AUTO = "auto"
 
@@ -34,28 +42,98 @@ METHODS: dict[str, type[AbstractSolver]] = {
     "pypde": PyPDE,
 }
 
+#: Statuses after which ``auto`` runs the next method of the chain (all failures; not
+#: ``non_unique``, which every coupled method would report alike).
+RETRY = frozenset(Status) - {Status.success, Status.non_unique}
 
-def select_method(model: Model, transient: bool = False) -> tuple[str, str]:
-    """The method ``auto`` runs for ``model``, and why.
+#: Per scene, the adequate methods in the order ``auto`` tries them, with the reason for each.
+_PRESCRIBED = (
+    ("quadrature", "prescribed density profile: one spectral quadrature of the rate"),
+    ("scipy_ivp", "prescribed density profile: the rate ODE by solve_ivp (adaptive steps)"),
+    ("diffrax", "prescribed density profile: the rate ODE by diffrax (adaptive steps)"),
+)
+_COUPLED = (
+    ("spectral", "coupled density: Chebyshev collocation with Newton (the flagship)"),
+    ("scipy_bvp", "coupled density: scipy solve_bvp with mesh refinement (resolves wall layers "
+                  "adaptively)"),
+    ("picard", "coupled density: the numpy fixed point on Chebyshev nodes"),
+    ("diffrax", "coupled density with smoothing: shooting from the wall (diffrax)"),
+    ("pypde", "coupled density: py-pde time relaxation of the transient equation"),
+)
+
+
+def fallback_chain(model: Model, transient: bool = False) -> list[tuple[str, str]]:
+    """The methods ``auto`` tries for ``model``, in order, each with the reason it is adequate.
 
     ``transient``: the case has a ``[transient]`` scene, whose steady state ``solve`` reports.
+    Raises ``ValueError`` when no registered method solves the model.
     """
     if transient:
-        return "pypde", "transient scene: its steady state by py-pde time relaxation"
+        return [("pypde", "transient scene: its steady state by py-pde time relaxation")]
     if model.uniform_log_p0 is not None:
-        return "analytic", "p0 is uniform: the closed form V = p0^(r^(D-1)) is exact"
+        return [("analytic", "p0 is uniform: the closed form V = p0^(r^(D-1)) is exact")]
+    candidates: Sequence[tuple[str, str]] = ()
     if model.density.prescribed:
-        return "quadrature", "prescribed density profile: one spectral quadrature of the rate"
-    if model.density.name == "coupled":
-        if Spectral.unsupported(model) is None:
-            return "spectral", "coupled density: Chebyshev collocation with Newton (the flagship)"
-        if Picard.unsupported(model) is None:
-            return "picard", (f"coupled density; spectral cannot run it "
-                              f"({Spectral.unsupported(model)}), so the numpy fixed point")
-    raise ValueError(
-        f"no registered method solves the {model.density.name!r} density yet "
-        f"(registered: {', '.join(METHODS)})"
-    )
+        candidates = _PRESCRIBED
+    elif model.density.name == "coupled":
+        candidates = _COUPLED
+    chain, skipped = [], []
+    for name, why in candidates:
+        cannot = METHODS[name].unsupported(model)
+        if cannot is None:
+            note = f" ({'; '.join(skipped)})" if skipped and not chain else ""
+            chain.append((name, why + note))
+        elif not chain:
+            skipped.append(f"{name} cannot run it: {cannot}")
+    if not chain:
+        raise ValueError(
+            f"no registered method solves the {model.density.name!r} density yet "
+            f"(registered: {', '.join(METHODS)})"
+        )
+    return chain
+
+
+def select_method(model: Model, transient: bool = False) -> tuple[str, str]:
+    """The method ``auto`` runs first for ``model``, and why (see :func:`fallback_chain`)."""
+    return fallback_chain(model, transient)[0]
+
+
+def solve_auto(model: Model, grid: OutputGrid, *, rtol: float, atol: float,
+               transient: bool = False, skip: int = 0,
+               prior: Sequence[Attempt] = ()) -> Solution | None:
+    """Run :func:`fallback_chain` until a method ends in a status outside ``RETRY``.
+
+    Each method runs with ``rtol`` and ``atol`` and its default options. The solution returned
+    is the first that is not retried (success or ``non_unique``); when every method fails, the
+    one with the smallest error estimate. Its ``attempts`` lists every method run (``prior``
+    first: attempts made elsewhere, e.g. a sweep's batched first method) and its
+    ``method_reason`` says why that method and what came before. ``skip``: methods of the chain
+    already run (``prior``). None when nothing is left to run.
+    """
+    chain = fallback_chain(model, transient)[skip:]
+    attempts = list(prior)
+    results: list[tuple[Solution, str]] = []
+    for name, why in chain:
+        sol = make_solver(name, {"rtol": rtol, "atol": atol}).solve(model, grid)
+        attempts.append(Attempt(name, sol.status, sol.stats.wall_time_s, sol.error_estimate))
+        results.append((sol, why))
+        if sol.status not in RETRY:
+            break
+    if not results:
+        return None
+    best, why = results[-1]
+    if best.status in RETRY:
+        best, why = min(results, key=lambda item: _estimate(item[0]))
+        why += "; no adequate method succeeded: this one has the smallest error estimate"
+    if len(attempts) > 1:
+        why += "; auto ran " + ", then ".join(
+            f"{a.method} ({a.status.name}, {a.wall_time_s:.3g} s)" for a in attempts)
+    return dataclasses.replace(best, method_reason=why, attempts=tuple(attempts))
+
+
+def _estimate(sol: Solution) -> float:
+    est = sol.error_estimate
+    return est if math.isfinite(est) else math.inf
 
 
 def make_solver(name: str, options: dict[str, Any] | None = None) -> AbstractSolver:
