@@ -11,6 +11,7 @@ composition depend only on the sweep file, so every path gives the same numbers,
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -20,11 +21,11 @@ from typing import Any
 
 import numpy as np
 
-from .._result import Solution, Stats, Status
+from .._result import Attempt, Solution, Stats, Status
 from ..model import Model
-from ..numerics._batch import SolutionBatch, status_code
+from ..numerics._batch import STATUSES, SolutionBatch, status_code
 from ..numerics._stack import make_stack
-from ..solvers import OutputGrid, make_solver
+from ..solvers import RETRY, OutputGrid, make_solver, solve_auto
 from ._spec import Sweep, iter_regions
 from ._store import FLOAT_VARS, RegionWriter, create_store, export_netcdf, open_store
 
@@ -39,7 +40,8 @@ class Job:
 
     region: tuple[slice, ...]
     size: int
-    groups: tuple[tuple[tuple[Any, ...], Sequence[Model], np.ndarray], ...]
+    groups: tuple[tuple[tuple[Any, ...], Sequence[Model], np.ndarray, bool], ...]
+    """(solver key, models, positions, auto): ``auto`` groups retry their failed points."""
     r: np.ndarray
 
 
@@ -71,7 +73,7 @@ def plan_jobs(sweep: Sweep, done: np.ndarray | None = None) -> list[Job]:
         for key, pos in groups.items():
             models = [sweep.points[flat[j]].model for j in pos]
             # A stack pickles as a few arrays: cheap to ship to a Dask worker.
-            packed.append((key[0], make_stack(models) or tuple(models), np.asarray(pos)))
+            packed.append((key[0], make_stack(models) or tuple(models), np.asarray(pos), key[2]))
         jobs.append(Job(region=region, size=len(flat), groups=tuple(packed), r=sweep.r))
     return jobs
 
@@ -107,7 +109,7 @@ def run_job(job: Job) -> dict[str, Any]:
     out["nodes"] = np.full(n, -1, dtype=np.int32)
     out["method_index"] = np.zeros(n, dtype=np.int64)
     names: list[str] = []
-    for key, models, pos in job.groups:
+    for key, models, pos, auto in job.groups:
         batch = _solve_group(key, models, job.r)
         names.append(batch.method)
         for name in FLOAT_VARS:
@@ -116,10 +118,43 @@ def run_job(job: Job) -> dict[str, Any]:
         out["status"][pos] = batch.status
         out["nodes"][pos] = batch.nodes
         out["method_index"][pos] = len(names) - 1
+        if auto:
+            _fall_back(key, models, pos, batch, job.r, out, names)
     shape = tuple(s.stop - s.start for s in job.region)
     result = {k: v.reshape(shape + v.shape[1:]) for k, v in out.items()}
     result["method_names"] = names
     return result
+
+
+def _fall_back(key: tuple[Any, ...], models: Sequence[Model], pos: np.ndarray,
+               batch: SolutionBatch, r: np.ndarray, out: dict[str, Any], names: list[str]) -> None:
+    """``auto`` points whose batched first method failed: the rest of the fallback chain.
+
+    One point at a time (failures are few), each through :func:`solve_auto` with the batch's
+    attempt first, so a sweep gives what ``shearband solve`` gives; the point's values, status
+    and method are replaced by the chain's answer.
+    """
+    name, rtol, atol, _ = key
+    retry = {status_code(s) for s in RETRY}
+    grid = OutputGrid(r=tuple(float(x) for x in r))
+    for j in np.nonzero(np.isin(batch.status, list(retry)))[0]:
+        first = Attempt(name, STATUSES[int(batch.status[j])], math.nan,
+                        float(batch.error_estimate[j]))
+        try:
+            sol = solve_auto(models[int(j)], grid, rtol=rtol, atol=atol, skip=1, prior=(first,))
+        except Exception:  # a method that raises keeps the batch's values (solver_failed stays)
+            continue
+        if sol is None:
+            continue
+        one = SolutionBatch.from_solutions(sol.method, r, [sol])
+        p = pos[j]
+        for var in FLOAT_VARS:
+            out[var][p] = getattr(one, var)[0]
+        out["V"][p], out["phi"][p] = one.V[0], one.phi[0]
+        out["status"][p], out["nodes"][p] = one.status[0], one.nodes[0]
+        if sol.method not in names:
+            names.append(sol.method)
+        out["method_index"][p] = names.index(sol.method)
 
 
 def _in_process(jobs: Iterable[Job]) -> Iterator[tuple[Job, dict[str, Any]]]:

@@ -51,7 +51,7 @@ class Point:
     solver: tuple[Any, ...]
     """(method, rtol, atol, sorted options): points with equal keys share a solver."""
     group: tuple[Any, ...]
-    """(solver, stack key): points with equal groups are solved by one solve_batch call."""
+    """(solver, stack key, auto): points with equal groups are solved by one solve_batch call."""
 
 
 @dataclass(frozen=True)
@@ -231,7 +231,8 @@ class _SweepParser(_Parser):
     def point(self, case: Case, values: dict[str, Any], solvers: dict) -> Point:
         s = case.solver
         method = s.method
-        if method == AUTO:
+        auto = method == AUTO
+        if auto:
             try:
                 method, _ = select_method(case.model)
             except ValueError as exc:
@@ -242,7 +243,8 @@ class _SweepParser(_Parser):
                 raise self.point_error(values, ValueError(f"method {method!r}: {why}"))
         key = (method, s.rtol, s.atol, tuple(sorted(s.options.items())))
         key = solvers.setdefault(key, key)
-        group = (key, stack_key(case.model))
+        # auto: a point its first method fails is retried along the fallback chain (_engine).
+        group = (key, stack_key(case.model), auto)
         return Point(model=case.model, method=method, solver=key,
                      group=solvers.setdefault(group, group))
 
