@@ -15,7 +15,7 @@ from ..numerics._relaxation import RadialGrid, domain_radius, make_pde
 from ..numerics._uniqueness import check_unique, early_non_unique
 from ._base import AbstractSolver
 
-__all__ = ["PyPDE", "relax_to_steady"]
+__all__ = ["PyPDE", "floor_error", "relax_to_steady"]
 
 IVP_METHODS = ("BDF", "LSODA", "Radau")
 #: The residual must fall to this fraction of atol + rtol: its effect on V then lies far below
@@ -55,6 +55,26 @@ def relax_to_steady(grid: RadialGrid, phi0: np.ndarray, residual_tol: float, max
     return phi, residual, steady, message, nfev
 
 
+def floor_error(model: Model, cells: int, R: float) -> float:
+    """The error of the grid's V and A on ``cells`` cells of [0, R] for the uniform profiles.
+
+    For phi = phi_inf and phi = phi_inf - delta_phi (the two ends of the coupled density's range)
+    the discrete A and V at the faces (midpoint rule, :class:`RadialGrid`) against the closed
+    form p0^(r^(D-1)): max(|A/A_exact - 1|, max |V - V_exact|), the smaller of the two. The
+    coupled profile lies between them and adds layers, so its second-order error at that cell
+    count is no smaller: a lower bound known before any relaxation (O(cells), ~0.1 ms).
+    """
+    D = model.dimension
+    errors = []
+    for phi in model.density.phi_range():
+        grid = RadialGrid(model, cells, R)
+        A, V = grid.velocity_faces(np.full(cells, phi))
+        log_p0 = float(model.p0.log_p0(np.float64(phi)))
+        exact = np.exp(grid.faces ** (D - 1.0) * log_p0)
+        errors.append(max(abs(A / (-(D - 1.0) * log_p0) - 1.0), float(np.max(np.abs(V - exact)))))
+    return min(errors)
+
+
 @dataclass(frozen=True, kw_only=True)
 class PyPDE(AbstractSolver):
     """Steady coupled density by time relaxation of the transient dilatancy equation (py-pde).
@@ -76,6 +96,12 @@ class PyPDE(AbstractSolver):
     coarse faces and A (relative) of two levels differ by at most atol + rtol; that difference,
     a bound on the coarser level's error, is the estimate (so about 3 times the returned finer
     level's error). Lengths in grain diameters, V in wall speeds, P in 1/tau0 per grain.
+
+    Unreachable tolerances are refused at once (``max_refinements``, with the tolerance that
+    can be reached): :func:`floor_error` bounds the error at ``max_cells`` from below before any
+    relaxation (the uniform profiles at the ends of the density's range; order 2 in h). Flat
+    kernel without smoothing: a non-unique steady state is reported as ``non_unique``, checked
+    at a pilot A before relaxing and at the final A after (:mod:`~shearband.numerics._uniqueness`).
     """
 
     name: ClassVar[str] = "pypde"
@@ -97,6 +123,25 @@ class PyPDE(AbstractSolver):
         if self.method not in IVP_METHODS:
             raise ValueError(f"pypde: method = {self.method!r}: expected one of: "
                              f"{', '.join(IVP_METHODS)}")
+
+    def _refused(self, model: Model, grid: OutputGrid, started: float, scale: float,
+                 floor: float, tol: float) -> Solution:
+        """``max_refinements`` at once: the tolerance is below the error at ``max_cells``."""
+        reach = 3.0 * floor
+        message = (f"pypde cannot reach atol + rtol = {tol:.3g} here: second-order finite volumes "
+                   f"on max_cells = {self.max_cells} cells have an error of at least {floor:.2g} "
+                   f"(the uniform profiles at the ends of the density's range), so its estimate "
+                   f"would stop near {reach:.2g}. Use rtol >= {reach:.1g}, a larger max_cells "
+                   f"(the error falls as 1/cells^2), or spectral or scipy_bvp. Refused before "
+                   f"relaxing. {Status.max_refinements.value}")
+
+        def nan(r: np.ndarray) -> np.ndarray:
+            return np.full(np.shape(r), np.nan)
+
+        return finish(method=self.name, grid=grid, velocity=nan, rate=nan, phi=nan,
+                      log_p0=model.p0.log_p0, A=np.nan, r_scale=scale,
+                      status=Status.max_refinements, message=message, error_estimate=reach,
+                      stats=Stats(nodes=self.max_cells), started=started)
 
     @classmethod
     def unsupported(cls, model: Model) -> str | None:
@@ -120,6 +165,10 @@ class PyPDE(AbstractSolver):
         early = early_non_unique(self.name, model, grid, start, scale)
         if early is not None:
             return early
+        floor = floor_error(model, self.max_cells, R)
+        # The two-level estimate at max_cells is ~3 x its error, at least 3 x floor (order 2).
+        if 3.0 * floor > tol:
+            return self._refused(model, grid, start, scale, floor, tol)
         residual_tol = max(RESIDUAL_FRACTION * tol, _RESIDUAL_FLOOR)
 
         previous = None
