@@ -13,8 +13,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="solve a case file and write profile.csv, summary.json and profile.png",
         description="Solve the velocity profile of a case file. Writes OUTDIR/profile.csv "
         "(r,V,P,phi,p0), OUTDIR/summary.json and OUTDIR/profile.png, each atomically. "
-        "Exit code 0 on success, 1 when the solver did not converge (outputs written, "
-        "status recorded), 2 on bad input (nothing written).",
+        "Exit code 0 on success, 1 when the solver did not converge or the steady state is not "
+        "unique (outputs written, status recorded), 2 on bad input (nothing written).",
     )
     p.add_argument("case", type=Path, help="the case file (TOML)")
     p.add_argument("-o", "--outdir", type=Path, default=None,
@@ -35,7 +35,7 @@ def _tolerance(text: str) -> float:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .. import load_case, solve
+    from .. import Status, load_case, solve
     from ..io import write_profile
 
     case = load_case(args.case)
@@ -46,6 +46,9 @@ def run(args: argparse.Namespace) -> int:
             f"A = {sol.A:.12g}, r_half = {sol.r_half:.10g}, r_1e = {sol.r_1e:.10g}, "
             f"error estimate {sol.error_estimate:.2g}, {sol.stats.wall_time_s * 1e3:.3g} ms -> {outdir}")
     print(line)
+    if sol.status is Status.non_unique:
+        sys.stderr.write(f"shearband solve: {sol.method}: {sol.message}\n")
+        return 1
     if not sol.success:
         sys.stderr.write(f"shearband solve: {sol.method} did not converge: {sol.message}\n")
         return 1
