@@ -1,0 +1,101 @@
+"""``auto`` falls back along its chain (issue 10, item 4) and pypde refuses what it cannot reach
+(item 5).
+
+The fallback scene is the issue's 3-D flat unsmoothed dilatancy cell (free-volume p0 = 0.946 at
+phi = 0.62, phi_max = 0.64, delta_phi = 0.02, rate_scale = 0.01), where ``spectral`` ends in
+max_refinements at the default rtol (estimate ~2.5e-5 at 257 nodes: the wall layer) and
+``scipy_bvp`` succeeds. Its reference is independent of both: the bracketed local root at each
+point of a graded composite Gauss-Legendre rule in r, and A by Brent's method on A Integral K = 1.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+from shearband import solve
+from shearband.model._coupled import local_phi
+from shearband.numerics._relaxation import domain_radius
+from shearband.solvers import RETRY, OutputGrid, fallback_chain, make_solver
+from shearband.solvers._pypde import floor_error
+
+from ._coupled_cases import case
+
+SCENE = {"p0.p0_ref": 0.946, "p0.phi_ref": 0.62, "density.phi_inf": 0.62,
+         "density.delta_phi": 0.02, "density.rate_scale": 0.01}
+
+
+def scene(**values):
+    return case("dilatancy_coupled_3d").with_values({**SCENE, **values})
+
+
+def pointwise_A(model, panels):
+    """A of the flat unsmoothed problem: local roots on a graded Gauss-Legendre rule in r."""
+    x, w = np.polynomial.legendre.leggauss(20)
+    edges = np.r_[0.0, np.geomspace(1e-6, 1.0, panels), np.linspace(1.0, 60.0, 4 * panels)[1:]]
+    a, b = edges[:-1, None], edges[1:, None]
+    r = (a + 0.5 * (b - a) * (1 + x)).ravel()
+    wr = (0.5 * (b - a) * w).ravel()
+    D = model.dimension
+
+    def mismatch(A):
+        phi = local_phi(model, r, A)
+        return A * np.sum(wr * r ** (D - 2.0) * np.exp(r ** (D - 1.0) * model.p0.log_p0(phi))) - 1
+
+    return brentq(mismatch, 0.03, 0.1, xtol=1e-16, rtol=1e-15)
+
+
+def test_auto_falls_back_to_scipy_bvp_and_records_it():
+    c = scene()
+    assert [name for name, _ in fallback_chain(c.model)] == ["spectral", "scipy_bvp", "picard",
+                                                             "pypde"]
+    sol = solve(c, throw=False)
+    assert sol.success and sol.method == "scipy_bvp"
+    assert [(a.method, a.status.name) for a in sol.attempts] == [("spectral", "max_refinements"),
+                                                                 ("scipy_bvp", "success")]
+    assert all(a.wall_time_s > 0 for a in sol.attempts)
+    assert "auto ran spectral (max_refinements" in sol.method_reason
+    assert [a["method"] for a in sol.summary()["attempts"]] == ["spectral", "scipy_bvp"]
+    A_ref, A_check = pointwise_A(c.model, 40), pointwise_A(c.model, 80)
+    assert abs(A_ref / A_check - 1) < 1e-13  # the reference's own convergence
+    assert abs(sol.A / A_ref - 1) / c.solver.rtol <= 1.0
+
+
+def test_non_unique_and_success_are_not_retried():
+    assert {s.name for s in RETRY} == {"max_refinements", "max_iterations", "diverged",
+                                        "nonfinite", "unstable", "solver_failed"}
+
+
+def test_pypde_refuses_an_unreachable_tolerance_at_once():
+    c = case("dilatancy_coupled_2d").with_values({"model.kernel": "flat", "density.smoothing": 1.0})
+    sol = make_solver("pypde", {}).solve(c.model, OutputGrid(r=(0.0, 1.0)))
+    assert sol.status.name == "max_refinements"
+    assert "cannot reach atol + rtol = 1e-10" in sol.message and "Refused before relaxing" in sol.message
+    assert sol.stats.iterations == 0 and sol.stats.evaluations == 0  # nothing was relaxed
+    assert math.isnan(sol.A)
+
+
+def test_pypde_floor_is_second_order_and_a_lower_bound():
+    c = case("dilatancy_coupled_2d").with_values({"model.kernel": "flat", "density.smoothing": 1.0})
+    R = domain_radius(c.model, truncation=float(np.log(1e3 / 1e-3)))
+    floors = [floor_error(c.model, n, R) for n in (64, 128, 256, 512)]
+    orders = np.log2(np.array(floors[:-1]) / np.array(floors[1:]))
+    assert np.all(np.abs(orders - 2.0) < 0.05)
+    # The coupled run's two-level estimate at 128 cells is at least 3 x the floor there.
+    sol = make_solver("pypde", {"rtol": 1e-3, "atol": 0.0, "cells": 64, "max_cells": 128}).solve(
+        c.model, OutputGrid(r=(0.0, 1.0)))
+    assert np.isfinite(sol.error_estimate)
+    assert sol.error_estimate >= 3.0 * floor_error(c.model, 128, R) * 0.9
+
+
+@pytest.mark.slow
+def test_auto_falls_back_below_the_spectral_round_off_floor():
+    """rtol = 1e-13 on a smoothed case: below spectral's round-off floor (a marker), scipy_bvp."""
+    c = case("dilatancy_coupled_smoothed_3d")
+    sol = solve(c, rtol=1e-13, throw=False)
+    assert sol.attempts[0].method == "spectral" and sol.attempts[0].status.name in {
+        s.name for s in RETRY}
+    assert len(sol.attempts) >= 2 and sol.success
+    ref = make_solver("spectral", {}).solve(c.model, OutputGrid(r=(0.0,)))
+    assert ref.success and abs(sol.A / ref.A - 1) <= ref.rtol
