@@ -11,7 +11,16 @@ import pytest
 
 from shearband import Status
 from shearband.bench import reference_for
-from shearband.bench._stability import REDUCED, classify, run_cell, run_stability
+from shearband.bench._stability import (
+    AUTO_ROW,
+    REDUCED,
+    Grid,
+    classify,
+    coverage,
+    coverage_markdown,
+    run_cell,
+    run_stability,
+)
 from shearband.model import ExponentialDensity, FreeVolumeP0, Model
 from shearband.solvers import METHODS, OutputGrid, Quadrature, _registry
 
@@ -35,6 +44,11 @@ def test_no_silently_wrong_cell(cells, name):
 
 def test_every_cell_with_a_method_is_classified(cells):
     assert {c.cls for c in cells} <= {"correct", "reported failure", "silently wrong", "unchecked"}
+    # Every coupled cell of the reduced grid has auto's row, and it says whether anyone is correct.
+    coupled = {(c.dimension, c.kernel, c.p0, c.delta_phi) for c in cells if c.family == "coupled"}
+    autos = {(c.dimension, c.kernel, c.p0, c.delta_phi) for c in cells if c.method == AUTO_ROW
+             and c.family == "coupled"}
+    assert autos == coupled
     assert any(c.method == "analytic" and c.cls == "correct" for c in cells)
 
 
@@ -102,3 +116,30 @@ def test_coupled_wall_singularity_is_not_silent(method):
     sol = METHODS[method]().solve(model, OutputGrid(r=(0.5, 2.0, 5.0)))
     assert sol.status is Status.max_refinements
     assert 1e-10 < sol.error_estimate < 1e-6
+
+
+def test_a_non_unique_cell_is_classified_as_such():
+    """D = 3, flat, p0 = 0.3, delta_phi = 0.05, rate_scale = 0.01, no smoothing: three local roots
+    near r = 2.8 (tests/numerics/test_uniqueness.py). Every method must say non_unique."""
+    grid = Grid(p0=(0.3,), delta_phi=(0.05,), rate_scale=(0.01,), dimension=(3.0,), kernel=("flat",))
+    rows = [c for c in run_stability(grid, ["spectral", "picard", "scipy_bvp", "pypde"],
+                                     log=lambda _: None) if c.family == "coupled"]
+    assert {c.method for c in rows} == {"spectral", "picard", "scipy_bvp", "pypde", AUTO_ROW}
+    assert all(c.unique == "no" and c.status == "non_unique" and c.cls == "correct" for c in rows)
+    assert all(c.any_correct for c in rows)
+    assert "by every method that runs them: 1/1" in coverage_markdown(rows)
+    assert classify(True, 0.0, 0.0, 1e-10, "success", unique=False) == "silently wrong"
+    assert classify(False, math.nan, math.inf, 1e-10, "max_refinements", unique=False) == (
+        "reported failure")
+    assert classify(False, math.nan, math.inf, 1e-10, "non_unique", unique=True) == "reported failure"
+
+
+def test_coverage_counts_auto_and_spectral_on_unique_cells():
+    grid = Grid(p0=(0.99,), delta_phi=(0.01,), rate_scale=(0.1,), dimension=(3.0,), kernel=("flat",),
+                smoothing=(0.0, 2.0))
+    rows = [c for c in run_stability(grid, ["spectral", "scipy_bvp"], log=lambda _: None)
+            if c.family == "coupled"]
+    assert {c.smoothing for c in rows} == {0.0, 2.0}
+    assert all(c.unique == "yes" for c in rows)
+    assert coverage(rows, "spectral", (3.0,)) == (2, 2)
+    assert coverage(rows, AUTO_ROW, (3.0,)) == (2, 2)

@@ -4,22 +4,32 @@ Cells: p0 (the free-volume law's p0 at the bulk packing phi_inf = phi_ref = 0.60
 0.64) x delta_phi (the dilatancy at the wall) x D x kernel, for two density families:
 
 - ``prescribed``: phi(r) = 0.60 - delta_phi exp(-r / 3);
-- ``coupled``: phi = phi_ss(P) with rate_scale (a further axis) and no smoothing.
+- ``coupled``: phi relaxes to phi_ss(P) with rate_scale and smoothing (further axes).
 
 delta_phi = 0 is the uniform case (closed-form reference). Every registered method that can solve
 a cell is run with its default options (rtol = 1e-10, atol = 0). Its class:
 
 - ``correct``: success, and the error against the reference (the larger of |A/A_ref - 1| and
-  max |V - V_ref| on 100 points) is at most max(100 x its error estimate, its tolerance);
-- ``reported failure``: a non-success status (or an exception), with the reason;
-- ``silently wrong``: success with an error above both bounds: the case the failure detection
-  must catch;
+  max |V - V_ref| on 100 points) is at most max(100 x its error estimate, its tolerance); on a
+  non-unique cell, the status ``non_unique`` (the expected answer of every method);
+- ``reported failure``: a non-success status (or an exception), with the reason; ``non_unique``
+  on a cell whose solution is unique is one too;
+- ``silently wrong``: success with an error above both bounds, or success on a non-unique
+  cell: the case the failure detection must catch;
 - ``unchecked``: success, but no independent reference exists for the cell.
+
+A coupled cell is non-unique when the local equation has several roots at the reference's A (or,
+without a reference, at the pilot A of :mod:`~shearband.numerics._uniqueness`): flat kernel,
+smoothing = 0 only. Each row also says whether the cell is unique and whether any method is
+correct on it; the row of ``auto`` is derived from the others: the first method of
+:func:`~shearband.solvers.fallback_chain` whose status is not retried (pypde, mapped at its
+knob's rtol, is left out: at the default rtol it refuses at once).
 """
 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import itertools
 import math
@@ -27,16 +37,22 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 from ..model import KERNELS, CoupledDensity, ExponentialDensity, FreeVolumeP0, Model
-from ..solvers import METHODS, OutputGrid, make_solver
+from ..numerics._uniqueness import applies, non_unique_note, pilot_solution
+from ..solvers import METHODS, RETRY, OutputGrid, fallback_chain, make_solver
 from ._knobs import knob_for
 from ._reference import Reference, reference_for
 from ._work_precision import csv_cell
 
-__all__ = ["FULL", "REDUCED", "Cell", "Grid", "cell_models", "classify", "run_stability"]
+__all__ = ["AUTO_ROW", "FULL", "REDUCED", "Cell", "Grid", "cell_models", "classify", "coverage",
+           "run_stability"]
 
 PHI_INF, PHI_MAX, LENGTH = 0.60, 0.64, 3.0
 #: A success is trusted up to this multiple of its own error estimate.
 ESTIMATE_FACTOR = 100.0
+
+
+#: The pseudo-method of the rows derived from the fallback chain.
+AUTO_ROW = "auto"
 
 
 @dataclass(frozen=True)
@@ -46,10 +62,15 @@ class Grid:
     rate_scale: tuple[float, ...]
     dimension: tuple[float, ...]
     kernel: tuple[str, ...]
+    smoothing: tuple[float, ...] = (0.0,)
+    """Coupled family only. smoothing > 0 needs D - 1 integer: no method runs it at D = 1.5."""
+    smoothed_p0: tuple[float, ...] | None = None
+    """The p0 values of the smoothed coupled cells (None: all of ``p0``), to keep the budget."""
 
 
-FULL = Grid(p0=(0.3, 0.7, 0.9, 0.99, 0.999), delta_phi=(0.0, 0.01, 0.05),
-            rate_scale=(0.01, 0.1, 1.0), dimension=(1.5, 2.0, 3.0), kernel=KERNELS)
+FULL = Grid(p0=(0.3, 0.7, 0.9, 0.99, 0.999), delta_phi=(0.0, 0.01, 0.05, 0.08),
+            rate_scale=(0.001, 0.01, 0.1, 1.0), dimension=(1.5, 2.0, 3.0), kernel=KERNELS,
+            smoothing=(0.0, 0.5, 2.0), smoothed_p0=(0.3, 0.9, 0.99))
 REDUCED = Grid(p0=(0.3, 0.99), delta_phi=(0.0, 0.05), rate_scale=(0.1,), dimension=(1.5, 3.0),
                kernel=("flat", "hemisphere"))
 
@@ -63,6 +84,7 @@ class Cell:
     p0: float
     delta_phi: float
     rate_scale: float
+    smoothing: float
     cls: str
     status: str
     error: float
@@ -70,6 +92,10 @@ class Cell:
     tolerance: float
     reference: str
     reason: str
+    unique: str = "yes"
+    """"yes", or "no" (several local roots: non_unique expected from every method)."""
+    any_correct: bool = False
+    """Whether any method (auto aside) is correct on this cell."""
 
 
 def cell_models(grid: Grid) -> list[tuple[dict, Model]]:
@@ -78,16 +104,32 @@ def cell_models(grid: Grid) -> list[tuple[dict, Model]]:
     for D, kernel, p0, dphi in itertools.product(grid.dimension, grid.kernel, grid.p0, grid.delta_phi):
         law = FreeVolumeP0(p0_ref=p0, phi_ref=PHI_INF, phi_max=PHI_MAX)
         coords = dict(dimension=D, kernel=kernel, p0=p0, delta_phi=dphi)
-        out.append(({**coords, "family": "prescribed", "rate_scale": math.nan},
+        out.append(({**coords, "family": "prescribed", "rate_scale": math.nan, "smoothing": math.nan},
                     Model(D, kernel, law, ExponentialDensity(PHI_INF, dphi, LENGTH))))
-        for rate in grid.rate_scale:
-            out.append(({**coords, "family": "coupled", "rate_scale": rate},
-                        Model(D, kernel, law, CoupledDensity(PHI_INF, dphi, rate, 0.0))))
+        for rate, smooth in itertools.product(grid.rate_scale, grid.smoothing):
+            if smooth > 0.0 and grid.smoothed_p0 is not None and p0 not in grid.smoothed_p0:
+                continue
+            out.append(({**coords, "family": "coupled", "rate_scale": rate, "smoothing": smooth},
+                        Model(D, kernel, law, CoupledDensity(PHI_INF, dphi, rate, smooth))))
     return out
 
 
-def classify(success: bool, error: float, estimate: float, tolerance: float) -> str:
+def cell_is_unique(model: Model, ref: Reference | None) -> bool:
+    """False where the local equation has several roots (see the module docstring)."""
+    if not applies(model):
+        return True
+    if ref is not None:
+        return non_unique_note(model, ref.A, max(ref.tolerance, 1e-15)) is None
+    pilot = pilot_solution(model)
+    return pilot is None or non_unique_note(model, pilot.A, 0.0, pilot.r) is None
+
+
+def classify(success: bool, error: float, estimate: float, tolerance: float,
+             status: str = "", unique: bool = True) -> str:
     """The class of a run that returned (see the module docstring)."""
+    if not unique:
+        return "correct" if status == "non_unique" else (
+            "silently wrong" if success else "reported failure")
     if not success:
         return "reported failure"
     if math.isnan(error):
@@ -96,7 +138,8 @@ def classify(success: bool, error: float, estimate: float, tolerance: float) -> 
     return "correct" if error <= bound else "silently wrong"
 
 
-def run_cell(method: str, model: Model, ref: Reference | None) -> tuple[str, str, float, float, float, str]:
+def run_cell(method: str, model: Model, ref: Reference | None,
+             unique: bool = True) -> tuple[str, str, float, float, float, str]:
     """(class, status, error, estimate, tolerance, reason) of ``method``'s default solve (at its
     knob's ``stability_rtol`` where one is set)."""
     rtol = knob_for(method).stability_rtol
@@ -108,16 +151,18 @@ def run_cell(method: str, model: Model, ref: Reference | None) -> tuple[str, str
     except Exception as exc:  # a crash is reported (not silent), and named as such
         return "reported failure", "exception", math.nan, math.nan, tol, f"{type(exc).__name__}: {exc}"
     error = max(ref.errors(sol.A, sol.V)) if ref is not None else math.nan
-    cls = classify(sol.success, error, sol.error_estimate, tol)
+    cls = classify(sol.success, error, sol.error_estimate, tol, sol.status.name, unique)
     reason = "" if sol.success else sol.message
-    if cls == "silently wrong":
+    if cls == "silently wrong" and not unique:
+        reason = "success on a cell whose local equation has several roots"
+    elif cls == "silently wrong":
         reason = f"error {error:.2e} > max(100 x estimate {sol.error_estimate:.2e}, tolerance {tol:.0e})"
     return cls, sol.status.name, error, sol.error_estimate, tol, reason
 
 
 def run_stability(grid: Grid, methods: Sequence[str] | None = None,
                   log: Callable[[str], None] = print) -> list[Cell]:
-    """Every cell of ``grid`` for every method (of ``methods``) that can solve it."""
+    """Every cell of ``grid`` for every method (of ``methods``) that can solve it, and auto."""
     names = list(METHODS) if methods is None else list(methods)
     cells = []
     for coords, model in cell_models(grid):
@@ -125,18 +170,41 @@ def run_stability(grid: Grid, methods: Sequence[str] | None = None,
         if not able:
             continue
         shared = reference_for(model)
+        unique = cell_is_unique(model, shared)
+        mine = []
         for method in able:
             ref = shared if shared is None or shared.method != method else reference_for(model, method)
-            cls, status, err, est, tol, reason = run_cell(method, model, ref)
-            cells.append(Cell(method=method, cls=cls, status=status, error=err, error_estimate=est,
-                              tolerance=tol, reference=ref.label if ref else "none", reason=reason, **coords))
+            cls, status, err, est, tol, reason = run_cell(method, model, ref, unique)
+            mine.append(Cell(method=method, cls=cls, status=status, error=err, error_estimate=est,
+                             tolerance=tol, reference=ref.label if ref else "none", reason=reason,
+                             unique="yes" if unique else "no", **coords))
             if cls != "correct":
-                log(f"  {method:<12} {_where(cells[-1])}: {cls}: {status} {reason[:110]}")
+                log(f"  {method:<12} {_where(mine[-1])}: {cls}: {status} {reason[:110]}")
+        auto = _auto_row(model, mine)
+        rows = mine + ([auto] if auto is not None else [])
+        any_correct = any(c.cls == "correct" for c in mine)
+        cells += [dataclasses.replace(c, any_correct=any_correct) for c in rows]
     return cells
 
 
+def _auto_row(model: Model, rows: Sequence[Cell]) -> Cell | None:
+    """auto's row: the first row of the fallback chain not retried, else its last (see module doc)."""
+    try:
+        chain = [name for name, _ in fallback_chain(model)]
+    except ValueError:
+        return None
+    by_method = {c.method: c for c in rows}
+    run = [by_method[m] for m in chain if m in by_method and knob_for(m).stability_rtol is None]
+    if not run:
+        return None
+    retry = {s.name for s in RETRY} | {"exception"}
+    pick = next((c for c in run if c.status not in retry), run[-1])
+    tried = ", ".join(c.method for c in run[: run.index(pick) + 1])
+    return dataclasses.replace(pick, method=AUTO_ROW, reason=f"[{tried}] {pick.reason}".rstrip())
+
+
 def _where(c: Cell) -> str:
-    rate = "" if c.family == "prescribed" else f" rate_scale={c.rate_scale:g}"
+    rate = "" if c.family == "prescribed" else f" rate_scale={c.rate_scale:g} smoothing={c.smoothing:g}"
     return f"{c.family} D={c.dimension:g} {c.kernel} p0={c.p0:g} delta_phi={c.delta_phi:g}{rate}"
 
 
@@ -153,11 +221,13 @@ def cells_csv(cells: Iterable[Cell]) -> str:
 def panels(cells: Sequence[Cell], grid: Grid) -> dict[str, tuple[list[str], list[str], list[list[str]]]]:
     """The chart panels of one method: per family, D, kernel (and rate_scale), p0 x delta_phi."""
     out: dict[str, tuple[list[str], list[str], list[list[str]]]] = {}
-    index: Mapping = {(c.family, c.dimension, c.kernel, c.rate_scale, c.p0, c.delta_phi): c.cls for c in cells}
-    keys = dict.fromkeys((c.family, c.dimension, c.kernel, c.rate_scale) for c in cells)
-    for family, D, kernel, rate in keys:
-        title = f"{family}, D={D:g}, {kernel}" + ("" if family == "prescribed" else f", rate={rate:g}")
-        classes = [[index.get((family, D, kernel, rate, p0, d), "unchecked") for d in grid.delta_phi]
+    index: Mapping = {(c.family, c.dimension, c.kernel, c.rate_scale, c.smoothing, c.p0, c.delta_phi): c.cls
+                      for c in cells}
+    keys = dict.fromkeys((c.family, c.dimension, c.kernel, c.rate_scale, c.smoothing) for c in cells)
+    for family, D, kernel, rate, smooth in keys:
+        title = f"{family}, D={D:g}, {kernel}" + (
+            "" if family == "prescribed" else f", rate={rate:g}, smoothing={smooth:g}")
+        classes = [[index.get((family, D, kernel, rate, smooth, p0, d), "unchecked") for d in grid.delta_phi]
                    for p0 in grid.p0]
         out[title] = ([f"{p:g}" for p in grid.p0], [f"{d:g}" for d in grid.delta_phi], classes)
     return out
@@ -171,8 +241,57 @@ def summary_markdown(cells: Sequence[Cell]) -> str:
     for m in methods:
         mine = [c for c in cells if c.method == m]
         lines.append(f"| {m} | {len(mine)} | " + " | ".join(str(sum(c.cls == k for c in mine)) for k in classes) + " |")
+    lines += ["", coverage_markdown(cells)]
     odd = [c for c in cells if c.cls != "correct"]
     if odd:
         lines += ["", "Cells that are not `correct`:", ""]
         lines += [f"- `{c.method}` {_where(c)}: **{c.cls}** ({c.status}) {c.reason}" for c in odd]
     return "\n".join(lines) + "\n"
+
+
+def _cells(cells: Sequence[Cell]) -> dict[tuple, list[Cell]]:
+    out: dict[tuple, list[Cell]] = {}
+    for c in cells:
+        key = (c.family, c.dimension, c.kernel, c.p0, c.delta_phi, c.rate_scale, c.smoothing)
+        out.setdefault(key, []).append(c)
+    return out
+
+
+def coverage(cells: Sequence[Cell], method: str, dimensions: Iterable[float]) -> tuple[int, int]:
+    """(correct, total) of ``method`` over the unique coupled cells of the given dimensions
+    (cells it cannot run count as not correct)."""
+    dims = set(dimensions)
+    total = correct = 0
+    for key, rows in _cells(cells).items():
+        if key[0] != "coupled" or key[1] not in dims or rows[0].unique != "yes":
+            continue
+        total += 1
+        correct += any(c.method == method and c.cls == "correct" for c in rows)
+    return correct, total
+
+
+def coverage_markdown(cells: Sequence[Cell]) -> str:
+    """The coverage table: unique coupled cells solved correctly by spectral, by auto, by any."""
+    groups = (("D in {2, 3}", (2.0, 3.0)), ("D = 1.5", (1.5,)))
+    lines = ["| coupled cells | unique | non-unique | spectral correct | auto correct | any method correct |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    per_cell = _cells(cells)
+    for label, dims in groups:
+        keyed = [rows for key, rows in per_cell.items() if key[0] == "coupled" and key[1] in dims]
+        unique = [rows for rows in keyed if rows[0].unique == "yes"]
+        if not keyed:
+            continue
+        n = len(unique)
+
+        def pct(k: int, n: int = n) -> str:
+            return f"{k}/{n} ({100.0 * k / n:.1f} %)" if n else "-"
+
+        spectral, _ = coverage(cells, "spectral", dims)
+        auto, _ = coverage(cells, AUTO_ROW, dims)
+        anyone = sum(rows[0].any_correct for rows in unique)
+        lines.append(f"| {label} | {n} | {len(keyed) - n} | {pct(spectral)} | {pct(auto)} | {pct(anyone)} |")
+    flagged = [rows for rows in per_cell.values() if rows[0].unique == "no"]
+    every = sum(all(c.status == "non_unique" for c in rows) for rows in flagged)
+    lines.append("")
+    lines.append(f"Non-unique cells reported `non_unique` by every method that runs them: {every}/{len(flagged)}.")
+    return "\n".join(lines)
