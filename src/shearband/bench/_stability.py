@@ -66,11 +66,15 @@ class Grid:
     """Coupled family only. smoothing > 0 needs D - 1 integer: no method runs it at D = 1.5."""
     smoothed_p0: tuple[float, ...] | None = None
     """The p0 values of the smoothed coupled cells (None: all of ``p0``), to keep the budget."""
+    smoothed_kernels: tuple[str, ...] | None = None
+    """The kernels of the smoothed coupled cells (None: all of ``kernel``), to keep the budget:
+    a smoothed nonlocal cell compiles a Newton solver per node count with max(8, n/2) kernel
+    nodes (minutes each on a shared machine) and its reference tries three tolerances."""
 
 
 FULL = Grid(p0=(0.3, 0.7, 0.9, 0.99, 0.999), delta_phi=(0.0, 0.01, 0.05, 0.08),
             rate_scale=(0.001, 0.01, 0.1, 1.0), dimension=(1.5, 2.0, 3.0), kernel=KERNELS,
-            smoothing=(0.0, 0.5, 2.0), smoothed_p0=(0.3, 0.9, 0.99))
+            smoothing=(0.0, 0.5, 2.0), smoothed_p0=(0.3, 0.9, 0.99), smoothed_kernels=("flat",))
 REDUCED = Grid(p0=(0.3, 0.99), delta_phi=(0.0, 0.05), rate_scale=(0.1,), dimension=(1.5, 3.0),
                kernel=("flat", "hemisphere"))
 
@@ -107,11 +111,17 @@ def cell_models(grid: Grid) -> list[tuple[dict, Model]]:
         out.append(({**coords, "family": "prescribed", "rate_scale": math.nan, "smoothing": math.nan},
                     Model(D, kernel, law, ExponentialDensity(PHI_INF, dphi, LENGTH))))
         for rate, smooth in itertools.product(grid.rate_scale, grid.smoothing):
-            if smooth > 0.0 and grid.smoothed_p0 is not None and p0 not in grid.smoothed_p0:
+            if smooth > 0.0 and not _smoothed_cell(grid, p0, kernel):
                 continue
             out.append(({**coords, "family": "coupled", "rate_scale": rate, "smoothing": smooth},
                         Model(D, kernel, law, CoupledDensity(PHI_INF, dphi, rate, smooth))))
     return out
+
+
+def _smoothed_cell(grid: Grid, p0: float, kernel: str) -> bool:
+    """Whether the grid has smoothed coupled cells at this p0 and kernel."""
+    p0_ok = grid.smoothed_p0 is None or p0 in grid.smoothed_p0
+    return p0_ok and (grid.smoothed_kernels is None or kernel in grid.smoothed_kernels)
 
 
 def cell_is_unique(model: Model, ref: Reference | None) -> bool:

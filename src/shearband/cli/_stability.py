@@ -12,10 +12,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "stability",
         help="stability map: per method and cell, correct / reported failure / silently wrong",
         description="Run every registered method with its default options on a grid of p0 "
-        "(0.3 .. 0.999), delta_phi (0 .. 0.05), rate_scale, D in {1.5, 2, 3} and the kernels, "
-        "for a prescribed and a coupled density; check each success against the closed form or "
-        "an independent reference. Writes OUT/stability.csv, OUT/stability_<method>.png and "
-        "OUT/stability.md. Exit code 1 when any cell is silently wrong.",
+        "(0.3 .. 0.999), delta_phi (0 .. 0.08), rate_scale (0.001 .. 1), smoothing (0, 0.5, 2), "
+        "D in {1.5, 2, 3} and the kernels, for a prescribed and a coupled density; check each "
+        "success against the closed form or an independent reference, and each non-unique cell "
+        "for the status non_unique; derive auto's rows from its fallback chain and the coverage "
+        "table. Writes OUT/stability.csv, OUT/stability_<method>.png and OUT/stability.md. "
+        "Exit code 1 when any cell is silently wrong.",
     )
     p.add_argument("-o", "--outdir", type=Path, default=Path("out/stability"), help="output directory")
     p.add_argument("--reduced", action="store_true", help="the small grid of the test suite")
