@@ -142,7 +142,7 @@ def early_non_unique(method: str, model: Model, grid: OutputGrid, started: float
     For the methods whose own run would be long on such a case (``scipy_bvp`` refines its mesh at
     a jump between branches to max_mesh: 230 s on the issue's 3-D cell delta_phi = 0.03,
     rate_scale = 0.01; ``pypde`` relaxes a front for tens of seconds): they call this first. The
-    pilot's A is off by up to ~5e-3 on layered cells, so any crossing at it counts (margin:
+    pilot's A was off by 3e-3 on that cell (65 nodes against 257), so any crossing at it counts (margin:
     round-off only): near a tangency this errs on the side of ``non_unique``, where a miss would
     cost minutes. The profile reported is the pilot's; its error estimate is not known (inf).
     """
