@@ -97,10 +97,13 @@ def test_stability_cli_writes_map(tmp_path, capsys):
 
     out = tmp_path / "s"
     assert main(["stability", "--reduced", "--methods", "analytic", "-o", str(out)]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["stability.csv", "stability.md", "stability_analytic.png"]
+    # auto's rows: on the uniform cells its chain is analytic alone, which the map ran.
+    assert sorted(p.name for p in out.iterdir()) == ["stability.csv", "stability.md", "stability_analytic.png",
+                                                      "stability_auto.png"]
     lines = (out / "stability.csv").read_text().splitlines()
-    assert lines[0].startswith("family,method,dimension,kernel,p0,delta_phi,rate_scale,class,")
-    assert len(lines) == 1 + 16 and all(",correct," in line for line in lines[1:])
+    assert lines[0].startswith("family,method,dimension,kernel,p0,delta_phi,rate_scale,smoothing,class,")
+    assert lines[0].endswith(",unique,any_correct")
+    assert len(lines) == 1 + 2 * 16 and all(",correct," in line for line in lines[1:])
     assert main(["stability", "--methods", "nope", "-o", str(tmp_path / "x")]) == 2
     assert not (tmp_path / "x").exists()
 
@@ -135,11 +138,20 @@ def test_a_non_unique_cell_is_classified_as_such():
 
 
 def test_coverage_counts_auto_and_spectral_on_unique_cells():
-    grid = Grid(p0=(0.99,), delta_phi=(0.01,), rate_scale=(0.1,), dimension=(3.0,), kernel=("flat",),
-                smoothing=(0.0, 2.0))
-    rows = [c for c in run_stability(grid, ["spectral", "scipy_bvp"], log=lambda _: None)
+    grid = Grid(p0=(0.99,), delta_phi=(0.01,), rate_scale=(0.1, 1.0), dimension=(3.0,), kernel=("flat",))
+    rows = [c for c in run_stability(grid, ["spectral", "scipy_bvp", "picard"], log=lambda _: None)
             if c.family == "coupled"]
-    assert {c.smoothing for c in rows} == {0.0, 2.0}
     assert all(c.unique == "yes" for c in rows)
     assert coverage(rows, "spectral", (3.0,)) == (2, 2)
     assert coverage(rows, AUTO_ROW, (3.0,)) == (2, 2)
+    assert coverage(rows, "spectral", (1.5,)) == (0, 0)
+
+
+def test_the_full_grid_has_its_smoothed_cells_where_a_method_runs_them():
+    from shearband.bench._stability import FULL, cell_models
+
+    coupled = [c for c, _ in cell_models(FULL) if c["family"] == "coupled"]
+    smoothed = [c for c in coupled if c["smoothing"] > 0]
+    assert {c["smoothing"] for c in coupled} == {0.0, 0.5, 2.0}
+    assert {c["kernel"] for c in smoothed} == {"flat"} and {c["p0"] for c in smoothed} == {0.3, 0.9, 0.99}
+    assert min(c["rate_scale"] for c in coupled) == 1e-3 and max(c["delta_phi"] for c in coupled) == 0.08

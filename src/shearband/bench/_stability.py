@@ -190,23 +190,25 @@ def run_stability(grid: Grid, methods: Sequence[str] | None = None,
                              unique="yes" if unique else "no", **coords))
             if cls != "correct":
                 log(f"  {method:<12} {_where(mine[-1])}: {cls}: {status} {reason[:110]}")
-        auto = _auto_row(model, mine)
+        auto = _auto_row(model, mine, names)
         rows = mine + ([auto] if auto is not None else [])
         any_correct = any(c.cls == "correct" for c in mine)
         cells += [dataclasses.replace(c, any_correct=any_correct) for c in rows]
     return cells
 
 
-def _auto_row(model: Model, rows: Sequence[Cell]) -> Cell | None:
-    """auto's row: the first row of the fallback chain not retried, else its last (see module doc)."""
+def _auto_row(model: Model, rows: Sequence[Cell], names: Sequence[str]) -> Cell | None:
+    """auto's row: the first row of the fallback chain not retried, else its last (see module
+    doc). None unless every method of the chain the map runs at the default rtol is in ``names``
+    (a partial map cannot say what auto does)."""
     try:
-        chain = [name for name, _ in fallback_chain(model)]
+        chain = [name for name, _ in fallback_chain(model) if knob_for(name).stability_rtol is None]
     except ValueError:
         return None
     by_method = {c.method: c for c in rows}
-    run = [by_method[m] for m in chain if m in by_method and knob_for(m).stability_rtol is None]
-    if not run:
+    if not chain or any(m not in names for m in chain):
         return None
+    run = [by_method[m] for m in chain]
     retry = {s.name for s in RETRY} | {"exception"}
     pick = next((c for c in run if c.status not in retry), run[-1])
     tried = ", ".join(c.method for c in run[: run.index(pick) + 1])
