@@ -99,7 +99,8 @@ class PyPDE(AbstractSolver):
 
     Unreachable tolerances are refused at once (``max_refinements``, with the tolerance that
     can be reached): :func:`floor_error` bounds the error at ``max_cells`` from below before any
-    relaxation (the uniform profiles at the ends of the density's range; order 2 in h). Flat
+    relaxation (the uniform profiles at the ends of the density's range; order 2 in h), unless
+    ``cells = max_cells`` (a fixed-resolution run, which has no estimate to reach anyway). Flat
     kernel without smoothing: a non-unique steady state is reported as ``non_unique``, checked
     at a pilot A before relaxing and at the final A after (:mod:`~shearband.numerics._uniqueness`).
     """
@@ -167,7 +168,8 @@ class PyPDE(AbstractSolver):
             return early
         floor = floor_error(model, self.max_cells, R)
         # The two-level estimate at max_cells is ~3 x its error, at least 3 x floor (order 2).
-        if 3.0 * floor > tol:
+        # cells = max_cells is a fixed-resolution run (one level, no estimate): not refused.
+        if 3.0 * floor > tol and self.cells < self.max_cells:
             return self._refused(model, grid, start, scale, floor, tol)
         residual_tol = max(RESIDUAL_FRACTION * tol, _RESIDUAL_FLOOR)
 
