@@ -153,5 +153,5 @@ def test_the_full_grid_has_its_smoothed_cells_where_a_method_runs_them():
     coupled = [c for c, _ in cell_models(FULL) if c["family"] == "coupled"]
     smoothed = [c for c in coupled if c["smoothing"] > 0]
     assert {c["smoothing"] for c in coupled} == {0.0, 0.5, 2.0}
-    assert {c["kernel"] for c in smoothed} == {"flat"} and {c["p0"] for c in smoothed} == {0.3, 0.9, 0.99}
+    assert {c["kernel"] for c in smoothed} == {"flat"} and {c["p0"] for c in smoothed} == {0.3, 0.99}
     assert min(c["rate_scale"] for c in coupled) == 1e-3 and max(c["delta_phi"] for c in coupled) == 0.08

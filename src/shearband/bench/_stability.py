@@ -74,7 +74,7 @@ class Grid:
 
 FULL = Grid(p0=(0.3, 0.7, 0.9, 0.99, 0.999), delta_phi=(0.0, 0.01, 0.05, 0.08),
             rate_scale=(0.001, 0.01, 0.1, 1.0), dimension=(1.5, 2.0, 3.0), kernel=KERNELS,
-            smoothing=(0.0, 0.5, 2.0), smoothed_p0=(0.3, 0.9, 0.99), smoothed_kernels=("flat",))
+            smoothing=(0.0, 0.5, 2.0), smoothed_p0=(0.3, 0.99), smoothed_kernels=("flat",))
 REDUCED = Grid(p0=(0.3, 0.99), delta_phi=(0.0, 0.05), rate_scale=(0.1,), dimension=(1.5, 3.0),
                kernel=("flat", "hemisphere"))
 

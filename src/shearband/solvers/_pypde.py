@@ -141,7 +141,7 @@ class PyPDE(AbstractSolver):
 
         return finish(method=self.name, grid=grid, velocity=nan, rate=nan, phi=nan,
                       log_p0=model.p0.log_p0, A=np.nan, r_scale=scale,
-                      status=Status.max_refinements, message=message, error_estimate=reach,
+                      status=Status.max_refinements, message=message, error_estimate=np.inf,
                       stats=Stats(nodes=self.max_cells), started=started)
 
     @classmethod
