@@ -8,6 +8,7 @@ from typing import Any
 from ._case import Case
 from ._result import Solution
 from .errors import CaseFileError, ConvergenceError
+from .numerics._threads import blas_limited
 from .solvers import AUTO, METHODS, fallback_chain, make_solver, solve_auto
 
 __all__ = ["solve"]
@@ -53,7 +54,8 @@ def solve(
                                 key="solver.method") from None
         if opts:
             raise CaseFileError("options need an explicit method", key="solver.options")
-        solution = solve_auto(case.model, case.output, rtol=rtol, atol=atol, transient=transient)
+        solution = blas_limited(solve_auto, case.model, case.output, rtol=rtol, atol=atol,
+                                transient=transient)
         assert solution is not None  # the chain is not empty
     else:
         solution = _solve_with(name, case, rtol, atol, opts)
@@ -78,4 +80,5 @@ def _solve_with(name: str, case: Case, rtol: float, atol: float, opts: dict[str,
         solver = make_solver(name, {"rtol": rtol, "atol": atol, **opts})
     except (TypeError, ValueError) as exc:
         raise CaseFileError(f"{case.source}: solver.options: {exc}", key="solver.options") from None
-    return dataclasses.replace(solver.solve(case.model, case.output), method_reason="requested")
+    return dataclasses.replace(blas_limited(solver.solve, case.model, case.output),
+                               method_reason="requested")

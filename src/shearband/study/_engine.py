@@ -12,6 +12,7 @@ composition depend only on the sweep file, so every path gives the same numbers,
 from __future__ import annotations
 
 import math
+import shutil
 import sys
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -24,10 +25,18 @@ import numpy as np
 from .._result import Attempt, Solution, Stats, Status
 from ..model import Model
 from ..numerics._batch import STATUSES, SolutionBatch, status_code
-from ..numerics._stack import make_stack
+from ..numerics._threads import blas_limited
 from ..solvers import RETRY, OutputGrid, make_solver, solve_auto
 from ._spec import Sweep, iter_regions
-from ._store import FLOAT_VARS, RegionWriter, create_store, export_netcdf, open_store
+from ._store import (
+    FLOAT_VARS,
+    RegionWriter,
+    check_netcdf_target,
+    consolidate,
+    create_store,
+    export_netcdf,
+    open_store,
+)
 
 __all__ = ["Job", "SweepReport", "plan_jobs", "run_job", "run_sweep"]
 
@@ -58,24 +67,32 @@ class SweepReport:
 
 
 def plan_jobs(sweep: Sweep, done: np.ndarray | None = None) -> list[Job]:
-    """The batches still to compute (all of them when ``done`` is None)."""
+    """The batches still to compute (all of them when ``done`` is None).
+
+    Each group of a batch is built directly as one stacked model from the sweep's plan: no
+    per-point object, and a stack pickles as a few arrays (cheap to ship to a Dask worker).
+    """
+    plan = sweep.plan
     index = np.arange(sweep.size).reshape(sweep.shape)
     jobs = []
     for region in iter_regions(sweep.shape, sweep.batch_size):
         if done is not None and np.all(done[region]):
             continue
         flat = index[region].ravel()
-        groups: dict[tuple[Any, ...], list[int]] = {}
-        points = sweep.points
-        for pos, i in enumerate(flat.tolist()):
-            groups.setdefault(points[i].group, []).append(pos)
+        of = plan.group_of[region].ravel()
         packed = []
-        for key, pos in groups.items():
-            models = [sweep.points[flat[j]].model for j in pos]
-            # A stack pickles as a few arrays: cheap to ship to a Dask worker.
-            packed.append((key[0], make_stack(models) or tuple(models), np.asarray(pos), key[2]))
+        for g in _in_order(of):
+            pos = np.flatnonzero(of == g)
+            packed.append((plan.groups[g].solver, plan.stack(g, flat[pos]), pos,
+                           plan.groups[g].auto))
         jobs.append(Job(region=region, size=len(flat), groups=tuple(packed), r=sweep.r))
     return jobs
+
+
+def _in_order(values: np.ndarray) -> list[int]:
+    """The distinct values, in order of first occurrence."""
+    distinct, first = np.unique(values, return_index=True)
+    return [int(v) for v in distinct[np.argsort(first)]]
 
 
 def _solve_group(key: tuple[Any, ...], models: Sequence[Model], r: np.ndarray) -> SolutionBatch:
@@ -110,7 +127,7 @@ def run_job(job: Job) -> dict[str, Any]:
     out["method_index"] = np.zeros(n, dtype=np.int64)
     names: list[str] = []
     for key, models, pos, auto in job.groups:
-        batch = _solve_group(key, models, job.r)
+        batch = blas_limited(_solve_group, key, models, job.r)  # small dense LA: one thread
         names.append(batch.method)
         for name in FLOAT_VARS:
             out[name][pos] = getattr(batch, name)
@@ -195,12 +212,17 @@ def run_sweep(
 
     start = time.perf_counter()
     out = Path(out)
+    if netcdf is not None:
+        check_netcdf_target(Path(netcdf), sweep)
+    done = None
     if out.exists():
         if not resume:
             raise DataFileError(f"{out}: already exists; use --resume to continue it, "
                                 "or a new -o path")
         done = open_store(out, sweep)
-    else:
+        if done is None:  # an unfinished creation of this sweep, with nothing done: redo it
+            shutil.rmtree(out)
+    if done is None:
         create_store(out, sweep)
         done = np.zeros(sweep.shape, dtype=bool)
     already = int(done.sum())
@@ -227,6 +249,7 @@ def run_sweep(
         if pending is not None:
             pending[1].result()
             finished(pending[0])
+    consolidate(out)
     if netcdf is not None:
         export_netcdf(out, Path(netcdf))
     return SweepReport(total=sweep.size, already_done=already, computed=computed,
