@@ -78,15 +78,24 @@ def test_pypde_refuses_an_unreachable_tolerance_at_once():
 
 def test_pypde_floor_is_second_order_and_a_lower_bound():
     c = case("dilatancy_coupled_2d").with_values({"model.kernel": "flat", "density.smoothing": 1.0})
-    R = domain_radius(c.model, truncation=float(np.log(1e3 / 1e-3)))
-    floors = [floor_error(c.model, n, R) for n in (64, 128, 256, 512)]
+    # Order 2 on the default domain (truncated where ln Pi <= -ln(1e3 / 1e-10): no truncation
+    # error at these cell counts).
+    R_tight = domain_radius(c.model, truncation=float(np.log(1e3 / 1e-10)))
+    floors = [floor_error(c.model, n, R_tight) for n in (64, 128, 256, 512)]
     orders = np.log2(np.array(floors[:-1]) / np.array(floors[1:]))
     assert np.all(np.abs(orders - 2.0) < 0.05)
-    # The coupled run's two-level estimate at 128 cells is at least 3 x the floor there.
-    sol = make_solver("pypde", {"rtol": 1e-3, "atol": 0.0, "cells": 64, "max_cells": 128}).solve(
+    tol = 1e-2
+    R = domain_radius(c.model, truncation=float(np.log(1e3 / tol)))
+    # Reachable at 128 cells (3 x floor = 1.0e-3 < 1e-2): relaxed, and the coupled run's
+    # two-level estimate there is at least 3 x the floor.
+    sol = make_solver("pypde", {"rtol": tol, "atol": 0.0, "cells": 64, "max_cells": 128}).solve(
         c.model, OutputGrid(r=(0.0, 1.0)))
-    assert np.isfinite(sol.error_estimate)
+    assert sol.stats.iterations == 2 and np.isfinite(sol.error_estimate)
     assert sol.error_estimate >= 3.0 * floor_error(c.model, 128, R) * 0.9
+    # Below that, refused: 5e-4 < 3 x floor(128).
+    refused = make_solver("pypde", {"rtol": 5e-4, "atol": 0.0, "cells": 64, "max_cells": 128}).solve(
+        c.model, OutputGrid(r=(0.0, 1.0)))
+    assert refused.stats.iterations == 0 and "Refused" in refused.message
 
 
 @pytest.mark.slow
