@@ -69,7 +69,8 @@ def test_too_few_cells_is_max_refinements():
     case = coupled_case(3.0, delta_phi=0.03, smoothing=2.0)
     sol = solve(case, "pypde", 1e-6, options={"cells": 32, "max_cells": 64}, throw=False)
     assert sol.status is Status.max_refinements
-    assert "at 64 cells" in sol.message
+    # Known before relaxing (issue 10, item 5): refused at once, naming the cap.
+    assert "max_cells = 64 cells" in sol.message and "Refused before relaxing" in sol.message
     assert sol.error_estimate > 1e-6
 
 

@@ -66,8 +66,9 @@ def test_fallback_where_the_local_equation_has_two_stable_branches():
     # dphi = 0.05 with rate_scale = 0.01 (a stability-grid cell): in the wall layer the local
     # equation has three roots at some nodes, two with slope < 1, so the slope check passes and
     # Newton hops between the branches (no convergence at 257 nodes). The bracketed route takes
-    # over; the resolution does not settle (the branch chosen changes with n) and the solve says
-    # so with max_refinements and an estimate far above the tolerance, not success.
+    # over; the resolution does not settle (the branch chosen changes with n). The steady state
+    # is not unique there, and the solve says so (issue 10, item 3): non_unique, not success and
+    # not max_refinements, with the run's estimate far above the tolerance in the message.
     model = case(FLAT, p0__p0_ref=0.7, density__delta_phi=0.05, density__rate_scale=0.01).model
     T, grid = truncation(model), _grid(model, 257)
     fast, steps, why = spectral._pointwise_newton(model, grid, T, None)
@@ -75,7 +76,8 @@ def test_fallback_where_the_local_equation_has_two_stable_branches():
     assert "did not converge in 30 steps on 257 nodes" in why
     solver = METHODS["spectral"]()
     sol = solver.solve(model, GRID)
-    assert sol.status is Status.max_refinements
+    assert sol.status is Status.non_unique
+    assert "spectral ended max_refinements" in sol.message
     assert sol.error_estimate > 1e3 * solver.rtol
     assert "the bracketed route (a root per node, Brent on A) solved it" in sol.message
 
@@ -83,7 +85,8 @@ def test_fallback_where_the_local_equation_has_two_stable_branches():
 def test_bistable_local_equation_is_reported():
     # phi_max just above phi_inf: d ln p0 / d phi is large and the local map phi -> phi_ss(P(phi))
     # has slope > 1 at a root, so the root is not unique. Newton hands the level to the
-    # bracketed route, which lands on such a root too and fails the level: solver_failed.
+    # bracketed route, which lands on such a root too and fails the level (no A); checked at the
+    # pilot's A, the local equation has several roots: non_unique (issue 10, item 3).
     model = case(FLAT, p0__phi_max=0.601, p0__p0_ref=0.9, density__rate_scale=0.01).model
     T, grid = truncation(model), _grid(model, 33)
     fast, _, why = spectral._pointwise_newton(model, grid, T, None)
@@ -91,5 +94,6 @@ def test_bistable_local_equation_is_reported():
     level = spectral._pointwise_bracketed(model, grid, T, None)
     assert not level.ok and "bistable dilatancy" in level.note and np.isnan(level.A)
     sol = METHODS["spectral"]().solve(model, GRID)
-    assert sol.status is Status.solver_failed
+    assert sol.status is Status.non_unique
+    assert "ended solver_failed (at a pilot's A)" in sol.message
     assert "has slope" in sol.message and "bistable dilatancy" in sol.message
