@@ -106,5 +106,6 @@ def test_auto_falls_back_below_the_spectral_round_off_floor():
     assert sol.attempts[0].method == "spectral" and sol.attempts[0].status.name in {
         s.name for s in RETRY}
     assert len(sol.attempts) >= 2 and sol.success
-    ref = make_solver("spectral", {}).solve(c.model, OutputGrid(r=(0.0,)))
-    assert ref.success and abs(sol.A / ref.A - 1) <= ref.rtol
+    spectral = make_solver("spectral", {})
+    ref = spectral.solve(c.model, OutputGrid(r=(0.0,)))
+    assert ref.success and abs(sol.A / ref.A - 1) <= spectral.rtol
