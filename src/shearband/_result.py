@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Solution", "Stats", "Status"]
+__all__ = ["Attempt", "Solution", "Stats", "Status"]
 
 
 class Status(enum.Enum):
@@ -28,6 +28,12 @@ class Status(enum.Enum):
     nonfinite = "A non-finite value (inf or NaN) appeared in the solution."
     unstable = "The integration is unstable on this domain: the result cannot be trusted."
     solver_failed = "The underlying solver reported a failure; see the message."
+    non_unique = (
+        "The steady state is not unique: the local equation phi = phi_ss(A K(r, phi)) has several "
+        "roots at some r, and a profile may jump between its branches there. Set smoothing > 0, "
+        "which selects one solution (a front of width ~ smoothing)."
+    )
+    # Append new statuses here: a member's position is its code in sweep stores (STATUSES).
 
     @property
     def success_flag(self) -> bool:
@@ -48,6 +54,21 @@ class Stats:
     """Final residual of the nonlinear system (NaN where there is none)."""
     wall_time_s: float = 0.0
     """Wall time of the solve in seconds."""
+
+
+@dataclass(frozen=True)
+class Attempt:
+    """One method ``auto`` ran for a solution: how it ended and what it cost."""
+
+    method: str
+    status: Status
+    wall_time_s: float
+    """Wall time of that method's solve in seconds."""
+    error_estimate: float
+
+    def summary(self) -> dict[str, Any]:
+        return {"method": self.method, "status": self.status.name,
+                "wall_time_s": self.wall_time_s, "error_estimate": self.error_estimate}
 
 
 def _readonly(a: Any) -> np.ndarray:
@@ -80,6 +101,8 @@ class Solution:
     error_estimate: float
     stats: Stats
     method_reason: str = ""
+    attempts: tuple[Attempt, ...] = ()
+    """Every method ``auto`` ran, in order (its fallback chain); empty for an explicit method."""
     _velocity: Callable[[np.ndarray], np.ndarray] | None = field(
         default=None, repr=False, compare=False
     )
@@ -115,6 +138,7 @@ class Solution:
             "r_1e": self.r_1e,
             "method": self.method,
             "method_reason": self.method_reason,
+            "attempts": [a.summary() for a in self.attempts],
             "status": self.status.name,
             "message": self.message,
             "success": self.success,

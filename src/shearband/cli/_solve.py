@@ -15,8 +15,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="solve a case file and write profile.csv, summary.json and profile.png",
         description="Solve the velocity profile of a case file. Writes OUTDIR/profile.csv "
         "(r,V,P,phi,p0), OUTDIR/summary.json and OUTDIR/profile.png, each atomically. "
-        "Exit code 0 on success, 1 when the solver did not converge (outputs written, "
-        "status recorded), 2 on bad input (nothing written).",
+        "Exit code 0 on success, 1 when the solver did not converge or the steady state is not "
+        "unique (outputs written, status recorded), 2 on bad input (nothing written).",
     )
     add_case_arguments(p, "out/<case name>")
     p.add_argument("--rtol", type=_tolerance, default=None, help="override [solver] rtol")
@@ -46,6 +46,8 @@ def run(args: argparse.Namespace) -> int:
             f"r_1e = {sol.r_1e:.10g}, error estimate {sol.error_estimate:.2g}, "
             f"{sol.stats.wall_time_s * 1e3:.3g} ms", out)
     if not sol.success:
-        sys.stderr.write(f"shearband solve: {sol.method} did not converge: {sol.message}\n")
+        # non_unique is an answer (several steady states), not a failure to converge.
+        what = "found no unique steady state" if sol.status.name == "non_unique" else "did not converge"
+        sys.stderr.write(f"shearband solve: {sol.method} {what}: {sol.message}\n")
         return 1
     return 0

@@ -36,6 +36,7 @@ from .._ranges import RANGES, in_range, phi_inside
 from ..errors import CaseFileError
 from ..model import Model
 from ..numerics._stack import ModelStack
+from ..solvers import AUTO
 
 __all__ = ["Group", "Plan", "build_plan"]
 
@@ -53,6 +54,8 @@ class Group:
     """(method, rtol, atol, sorted options)."""
     model: Model
     """The combo's template model; its numeric-axis numbers are replaced per point."""
+    auto: bool = False
+    """The method was chosen by ``auto``: a failed point runs the rest of its fallback chain."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -132,7 +135,8 @@ def build_plan(axes: Mapping[str, list[Any]], check: Check, resolve: Resolve,
     def group_id(combo: int, case: Case, method: str) -> int:
         if (combo, method) not in groups:
             groups[(combo, method)] = len(group_list)
-            group_list.append(Group(solver=solver_key(case, method), model=case.model))
+            group_list.append(Group(solver=solver_key(case, method), model=case.model,
+                                    auto=case.solver.method == AUTO))
         return groups[(combo, method)]
 
     first = {keys[p]: axes[keys[p]][0] for p in num_pos}
