@@ -37,10 +37,15 @@ def test_uniform_closed_form(D, p0, kernel):
     assert abs(sol.r_half - r_half) / r_half <= 1e-12
 
 
-@pytest.mark.parametrize("D, expected", [(2.0, (1.0, 1)), (3.0, (1.0, 2)), (1.5, (2.0, 1)),
-                                         (2.5, (2.0, 3)), (2.3, (1 / 1.3, 1))])
+@pytest.mark.parametrize("D, expected", [(2.0, (1.0, 1.0)), (3.0, (1.0, 2.0)), (1.5, (2.0, 1.0)),
+                                         (2.5, (2.0, 3.0)), (2.3, (4.0, 5.2)), (2.99, (3.0, 5.97)),
+                                         (1.2, (25.0, 5.0))])
 def test_radial_power_makes_the_integrand_analytic(D, expected):
-    assert radial_power(D) == pytest.approx(expected)
+    """q is always an integer (phi(t^q) analytic at the wall); a = q (D - 1) is an integer for a
+    rational D - 1 = a/q (q <= 4), else the least q with a >= 5."""
+    q, a = radial_power(D)
+    assert (q, a) == pytest.approx(expected, rel=1e-12)
+    assert q == int(q)
 
 
 # Prescribed profiles with the flat kernel, against mpmath at 30 digits (tests/reference.py).

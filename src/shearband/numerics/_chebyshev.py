@@ -14,8 +14,11 @@ from numpy.polynomial import chebyshev as C
 __all__ = [
     "barycentric_weights",
     "cc_nodes",
+    "coefficient_matrix",
     "differentiation_matrix",
+    "gauss_legendre",
     "interpolation_matrix",
+    "standard_chop",
     "tail_integration_matrix",
 ]
 
@@ -39,6 +42,74 @@ def barycentric_weights(n: int) -> np.ndarray:
     return _frozen(w)
 
 
+def _dct_matrix(n: int) -> np.ndarray:
+    """The DCT-I from values at the n extreme points to the interpolant's Chebyshev coefficients.
+
+    Node i is x_i = cos(pi (N - i) / N), N = n - 1; a_k = (2/N) sum_i'' f_i cos(pi k (N - i) / N),
+    with the end terms (i and k in {0, N}) halved. Integer argument reduction keeps cos exact.
+    """
+    N = n - 1
+    k, i = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    to_coef = (2.0 / N) * np.cos(np.pi * ((k * (N - i)) % (2 * N)) / N)
+    to_coef[:, [0, -1]] *= 0.5
+    to_coef[[0, -1], :] *= 0.5
+    return to_coef
+
+
+@functools.lru_cache(maxsize=64)
+def coefficient_matrix(n: int) -> np.ndarray:
+    """C with (C f)_k = a_k, the Chebyshev coefficients of the interpolant of f at the n extreme
+    points (p = sum_k a_k T_k). Written out (no LAPACK/BLAS), so it is bit-identical in every
+    process, like :func:`tail_integration_matrix`."""
+    return _frozen(_dct_matrix(n))
+
+
+@functools.lru_cache(maxsize=16)
+def gauss_legendre(m: int) -> tuple[np.ndarray, np.ndarray]:
+    """The m-point Gauss-Legendre rule on [-1, 1]: (nodes, weights), exact to degree 2m - 1."""
+    x, w = np.polynomial.legendre.leggauss(m)
+    return _frozen(x), _frozen(w)
+
+
+def standard_chop(coeffs: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """Where each row of Chebyshev coefficients (b, n) may be chopped: (cutoff (b,), happy (b,)).
+
+    Chebfun's ``standardChop`` (Aurentz & Trefethen, "Chopping a Chebyshev series", ACM TOMS 43,
+    2017), vectorised over rows. With the monotone envelope e_j = max_{k >= j} |c_k| / max |c|
+    (j = 1..n, floored at 1e-300), a plateau starts at the first j whose envelope falls by less
+    than the factor r = 3 (1 - log e_j / log tol) from j to j2 = round(1.25 j + 5) <= n (the
+    decay test: once e_j < tol, r < 0 and any j2 qualifies). No plateau: not happy, cutoff n.
+    With one, j2 is lowered to 1 + #{e >= tol^(7/6)} if that is smaller, and the cutoff is where
+    log10 max(e_j, tol^(7/6)) plus the ramp from 0 to -log10(tol) / 3 over j = 1..j2 is least,
+    minus one (at least 1): the coefficients kept are c_0 .. c_{cutoff-1}. (Chebfun cuts at the
+    plateau point itself when the envelope there is exactly 0; the floor makes that the ramp's
+    choice instead.) Fewer than 17 coefficients are never happy.
+    """
+    b, n = coeffs.shape
+    if n < 17 or tol >= 1.0:
+        return np.full(b, n), np.zeros(b, dtype=bool)
+    j, j2, k = _chop_tables(n)
+    env = np.maximum.accumulate(np.abs(coeffs)[:, ::-1], axis=1)[:, ::-1]
+    env = np.maximum(env / np.maximum(env[:, :1], 1e-300), 1e-300)
+    e1 = env[:, j - 1]
+    plateau = env[:, j2 - 1] > e1 * (3.0 * (1.0 - np.log(e1) / np.log(tol)))
+    first = np.argmax(plateau, axis=1)
+    happy = plateau[np.arange(b), first]
+    floor = tol ** (7.0 / 6.0)
+    top = np.minimum(j2[first], np.sum(env >= floor, axis=1) + 1)[:, None]
+    cc = np.log10(np.maximum(env, floor)) + (k - 1) * ((-np.log10(tol) / 3.0) / (top - 1))
+    cutoff = np.maximum(np.argmin(np.where(k <= top, cc, np.inf), axis=1), 1)
+    return np.where(happy, cutoff, n), happy
+
+
+@functools.lru_cache(maxsize=16)
+def _chop_tables(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """standardChop's 1-based j, j2 = round(1.25 j + 5) <= n, and k = 1..n."""
+    j = np.arange(2, n + 1)
+    j2 = np.round(1.25 * j + 5.0).astype(np.intp)
+    return _frozen(j[j2 <= n]), _frozen(j2[j2 <= n]), _frozen(np.arange(1, n + 1))
+
+
 @functools.lru_cache(maxsize=64)
 def tail_integration_matrix(n: int) -> np.ndarray:
     """S with (S f)_k = Integral_{x_k}^{1} p(x) dx, p the interpolant of f at the nodes.
@@ -50,14 +121,7 @@ def tail_integration_matrix(n: int) -> np.ndarray:
     and Dask-worker results are compared bit for bit).
     """
     x = cc_nodes(n)
-    N = n - 1
-    # Node i is x_i = cos(pi (N - i) / N); a_k = (2/N) sum_i'' f_i cos(pi k (N - i) / N),
-    # with the end terms (i and k in {0, N}) halved. Integer argument reduction keeps cos exact.
-    k, i = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
-    to_coef = (2.0 / N) * np.cos(np.pi * ((k * (N - i)) % (2 * N)) / N)
-    to_coef[:, [0, -1]] *= 0.5
-    to_coef[[0, -1], :] *= 0.5
-    anti = C.chebint(to_coef, lbnd=-1.0, axis=0)
+    anti = C.chebint(_dct_matrix(n), lbnd=-1.0, axis=0)
     at_nodes = np.einsum("ik,kj->ij", C.chebvander(x, n), anti)
     at_one = np.einsum("ik,kj->ij", C.chebvander(np.ones(1), n), anti)
     return _frozen(at_one - at_nodes)

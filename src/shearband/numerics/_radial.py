@@ -14,24 +14,51 @@ import numpy as np
 
 from ..model import Model
 
-__all__ = ["TRUNCATION", "max_log_p0", "max_log_p0_stack", "radial_power"]
+__all__ = ["TRUNCATION", "band_too_wide", "max_log_p0", "max_log_p0_stack", "radial_power"]
 
 #: The domain ends where ln Pi <= -TRUNCATION: V there is about exp(-40) ~ 4e-18 wall speeds.
 TRUNCATION = 40.0
 
+#: Without a rational D - 1 = a/q, q is the least integer with a = q (D - 1) >= this.
+_MIN_POWER = 5.0
+
+#: The largest band the float range holds: ln of the radius (grain diameters) where ln Pi = -40.
+_LOG_MAX_RADIUS = float(np.log(1e300))
+
 
 @functools.lru_cache(maxsize=64)
-def radial_power(dimension: float) -> tuple[float, int]:
-    """The substitution r = t^q and the exponent a = q (D-1), so that N_g = t^a.
+def radial_power(dimension: float) -> tuple[float, float]:
+    """The substitution r = t^q (q an integer) and the exponent a = q (D-1), so that N_g = t^a.
 
-    K dr = q t^(a-1) Pi(t^q) dt. For D - 1 = a/q with q <= 4 (D = 1.5, 2, 2.5, 3, ...) q is an
-    integer and the integrand is analytic in t; otherwise q = 1/(D-1), a = 1, which removes the
-    r^(D-2) singularity at the wall and keeps the uniform-p0 integrand an exact exponential.
+    K dr = q t^(a-1) Pi(t^q) dt, with phi(t^q) analytic in t because q is an integer. For
+    D - 1 = a/q with q <= 4 (D = 1.5, 2, 2.5, 3, ...) a is an integer too and the integrand is
+    analytic in t. Otherwise no integer q makes both t^q and N_g = t^a analytic at the wall:
+    q is the least integer with a >= 5, so that the singular part of the integrand, t^(a-1) and
+    Pi = exp(t^a <ln p0>), has about 2a continuous derivatives and Chebyshev coefficients falling
+    like n^-(2a-1) (measured: round-off at 65 nodes for D near 3). (q = 1/(D-1), a = 1 would
+    instead leave phi(t^q) with a branch point t^q at the wall: 1e-10 at 1025 nodes, issue 14.)
     """
     frac = Fraction(dimension - 1.0).limit_denominator(4)
     if abs(float(frac) - (dimension - 1.0)) < 1e-13:
-        return float(frac.denominator), frac.numerator
-    return 1.0 / (dimension - 1.0), 1
+        return float(frac.denominator), float(frac.numerator)
+    q = float(np.ceil(_MIN_POWER / (dimension - 1.0) - 1e-9))  # 1e-9: D = 1.2 gives q = 25
+    return q, q * (dimension - 1.0)
+
+
+def band_too_wide(dimension: float, log_p0: float) -> str | None:
+    """Why the band of a scene whose least negative ln p0 is ``log_p0`` cannot be represented,
+    or None. Its width scale (TRUNCATION / -ln p0)^(1/(D-1)) (grain diameters, where ln Pi
+    reaches -40) grows without bound as D -> 1; beyond 1e300 no float radius reaches the
+    band's end (V tends to p0 for every representable r > 0: the band degenerates into a slip
+    at the wall).
+    """
+    log_radius = np.log(TRUNCATION / -log_p0) / (dimension - 1.0)
+    if log_radius <= _LOG_MAX_RADIUS:
+        return None
+    return (f"model.dimension = {dimension!r}: the band reaches ln Pi = -{TRUNCATION:g} at "
+            f"r = 10^{log_radius / np.log(10.0):.4g} grain diameters (at p0 = "
+            f"{np.exp(log_p0):.6g}), beyond the floating-point range (1e300): expected D - 1 >= "
+            f"{np.log(TRUNCATION / -log_p0) / _LOG_MAX_RADIUS:.3g} for this p0")
 
 
 def max_log_p0(model: Model) -> float:

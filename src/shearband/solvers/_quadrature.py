@@ -1,12 +1,13 @@
 """Spectral quadrature for prescribed density profiles: one scene, or a stack solved at once.
 
-The single solve is the batched solve with B = 1: one refinement loop (:func:`_refine`) works on
+The single solve is the batched solve with B = 1: one level loop (:func:`_refine`) works on
 arrays of shape (B, n) whatever B is, and one interpolation (:func:`_velocity`) and one Newton
 iteration for the band radii (:func:`_radii`) serve both.
 """
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -17,15 +18,22 @@ import numpy as np
 from .._result import Solution, Stats, Status
 from ..model import Model
 from ..numerics._batch import STATUSES, SolutionBatch, status_code
-from ..numerics._chebyshev import barycentric_weights, cc_nodes, tail_integration_matrix
+from ..numerics._chebyshev import (
+    barycentric_weights,
+    cc_nodes,
+    coefficient_matrix,
+    gauss_legendre,
+    standard_chop,
+    tail_integration_matrix,
+)
 from ..numerics._output import OutputGrid, finish
-from ..numerics._radial import TRUNCATION, max_log_p0_stack, radial_power
+from ..numerics._radial import TRUNCATION, band_too_wide, max_log_p0, max_log_p0_stack, radial_power
 from ..numerics._stack import ModelStack, stack_models, take
 from ._base import AbstractSolver
 
 __all__ = ["Quadrature"]
 
-_FIRST_NODES = 33
+_FIRST_NODES = 65
 _SUCCESS, _MAXREF, _NONFINITE = (
     status_code(Status.success), status_code(Status.max_refinements), status_code(Status.nonfinite)
 )
@@ -49,17 +57,22 @@ class Quadrature(AbstractSolver):
     integrand is interpolated at n Chebyshev extreme points and integrated cumulatively
     (Clenshaw-Curtis) for V at every node; the tail beyond T is added from the asymptote
     Integral_T^inf ~ g(T) T / (a |ln Pi(T)|). The kernel average uses a Gauss(-Jacobi) rule of
-    (n + 1)/2 points. n doubles (33, 65, 129, ...) until the change of A (relative) and of V at
-    the shared nodes, and the interpolation error of ln Pi at the density's feature radii
-    (weighted by Pi there, see :func:`_unresolved`), fall below ``atol + rtol``; that, a bound
-    on the coarser level's error, is the reported error estimate. Convergence is geometric in n for analytic profiles.
-    V between nodes is the barycentric interpolant in t; r_half and r_1e are its roots, by Newton.
+    (n + 1)/2 points. One level of n = 65 nodes is evaluated; the Chebyshev coefficients of its
+    integrand decide whether it has converged (Chebfun's ``standardChop``: a plateau below
+    atol + rtol, see :func:`_estimate`), and n doubles (129, 257, ...) only when they say not.
+    A level is accepted when, besides, the interpolation error of ln Pi at the density's feature
+    radii (weighted by Pi there, see :func:`_unresolved`) is below atol + rtol; the estimate is
+    the larger of the two. Convergence is geometric in n for analytic profiles.
+
+    V between nodes is the barycentric interpolant in t, and where that falls below 1e-3 the
+    tail integral from r, summed from positive Gauss-Legendre pieces (relative accuracy in the
+    tail, see :func:`_tail_velocity`); r_half and r_1e are roots of the interpolant, by Newton.
 
     :meth:`solve_batch` solves a stack of models (same D, kernel, law and density types) with
     the same loop on (B, n) arrays: each scene has its own T and stops at its own level.
 
-    Options: ``nodes`` fixes n (2^m + 1; the estimate then compares with (n + 1)/2 nodes),
-    ``max_nodes`` caps the adaptive n, ``kernel_nodes`` fixes the kernel rule's size.
+    Options: ``nodes`` fixes n (2^m + 1), ``max_nodes`` caps the adaptive n, ``kernel_nodes``
+    fixes the kernel rule's size.
     """
 
     name: ClassVar[str] = "quadrature"
@@ -81,11 +94,11 @@ class Quadrature(AbstractSolver):
     def unsupported(cls, model: Model) -> str | None:
         if not model.density.prescribed:
             return f"the {model.density.name!r} density is not a prescribed profile"
-        return None
+        return band_too_wide(model.dimension, max_log_p0(model))
 
     def _levels(self) -> list[int]:
         if self.nodes is not None:
-            return [(self.nodes + 1) // 2, self.nodes]
+            return [self.nodes]
         levels, n = [], min(_FIRST_NODES, self.max_nodes)
         while n <= self.max_nodes:
             levels.append(n)
@@ -97,24 +110,29 @@ class Quadrature(AbstractSolver):
             return 1
         return self.kernel_nodes if self.kernel_nodes is not None else max(8, (n + 1) // 2)
 
-    def _message(self, code: int, err: float, n: int) -> str:
+    def _message(self, code: int, err: float, happy: bool, n: int) -> str:
         status = STATUSES[code]
         if code == _MAXREF:
             tol = self.atol + self.rtol
-            return (f"error estimate {err:.3g} > atol + rtol = {tol:.3g} at {n} nodes. "
-                    f"{status.value}")
+            if err > tol:
+                return (f"error estimate {err:.3g} > atol + rtol = {tol:.3g} at {n} nodes. "
+                        f"{status.value}")
+            return (f"error estimate {err:.3g} at {n} nodes, but the integrand's Chebyshev "
+                    f"coefficients reach no plateau below atol + rtol = {tol:.3g}. {status.value}")
         return status.value
 
-    def _messages(self, code: np.ndarray, err: np.ndarray, nodes: np.ndarray) -> tuple[str, ...]:
+    def _messages(self, ref: _Refined, code: np.ndarray) -> tuple[str, ...]:
         messages = [Status.success.value] * len(code)
         for i in np.nonzero(code != _SUCCESS)[0]:
-            messages[i] = self._message(int(code[i]), float(err[i]), int(nodes[i]))
+            messages[i] = self._message(int(code[i]), float(ref.err[i]), bool(ref.happy[i]),
+                                        int(ref.nodes[i]))
         return tuple(messages)
 
     def solve(self, model: Model, grid: OutputGrid) -> Solution:
         start = time.perf_counter()
-        self.check(model)
-        q, a = radial_power(model.dimension)
+        if not model.density.prescribed:
+            self.check(model)
+        q, a = radial_power(model.dimension)  # the band's width is checked by _scan
         ref = _refine(self, model, np.array([model.density.phi_range()]), q, a)
         (n, (_, V, log_pi)), = ref.groups.items()
         n_s = self._kernel_size(model.kernel, n)
@@ -123,15 +141,18 @@ class Quadrature(AbstractSolver):
             r_half, r_1e = _radii(q, a, T, A, V, log_pi)[0]
         else:
             r_half = r_1e = np.nan
+        D = model.dimension
 
         def velocity(r: np.ndarray) -> np.ndarray:
             r = np.asarray(r, dtype=float)
-            return _velocity(model, q, a, T, A, V, n_s, r.reshape(-1))[0].reshape(r.shape)
+            return _velocity(model, q, a, T, A, V, log_pi, n_s, r.reshape(-1))[0].reshape(r.shape)
 
         def rate(r: np.ndarray) -> np.ndarray:
             r = np.asarray(r, dtype=float)
-            with np.errstate(divide="ignore"):  # P(0) is infinite for D < 2
-                return A[0] * r ** (model.dimension - 2.0) * np.exp(model.log_pi(r, n_s))
+            # P(0) is infinite for D < 2; in logarithms, r = 1e200 gives 0 rather than inf * 0.
+            with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
+                log_rate = np.log(A[0]) + (D - 2.0) * np.log(r) + model.log_pi(r, n_s)
+            return np.exp(log_rate)
 
         code, err = int(ref.code[0]), float(ref.err[0])
         return finish(
@@ -142,9 +163,9 @@ class Quadrature(AbstractSolver):
             phi=model.density.phi,
             log_p0=model.p0.log_p0,
             A=A[0],
-            r_scale=T[0] ** q / TRUNCATION ** (1.0 / (model.dimension - 1.0)),
+            r_scale=T[0] ** q / TRUNCATION ** (1.0 / (D - 1.0)),
             status=STATUSES[code],
-            message=self._message(code, err, n),
+            message=self._message(code, err, bool(ref.happy[0]), n),
             error_estimate=err,
             stats=Stats(evaluations=int(ref.evaluations[0]), nodes=n,
                         iterations=int(ref.iterations[0])),
@@ -164,13 +185,14 @@ class Quadrature(AbstractSolver):
             for m in models:
                 self.check(m)
             return super().solve_batch(models, r)
-        self.check(stacked)  # a stack shares its density type
         if isinstance(models, ModelStack):
             ranges = models.phi_ranges
         else:
             ranges = np.array([m.density.phi_range() for m in models])
-        r = np.asarray(r, dtype=float)
+        if not stacked.density.prescribed:
+            self.check(stacked)  # a stack shares its density type
         q, a = radial_power(stacked.dimension)
+        r = np.asarray(r, dtype=float)
         ref = _refine(self, stacked, ranges, q, a)
         B = len(models)
         V_out = np.empty((B, r.size))
@@ -179,7 +201,7 @@ class Quadrature(AbstractSolver):
             sub = take(stacked, rows) if len(rows) < B else stacked
             n_s = self._kernel_size(stacked.kernel, n)
             T, A = ref.T[rows], ref.A[rows]
-            V_out[rows] = _velocity(sub, q, a, T, A, V, n_s, r)
+            V_out[rows] = _velocity(sub, q, a, T, A, V, log_pi, n_s, r)
             ok = np.isfinite(A)
             if np.all(ok):
                 radii[rows] = _radii(q, a, T, A, V, log_pi)
@@ -199,7 +221,7 @@ class Quadrature(AbstractSolver):
             r_1e=radii[:, 1],
             error_estimate=ref.err,
             status=code.astype(np.int8),
-            message=self._messages(code, ref.err, ref.nodes),
+            message=self._messages(ref, code),
             evaluations=ref.evaluations,
             nodes=ref.nodes,
         )
@@ -210,73 +232,77 @@ class _Refined:
     """Per-scene results of :func:`_refine` (arrays of shape (B,)).
 
     ``groups`` maps each final node count n to (rows, V and ln Pi at the n nodes of those rows).
+    ``happy``: the coefficient tail of the last level reached a plateau (see :func:`_estimate`).
     """
 
     T: np.ndarray
     A: np.ndarray
     err: np.ndarray
     code: np.ndarray
+    happy: np.ndarray
     nodes: np.ndarray
     evaluations: np.ndarray
     iterations: np.ndarray
     groups: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]
 
 
-def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, a: int) -> _Refined:
+def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, a: float
+            ) -> _Refined:
     """The level loop, for B scenes at once (``model`` a stack, ``phi_ranges`` shape (B, 2)).
 
-    Every scene has its own T. At each level the scenes still running are evaluated together;
-    a scene stops at the first level whose change from the previous one is <= atol + rtol (or
-    whose values are not finite) and drops out of the stack, so the rest go on alone.
+    Every scene has its own T. Each level is one Clenshaw-Curtis evaluation; its error estimate
+    comes from the Chebyshev coefficients of its own integrand (:func:`_estimate`), so a scene
+    stops at the first level whose coefficients reach a plateau below atol + rtol and whose
+    nodes resolve the density's features (or whose values are not finite), and drops out of the
+    stack; only the others go on to twice the nodes.
     """
     B = len(phi_ranges)
-    T = truncation_radius(model, q, a, solver._kernel_size(model.kernel, _FIRST_NODES), phi_ranges)
+    n_scan = solver._kernel_size(model.kernel, _FIRST_NODES)
+    T, exact, probes = _scan(model, q, a, n_scan, phi_ranges)
     tol = solver.atol + solver.rtol
     out = _Refined(T=T, A=np.full(B, np.nan), err=np.full(B, np.inf),
-                   code=np.full(B, _MAXREF), nodes=np.zeros(B, dtype=np.int64),
-                   evaluations=np.zeros(B, dtype=np.int64),
+                   code=np.full(B, _MAXREF), happy=np.zeros(B, dtype=bool),
+                   nodes=np.zeros(B, dtype=np.int64),
+                   evaluations=np.full(B, probes * n_scan, dtype=np.int64),
                    iterations=np.zeros(B, dtype=np.int64), groups={})
     levels = solver._levels()
     rows = np.arange(B)
     half_T = 0.5 * T[:, None]
-    prev: tuple[np.ndarray, np.ndarray, int, np.ndarray] | None = None
+    prev: tuple[int, np.ndarray] | None = None
     for level, n in enumerate(levels):
         n_s = solver._kernel_size(model.kernel, n)
         t = half_T * (1.0 + cc_nodes(n))
-        if prev is not None and prev[2] == n_s:
+        if prev is not None and prev[0] == n_s:
             # Nested nodes, same kernel rule: only the new (odd) nodes need the model.
             log_pi = np.empty(t.shape)
-            log_pi[:, ::2] = prev[3]
+            log_pi[:, ::2] = prev[1]
             log_pi[:, 1::2] = model.log_pi(t[:, 1::2] ** q, n_s)
             out.evaluations[rows] += (n // 2) * n_s
         else:
             log_pi = model.log_pi(t**q, n_s)
             out.evaluations[rows] += n * n_s
         out.iterations[rows] += 1
-        A, V = rate_integral(log_pi, t, half_T, q, a)
-        finite = np.isfinite(V).all(axis=1)  # V[:, 0] = A cum[0]: finite V means finite A
-        if prev is not None:
-            with np.errstate(invalid="ignore"):
-                err = np.maximum(np.abs(A - prev[0]) / np.abs(A),
-                                 np.max(np.abs(V[:, ::2] - prev[1]), axis=1))
-            err = np.maximum(err, V[:, -1])
-            candidate = finite & (err <= tol)
-            if candidate.any():
-                # Only a level about to be accepted needs the check that it resolves the profile
-                # (applied and counted per scene, so a scene's numbers do not depend on its batch).
-                miss, probes = _unresolved(model, q, log_pi, half_T, n_s)
-                out.evaluations[rows[candidate]] += probes
-                err = np.where(candidate, np.maximum(err, miss), err)
-            converged = finite & (err <= tol)
-        else:
-            err = np.full(len(rows), np.inf)
-            converged = np.zeros(len(rows), dtype=bool)
+        g = integrand(log_pi, t, q, a)
+        A, V = _integrate(g, log_pi, half_T, a)
+        with np.errstate(invalid="ignore"):
+            finite = np.isfinite(V).all(axis=1)  # V[:, 0] = A cum[0]: finite V means finite A
+            err, happy = _estimate(g, A, half_T, V, tol)
+        candidate = finite & happy & (err <= tol)
+        if candidate.any():
+            # Only a level about to be accepted needs the check that it resolves the profile
+            # (applied and counted per scene, so a scene's numbers do not depend on its batch).
+            # The scan's ln Pi at the feature radii serves when its kernel rule is this level's.
+            known = exact[rows] if exact is not None and n_s == n_scan else None
+            miss, probes = _unresolved(model, q, log_pi, half_T, n_s, known)
+            out.evaluations[rows[candidate]] += probes
+            err = np.where(candidate, np.maximum(err, miss), err)
+        converged = candidate & (err <= tol)
         stop = converged | ~finite
         if level == len(levels) - 1:
             stop[:] = True
         if stop.any():
             done = rows[stop]
-            out.A[done], out.nodes[done] = A[stop], n
+            out.A[done], out.nodes[done], out.happy[done] = A[stop], n, happy[stop]
             out.err[done] = np.where(finite[stop], err[stop], np.inf)
             out.code[done] = np.where(converged[stop], _SUCCESS,
                                       np.where(finite[stop], _MAXREF, _NONFINITE))
@@ -285,40 +311,107 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
                 break
             keep = ~stop
             rows, half_T, model = rows[keep], half_T[keep], take(model, keep)
-            A, V, log_pi = A[keep], V[keep], log_pi[keep]
-        prev = (A, V, n_s, log_pi)
+            log_pi = log_pi[keep]
+        prev = (n_s, log_pi)
     return out
 
 
-def _unresolved(model: Model, q: float, log_pi: np.ndarray, half_T: np.ndarray, n_kernel: int
-                ) -> tuple[np.ndarray, int]:
+def _estimate(g: np.ndarray, A: np.ndarray, half_T: np.ndarray, V: np.ndarray, tol: float
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """(error estimate, happy) of one level from the Chebyshev coefficients of its integrand.
+
+    h_k = A (T/2) c_k(g) are the coefficients of -dV/dx on [-1, 1] (x the Chebyshev variable),
+    so an error of sum |h_k| over the dropped k is an error of that size in V (wall speeds) and
+    in A (relative). Chebfun's ``standardChop`` decides whether they reach a plateau below
+    ``tol`` (``happy``: the level has converged and n needs no doubling). The estimate is the
+    envelope max_{k >= cutoff} |h_k| (the noise plateau) when happy; otherwise the size of the
+    still-decaying tail, max |h| over the last coefficient times 2 / (1 - rho), rho the decay
+    factor per degree over the upper half. V at T, the truncation's own bound, is added.
+    """
+    b, n = g.shape
+    h = np.abs((A * half_T[:, 0])[:, None] * np.vecdot(coefficient_matrix(n), g[:, None, :]))
+    cutoff, happy = standard_chop(h, tol)
+    env = np.maximum.accumulate(h[:, ::-1], axis=1)[:, ::-1]
+    half = n // 2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rho = np.minimum((env[:, -1] / env[:, half]) ** (1.0 / (n - 1 - half)), 0.99)
+    rho = np.where(np.isfinite(rho), rho, 0.99)
+    tail = env[:, -1] * 2.0 / (1.0 - rho)
+    est = np.where(happy, env[np.arange(b), np.minimum(cutoff, n - 1)], tail)
+    return np.maximum(est, V[:, -1]), happy
+
+
+def _scan(model: Model, q: float, a: float, n_kernel: int, phi_ranges: np.ndarray,
+          scan: int = 64) -> tuple[np.ndarray, np.ndarray | None, int]:
+    """(T (B,), ln Pi at the density's feature radii (B, m) or None, radii evaluated): one
+    model evaluation.
+
+    T is :func:`truncation_radius`'s; the feature radii's ln Pi (for :func:`_unresolved`) is
+    evaluated in the same call as the truncation scan. Raises ``ValueError`` when a scene's
+    band is beyond the float range (:func:`band_too_wide`, the quadrature's ``unsupported``).
+    """
+    log_p0 = max_log_p0_stack(model, phi_ranges)
+    wide = band_too_wide(model.dimension, float(np.max(log_p0)))
+    if wide is not None:
+        raise ValueError(f"quadrature: {wide}")
+    T_b = (TRUNCATION / -log_p0) ** (1.0 / a)
+    t = T_b[:, None] * _scan_points(scan)
+    r = t**q if q != 1.0 else t
+    r_p = model.density.feature_radii()
+    m = r_p.shape[1]
+    if m:
+        r = np.concatenate([r, np.broadcast_to(r_p, (len(t), m))], axis=1)
+    log_pi = model.log_pi(r, n_kernel)
+    above = log_pi[:, :scan] > -(TRUNCATION + 4.0)
+    last = scan - 1 - np.argmax(above[:, ::-1], axis=1)
+    index = np.where(np.any(above, axis=1), np.minimum(last + 1, scan - 1), 0)
+    # Rounded up to a power of 2^(1/8) (a longer domain still truncates safely, and costs at
+    # most 9 % in resolution): scenes of a batch then share node sets and interpolation
+    # matrices for their output grid.
+    T = np.exp2(np.ceil(8.0 * np.log2(t[np.arange(len(t)), index])) / 8.0)
+    return T, (log_pi[:, scan:] if m else None), scan + m
+
+
+@functools.lru_cache(maxsize=4)
+def _scan_points(scan: int) -> np.ndarray:
+    u = np.arange(1, scan + 1) / scan
+    u.setflags(write=False)
+    return u
+
+
+def _unresolved(model: Model, q: float, log_pi: np.ndarray, half_T: np.ndarray, n_kernel: int,
+                exact: np.ndarray | None) -> tuple[np.ndarray, int]:
     """How badly the nodes miss the density's features: max over its ``feature_radii`` r_p of
     |ln Pi interpolated from the nodes - ln Pi(r_p)| Pi(r_p), per scene; and the evaluations.
 
-    Two levels can agree while both step over a dilated layer far thinner than the band (D = 1.5
-    with p0 -> 1: the first node beyond the wall sits thousands of grains out). The relative
-    error of K near r_p is the error of ln Pi there, and the weight Pi(r_p) (about V(r_p))
-    bounds its share of V, so this is added to the error estimate.
+    ``exact`` holds ln Pi(r_p) when known (from :func:`_scan`), else it is evaluated with the
+    level's kernel rule of ``n_kernel`` points. Two levels can
+    agree while both step over a dilated layer far thinner than the band (D = 1.5 with p0 -> 1:
+    the first node beyond the wall sits thousands of grains out). The relative error of K near
+    r_p is the error of ln Pi there, and the weight Pi(r_p) (about V(r_p)) bounds its share of
+    V, so this is added to the error estimate.
     """
     r_p = model.density.feature_radii()
     b, m = log_pi.shape[0], r_p.shape[1]
     if m == 0:
         return np.zeros(b), 0
     r_p = np.broadcast_to(r_p, (b, m))
+    probes = 0
+    if exact is None:
+        exact, probes = model.log_pi(r_p, n_kernel), m * n_kernel
     x = (r_p ** (1.0 / q) if q != 1.0 else r_p) / half_T - 1.0
-    exact = model.log_pi(r_p, n_kernel)
     with np.errstate(over="ignore"):
         miss = np.abs(_interpolate(log_pi, np.minimum(x, 1.0)) - exact) * np.exp(np.minimum(exact, 0.0))
-    return np.max(np.where(x < 1.0, miss, 0.0), axis=1), m * n_kernel
+    return np.max(np.where(x < 1.0, miss, 0.0), axis=1), probes
 
 
-def integrand(log_pi: Any, t: Any, q: float, a: int, xp: Any = np) -> Any:
+def integrand(log_pi: Any, t: Any, q: float, a: float, xp: Any = np) -> Any:
     """g(t) = q t^(a-1) Pi(t^q) from ln Pi at t: the rate integrand in t (K dr = g dt, K in
     1/grain diameter)."""
     return q * t ** (a - 1) * xp.exp(log_pi) if a != 1 else q * xp.exp(log_pi)
 
 
-def rate_integral(log_pi: Any, t: Any, half_T: Any, q: float, a: int, xp: Any = np
+def rate_integral(log_pi: Any, t: Any, half_T: Any, q: float, a: float, xp: Any = np
                   ) -> tuple[Any, Any]:
     """A and V at the nodes from ln Pi at the nodes t (b, n) of [0, T] (``half_T`` = T/2, (b, 1)).
 
@@ -328,8 +421,12 @@ def rate_integral(log_pi: Any, t: Any, half_T: Any, q: float, a: int, xp: Any = 
     by the Clenshaw-Curtis tail-integration matrix and the tail asymptote
     g(T) T / (a |ln Pi(T)|). Written once for numpy and ``xp = jax.numpy`` (the fit's Jacobian).
     """
-    g = integrand(log_pi, t, q, a, xp)
-    n = t.shape[1]
+    return _integrate(integrand(log_pi, t, q, a, xp), log_pi, half_T, a, xp)
+
+
+def _integrate(g: Any, log_pi: Any, half_T: Any, a: float, xp: Any = np) -> tuple[Any, Any]:
+    """:func:`rate_integral` from the integrand g at the nodes."""
+    n = g.shape[1]
     # vecdot (one dot product per row and node, never split across threads), not matmul: a
     # scene's numbers then depend neither on the other scenes of its batch nor on the BLAS
     # thread count (a threaded gemv splits its sums; Dask workers run BLAS single-threaded).
@@ -394,76 +491,146 @@ def _interpolation_matrix(n: int, x: np.ndarray) -> np.ndarray:
     return W
 
 
-def _velocity(model: Model, q: float, a: int, T: np.ndarray, A: np.ndarray, V: np.ndarray,
-              n_kernel: int, r: np.ndarray) -> np.ndarray:
-    """V at radii r (m,) of b solved scenes (node values V (b, n), domain ends T, constants A).
+#: Below this V (wall speeds) the interpolant of V, accurate to ~1e-16 absolute, is not
+#: accurate relative to V; there V is the tail integral (:func:`_tail_velocity`).
+_TAIL_V = 1e-3
+#: Gauss-Legendre points per panel between neighbouring nodes in :func:`_tail_velocity`.
+_PANEL_POINTS = 8
 
-    Inside [0, T] the interpolant: scenes with the same T (T is quantised, see
-    :func:`truncation_radius`) share their barycentric terms. Beyond T (V < 1e-17) the
-    asymptote
-    V = A Integral_t^inf g ~ A g(t) t / (a |ln Pi(t)|).
+
+def _velocity(model: Model, q: float, a: float, T: np.ndarray, A: np.ndarray, V: np.ndarray,
+              log_pi: np.ndarray, n_kernel: int, r: np.ndarray) -> np.ndarray:
+    """V at radii r (m,) of b solved scenes (node values V and ln Pi (b, n), domain ends T,
+    constants A).
+
+    Inside [0, T] the interpolant of V: scenes with the same T (T is quantised, see
+    :func:`truncation_radius`) share their barycentric terms. Where that is below 1e-3, the
+    tail integral to relative accuracy instead (:func:`_tail_velocity`). Beyond T (V < 1e-17)
+    the asymptote V = A Integral_t^inf g ~ A g(t) t / (a |ln Pi(t)|), in logarithms (so that
+    r = 1e200 gives 0, not inf * 0).
     """
-    tr = r ** (1.0 / q) if q != 1.0 else r
+    with np.errstate(over="ignore"):
+        tr = r ** (1.0 / q) if q != 1.0 else r
     out = np.empty((len(T), len(r)))
     if len(T) == 1:
         values, which = T, np.zeros(1, dtype=np.intp)
     else:
         values, which = np.unique(T, return_inverse=True)
-    for j, T_j in enumerate(values):
+    x = np.minimum(2.0 * tr[None, :] / values[:, None] - 1.0, 1.0)
+    for j in range(len(values)):
         rows = np.nonzero(which == j)[0] if len(values) > 1 else slice(None)
-        out[rows] = _interpolate(V[rows], np.minimum(2.0 * tr / T_j - 1.0, 1.0)[None, :])
+        out[rows] = _interpolate(V[rows], x[j:j + 1])
     outside = tr[None, :] > T[:, None]
+    tail = ~outside & (out < _TAIL_V)
+    if tail.any():
+        i, k = np.nonzero(tail)
+        out[i, k] = _tail_velocity(q, a, T, A, V, log_pi, i, x[which[i], k])
     if outside.any():
-        lp = model.log_pi(np.where(outside, r, 0.0), n_kernel)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            tail = A[:, None] * q * tr**a * np.exp(lp) / (a * -lp)
-        out = np.where(outside, tail, out)
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            lp = model.log_pi(np.where(outside, r, 0.0), n_kernel)
+            log_tail = lp + np.log(A[:, None] * q / a) + a * np.log(tr) - np.log(-lp)
+        out = np.where(outside, np.exp(np.minimum(log_tail, 0.0)), out)
     return out
 
 
-def _radii(q: float, a: int, T: np.ndarray, A: np.ndarray, V: np.ndarray, log_pi: np.ndarray
+def _tail_velocity(q: float, a: float, T: np.ndarray, A: np.ndarray, V: np.ndarray,
+                   log_pi: np.ndarray, rows: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """V at the points x (P,) in [-1, 1] of the scenes ``rows`` (P,), relative to V itself.
+
+        V(x) = A (Integral_x^{x_j} g + sum_{i >= j} Integral_{x_i}^{x_{i+1}} g + tail beyond T)
+
+    with x_j the first node >= x. Each piece is a Gauss-Legendre sum of positive terms
+    g = q t^(a-1) exp(ln Pi), ln Pi the barycentric interpolant of its node values (smooth, and
+    accurate to round-off of |ln Pi| <= ~40, i.e. relative to g however small g is), so no
+    piece is a difference of O(1) numbers, unlike V from the Clenshaw-Curtis weights. Only the
+    panels from each scene's first such point to T are evaluated (the same set whatever the
+    batch); the tail beyond T is V(T) = A g(T) T / (a |ln Pi(T)|) from the nodes.
+    """
+    n = V.shape[1]
+    nodes = cc_nodes(n)
+    j = np.searchsorted(nodes, x)
+    first = np.full(len(T), n - 1)
+    np.minimum.at(first, rows, j)
+    scenes = np.nonzero(first < n - 1)[0]
+    counts = (n - 1) - first[scenes]
+    p_rows = np.repeat(scenes, counts)
+    p_cols = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts) \
+        + np.repeat(first[scenes], counts)
+    panels = np.zeros((len(T), n))
+    panels[p_rows, p_cols] = _gauss(q, a, T, log_pi, p_rows, nodes[p_cols], nodes[p_cols + 1])
+    # Sums from the far end inward (each scene's own panels only: its numbers do not depend on
+    # its batch); column n - 1 holds the tail beyond T.
+    panels[:, -1] = V[:, -1] / A
+    suffix = np.cumsum(panels[:, ::-1], axis=1)[:, ::-1]
+    part = _gauss(q, a, T, log_pi, rows, x, nodes[j])
+    return A[rows] * (part + suffix[rows, j])
+
+
+def _gauss(q: float, a: float, T: np.ndarray, log_pi: np.ndarray, rows: np.ndarray,
+           lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Integral_lo^hi g dt (t = T (1 + x) / 2) for scenes ``rows``, x from lo to hi (P,), by
+    Gauss-Legendre on exp of the interpolated ln Pi (see :func:`_tail_velocity`)."""
+    n = log_pi.shape[1]
+    block = max(1, _BLOCK_ELEMENTS // (_PANEL_POINTS * n))
+    if len(rows) > block:
+        return np.concatenate([_gauss(q, a, T, log_pi, rows[i:i + block], lo[i:i + block],
+                                      hi[i:i + block]) for i in range(0, len(rows), block)])
+    xg, wg = gauss_legendre(_PANEL_POINTS)
+    half = 0.5 * (hi - lo)
+    pts = (0.5 * (hi + lo))[:, None] + half[:, None] * xg
+    half_T = 0.5 * T[rows]
+    # A zero-length piece (x on a node) puts its points on that node: the 1e-280 stand-in
+    # (as in _radii) returns the node's value, and the piece's weight is 0 anyway.
+    d = pts[:, :, None] - cc_nodes(n)
+    c = barycentric_weights(n) / np.where(d == 0.0, _NODE_HIT, d)
+    lp = np.vecdot(c, log_pi[rows][:, None, :]) / np.sum(c, axis=2)
+    g = integrand(lp, half_T[:, None] * (1.0 + pts), q, a)
+    return half_T * half * np.vecdot(g, wg)
+
+
+def _radii(q: float, a: float, T: np.ndarray, A: np.ndarray, V: np.ndarray, log_pi: np.ndarray
            ) -> np.ndarray:
     """(b, 2): the radii where V = 1/2 and V = 1/e, the roots of the interpolant of V in t.
 
     Each root is bracketed by the node values and started by linear interpolation on the
     bracket; Newton steps, kept inside the bracket, take the slope from the interpolant of
-    -dV/dt = A g (g known at the nodes from ln Pi: no new model evaluations). Both interpolants
-    come from one set of barycentric terms.
+    -dV/dx = A (T/2) g (g known at the nodes from ln Pi: no new model evaluations). Both
+    interpolants come from one set of barycentric terms. Iterates are in x in [-1, 1].
     """
     b, n = V.shape
     nodes = cc_nodes(n)
-    t_nodes = 0.5 * T[:, None] * (1.0 + nodes)
-    values = np.ones((b, 1, 3, n))  # V, -dV/dt and 1 (for the barycentric denominator)
+    values = np.ones((b, 1, 3, n))  # V, -dV/dx and 1 (for the barycentric denominator)
     values[:, 0, 0] = V
-    values[:, 0, 1] = A[:, None] * integrand(log_pi, t_nodes, q, a)
+    values[:, 0, 1] = (0.5 * A * T)[:, None] * integrand(log_pi, 0.5 * T[:, None] * (1.0 + nodes),
+                                                         q, a)
     levels = np.asarray(_LEVELS)
     k = np.minimum(np.maximum(np.argmax(V[:, :, None] <= levels, axis=1), 1), n - 1)  # (b, 2)
     i = np.arange(b)[:, None]
-    lo, hi, v_lo, v_hi = t_nodes[i, k - 1], t_nodes[i, k], V[i, k - 1], V[i, k]
-    tr = lo + (v_lo - levels) * (hi - lo) / (v_lo - v_hi)
-    running = np.ones(tr.shape, dtype=bool)
-    weights, scale = barycentric_weights(n), 2.0 / T[:, None]
+    lo, hi, v_lo, v_hi = nodes[k - 1], nodes[k], V[i, k - 1], V[i, k]
+    x = lo + (v_lo - levels) * (hi - lo) / (v_lo - v_hi)
+    running = np.ones(x.shape, dtype=bool)
+    weights = barycentric_weights(n)
     for _ in range(8):
-        d = (scale * tr - 1.0)[:, :, None] - nodes
+        d = x[:, :, None] - nodes
         # An iterate on a node (within round-off of a root there): that node's term outweighs
         # the others by ~1e280 and the sums return its values to round-off, with no 0/0.
         c = weights / np.where(d == 0.0, _NODE_HIT, d)
         p = np.vecdot(c[:, :, None, :], values)  # (b, 2, 3); vecdot: see rate_integral
-        step = (p[:, :, 0] / p[:, :, 2] - levels) / (p[:, :, 1] / p[:, :, 2])
-        new = tr + step
+        step = (p[:, :, 0] - levels * p[:, :, 2]) / p[:, :, 1]
+        new = x + step
         # A step out of the bracket goes halfway to the end it crossed instead.
-        new = np.where(new < lo, 0.5 * (tr + lo), np.where(new > hi, 0.5 * (tr + hi), new))
-        tr = np.where(running, new, tr)
-        # Quadratic convergence: after a step of 1e-9 t the error is ~ (1e-9 t)^2 / width,
-        # far below round-off. Each root stops on its own, so a scene's radii do not depend
-        # on the other scenes of its batch.
-        running &= np.abs(step) > 1e-9 * tr
+        new = np.where(new < lo, 0.5 * (x + lo), np.where(new > hi, 0.5 * (x + hi), new))
+        x = np.where(running, new, x)
+        # Quadratic convergence: after a step of 1e-9 the error is ~ 1e-18 / width, far
+        # below round-off. Each root stops on its own, so a scene's radii do not depend on
+        # the other scenes of its batch.
+        running &= np.abs(step) > 1e-9 * (1.0 + x)
         if not running.any():
             break
-    return tr**q
+    return (0.5 * T[:, None] * (1.0 + x)) ** q
 
 
-def truncation_radius(model: Model, q: float, a: int, n_kernel: int,
+def truncation_radius(model: Model, q: float, a: float, n_kernel: int,
                       phi_ranges: np.ndarray | None = None, scan: int = 64) -> Any:
     """The end T of the t-domain of each scene: ln Pi(t^q) <= -TRUNCATION for every t >= T.
 
@@ -478,15 +645,7 @@ def truncation_radius(model: Model, q: float, a: int, n_kernel: int,
     if phi_ranges is None:
         return float(truncation_radius(model, q, a, n_kernel,
                                        np.array([model.density.phi_range()]), scan)[0])
-    T_b = (TRUNCATION / -max_log_p0_stack(model, phi_ranges)) ** (1.0 / a)
-    t = T_b[:, None] * (np.arange(1, scan + 1) / scan)
-    above = model.log_pi(t**q if q != 1.0 else t, n_kernel) > -(TRUNCATION + 4.0)
-    last = scan - 1 - np.argmax(above[:, ::-1], axis=1)
-    index = np.where(np.any(above, axis=1), np.minimum(last + 1, scan - 1), 0)
-    # Rounded up to a power of 2^(1/8) (a longer domain still truncates safely, and costs at
-    # most 9 % in resolution): scenes of a batch then share node sets and interpolation
-    # matrices for their output grid.
-    return np.exp2(np.ceil(8.0 * np.log2(t[np.arange(len(t)), index])) / 8.0)
+    return _scan(model, q, a, n_kernel, phi_ranges, scan)[0]
 
 
 @dataclass(frozen=True)
@@ -495,7 +654,7 @@ class Discretization:
     a kernel rule of ``n_kernel`` points."""
 
     q: float
-    a: int
+    a: float
     T: float
     n: int
     n_kernel: int
