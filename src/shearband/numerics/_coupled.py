@@ -264,16 +264,19 @@ def dense_profiles(model: Model, grid: CoupledGrid, T: float, phi: np.ndarray, A
         return out
 
     def V_beyond(r, tr):
-        lp = log_pi(r)
-        return A * q * tr**a * np.exp(lp) / (a * -lp)
+        with np.errstate(over="ignore", divide="ignore"):  # in logarithms: r = 1e200 gives 0
+            lp = log_pi(r)
+            return np.exp(lp + np.log(A * q / a) + a * np.log(tr) - np.log(-lp))
 
     def velocity(r: np.ndarray) -> np.ndarray:
         return piecewise(r, V_interp, V_beyond)
 
     def rate_kernel(r: np.ndarray) -> np.ndarray:
         r = np.asarray(r, dtype=float)
-        with np.errstate(divide="ignore"):  # P(0) is infinite for D < 2
-            return A * r ** (model.dimension - 2.0) * np.exp(log_pi(r))
+        # P(0) is infinite for D < 2; far out ln Pi = -inf, and there P = 0, not inf * 0.
+        with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
+            lp = log_pi(r)
+            return np.where(lp > -np.inf, A * r ** (model.dimension - 2.0) * np.exp(lp), 0.0)
 
     if model.dimension < 2.0:
         return velocity, rate_kernel, phi_at

@@ -56,7 +56,7 @@ def band_too_wide(dimension: float, log_p0: float) -> str | None:
     if log_radius <= _LOG_MAX_RADIUS:
         return None
     return (f"model.dimension = {dimension!r}: the band reaches ln Pi = -{TRUNCATION:g} at "
-            f"r = 10^{log_radius / np.log(10.0):.4g} grain diameters (at p0 = "
+            f"r = 10^{log_radius / np.log(10.0):.0f} grain diameters (at p0 = "
             f"{np.exp(log_p0):.6g}), beyond the floating-point range (1e300): expected D - 1 >= "
             f"{np.log(TRUNCATION / -log_p0) / _LOG_MAX_RADIUS:.3g} for this p0")
 

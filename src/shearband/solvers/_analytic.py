@@ -11,6 +11,7 @@ import numpy as np
 from .._result import Solution, Stats, Status
 from ..model import Model
 from ..numerics._output import OutputGrid, finish
+from ..numerics._radial import band_too_wide
 from ._base import AbstractSolver
 
 __all__ = ["Analytic"]
@@ -28,7 +29,8 @@ class Analytic(AbstractSolver):
     D = 2 is the exponential V = exp(-r/lambda), lambda = -1/ln p0; D = 3 the Gaussian
     V = exp(-r^2 / (2 sigma^2)), sigma^2 = -1/(2 ln p0). Lengths in grain diameters, V in wall
     speeds, P in 1/tau0 per grain diameter. ``rtol``/``atol`` are accepted and unused: the result
-    is exact to round-off.
+    is exact to round-off. As D -> 1 the band widens without bound (V -> p0 for every r > 0);
+    a band beyond the float range is refused (``unsupported``, see :func:`band_too_wide`).
     """
 
     name: ClassVar[str] = "analytic"
@@ -36,9 +38,10 @@ class Analytic(AbstractSolver):
 
     @classmethod
     def unsupported(cls, model: Model) -> str | None:
-        if model.uniform_log_p0 is None:
+        log_p0 = model.uniform_log_p0
+        if log_p0 is None:
             return "p0 varies across the band (no closed form)"
-        return None
+        return band_too_wide(model.dimension, log_p0)
 
     def solve(self, model: Model, grid: OutputGrid) -> Solution:
         start = time.perf_counter()
@@ -50,11 +53,16 @@ class Analytic(AbstractSolver):
         phi_inf = model.density.phi_far
 
         def velocity(r: np.ndarray) -> np.ndarray:
-            return np.exp(r**dm1 * log_p0)
+            with np.errstate(over="ignore"):  # r^(D-1) = inf far out: V = 0
+                return np.exp(r**dm1 * log_p0)
 
         def rate(r: np.ndarray) -> np.ndarray:
-            with np.errstate(divide="ignore"):  # P(0) is infinite for D < 2
-                return A * r ** (dm1 - 1.0) * np.exp(r**dm1 * log_p0)
+            # In logarithms: P(0) is infinite for D < 2, and far out r^(D-2) * 0 is 0, not NaN.
+            with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
+                exponent = r**dm1 * log_p0
+                if dm1 != 1.0:
+                    exponent = exponent + (dm1 - 1.0) * np.log(r)
+                return A * np.exp(exponent)
 
         def phi(r: np.ndarray) -> np.ndarray:
             return np.full_like(r, phi_inf)

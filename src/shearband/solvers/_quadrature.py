@@ -149,10 +149,12 @@ class Quadrature(AbstractSolver):
 
         def rate(r: np.ndarray) -> np.ndarray:
             r = np.asarray(r, dtype=float)
-            # P(0) is infinite for D < 2; in logarithms, r = 1e200 gives 0 rather than inf * 0.
+            # In logarithms: P(0) is infinite for D < 2, and far out r^(D-2) * 0 is 0, not NaN.
             with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
-                log_rate = np.log(A[0]) + (D - 2.0) * np.log(r) + model.log_pi(r, n_s)
-            return np.exp(log_rate)
+                exponent = model.log_pi(r, n_s)
+                if D != 2.0:
+                    exponent = exponent + (D - 2.0) * np.log(r)
+                return A[0] * np.exp(exponent)
 
         code, err = int(ref.code[0]), float(ref.err[0])
         return finish(
