@@ -14,11 +14,11 @@ from numpy.polynomial import chebyshev as C
 __all__ = [
     "barycentric_weights",
     "cc_nodes",
+    "chebyshev_plateau",
     "coefficient_matrix",
     "differentiation_matrix",
     "gauss_legendre",
     "interpolation_matrix",
-    "standard_chop",
     "tail_integration_matrix",
 ]
 
@@ -71,43 +71,37 @@ def gauss_legendre(m: int) -> tuple[np.ndarray, np.ndarray]:
     return _frozen(x), _frozen(w)
 
 
-def standard_chop(coeffs: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
-    """Where each row of Chebyshev coefficients (b, n) may be chopped: (cutoff (b,), happy (b,)).
+def chebyshev_plateau(coeffs: np.ndarray, tol: float) -> np.ndarray:
+    """Whether each row of Chebyshev coefficients (b, n) has converged to ``tol``: (b,) bools.
 
-    Chebfun's ``standardChop`` (Aurentz & Trefethen, "Chopping a Chebyshev series", ACM TOMS 43,
-    2017), vectorised over rows. With the monotone envelope e_j = max_{k >= j} |c_k| / max |c|
-    (j = 1..n, floored at 1e-300), a plateau starts at the first j whose envelope falls by less
-    than the factor r = 3 (1 - log e_j / log tol) from j to j2 = round(1.25 j + 5) <= n (the
-    decay test: once e_j < tol, r < 0 and any j2 qualifies). No plateau: not happy, cutoff n.
-    With one, j2 is lowered to 1 + #{e >= tol^(7/6)} if that is smaller, and the cutoff is where
-    log10 max(e_j, tol^(7/6)) plus the ramp from 0 to -log10(tol) / 3 over j = 1..j2 is least,
-    minus one (at least 1): the coefficients kept are c_0 .. c_{cutoff-1}. (Chebfun cuts at the
-    plateau point itself when the envelope there is exactly 0; the floor makes that the ramp's
-    choice instead.) Fewer than 17 coefficients are never happy.
+    The plateau and decay tests of Chebfun's ``standardChop`` (Aurentz & Trefethen, "Chopping a
+    Chebyshev series", ACM TOMS 43, 2017), vectorised over rows: with the monotone envelope
+    e_j = max_{k >= j} |c_k| / max |c| (j = 1..n), the series has converged when some j has
+    j2 = round(1.25 j + 5) <= n and
+
+        e_j2 / e_j > r_j = 3 (1 - log e_j / log tol),
+
+    i.e. the envelope falls by less than r_j from j to j2 (a plateau, of noise at most a few
+    digits above tol), or e_j < tol (then r_j < 0: decayed). (standardChop's cutoff, where to
+    chop the series, is not needed here.) Fewer than 17 coefficients never converge; a zero
+    series (envelope floored at 1e-300) always does.
     """
     b, n = coeffs.shape
-    if n < 17 or tol >= 1.0:
-        return np.full(b, n), np.zeros(b, dtype=bool)
-    j, j2, k = _chop_tables(n)
+    if n < 17:
+        return np.zeros(b, dtype=bool)
+    i1, i2 = _plateau_pairs(n)
     env = np.maximum.accumulate(np.abs(coeffs)[:, ::-1], axis=1)[:, ::-1]
     env = np.maximum(env / np.maximum(env[:, :1], 1e-300), 1e-300)
-    e1 = env[:, j - 1]
-    plateau = env[:, j2 - 1] > e1 * (3.0 * (1.0 - np.log(e1) / np.log(tol)))
-    first = np.argmax(plateau, axis=1)
-    happy = plateau[np.arange(b), first]
-    floor = tol ** (7.0 / 6.0)
-    top = np.minimum(j2[first], np.sum(env >= floor, axis=1) + 1)[:, None]
-    cc = np.log10(np.maximum(env, floor)) + (k - 1) * ((-np.log10(tol) / 3.0) / (top - 1))
-    cutoff = np.maximum(np.argmin(np.where(k <= top, cc, np.inf), axis=1), 1)
-    return np.where(happy, cutoff, n), happy
+    e1 = env[:, i1]
+    return np.any(env[:, i2] > e1 * (3.0 - (3.0 / np.log(tol)) * np.log(e1)), axis=1)
 
 
 @functools.lru_cache(maxsize=16)
-def _chop_tables(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """standardChop's 1-based j, j2 = round(1.25 j + 5) <= n, and k = 1..n."""
+def _plateau_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """0-based indices of standardChop's pairs (j, j2 = round(1.25 j + 5)), j = 2.., j2 <= n."""
     j = np.arange(2, n + 1)
     j2 = np.round(1.25 * j + 5.0).astype(np.intp)
-    return _frozen(j[j2 <= n]), _frozen(j2[j2 <= n]), _frozen(np.arange(1, n + 1))
+    return _frozen(j[j2 <= n] - 1), _frozen(j2[j2 <= n] - 1)
 
 
 @functools.lru_cache(maxsize=64)

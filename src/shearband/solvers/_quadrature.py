@@ -21,9 +21,9 @@ from ..numerics._batch import STATUSES, SolutionBatch, status_code
 from ..numerics._chebyshev import (
     barycentric_weights,
     cc_nodes,
+    chebyshev_plateau,
     coefficient_matrix,
     gauss_legendre,
-    standard_chop,
     tail_integration_matrix,
 )
 from ..numerics._output import OutputGrid, finish
@@ -254,22 +254,21 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
 
     Every scene has its own T. Each level is one Clenshaw-Curtis evaluation; its error estimate
     comes from the Chebyshev coefficients of its own integrand (:func:`_estimate`), so a scene
-    stops at the first level whose coefficients reach a plateau below atol + rtol and whose
+    stops at the first level whose coefficients have converged below atol + rtol and whose
     nodes resolve the density's features (or whose values are not finite), and drops out of the
-    stack; only the others go on to twice the nodes.
+    stack; only the others go on to twice the nodes. Everything is computed per scene (row),
+    so a scene's numbers do not depend on its batch.
     """
     B = len(phi_ranges)
     n_scan = solver._kernel_size(model.kernel, _FIRST_NODES)
-    T, exact, probes = _scan(model, q, a, n_scan, phi_ranges)
+    T, r_p, exact = _scan(model, q, a, n_scan, phi_ranges)
     tol = solver.atol + solver.rtol
-    out = _Refined(T=T, A=np.full(B, np.nan), err=np.full(B, np.inf),
-                   code=np.full(B, _MAXREF), happy=np.zeros(B, dtype=bool),
-                   nodes=np.zeros(B, dtype=np.int64),
-                   evaluations=np.full(B, probes * n_scan, dtype=np.int64),
-                   iterations=np.zeros(B, dtype=np.int64), groups={})
     levels = solver._levels()
     rows = np.arange(B)
     half_T = 0.5 * T[:, None]
+    evaluations = (_SCAN + r_p.shape[1]) * n_scan  # the same for every scene still running
+    probes = np.zeros(B, dtype=np.int64)  # the feature checks, per scene
+    parts = []
     prev: tuple[int, np.ndarray] | None = None
     for level, n in enumerate(levels):
         n_s = solver._kernel_size(model.kernel, n)
@@ -279,132 +278,147 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
             log_pi = np.empty(t.shape)
             log_pi[:, ::2] = prev[1]
             log_pi[:, 1::2] = model.log_pi(t[:, 1::2] ** q, n_s)
-            out.evaluations[rows] += (n // 2) * n_s
+            evaluations += (n // 2) * n_s
         else:
-            log_pi = model.log_pi(t**q, n_s)
-            out.evaluations[rows] += n * n_s
-        out.iterations[rows] += 1
+            log_pi = model.log_pi(t**q if q != 1.0 else t, n_s)
+            evaluations += n * n_s
         g = integrand(log_pi, t, q, a)
         A, V = _integrate(g, log_pi, half_T, a)
-        with np.errstate(invalid="ignore"):
-            finite = np.isfinite(V).all(axis=1)  # V[:, 0] = A cum[0]: finite V means finite A
+        finite = np.isfinite(V).all(axis=1)  # V[:, 0] = A cum[0]: finite V means finite A
+        if finite.all():
             err, happy = _estimate(g, A, half_T, V, tol)
+        else:
+            with np.errstate(invalid="ignore", over="ignore"):
+                err, happy = _estimate(g, A, half_T, V, tol)
+            err = np.where(finite, err, np.inf)
         candidate = finite & happy & (err <= tol)
         if candidate.any():
-            # Only a level about to be accepted needs the check that it resolves the profile
-            # (applied and counted per scene, so a scene's numbers do not depend on its batch).
+            # Only a level about to be accepted needs the check that it resolves the profile.
             # The scan's ln Pi at the feature radii serves when its kernel rule is this level's.
-            known = exact[rows] if exact is not None and n_s == n_scan else None
-            miss, probes = _unresolved(model, q, log_pi, half_T, n_s, known)
-            out.evaluations[rows[candidate]] += probes
+            known = exact[rows] if n_s == n_scan else None
+            miss, count = _unresolved(model, q, log_pi, half_T, n_s,
+                                      r_p if r_p.shape[0] == 1 else r_p[rows], known)
+            probes[rows[candidate]] += count
             err = np.where(candidate, np.maximum(err, miss), err)
         converged = candidate & (err <= tol)
-        stop = converged | ~finite
-        if level == len(levels) - 1:
-            stop[:] = True
+        stop = converged | ~finite if level < len(levels) - 1 else np.ones(len(rows), dtype=bool)
+        if stop.all():
+            parts.append((rows, n, evaluations, level + 1, A, err, happy, finite, converged,
+                          V, log_pi))
+            break
         if stop.any():
-            done = rows[stop]
-            out.A[done], out.nodes[done], out.happy[done] = A[stop], n, happy[stop]
-            out.err[done] = np.where(finite[stop], err[stop], np.inf)
-            out.code[done] = np.where(converged[stop], _SUCCESS,
-                                      np.where(finite[stop], _MAXREF, _NONFINITE))
-            out.groups[n] = (done, V[stop], log_pi[stop])
-            if stop.all():
-                break
+            parts.append((rows[stop], n, evaluations, level + 1, A[stop], err[stop], happy[stop],
+                          finite[stop], converged[stop], V[stop], log_pi[stop]))
             keep = ~stop
             rows, half_T, model = rows[keep], half_T[keep], take(model, keep)
             log_pi = log_pi[keep]
         prev = (n_s, log_pi)
+    out = _Refined(T=T, A=np.empty(B), err=np.empty(B), code=np.empty(B, dtype=np.int64),
+                   happy=np.empty(B, dtype=bool), nodes=np.empty(B, dtype=np.int64),
+                   evaluations=probes, iterations=np.empty(B, dtype=np.int64), groups={})
+    for done, n, evals, iters, A, err, happy, finite, converged, V, log_pi in parts:
+        out.A[done], out.err[done], out.happy[done], out.nodes[done] = A, err, happy, n
+        out.evaluations[done] += evals
+        out.iterations[done] = iters
+        out.code[done] = np.where(converged, _SUCCESS, np.where(finite, _MAXREF, _NONFINITE))
+        out.groups[n] = (done, V, log_pi)
     return out
+
+
+#: Points of the truncation scan (see :func:`truncation_radius`).
+_SCAN = 64
 
 
 def _estimate(g: np.ndarray, A: np.ndarray, half_T: np.ndarray, V: np.ndarray, tol: float
               ) -> tuple[np.ndarray, np.ndarray]:
-    """(error estimate, happy) of one level from the Chebyshev coefficients of its integrand.
+    """(error estimate, converged) of one level from the Chebyshev coefficients of its integrand.
 
     h_k = A (T/2) c_k(g) are the coefficients of -dV/dx on [-1, 1] (x the Chebyshev variable),
-    so an error of sum |h_k| over the dropped k is an error of that size in V (wall speeds) and
-    in A (relative). Chebfun's ``standardChop`` decides whether they reach a plateau below
-    ``tol`` (``happy``: the level has converged and n needs no doubling). The estimate is the
-    envelope max_{k >= cutoff} |h_k| (the noise plateau) when happy; otherwise the size of the
-    still-decaying tail, max |h| over the last coefficient times 2 / (1 - rho), rho the decay
-    factor per degree over the upper half. V at T, the truncation's own bound, is added.
+    so dropping the h_k from some k on changes V (wall speeds) and A (relative) by about their
+    size. ``converged`` is Chebfun's test (:func:`chebyshev_plateau`: the coefficients reach a
+    plateau, or decay, below ``tol``); the estimate is then the tail's size, max |h_k| over the
+    last n/8 (at least 3) coefficients. Otherwise the tail is still decaying and the estimate is
+    that size times 2 / (1 - rho), rho the decay factor per degree of the envelope over the upper
+    half (the geometric series of what n misses). Added: V at T (the truncation's own bound)
+    and the round-off of the n-term sums, eps sqrt(n) (measured: 3e-15 in A at 257 nodes on the
+    2-D hemisphere scene, whose coefficients sit at 5e-16).
     """
-    b, n = g.shape
-    h = np.abs((A * half_T[:, 0])[:, None] * np.vecdot(coefficient_matrix(n), g[:, None, :]))
-    cutoff, happy = standard_chop(h, tol)
+    n = g.shape[1]
+    h = np.abs(np.vecdot(coefficient_matrix(n), g[:, None, :])) * (A[:, None] * half_T)
     env = np.maximum.accumulate(h[:, ::-1], axis=1)[:, ::-1]
-    half = n // 2
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rho = np.minimum((env[:, -1] / env[:, half]) ** (1.0 / (n - 1 - half)), 0.99)
-    rho = np.where(np.isfinite(rho), rho, 0.99)
-    tail = env[:, -1] * 2.0 / (1.0 - rho)
-    est = np.where(happy, env[np.arange(b), np.minimum(cutoff, n - 1)], tail)
-    return np.maximum(est, V[:, -1]), happy
+    happy = chebyshev_plateau(env, tol)
+    est = env[:, n - max(3, n // 8)]
+    if not happy.all():
+        half = n // 2
+        rho = (env[:, -1] / np.maximum(env[:, half], 1e-300)) ** (1.0 / (n - 1 - half))
+        est = np.where(happy, est, est * 2.0 / (1.0 - np.minimum(rho, 0.99)))
+    return np.maximum(np.maximum(est, V[:, -1]), _EPS * np.sqrt(n)), happy
 
 
-def _scan(model: Model, q: float, a: float, n_kernel: int, phi_ranges: np.ndarray,
-          scan: int = 64) -> tuple[np.ndarray, np.ndarray | None, int]:
-    """(T (B,), ln Pi at the density's feature radii (B, m) or None, radii evaluated): one
-    model evaluation.
+_EPS = float(np.finfo(float).eps)
 
-    T is :func:`truncation_radius`'s; the feature radii's ln Pi (for :func:`_unresolved`) is
-    evaluated in the same call as the truncation scan. Raises ``ValueError`` when a scene's
-    band is beyond the float range (:func:`band_too_wide`, the quadrature's ``unsupported``).
+
+def _scan(model: Model, q: float, a: float, n_kernel: int, phi_ranges: np.ndarray
+          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(T (B,), the density's feature radii r_p (1 or B, m), ln Pi at r_p (B, m)): one model
+    evaluation for both.
+
+    T is :func:`truncation_radius`'s; ln Pi at r_p serves :func:`_unresolved`. Raises
+    ``ValueError`` when a scene's band is beyond the float range (:func:`band_too_wide`, the
+    quadrature's ``unsupported``).
     """
     log_p0 = max_log_p0_stack(model, phi_ranges)
     wide = band_too_wide(model.dimension, float(np.max(log_p0)))
     if wide is not None:
         raise ValueError(f"quadrature: {wide}")
-    T_b = (TRUNCATION / -log_p0) ** (1.0 / a)
-    t = T_b[:, None] * _scan_points(scan)
-    r = t**q if q != 1.0 else t
+    t = (TRUNCATION / -log_p0)[:, None] ** (1.0 / a) * _scan_points()
     r_p = model.density.feature_radii()
-    m = r_p.shape[1]
+    B, m = len(t), r_p.shape[1]
+    r = t**q if q != 1.0 else t
     if m:
-        r = np.concatenate([r, np.broadcast_to(r_p, (len(t), m))], axis=1)
+        r = np.concatenate([r, r_p if r_p.shape[0] == B else np.broadcast_to(r_p, (B, m))], axis=1)
     log_pi = model.log_pi(r, n_kernel)
-    above = log_pi[:, :scan] > -(TRUNCATION + 4.0)
-    last = scan - 1 - np.argmax(above[:, ::-1], axis=1)
-    index = np.where(np.any(above, axis=1), np.minimum(last + 1, scan - 1), 0)
+    above = log_pi[:, _SCAN - 1::-1] > -(TRUNCATION + 4.0)  # reversed: from the far end
+    # One scan step past the last point above (the first, if none is).
+    index = np.minimum(_SCAN - np.argmax(above, axis=1), _SCAN - 1)
+    index[~above.any(axis=1)] = 0
     # Rounded up to a power of 2^(1/8) (a longer domain still truncates safely, and costs at
     # most 9 % in resolution): scenes of a batch then share node sets and interpolation
     # matrices for their output grid.
-    T = np.exp2(np.ceil(8.0 * np.log2(t[np.arange(len(t)), index])) / 8.0)
-    return T, (log_pi[:, scan:] if m else None), scan + m
+    T = np.exp2(np.ceil(8.0 * np.log2(t[np.arange(B), index])) / 8.0)
+    return T, r_p, log_pi[:, _SCAN:]
 
 
-@functools.lru_cache(maxsize=4)
-def _scan_points(scan: int) -> np.ndarray:
-    u = np.arange(1, scan + 1) / scan
+@functools.cache
+def _scan_points() -> np.ndarray:
+    u = np.arange(1, _SCAN + 1) / _SCAN
     u.setflags(write=False)
     return u
 
 
 def _unresolved(model: Model, q: float, log_pi: np.ndarray, half_T: np.ndarray, n_kernel: int,
-                exact: np.ndarray | None) -> tuple[np.ndarray, int]:
-    """How badly the nodes miss the density's features: max over its ``feature_radii`` r_p of
+                r_p: np.ndarray, exact: np.ndarray | None) -> tuple[np.ndarray, int]:
+    """How badly the nodes miss the density's features: max over its feature radii ``r_p`` of
     |ln Pi interpolated from the nodes - ln Pi(r_p)| Pi(r_p), per scene; and the evaluations.
 
     ``exact`` holds ln Pi(r_p) when known (from :func:`_scan`), else it is evaluated with the
-    level's kernel rule of ``n_kernel`` points. Two levels can
-    agree while both step over a dilated layer far thinner than the band (D = 1.5 with p0 -> 1:
-    the first node beyond the wall sits thousands of grains out). The relative error of K near
-    r_p is the error of ln Pi there, and the weight Pi(r_p) (about V(r_p)) bounds its share of
-    V, so this is added to the error estimate.
+    level's kernel rule of ``n_kernel`` points. Two levels can agree, and the coefficients
+    decay, while the nodes step over a dilated layer far thinner than the band (D = 1.5 with
+    p0 -> 1: the first node beyond the wall sits thousands of grains out). The relative error
+    of K near r_p is the error of ln Pi there, and the weight Pi(r_p) (about V(r_p)) bounds its
+    share of V, so this is added to the error estimate.
     """
-    r_p = model.density.feature_radii()
     b, m = log_pi.shape[0], r_p.shape[1]
     if m == 0:
         return np.zeros(b), 0
-    r_p = np.broadcast_to(r_p, (b, m))
-    probes = 0
+    if r_p.shape[0] != b:
+        r_p = np.broadcast_to(r_p, (b, m))
+    count = 0
     if exact is None:
-        exact, probes = model.log_pi(r_p, n_kernel), m * n_kernel
+        exact, count = model.log_pi(r_p, n_kernel), m * n_kernel
     x = (r_p ** (1.0 / q) if q != 1.0 else r_p) / half_T - 1.0
-    with np.errstate(over="ignore"):
-        miss = np.abs(_interpolate(log_pi, np.minimum(x, 1.0)) - exact) * np.exp(np.minimum(exact, 0.0))
-    return np.max(np.where(x < 1.0, miss, 0.0), axis=1), probes
+    miss = np.abs(_interpolate(log_pi, np.minimum(x, 1.0)) - exact) * np.exp(np.minimum(exact, 0.0))
+    return np.max(np.where(x < 1.0, miss, 0.0), axis=1), count
 
 
 def integrand(log_pi: Any, t: Any, q: float, a: float, xp: Any = np) -> Any:
@@ -633,21 +647,21 @@ def _radii(q: float, a: float, T: np.ndarray, A: np.ndarray, V: np.ndarray, log_
 
 
 def truncation_radius(model: Model, q: float, a: float, n_kernel: int,
-                      phi_ranges: np.ndarray | None = None, scan: int = 64) -> Any:
+                      phi_ranges: np.ndarray | None = None) -> Any:
     """The end T of the t-domain of each scene: ln Pi(t^q) <= -TRUNCATION for every t >= T.
 
     ``phi_ranges`` (B, 2) holds each scene's smallest and largest packing fraction (an array
     of B radii is returned); None means the one scene ``model`` (a float is returned). The least
     negative ln p0 the density can reach, m_max, bounds ln Pi(t^q) <= t^a m_max, so
     T_b = (TRUNCATION / -m_max)^(1/a) is safe. Where the loosest packing sits near the wall only,
-    T_b is much longer than the band; ln Pi is then scanned on ``scan`` points of [0, T_b] and T
+    T_b is much longer than the band; ln Pi is then scanned on 64 points of [0, T_b] and T
     set one scan step past the last point with ln Pi > -(TRUNCATION + 4) (4 is a margin for the
     scan's coarse kernel rule), then rounded up to a power of 2^(1/8).
     """
     if phi_ranges is None:
         return float(truncation_radius(model, q, a, n_kernel,
-                                       np.array([model.density.phi_range()]), scan)[0])
-    return _scan(model, q, a, n_kernel, phi_ranges, scan)[0]
+                                       np.array([model.density.phi_range()]))[0])
+    return _scan(model, q, a, n_kernel, phi_ranges)[0]
 
 
 @dataclass(frozen=True)
