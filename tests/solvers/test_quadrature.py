@@ -1,8 +1,10 @@
 """Quadrature: the uniform closed form to <= 1e-12, geometric convergence against mpmath."""
 
 import json
+import re
 from pathlib import Path
 
+import mpmath as mp
 import numpy as np
 import pytest
 from scipy.stats import linregress
@@ -185,3 +187,116 @@ def test_band_radii_are_the_roots_of_the_interpolant():
                 errors += [r_half * c / np.log(2.0) - 1.0, r_1e * c - 1.0]
     errors = np.abs(errors)
     assert np.all(np.isfinite(errors)) and errors.max() <= 1e-13, errors.max()
+
+
+@pytest.mark.parametrize("D", [2.0, 3.0])
+@pytest.mark.parametrize("p0", [0.3, 0.7, 0.9, 0.99])
+def test_tail_to_relative_accuracy(D, p0):
+    """Uniform case: |V/V_exact - 1| <= 1e-12 wherever V_exact >= 1e-12, in the single solve and
+    in solve_batch. (V from the Clenshaw-Curtis weights alone is accurate to ~1e-16 absolute: a
+    relative error of 1e-5 where V = 1e-11.)"""
+    model = Model(D, "flat", ConstantP0(p0), UniformDensity(0.6))
+    r_end = (np.log(1e12) / -np.log(p0)) ** (1.0 / (D - 1.0))
+    r = np.linspace(0.0, 1.05 * r_end, 397)  # between the nodes, down to V = 4e-14
+    sol = Quadrature(rtol=1e-10).solve(model, OutputGrid(r=tuple(r)))
+    assert sol.success
+    V_exact = np.array([float(mp.exp(mp.mpf(x) ** (D - 1) * mp.log(p0))) for x in r])
+    check = V_exact >= 1e-12
+    assert check.sum() >= 350 and V_exact.min() < 1e-12
+    for V in (sol.V, Quadrature(rtol=1e-10).solve_batch([model, model], r).V[1]):
+        assert np.max(np.abs(V[check] / V_exact[check] - 1.0)) / 1e-12 <= 1.0
+
+
+def _standard_chop(coeffs, tol):
+    """Chebfun's standardChop, transcribed line by line (1-based as in the MATLAB source)."""
+    n = len(coeffs)
+    if n < 17:
+        return n
+    b = np.abs(coeffs)
+    m = np.maximum.accumulate(b[::-1])[::-1]
+    if m[0] == 0:
+        return 1
+    envelope = m / m[0]
+    for j in range(2, n + 1):
+        j2 = round(1.25 * j + 5)
+        if j2 > n:
+            return n                                   # no plateau: not happy
+        e1, e2 = envelope[j - 1], envelope[j2 - 1]
+        r = 3 * (1 - np.log(e1) / np.log(tol)) if e1 > 0 else 0.0
+        if e1 == 0 or e2 / e1 > r:
+            return j - 1                               # a plateau: happy (cutoff < n)
+    return n
+
+
+def test_chebyshev_plateau_is_standard_chops_test(rng):
+    """Happy exactly when standardChop's cutoff is below n, on 2000 random decaying series with
+    noise plateaus, and never for fewer than 17 coefficients."""
+    from shearband.numerics._chebyshev import chebyshev_plateau
+
+    agree = 0
+    for _ in range(2000):
+        n = int(rng.choice([17, 33, 65, 129]))
+        c = rng.uniform(0.5, 0.99) ** np.arange(n) * rng.uniform(0.5, 1.5, n)
+        c += 10 ** rng.uniform(-17, -6) * rng.standard_normal(n)
+        tol = 10 ** rng.uniform(-15, -4)
+        agree += bool(chebyshev_plateau(c[None, :], tol)[0]) == (_standard_chop(c, tol) < n)
+    assert agree == 2000
+    assert not chebyshev_plateau(np.full((1, 16), 1e-20), 1e-10)[0]
+    assert chebyshev_plateau(np.zeros((1, 17)), 1e-10)[0]
+
+
+def test_levels_double_only_when_the_coefficients_say_so(scene):
+    """A level whose coefficients pass standardChop's test is the answer, and n doubles only past
+    levels that fail it: the accepted n is the first adaptive level (65, 129, ...) that passes
+    on its own (``nodes = n``), the one below fails, and the error against mpmath is far below
+    rtol. The 3-D scene needs one level of 65 nodes; the 2-D one, a thin wall layer in a band
+    of T = 128 grains, needs 257 (the old three-level comparison needed 257 too)."""
+    model, A_ref, V_ref = scene
+    sol = Quadrature(rtol=1e-10).solve(model, OutputGrid(r=RADII))
+    err = max(abs(sol.A / A_ref - 1), np.max(np.abs(sol.V - V_ref)))
+    n = sol.stats.nodes
+    assert sol.success and sol.stats.iterations == {65: 1, 129: 2, 257: 3}[n]
+    assert err <= max(sol.error_estimate, 5e-16) and err / 1e-10 <= 1e-3
+    assert Quadrature(rtol=1e-10, nodes=n).solve(model, OutputGrid(r=RADII)).success
+    if n > 65:
+        below = Quadrature(rtol=1e-10, nodes=(n + 1) // 2).solve(model, OutputGrid(r=RADII))
+        assert below.status is Status.max_refinements and below.error_estimate > 1e-10
+    assert n == (65 if model.dimension == 3.0 else 257)
+
+
+@pytest.mark.parametrize("D", [2.9, 2.99, 3.001, 2.3])
+def test_non_integer_dimension_converges_at_the_default_tolerance(D):
+    """Issue 14: with q = 1/(D-1) for these D, phi(t^q) had a branch point at the wall and every
+    solve stopped at 1025 nodes with estimates of 1.4e-10 > 1e-10. An integer q (a = q (D-1)
+    >= 5) restores fast convergence: success at rtol 1e-10, error <= 1e-12 against mpmath."""
+    law, density = FreeVolumeP0(0.99, 0.6, 0.64), ExponentialDensity(0.6, 0.02, 3.0)
+    A_ref, V_ref = flat_reference(
+        D, lambda r: free_volume_log_p0(exponential_phi(r, 0.6, 0.02, 3.0), 0.99, 0.6, 0.64), RADII)
+    sol = Quadrature().solve(Model(D, "flat", law, density), OutputGrid(r=RADII))
+    err = max(abs(sol.A / float(A_ref) - 1), np.max(np.abs(sol.V - np.array(V_ref, dtype=float))))
+    assert sol.success and sol.stats.nodes <= 129
+    assert err <= max(sol.error_estimate, 5e-16) and err / 1e-10 <= 1e-2
+
+
+def test_band_beyond_the_float_range_is_unsupported():
+    """Issue 14: D = 1.0001 with p0 = 0.7 raised OverflowError. The band reaches ln Pi = -40 at
+    r = (40 / -ln p0)^(1/(D-1)) = 10^20498 grains: no float radius reaches it (as D -> 1,
+    V -> p0 for every r > 0). Both methods refuse it, naming D; D = 1.01 is still solved."""
+    from shearband.solvers import Analytic
+
+    for model in (Model(1.0001, "flat", ConstantP0(0.7), UniformDensity(0.6)),
+                  Model(1.0001, "flat", FreeVolumeP0(0.7, 0.6, 0.64), ExponentialDensity(0.6, 0.02, 3.0))):
+        why = Quadrature.unsupported(model)
+        assert "model.dimension = 1.0001" in why and "floating-point" in why
+        assert re.search(r"r = 10\^2\d{4} grain diameters", why)
+        with pytest.raises(ValueError, match=r"model\.dimension = 1\.0001"):
+            Quadrature().solve(model, OutputGrid(r=(1.0,)))
+        with pytest.raises(ValueError, match=r"model\.dimension = 1\.0001"):
+            Quadrature().solve_batch([model, model], np.array([1.0]))
+    assert "model.dimension = 1.0001" in Analytic.unsupported(
+        Model(1.0001, "flat", ConstantP0(0.7), UniformDensity(0.6)))
+    wide = Model(1.01, "flat", ConstantP0(0.7), UniformDensity(0.6))
+    assert Quadrature.unsupported(wide) is None and Analytic.unsupported(wide) is None
+    sol = Quadrature().solve(wide, OutputGrid(r=(0.0, 1.0, 1e100)))
+    assert sol.success
+    np.testing.assert_allclose(sol.V, 0.7 ** (np.array([0.0, 1.0, 1e100]) ** 0.01), rtol=1e-10)

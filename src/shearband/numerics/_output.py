@@ -97,15 +97,19 @@ def finish(
     if r_1e is None:
         r_1e = band_radius(velocity, float(np.exp(-1.0)), r_scale)
     r = grid.points(velocity, r_scale)
-    phi_r = phi(r)
-    V = velocity(r)
-    if status is Status.success and not (np.all(np.isfinite(V)) and np.isfinite(A)):
+    # Far radii (r = 1e200) overflow intermediate powers such as r^2 to inf, whose limits
+    # (phi = phi_inf, V = P = 0) are the right values.
+    with np.errstate(over="ignore"):
+        phi_r = phi(r)
+        V = velocity(r)
+        P = rate(r)
+    if status is Status.success and not (np.isfinite(V).all() and np.isfinite(A)):
         status, message = Status.nonfinite, Status.nonfinite.value
     stats = dataclasses.replace(stats, wall_time_s=time.perf_counter() - started)
     return Solution(
         r=r,
         V=V,
-        P=rate(r),
+        P=P,
         phi=phi_r,
         p0=np.exp(log_p0(phi_r)),
         A=float(A),

@@ -8,11 +8,12 @@ domain where ln Pi <= -TRUNCATION, bounded through the least negative ln p0 the 
 from __future__ import annotations
 
 import functools
+import math
 from fractions import Fraction
 
 import numpy as np
 
-from ..model import Model
+from ..model import ConstantP0, FreeVolumeP0, Model
 
 __all__ = ["TRUNCATION", "band_too_wide", "max_log_p0", "max_log_p0_stack", "radial_power"]
 
@@ -52,7 +53,7 @@ def band_too_wide(dimension: float, log_p0: float) -> str | None:
     band's end (V tends to p0 for every representable r > 0: the band degenerates into a slip
     at the wall).
     """
-    log_radius = np.log(TRUNCATION / -log_p0) / (dimension - 1.0)
+    log_radius = math.log(TRUNCATION / -log_p0) / (dimension - 1.0)
     if log_radius <= _LOG_MAX_RADIUS:
         return None
     return (f"model.dimension = {dimension!r}: the band reaches ln Pi = -{TRUNCATION:g} at "
@@ -67,7 +68,10 @@ def max_log_p0(model: Model) -> float:
 
 
 def max_log_p0_stack(model: Model, phi_ranges: np.ndarray) -> np.ndarray:
-    """:func:`max_log_p0` of each scene of a stack (``phi_ranges`` (B, 2)), on 65 points."""
+    """:func:`max_log_p0` of each scene of a stack (``phi_ranges`` (B, 2)): at the ends of the
+    range for the monotone laws (constant, free volume), else on 65 points."""
+    if isinstance(model.p0, ConstantP0 | FreeVolumeP0):
+        return np.max(model.p0.log_p0(phi_ranges[:, :, None]), axis=(1, 2))
     lo, hi = phi_ranges[:, :1, None], phi_ranges[:, 1:, None]
     phi = lo + (hi - lo) * _unit(65)[:, None]
     return np.max(model.p0.log_p0(phi), axis=(1, 2))

@@ -38,6 +38,8 @@ _SUCCESS, _MAXREF, _NONFINITE = (
     status_code(Status.success), status_code(Status.max_refinements), status_code(Status.nonfinite)
 )
 _LEVELS = (0.5, float(np.exp(-1.0)))
+_LEVELS_ARRAY = np.array(_LEVELS)
+_LEVEL_ROW = _LEVELS_ARRAY[None, None, :]
 #: Stands in for a zero distance x - x_k in :func:`_radii`'s barycentric sums (see there).
 _NODE_HIT = 1e-280
 
@@ -212,7 +214,8 @@ class Quadrature(AbstractSolver):
         code = ref.code.copy()
         finite = np.all(np.isfinite(V_out), axis=1) & np.isfinite(ref.A)
         code[(code == _SUCCESS) & ~finite] = _NONFINITE
-        phi = np.broadcast_to(stacked.density.phi(r[None, :, None])[..., 0], (B, r.size))
+        with np.errstate(over="ignore"):  # r = 1e200: phi = phi_inf (see finish)
+            phi = np.broadcast_to(stacked.density.phi(r[None, :, None])[..., 0], (B, r.size))
         return SolutionBatch(
             method=self.name,
             r=r,
@@ -277,10 +280,10 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
             # Nested nodes, same kernel rule: only the new (odd) nodes need the model.
             log_pi = np.empty(t.shape)
             log_pi[:, ::2] = prev[1]
-            log_pi[:, 1::2] = model.log_pi(t[:, 1::2] ** q, n_s)
+            log_pi[:, 1::2] = _log_pi(model, t[:, 1::2], q, a, n_s)
             evaluations += (n // 2) * n_s
         else:
-            log_pi = model.log_pi(t**q if q != 1.0 else t, n_s)
+            log_pi = _log_pi(model, t, q, a, n_s)
             evaluations += n * n_s
         g = integrand(log_pi, t, q, a)
         A, V = _integrate(g, log_pi, half_T, a)
@@ -368,7 +371,7 @@ def _scan(model: Model, q: float, a: float, n_kernel: int, phi_ranges: np.ndarra
     quadrature's ``unsupported``).
     """
     log_p0 = max_log_p0_stack(model, phi_ranges)
-    wide = band_too_wide(model.dimension, float(np.max(log_p0)))
+    wide = band_too_wide(model.dimension, float(log_p0.max()))
     if wide is not None:
         raise ValueError(f"quadrature: {wide}")
     t = (TRUNCATION / -log_p0)[:, None] ** (1.0 / a) * _scan_points()
@@ -419,6 +422,14 @@ def _unresolved(model: Model, q: float, log_pi: np.ndarray, half_T: np.ndarray, 
     x = (r_p ** (1.0 / q) if q != 1.0 else r_p) / half_T - 1.0
     miss = np.abs(_interpolate(log_pi, np.minimum(x, 1.0)) - exact) * np.exp(np.minimum(exact, 0.0))
     return np.max(np.where(x < 1.0, miss, 0.0), axis=1), count
+
+
+def _log_pi(model: Model, t: Any, q: float, a: float, n_kernel: int, xp: Any = np) -> Any:
+    """ln Pi(t^q) = t^a <ln p0>(t^q) at the nodes t: N_g = t^a directly, not (t^q)^(D-1),
+    which loses its digits where t^q is subnormal (D = 1.01: q = 500, t < 0.24)."""
+    if q == 1.0:
+        return model.log_pi(t, n_kernel, xp)
+    return (t**a if a != 1.0 else t) * model.mean_log_p0(t**q, n_kernel, xp)
 
 
 def integrand(log_pi: Any, t: Any, q: float, a: float, xp: Any = np) -> Any:
@@ -525,8 +536,7 @@ def _velocity(model: Model, q: float, a: float, T: np.ndarray, A: np.ndarray, V:
     the asymptote V = A Integral_t^inf g ~ A g(t) t / (a |ln Pi(t)|), in logarithms (so that
     r = 1e200 gives 0, not inf * 0).
     """
-    with np.errstate(over="ignore"):
-        tr = r ** (1.0 / q) if q != 1.0 else r
+    tr = r ** (1.0 / q) if q != 1.0 else r  # q >= 1: no overflow
     out = np.empty((len(T), len(r)))
     if len(T) == 1:
         values, which = T, np.zeros(1, dtype=np.intp)
@@ -609,38 +619,39 @@ def _radii(q: float, a: float, T: np.ndarray, A: np.ndarray, V: np.ndarray, log_
     """(b, 2): the radii where V = 1/2 and V = 1/e, the roots of the interpolant of V in t.
 
     Each root is bracketed by the node values and started by linear interpolation on the
-    bracket; Newton steps, kept inside the bracket, take the slope from the interpolant of
+    bracket; Newton steps, clamped to the bracket, take the slope from the interpolant of
     -dV/dx = A (T/2) g (g known at the nodes from ln Pi: no new model evaluations). Both
     interpolants come from one set of barycentric terms. Iterates are in x in [-1, 1].
     """
     b, n = V.shape
     nodes = cc_nodes(n)
-    values = np.ones((b, 1, 3, n))  # V, -dV/dx and 1 (for the barycentric denominator)
+    values = np.empty((b, 1, 3, n))  # V, -dV/dx and 1 (for the barycentric denominator)
     values[:, 0, 0] = V
-    values[:, 0, 1] = (0.5 * A * T)[:, None] * integrand(log_pi, 0.5 * T[:, None] * (1.0 + nodes),
-                                                         q, a)
-    levels = np.asarray(_LEVELS)
-    k = np.minimum(np.maximum(np.argmax(V[:, :, None] <= levels, axis=1), 1), n - 1)  # (b, 2)
+    values[:, 0, 1] = integrand(log_pi, 0.5 * T[:, None] * (1.0 + nodes), q, a) * (0.5 * A * T)[:, None]
+    values[:, 0, 2] = 1.0
+    k = np.minimum(np.maximum(np.argmax(V[:, :, None] <= _LEVEL_ROW, axis=1), 1), n - 1)  # (b, 2)
     i = np.arange(b)[:, None]
     lo, hi, v_lo, v_hi = nodes[k - 1], nodes[k], V[i, k - 1], V[i, k]
-    x = lo + (v_lo - levels) * (hi - lo) / (v_lo - v_hi)
-    running = np.ones(x.shape, dtype=bool)
+    x = lo + (v_lo - _LEVELS_ARRAY) * (hi - lo) / (v_lo - v_hi)
     weights = barycentric_weights(n)
+    running = None
     for _ in range(8):
         d = x[:, :, None] - nodes
-        # An iterate on a node (within round-off of a root there): that node's term outweighs
-        # the others by ~1e280 and the sums return its values to round-off, with no 0/0.
-        c = weights / np.where(d == 0.0, _NODE_HIT, d)
-        p = np.vecdot(c[:, :, None, :], values)  # (b, 2, 3); vecdot: see rate_integral
-        step = (p[:, :, 0] - levels * p[:, :, 2]) / p[:, :, 1]
-        new = x + step
-        # A step out of the bracket goes halfway to the end it crossed instead.
-        new = np.where(new < lo, 0.5 * (x + lo), np.where(new > hi, 0.5 * (x + hi), new))
-        x = np.where(running, new, x)
-        # Quadratic convergence: after a step of 1e-9 the error is ~ 1e-18 / width, far
-        # below round-off. Each root stops on its own, so a scene's radii do not depend on
-        # the other scenes of its batch.
-        running &= np.abs(step) > 1e-9 * (1.0 + x)
+        # An iterate on a node (within round-off of a root there, or clamped to a bracket end):
+        # that node's term outweighs the others by ~1e280 and the sums return its values to
+        # round-off, with no 0/0.
+        d[d == 0.0] = _NODE_HIT
+        p = np.vecdot((weights / d)[:, :, None, :], values)  # (b, 2, 3); vecdot: see rate_integral
+        step = (p[:, :, 0] - _LEVELS_ARRAY * p[:, :, 2]) / p[:, :, 1]
+        new = np.minimum(np.maximum(x + step, lo), hi)
+        # Quadratic convergence: after a step of 1e-9 the error is ~ 1e-18 / width, far below
+        # round-off. Each root stops on its own, so a scene's radii do not depend on the other
+        # scenes of its batch.
+        if running is None:
+            x, running = new, np.abs(step) > 1e-9 * (1.0 + new)
+        else:
+            x = np.where(running, new, x)
+            running &= np.abs(step) > 1e-9 * (1.0 + x)
         if not running.any():
             break
     return (0.5 * T[:, None] * (1.0 + x)) ** q
@@ -702,6 +713,6 @@ def velocity_at(model: Model, disc: Discretization, W: Any, xp: Any = np) -> Any
     ``jax.jacfwd`` gives dV(r_i)/d(parameters).
     """
     t = (0.5 * disc.T) * (1.0 + cc_nodes(disc.n))[None, :]
-    log_pi = model.log_pi(t**disc.q, disc.n_kernel, xp)
+    log_pi = _log_pi(model, t, disc.q, disc.a, disc.n_kernel, xp)
     _, V = rate_integral(log_pi, t, (0.5 * disc.T) * xp.ones((1, 1)), disc.q, disc.a, xp)
     return W @ V[0]
