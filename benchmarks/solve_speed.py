@@ -9,7 +9,10 @@ The baseline solves the same problem as a two-point BVP on a truncated domain [0
 with R where ln Pi = -40 (the quadrature's own bound, so both see the same domain).
 
 The "x quadrature" column is each solve_bvp run's time over that of the fastest quadrature run at
-least as accurate. Run:  python benchmarks/solve_speed.py
+least as accurate. Both are timed in this one process (minimum of repeats after warm-up; on a
+shared machine compare the ratios, not the absolute times). The last lines give quadrature's
+fastest warm time at an error <= 1e-12 (the issue-11 target: <= 50 us) and its ratio to
+solve_bvp at the best accuracy solve_bvp reaches. Run:  python benchmarks/solve_speed.py
 """
 
 from __future__ import annotations
@@ -54,7 +57,7 @@ def main() -> None:
     for rtol in (1e-6, 1e-8, 1e-10, 1e-12, 1e-13):
         solver = Quadrature(rtol=rtol)
         sol = solver.solve(model, grid)
-        t = best_time(lambda solver=solver: solver.solve(model, grid))
+        t = best_time(lambda solver=solver: solver.solve(model, grid), repeats=200, warmup=20)
         rows.append(("quadrature", f"rtol={rtol:.0e}", error(sol.A, sol.V), t, sol.stats.nodes))
 
     q, a = radial_power(model.dimension)
@@ -97,10 +100,13 @@ def main() -> None:
         q = as_fast(err) if name == "solve_bvp" and np.isfinite(err) else None
         ratio = f"{t / q[3]:11.0f}x" if q else ""
         print(f"{name:<11} {setting:<28} {err:9.2e} {t * 1e6:9.1f} us {nodes:7d}  {ratio:>12}")
+    target = min((r for r in rows if r[0] == "quadrature" and r[2] <= 1e-12), key=lambda r: r[3])
+    print(f"\nquadrature at error <= 1e-12: {target[3] * 1e6:.1f} us warm ({target[1]}, "
+          f"error {target[2]:.1e}, {target[4]} nodes)")
     # The quadrature point that is at least as accurate as solve_bvp's best.
     err_bvp, t_bvp = best_bvp
     q_best = as_fast(err_bvp)
-    print(f"\nsolve_bvp's best accuracy {err_bvp:.2e} takes {t_bvp * 1e3:.2f} ms; quadrature reaches "
+    print(f"solve_bvp's best accuracy {err_bvp:.2e} takes {t_bvp * 1e3:.2f} ms; quadrature reaches "
           f"{q_best[2]:.2e} in {q_best[3] * 1e6:.1f} us: {t_bvp / q_best[3]:.0f}x faster")
 
 

@@ -67,8 +67,9 @@ class Quadrature(AbstractSolver):
     the larger of the two. Convergence is geometric in n for analytic profiles.
 
     V between nodes is the barycentric interpolant in t, and where that falls below 1e-3 the
-    tail integral from r, summed from positive Gauss-Legendre pieces (relative accuracy in the
-    tail, see :func:`_tail_velocity`); r_half and r_1e are roots of the interpolant, by Newton.
+    tail integral from r, summed from positive Gauss-Legendre pieces of the model's g (relative
+    accuracy in the tail, see :func:`_tail_velocity`); r_half and r_1e are roots of the
+    interpolant, by Newton.
 
     :meth:`solve_batch` solves a stack of models (same D, kernel, law and density types) with
     the same loop on (B, n) arrays: each scene has its own T and stops at its own level.
@@ -147,7 +148,7 @@ class Quadrature(AbstractSolver):
 
         def velocity(r: np.ndarray) -> np.ndarray:
             r = np.asarray(r, dtype=float)
-            return _velocity(model, q, a, T, A, V, log_pi, n_s, r.reshape(-1))[0].reshape(r.shape)
+            return _velocity(model, q, a, T, A, V, n_s, r.reshape(-1))[0].reshape(r.shape)
 
         def rate(r: np.ndarray) -> np.ndarray:
             r = np.asarray(r, dtype=float)
@@ -205,7 +206,7 @@ class Quadrature(AbstractSolver):
             sub = take(stacked, rows) if len(rows) < B else stacked
             n_s = self._kernel_size(stacked.kernel, n)
             T, A = ref.T[rows], ref.A[rows]
-            V_out[rows] = _velocity(sub, q, a, T, A, V, log_pi, n_s, r)
+            V_out[rows] = _velocity(sub, q, a, T, A, V, n_s, r)
             ok = np.isfinite(A)
             if np.all(ok):
                 radii[rows] = _radii(q, a, T, A, V, log_pi)
@@ -316,6 +317,13 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
             rows, half_T, model = rows[keep], half_T[keep], take(model, keep)
             log_pi = log_pi[keep]
         prev = (n_s, log_pi)
+    if len(parts) == 1:  # every scene stopped at the same level
+        _, n, evals, iters, A, err, happy, finite, converged, V, log_pi = parts[0]
+        code = np.where(converged, _SUCCESS, _MAXREF if finite.all()
+                        else np.where(finite, _MAXREF, _NONFINITE))
+        return _Refined(T=T, A=A, err=err, code=code, happy=happy, nodes=np.full(B, n),
+                        evaluations=probes + evals, iterations=np.full(B, iters),
+                        groups={n: (rows, V, log_pi)})
     out = _Refined(T=T, A=np.empty(B), err=np.empty(B), code=np.empty(B, dtype=np.int64),
                    happy=np.empty(B, dtype=bool), nodes=np.empty(B, dtype=np.int64),
                    evaluations=probes, iterations=np.empty(B, dtype=np.int64), groups={})
@@ -521,14 +529,13 @@ def _interpolation_matrix(n: int, x: np.ndarray) -> np.ndarray:
 #: Below this V (wall speeds) the interpolant of V, accurate to ~1e-16 absolute, is not
 #: accurate relative to V; there V is the tail integral (:func:`_tail_velocity`).
 _TAIL_V = 1e-3
-#: Gauss-Legendre points per panel between neighbouring nodes in :func:`_tail_velocity`.
+#: Gauss-Legendre points per piece between neighbouring nodes in :func:`_tail_velocity`.
 _PANEL_POINTS = 8
 
 
 def _velocity(model: Model, q: float, a: float, T: np.ndarray, A: np.ndarray, V: np.ndarray,
-              log_pi: np.ndarray, n_kernel: int, r: np.ndarray) -> np.ndarray:
-    """V at radii r (m,) of b solved scenes (node values V and ln Pi (b, n), domain ends T,
-    constants A).
+              n_kernel: int, r: np.ndarray) -> np.ndarray:
+    """V at radii r (m,) of b solved scenes (node values V (b, n), domain ends T, constants A).
 
     Inside [0, T] the interpolant of V: scenes with the same T (T is quantised, see
     :func:`truncation_radius`) share their barycentric terms. Where that is below 1e-3, the
@@ -550,7 +557,7 @@ def _velocity(model: Model, q: float, a: float, T: np.ndarray, A: np.ndarray, V:
     tail = ~outside & (out < _TAIL_V)
     if tail.any():
         i, k = np.nonzero(tail)
-        out[i, k] = _tail_velocity(q, a, T, A, V, log_pi, i, x[which[i], k])
+        out[i, k] = _tail_velocity(model, q, a, n_kernel, T, A, V, i, x[which[i], k])
     if outside.any():
         with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
             lp = model.log_pi(np.where(outside, r, 0.0), n_kernel)
@@ -559,17 +566,18 @@ def _velocity(model: Model, q: float, a: float, T: np.ndarray, A: np.ndarray, V:
     return out
 
 
-def _tail_velocity(q: float, a: float, T: np.ndarray, A: np.ndarray, V: np.ndarray,
-                   log_pi: np.ndarray, rows: np.ndarray, x: np.ndarray) -> np.ndarray:
+def _tail_velocity(model: Model, q: float, a: float, n_kernel: int, T: np.ndarray,
+                   A: np.ndarray, V: np.ndarray, rows: np.ndarray, x: np.ndarray) -> np.ndarray:
     """V at the points x (P,) in [-1, 1] of the scenes ``rows`` (P,), relative to V itself.
 
         V(x) = A (Integral_x^{x_j} g + sum_{i >= j} Integral_{x_i}^{x_{i+1}} g + tail beyond T)
 
-    with x_j the first node >= x. Each piece is a Gauss-Legendre sum of positive terms
-    g = q t^(a-1) exp(ln Pi), ln Pi the barycentric interpolant of its node values (smooth, and
-    accurate to round-off of |ln Pi| <= ~40, i.e. relative to g however small g is), so no
-    piece is a difference of O(1) numbers, unlike V from the Clenshaw-Curtis weights. Only the
-    panels from each scene's first such point to T are evaluated (the same set whatever the
+    with x_j the first node >= x. Each piece is an 8-point Gauss-Legendre sum of positive
+    terms g = q t^(a-1) Pi(t^q), evaluated from the model (ln Pi exact to round-off of
+    |ln Pi| <= ~40, i.e. g relative to itself however small g is), so no piece is a difference
+    of O(1) numbers, unlike V from the Clenshaw-Curtis weights or from the interpolant of V.
+    Between neighbouring nodes ln Pi changes by O(1), where the rule is exact to ~1e-16. Only
+    the panels from each scene's first such point to T are evaluated (the same set whatever the
     batch); the tail beyond T is V(T) = A g(T) T / (a |ln Pi(T)|) from the nodes.
     """
     n = V.shape[1]
@@ -583,34 +591,26 @@ def _tail_velocity(q: float, a: float, T: np.ndarray, A: np.ndarray, V: np.ndarr
     p_cols = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts) \
         + np.repeat(first[scenes], counts)
     panels = np.zeros((len(T), n))
-    panels[p_rows, p_cols] = _gauss(q, a, T, log_pi, p_rows, nodes[p_cols], nodes[p_cols + 1])
+    panels[p_rows, p_cols] = _gauss(model, q, a, n_kernel, T, p_rows, nodes[p_cols],
+                                    nodes[p_cols + 1])
     # Sums from the far end inward (each scene's own panels only: its numbers do not depend on
     # its batch); column n - 1 holds the tail beyond T.
     panels[:, -1] = V[:, -1] / A
     suffix = np.cumsum(panels[:, ::-1], axis=1)[:, ::-1]
-    part = _gauss(q, a, T, log_pi, rows, x, nodes[j])
+    part = _gauss(model, q, a, n_kernel, T, rows, x, nodes[j])
     return A[rows] * (part + suffix[rows, j])
 
 
-def _gauss(q: float, a: float, T: np.ndarray, log_pi: np.ndarray, rows: np.ndarray,
+def _gauss(model: Model, q: float, a: float, n_kernel: int, T: np.ndarray, rows: np.ndarray,
            lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Integral_lo^hi g dt (t = T (1 + x) / 2) for scenes ``rows``, x from lo to hi (P,), by
-    Gauss-Legendre on exp of the interpolated ln Pi (see :func:`_tail_velocity`)."""
-    n = log_pi.shape[1]
-    block = max(1, _BLOCK_ELEMENTS // (_PANEL_POINTS * n))
-    if len(rows) > block:
-        return np.concatenate([_gauss(q, a, T, log_pi, rows[i:i + block], lo[i:i + block],
-                                      hi[i:i + block]) for i in range(0, len(rows), block)])
+    """Integral g dt (t = T (1 + x) / 2) from x = lo to hi (P,) for the scenes ``rows`` of the
+    stack ``model``, by Gauss-Legendre on the model's own g (see :func:`_tail_velocity`)."""
     xg, wg = gauss_legendre(_PANEL_POINTS)
     half = 0.5 * (hi - lo)
-    pts = (0.5 * (hi + lo))[:, None] + half[:, None] * xg
     half_T = 0.5 * T[rows]
-    # A zero-length piece (x on a node) puts its points on that node: the 1e-280 stand-in
-    # (as in _radii) returns the node's value, and the piece's weight is 0 anyway.
-    d = pts[:, :, None] - cc_nodes(n)
-    c = barycentric_weights(n) / np.where(d == 0.0, _NODE_HIT, d)
-    lp = np.vecdot(c, log_pi[rows][:, None, :]) / np.sum(c, axis=2)
-    g = integrand(lp, half_T[:, None] * (1.0 + pts), q, a)
+    t = half_T[:, None] * (1.0 + ((0.5 * (hi + lo))[:, None] + half[:, None] * xg))
+    sub = take(model, rows) if len(T) > 1 else model
+    g = integrand(_log_pi(sub, t, q, a, n_kernel), t, q, a)
     return half_T * half * np.vecdot(g, wg)
 
 
