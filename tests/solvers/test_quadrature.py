@@ -171,7 +171,7 @@ def test_velocity_beyond_the_domain_follows_the_asymptote():
 
 def test_band_radii_are_the_roots_of_the_interpolant():
     """_radii on V = exp(-c t), -dV/dt = A g = c exp(-c t) at 129 nodes of [0, T] (D = 2: r = t,
-    A = 1, ln Pi = ln c - c t): r_half = ln 2 / c to round-off, also when the root lies on a node
+    A = 1): r_half = ln 2 / c to round-off, also when the root lies on a node
     or within an ulp of one (the Newton iterate then sits on the node: no 0/0 in the sums)."""
     from shearband.numerics._chebyshev import cc_nodes
     from shearband.solvers._quadrature import _radii
@@ -182,8 +182,8 @@ def test_band_radii_are_the_roots_of_the_interpolant():
         for k in range(12, 60):
             for eps in (0.0, 1e-16, -1e-16, 3e-16, -3e-16):
                 c = np.log(2.0) / t[0, k] * (1.0 + eps)
-                r_half, r_1e = _radii(1.0, 1, np.array([T]), np.ones(1), np.exp(-c * t),
-                                      np.log(c) - c * t)[0]
+                r_half, r_1e = _radii(np.array([T]), np.ones(1), np.exp(-c * t),
+                                      c * np.exp(-c * t))[0]
                 errors += [r_half * c / np.log(2.0) - 1.0, r_1e * c - 1.0]
     errors = np.abs(errors)
     assert np.all(np.isfinite(errors)) and errors.max() <= 1e-13, errors.max()

@@ -137,11 +137,11 @@ class Quadrature(AbstractSolver):
             self.check(model)
         q, a = radial_power(model.dimension)  # the band's width is checked by _scan
         ref = _refine(self, model, np.array([model.density.phi_range()]), q, a)
-        (n, (_, V, log_pi)), = ref.groups.items()
+        (n, (_, V, g)), = ref.groups.items()
         n_s = self._kernel_size(model.kernel, n)
         T, A = ref.T, ref.A
         if np.isfinite(A[0]):
-            r_half, r_1e = _radii(q, a, T, A, V, log_pi)[0]
+            r_half, r_1e = _radii(T, A, V, g)[0] ** q
         else:
             r_half = r_1e = np.nan
         D = model.dimension
@@ -202,16 +202,16 @@ class Quadrature(AbstractSolver):
         B = len(models)
         V_out = np.empty((B, r.size))
         radii = np.full((B, 2), np.nan)
-        for n, (rows, V, log_pi) in ref.groups.items():
+        for n, (rows, V, g) in ref.groups.items():
             sub = take(stacked, rows) if len(rows) < B else stacked
             n_s = self._kernel_size(stacked.kernel, n)
             T, A = ref.T[rows], ref.A[rows]
             V_out[rows] = _velocity(sub, q, a, T, A, V, n_s, r)
             ok = np.isfinite(A)
             if np.all(ok):
-                radii[rows] = _radii(q, a, T, A, V, log_pi)
+                radii[rows] = _radii(T, A, V, g) ** q
             elif np.any(ok):
-                radii[rows[ok]] = _radii(q, a, T[ok], A[ok], V[ok], log_pi[ok])
+                radii[rows[ok]] = _radii(T[ok], A[ok], V[ok], g[ok]) ** q
         code = ref.code.copy()
         finite = np.all(np.isfinite(V_out), axis=1) & np.isfinite(ref.A)
         code[(code == _SUCCESS) & ~finite] = _NONFINITE
@@ -237,7 +237,8 @@ class Quadrature(AbstractSolver):
 class _Refined:
     """Per-scene results of :func:`_refine` (arrays of shape (B,)).
 
-    ``groups`` maps each final node count n to (rows, V and ln Pi at the n nodes of those rows).
+    ``groups`` maps each final node count n to (rows, V and the integrand g at the n nodes of
+    those rows).
     ``happy``: the coefficient tail of the last level reached a plateau (see :func:`_estimate`).
     """
 
@@ -308,31 +309,31 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
         stop = converged | ~finite if level < len(levels) - 1 else np.ones(len(rows), dtype=bool)
         if stop.all():
             parts.append((rows, n, evaluations, level + 1, A, err, happy, finite, converged,
-                          V, log_pi))
+                          V, g))
             break
         if stop.any():
             parts.append((rows[stop], n, evaluations, level + 1, A[stop], err[stop], happy[stop],
-                          finite[stop], converged[stop], V[stop], log_pi[stop]))
+                          finite[stop], converged[stop], V[stop], g[stop]))
             keep = ~stop
             rows, half_T, model = rows[keep], half_T[keep], take(model, keep)
             log_pi = log_pi[keep]
         prev = (n_s, log_pi)
     if len(parts) == 1:  # every scene stopped at the same level
-        _, n, evals, iters, A, err, happy, finite, converged, V, log_pi = parts[0]
+        _, n, evals, iters, A, err, happy, finite, converged, V, g = parts[0]
         code = np.where(converged, _SUCCESS, _MAXREF if finite.all()
                         else np.where(finite, _MAXREF, _NONFINITE))
         return _Refined(T=T, A=A, err=err, code=code, happy=happy, nodes=np.full(B, n),
                         evaluations=probes + evals, iterations=np.full(B, iters),
-                        groups={n: (rows, V, log_pi)})
+                        groups={n: (rows, V, g)})
     out = _Refined(T=T, A=np.empty(B), err=np.empty(B), code=np.empty(B, dtype=np.int64),
                    happy=np.empty(B, dtype=bool), nodes=np.empty(B, dtype=np.int64),
                    evaluations=probes, iterations=np.empty(B, dtype=np.int64), groups={})
-    for done, n, evals, iters, A, err, happy, finite, converged, V, log_pi in parts:
+    for done, n, evals, iters, A, err, happy, finite, converged, V, g in parts:
         out.A[done], out.err[done], out.happy[done], out.nodes[done] = A, err, happy, n
         out.evaluations[done] += evals
         out.iterations[done] = iters
         out.code[done] = np.where(converged, _SUCCESS, np.where(finite, _MAXREF, _NONFINITE))
-        out.groups[n] = (done, V, log_pi)
+        out.groups[n] = (done, V, g)
     return out
 
 
@@ -590,15 +591,16 @@ def _tail_velocity(model: Model, q: float, a: float, n_kernel: int, T: np.ndarra
     p_rows = np.repeat(scenes, counts)
     p_cols = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts) \
         + np.repeat(first[scenes], counts)
+    # One Gauss-Legendre evaluation for the whole panels and the pieces from each x.
+    pieces = _gauss(model, q, a, n_kernel, T, np.concatenate([p_rows, rows]),
+                    np.concatenate([nodes[p_cols], x]), np.concatenate([nodes[p_cols + 1], nodes[j]]))
     panels = np.zeros((len(T), n))
-    panels[p_rows, p_cols] = _gauss(model, q, a, n_kernel, T, p_rows, nodes[p_cols],
-                                    nodes[p_cols + 1])
+    panels[p_rows, p_cols] = pieces[:len(p_rows)]
     # Sums from the far end inward (each scene's own panels only: its numbers do not depend on
     # its batch); column n - 1 holds the tail beyond T.
     panels[:, -1] = V[:, -1] / A
     suffix = np.cumsum(panels[:, ::-1], axis=1)[:, ::-1]
-    part = _gauss(model, q, a, n_kernel, T, rows, x, nodes[j])
-    return A[rows] * (part + suffix[rows, j])
+    return A[rows] * (pieces[len(p_rows):] + suffix[rows, j])
 
 
 def _gauss(model: Model, q: float, a: float, n_kernel: int, T: np.ndarray, rows: np.ndarray,
@@ -614,20 +616,20 @@ def _gauss(model: Model, q: float, a: float, n_kernel: int, T: np.ndarray, rows:
     return half_T * half * np.vecdot(g, wg)
 
 
-def _radii(q: float, a: float, T: np.ndarray, A: np.ndarray, V: np.ndarray, log_pi: np.ndarray
-           ) -> np.ndarray:
-    """(b, 2): the radii where V = 1/2 and V = 1/e, the roots of the interpolant of V in t.
+def _radii(T: np.ndarray, A: np.ndarray, V: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """(b, 2): the radii where V = 1/2 and V = 1/e, the roots of the interpolant of V in t
+    (node values V and integrand g (b, n) on [0, T], constants A), in t (r = t^q).
 
     Each root is bracketed by the node values and started by linear interpolation on the
     bracket; Newton steps, clamped to the bracket, take the slope from the interpolant of
-    -dV/dx = A (T/2) g (g known at the nodes from ln Pi: no new model evaluations). Both
-    interpolants come from one set of barycentric terms. Iterates are in x in [-1, 1].
+    -dV/dx = A (T/2) g (no new model evaluations). Both interpolants come from one set of
+    barycentric terms. Iterates are in x in [-1, 1].
     """
     b, n = V.shape
     nodes = cc_nodes(n)
     values = np.empty((b, 1, 3, n))  # V, -dV/dx and 1 (for the barycentric denominator)
     values[:, 0, 0] = V
-    values[:, 0, 1] = integrand(log_pi, 0.5 * T[:, None] * (1.0 + nodes), q, a) * (0.5 * A * T)[:, None]
+    values[:, 0, 1] = g * (0.5 * A * T)[:, None]
     values[:, 0, 2] = 1.0
     k = np.minimum(np.maximum(np.argmax(V[:, :, None] <= _LEVEL_ROW, axis=1), 1), n - 1)  # (b, 2)
     i = np.arange(b)[:, None]
@@ -654,7 +656,7 @@ def _radii(q: float, a: float, T: np.ndarray, A: np.ndarray, V: np.ndarray, log_
             running &= np.abs(step) > 1e-9 * (1.0 + x)
         if not running.any():
             break
-    return (0.5 * T[:, None] * (1.0 + x)) ** q
+    return 0.5 * T[:, None] * (1.0 + x)
 
 
 def truncation_radius(model: Model, q: float, a: float, n_kernel: int,
