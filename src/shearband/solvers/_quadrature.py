@@ -496,24 +496,30 @@ def _barycentric_terms(n: int, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
 _BLOCK_ELEMENTS = 1 << 16
 
 
-def _interpolate(V: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """The barycentric interpolant of node values V (b, n) at x (b, m) in [-1, 1], or at x of
-    shape (1, m) shared by every row (one set of barycentric terms for all)."""
+def _interpolate(V: np.ndarray, x: np.ndarray, shared: bool = False) -> np.ndarray:
+    """The barycentric interpolant of node values V (b, n) at x (b, m) in [-1, 1], or, with
+    ``shared``, at x (1, m) shared by every row: then by the cached interpolation matrix of
+    those points (one per node count and point set; T is quantised and a sweep's output radii
+    are fixed, so its batches reuse a few)."""
     b, n = V.shape
-    shared = x.shape[0] == 1
+    if shared:
+        return np.vecdot(_shared_weights(n, np.ascontiguousarray(x[0]).tobytes()), V[:, None, :])
     rows = max(1, _BLOCK_ELEMENTS // (x.shape[1] * n))
-    if not shared and b > rows:
+    if b > rows:
         return np.concatenate([_interpolate(V[i:i + rows], x[i:i + rows])
                                for i in range(0, b, rows)])
     c, k, hit = _barycentric_terms(n, x)
     p = np.vecdot(c, V[:, None, :]) / np.sum(c, axis=2)  # vecdot: see rate_integral
     if hit is not None:
-        if shared:
-            cols = np.nonzero(hit[0])[0]
-            p[:, cols] = V[:, k[0, cols]]
-        else:
-            p[hit] = V[np.nonzero(hit)[0], k[hit]]
+        p[hit] = V[np.nonzero(hit)[0], k[hit]]
     return p
+
+
+@functools.lru_cache(maxsize=256)
+def _shared_weights(n: int, points: bytes) -> np.ndarray:
+    W = _interpolation_matrix(n, np.frombuffer(points))
+    W.setflags(write=False)
+    return W
 
 
 def _interpolation_matrix(n: int, x: np.ndarray) -> np.ndarray:
@@ -553,7 +559,7 @@ def _velocity(model: Model, q: float, a: float, T: np.ndarray, A: np.ndarray, V:
     x = np.minimum(2.0 * tr[None, :] / values[:, None] - 1.0, 1.0)
     for j in range(len(values)):
         rows = np.nonzero(which == j)[0] if len(values) > 1 else slice(None)
-        out[rows] = _interpolate(V[rows], x[j:j + 1])
+        out[rows] = _interpolate(V[rows], x[j:j + 1], shared=True)
     outside = tr[None, :] > T[:, None]
     tail = ~outside & (out < _TAIL_V)
     if tail.any():
