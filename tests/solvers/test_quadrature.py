@@ -300,3 +300,20 @@ def test_band_beyond_the_float_range_is_unsupported():
     sol = Quadrature().solve(wide, OutputGrid(r=(0.0, 1.0, 1e100)))
     assert sol.success
     np.testing.assert_allclose(sol.V, 0.7 ** (np.array([0.0, 1.0, 1e100]) ** 0.01), rtol=1e-10)
+
+
+@pytest.mark.parametrize("kernel", ["uniform", "hemisphere"])
+def test_thin_layer_with_a_nonlocal_kernel_below_d2_is_confirmed(kernel):
+    """D = 1.5, p0 = 0.99, a 3-grain layer in a band of ~10^4 grains: the kernel rule converges
+    algebraically, unseen by the coefficients in t (the uniform kernel once succeeded with an
+    estimate of 1e-13 and an error of 2.3e-10, a silently wrong cell of the stability map).
+    Such levels must agree with the level below: here they never do by 1025 nodes, and the
+    failure is reported with an estimate that bounds the error (against the tanh-sinh reference
+    with a graded kernel rule)."""
+    from shearband.bench._reference import reference_for
+
+    model = Model(1.5, kernel, FreeVolumeP0(0.99, 0.6, 0.64), ExponentialDensity(0.6, 0.01, 3.0))
+    ref = reference_for(model)
+    sol = Quadrature().solve(model, OutputGrid(r=tuple(ref.r)))
+    assert sol.status is Status.max_refinements
+    assert max(ref.errors(sol.A, sol.V)) <= sol.error_estimate

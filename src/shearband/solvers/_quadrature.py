@@ -26,6 +26,7 @@ from ..numerics._chebyshev import (
     gauss_legendre,
     tail_integration_matrix,
 )
+from ..numerics._levels import needs_confirmation
 from ..numerics._output import OutputGrid, finish
 from ..numerics._radial import TRUNCATION, band_too_wide, max_log_p0, max_log_p0_stack, radial_power
 from ..numerics._stack import ModelStack, stack_models, take
@@ -269,6 +270,15 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
     T, r_p, exact = _scan(model, q, a, n_scan, phi_ranges)
     tol = solver.atol + solver.rtol
     levels = solver._levels()
+    # D < 2 with a nonlocal kernel: the kernel rule converges algebraically where the layer is
+    # thin against r, which the coefficients in t do not see (measured: error 2.3e-10 under an
+    # estimate of 1e-13, D = 1.5, uniform kernel, p0 = 0.99). A level passing the coefficient
+    # test is then accepted only when it also agrees with the level below to atol + rtol (A
+    # relatively, V at the shared nodes); with ``nodes`` fixed, the level below is (n + 1)/2.
+    confirm = needs_confirmation(model.dimension, model.kernel)
+    if confirm and solver.nodes is not None and solver.nodes > 3:
+        levels = [(solver.nodes + 1) // 2, solver.nodes]
+    below: tuple[np.ndarray, np.ndarray] | None = None
     rows = np.arange(B)
     half_T = 0.5 * T[:, None]
     evaluations = (_SCAN + r_p.shape[1]) * n_scan  # the same for every scene still running
@@ -305,6 +315,15 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
                                       r_p if r_p.shape[0] == 1 else r_p[rows], known)
             probes[rows[candidate]] += count
             err = np.where(candidate, np.maximum(err, miss), err)
+        if confirm:
+            if below is None:
+                err = np.maximum(err, np.inf)
+            else:
+                with np.errstate(invalid="ignore"):
+                    change = np.maximum(np.abs(A - below[0]) / np.abs(A),
+                                        np.max(np.abs(V[:, ::2] - below[1]), axis=1))
+                err = np.where(finite, np.maximum(err, change), np.inf)
+            below = (A, V)
         converged = candidate & (err <= tol)
         stop = converged | ~finite if level < len(levels) - 1 else np.ones(len(rows), dtype=bool)
         if stop.all():
@@ -317,6 +336,8 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
             keep = ~stop
             rows, half_T, model = rows[keep], half_T[keep], take(model, keep)
             log_pi = log_pi[keep]
+            if below is not None:
+                below = (below[0][keep], below[1][keep])
         prev = (n_s, log_pi)
     if len(parts) == 1:  # every scene stopped at the same level
         _, n, evals, iters, A, err, happy, finite, converged, V, g = parts[0]
