@@ -1,8 +1,10 @@
 """Quadrature: the uniform closed form to <= 1e-12, geometric convergence against mpmath."""
 
 import json
+import re
 from pathlib import Path
 
+import mpmath as mp
 import numpy as np
 import pytest
 from scipy.stats import linregress
@@ -37,10 +39,15 @@ def test_uniform_closed_form(D, p0, kernel):
     assert abs(sol.r_half - r_half) / r_half <= 1e-12
 
 
-@pytest.mark.parametrize("D, expected", [(2.0, (1.0, 1)), (3.0, (1.0, 2)), (1.5, (2.0, 1)),
-                                         (2.5, (2.0, 3)), (2.3, (1 / 1.3, 1))])
+@pytest.mark.parametrize("D, expected", [(2.0, (1.0, 1.0)), (3.0, (1.0, 2.0)), (1.5, (2.0, 1.0)),
+                                         (2.5, (2.0, 3.0)), (2.3, (4.0, 5.2)), (2.99, (3.0, 5.97)),
+                                         (1.2, (25.0, 5.0))])
 def test_radial_power_makes_the_integrand_analytic(D, expected):
-    assert radial_power(D) == pytest.approx(expected)
+    """q is always an integer (phi(t^q) analytic at the wall); a = q (D - 1) is an integer for a
+    rational D - 1 = a/q (q <= 4), else the least q with a >= 5."""
+    q, a = radial_power(D)
+    assert (q, a) == pytest.approx(expected, rel=1e-12)
+    assert q == int(q)
 
 
 # Prescribed profiles with the flat kernel, against mpmath at 30 digits (tests/reference.py).
@@ -164,7 +171,7 @@ def test_velocity_beyond_the_domain_follows_the_asymptote():
 
 def test_band_radii_are_the_roots_of_the_interpolant():
     """_radii on V = exp(-c t), -dV/dt = A g = c exp(-c t) at 129 nodes of [0, T] (D = 2: r = t,
-    A = 1, ln Pi = ln c - c t): r_half = ln 2 / c to round-off, also when the root lies on a node
+    A = 1): r_half = ln 2 / c to round-off, also when the root lies on a node
     or within an ulp of one (the Newton iterate then sits on the node: no 0/0 in the sums)."""
     from shearband.numerics._chebyshev import cc_nodes
     from shearband.solvers._quadrature import _radii
@@ -175,8 +182,138 @@ def test_band_radii_are_the_roots_of_the_interpolant():
         for k in range(12, 60):
             for eps in (0.0, 1e-16, -1e-16, 3e-16, -3e-16):
                 c = np.log(2.0) / t[0, k] * (1.0 + eps)
-                r_half, r_1e = _radii(1.0, 1, np.array([T]), np.ones(1), np.exp(-c * t),
-                                      np.log(c) - c * t)[0]
+                r_half, r_1e = _radii(np.array([T]), np.ones(1), np.exp(-c * t),
+                                      c * np.exp(-c * t))[0]
                 errors += [r_half * c / np.log(2.0) - 1.0, r_1e * c - 1.0]
     errors = np.abs(errors)
     assert np.all(np.isfinite(errors)) and errors.max() <= 1e-13, errors.max()
+
+
+@pytest.mark.parametrize("D", [2.0, 3.0])
+@pytest.mark.parametrize("p0", [0.3, 0.7, 0.9, 0.99])
+def test_tail_to_relative_accuracy(D, p0):
+    """Uniform case: |V/V_exact - 1| <= 1e-12 wherever V_exact >= 1e-12, in the single solve and
+    in solve_batch. (V from the Clenshaw-Curtis weights alone is accurate to ~1e-16 absolute: a
+    relative error of 1e-5 where V = 1e-11.)"""
+    model = Model(D, "flat", ConstantP0(p0), UniformDensity(0.6))
+    r_end = (np.log(1e12) / -np.log(p0)) ** (1.0 / (D - 1.0))
+    r = np.linspace(0.0, 1.05 * r_end, 397)  # between the nodes, down to V = 4e-14
+    sol = Quadrature(rtol=1e-10).solve(model, OutputGrid(r=tuple(r)))
+    assert sol.success
+    V_exact = np.array([float(mp.exp(mp.mpf(x) ** (D - 1) * mp.log(p0))) for x in r])
+    check = V_exact >= 1e-12
+    assert check.sum() >= 350 and V_exact.min() < 1e-12
+    for V in (sol.V, Quadrature(rtol=1e-10).solve_batch([model, model], r).V[1]):
+        assert np.max(np.abs(V[check] / V_exact[check] - 1.0)) / 1e-12 <= 1.0
+
+
+def _standard_chop(coeffs, tol):
+    """Chebfun's standardChop, transcribed line by line (1-based as in the MATLAB source)."""
+    n = len(coeffs)
+    if n < 17:
+        return n
+    b = np.abs(coeffs)
+    m = np.maximum.accumulate(b[::-1])[::-1]
+    if m[0] == 0:
+        return 1
+    envelope = m / m[0]
+    for j in range(2, n + 1):
+        j2 = round(1.25 * j + 5)
+        if j2 > n:
+            return n                                   # no plateau: not happy
+        e1, e2 = envelope[j - 1], envelope[j2 - 1]
+        r = 3 * (1 - np.log(e1) / np.log(tol)) if e1 > 0 else 0.0
+        if e1 == 0 or e2 / e1 > r:
+            return j - 1                               # a plateau: happy (cutoff < n)
+    return n
+
+
+def test_chebyshev_plateau_is_standard_chops_test(rng):
+    """Happy exactly when standardChop's cutoff is below n, on 2000 random decaying series with
+    noise plateaus, and never for fewer than 17 coefficients."""
+    from shearband.numerics._chebyshev import chebyshev_plateau
+
+    agree = 0
+    for _ in range(2000):
+        n = int(rng.choice([17, 33, 65, 129]))
+        c = rng.uniform(0.5, 0.99) ** np.arange(n) * rng.uniform(0.5, 1.5, n)
+        c += 10 ** rng.uniform(-17, -6) * rng.standard_normal(n)
+        tol = 10 ** rng.uniform(-15, -4)
+        agree += bool(chebyshev_plateau(c[None, :], tol)[0]) == (_standard_chop(c, tol) < n)
+    assert agree == 2000
+    assert not chebyshev_plateau(np.full((1, 16), 1e-20), 1e-10)[0]
+    assert chebyshev_plateau(np.zeros((1, 17)), 1e-10)[0]
+
+
+def test_levels_double_only_when_the_coefficients_say_so(scene):
+    """A level whose coefficients pass standardChop's test is the answer, and n doubles only past
+    levels that fail it: the accepted n is the first adaptive level (65, 129, ...) that passes
+    on its own (``nodes = n``), the one below fails, and the error against mpmath is far below
+    rtol. The 3-D scene needs one level of 65 nodes; the 2-D one, a thin wall layer in a band
+    of T = 128 grains, needs 257 (the old three-level comparison needed 257 too)."""
+    model, A_ref, V_ref = scene
+    sol = Quadrature(rtol=1e-10).solve(model, OutputGrid(r=RADII))
+    err = max(abs(sol.A / A_ref - 1), np.max(np.abs(sol.V - V_ref)))
+    n = sol.stats.nodes
+    assert sol.success and sol.stats.iterations == {65: 1, 129: 2, 257: 3}[n]
+    assert err <= max(sol.error_estimate, 5e-16) and err / 1e-10 <= 1e-3
+    assert Quadrature(rtol=1e-10, nodes=n).solve(model, OutputGrid(r=RADII)).success
+    if n > 65:
+        below = Quadrature(rtol=1e-10, nodes=(n + 1) // 2).solve(model, OutputGrid(r=RADII))
+        assert below.status is Status.max_refinements and below.error_estimate > 1e-10
+    assert n == (65 if model.dimension == 3.0 else 257)
+
+
+@pytest.mark.parametrize("D", [2.9, 2.99, 3.001, 2.3])
+def test_non_integer_dimension_converges_at_the_default_tolerance(D):
+    """Issue 14: with q = 1/(D-1) for these D, phi(t^q) had a branch point at the wall and every
+    solve stopped at 1025 nodes with estimates of 1.4e-10 > 1e-10. An integer q (a = q (D-1)
+    >= 5) restores fast convergence: success at rtol 1e-10, error <= 1e-12 against mpmath."""
+    law, density = FreeVolumeP0(0.99, 0.6, 0.64), ExponentialDensity(0.6, 0.02, 3.0)
+    A_ref, V_ref = flat_reference(
+        D, lambda r: free_volume_log_p0(exponential_phi(r, 0.6, 0.02, 3.0), 0.99, 0.6, 0.64), RADII)
+    sol = Quadrature().solve(Model(D, "flat", law, density), OutputGrid(r=RADII))
+    err = max(abs(sol.A / float(A_ref) - 1), np.max(np.abs(sol.V - np.array(V_ref, dtype=float))))
+    assert sol.success and sol.stats.nodes <= 129
+    assert err <= max(sol.error_estimate, 5e-16) and err / 1e-10 <= 1e-2
+
+
+def test_band_beyond_the_float_range_is_unsupported():
+    """Issue 14: D = 1.0001 with p0 = 0.7 raised OverflowError. The band reaches ln Pi = -40 at
+    r = (40 / -ln p0)^(1/(D-1)) = 10^20498 grains: no float radius reaches it (as D -> 1,
+    V -> p0 for every r > 0). Both methods refuse it, naming D; D = 1.01 is still solved."""
+    from shearband.solvers import Analytic
+
+    for model in (Model(1.0001, "flat", ConstantP0(0.7), UniformDensity(0.6)),
+                  Model(1.0001, "flat", FreeVolumeP0(0.7, 0.6, 0.64), ExponentialDensity(0.6, 0.02, 3.0))):
+        why = Quadrature.unsupported(model)
+        assert "model.dimension = 1.0001" in why and "floating-point" in why
+        assert re.search(r"r = 10\^2\d{4} grain diameters", why)
+        with pytest.raises(ValueError, match=r"model\.dimension = 1\.0001"):
+            Quadrature().solve(model, OutputGrid(r=(1.0,)))
+        with pytest.raises(ValueError, match=r"model\.dimension = 1\.0001"):
+            Quadrature().solve_batch([model, model], np.array([1.0]))
+    assert "model.dimension = 1.0001" in Analytic.unsupported(
+        Model(1.0001, "flat", ConstantP0(0.7), UniformDensity(0.6)))
+    wide = Model(1.01, "flat", ConstantP0(0.7), UniformDensity(0.6))
+    assert Quadrature.unsupported(wide) is None and Analytic.unsupported(wide) is None
+    sol = Quadrature().solve(wide, OutputGrid(r=(0.0, 1.0, 1e100)))
+    assert sol.success
+    np.testing.assert_allclose(sol.V, 0.7 ** (np.array([0.0, 1.0, 1e100]) ** 0.01), rtol=1e-10)
+
+
+@pytest.mark.parametrize("kernel", ["uniform", "hemisphere"])
+def test_thin_layer_with_a_nonlocal_kernel_below_d2_is_confirmed(kernel):
+    """D = 1.5, p0 = 0.99, a 3-grain layer in a band of ~10^4 grains: the kernel rule converges
+    algebraically, unseen by the coefficients in t (the uniform kernel once succeeded with an
+    estimate of 1e-13 and an error of 2.3e-10, a silently wrong cell of the stability map).
+    Such levels must agree with the level below: here they never do by 1025 nodes, and the
+    failure is reported with an estimate that bounds the error (against the tanh-sinh reference
+    with a graded kernel rule)."""
+    from shearband.bench._reference import reference_for
+
+    model = Model(1.5, kernel, FreeVolumeP0(0.99, 0.6, 0.64), ExponentialDensity(0.6, 0.01, 3.0))
+    ref = reference_for(model)
+    sol = Quadrature().solve(model, OutputGrid(r=tuple(ref.r)))
+    assert sol.status is Status.max_refinements
+    assert max(ref.errors(sol.A, sol.V)) <= sol.error_estimate

@@ -14,7 +14,10 @@ from numpy.polynomial import chebyshev as C
 __all__ = [
     "barycentric_weights",
     "cc_nodes",
+    "chebyshev_plateau",
+    "coefficient_matrix",
     "differentiation_matrix",
+    "gauss_legendre",
     "interpolation_matrix",
     "tail_integration_matrix",
 ]
@@ -39,6 +42,68 @@ def barycentric_weights(n: int) -> np.ndarray:
     return _frozen(w)
 
 
+def _dct_matrix(n: int) -> np.ndarray:
+    """The DCT-I from values at the n extreme points to the interpolant's Chebyshev coefficients.
+
+    Node i is x_i = cos(pi (N - i) / N), N = n - 1; a_k = (2/N) sum_i'' f_i cos(pi k (N - i) / N),
+    with the end terms (i and k in {0, N}) halved. Integer argument reduction keeps cos exact.
+    """
+    N = n - 1
+    k, i = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    to_coef = (2.0 / N) * np.cos(np.pi * ((k * (N - i)) % (2 * N)) / N)
+    to_coef[:, [0, -1]] *= 0.5
+    to_coef[[0, -1], :] *= 0.5
+    return to_coef
+
+
+@functools.lru_cache(maxsize=64)
+def coefficient_matrix(n: int) -> np.ndarray:
+    """C with (C f)_k = a_k, the Chebyshev coefficients of the interpolant of f at the n extreme
+    points (p = sum_k a_k T_k). Written out (no LAPACK/BLAS), so it is bit-identical in every
+    process, like :func:`tail_integration_matrix`."""
+    return _frozen(_dct_matrix(n))
+
+
+@functools.lru_cache(maxsize=16)
+def gauss_legendre(m: int) -> tuple[np.ndarray, np.ndarray]:
+    """The m-point Gauss-Legendre rule on [-1, 1]: (nodes, weights), exact to degree 2m - 1."""
+    x, w = np.polynomial.legendre.leggauss(m)
+    return _frozen(x), _frozen(w)
+
+
+def chebyshev_plateau(coeffs: np.ndarray, tol: float) -> np.ndarray:
+    """Whether each row of Chebyshev coefficients (b, n) has converged to ``tol``: (b,) bools.
+
+    The plateau and decay tests of Chebfun's ``standardChop`` (Aurentz & Trefethen, "Chopping a
+    Chebyshev series", ACM TOMS 43, 2017), vectorised over rows: with the monotone envelope
+    e_j = max_{k >= j} |c_k| / max |c| (j = 1..n), the series has converged when some j has
+    j2 = round(1.25 j + 5) <= n and
+
+        e_j2 / e_j > r_j = 3 (1 - log e_j / log tol),
+
+    i.e. the envelope falls by less than r_j from j to j2 (a plateau, of noise at most a few
+    digits above tol), or e_j < tol (then r_j < 0: decayed). (standardChop's cutoff, where to
+    chop the series, is not needed here.) Fewer than 17 coefficients never converge; a zero
+    series (envelope floored at 1e-300) always does.
+    """
+    b, n = coeffs.shape
+    if n < 17:
+        return np.zeros(b, dtype=bool)
+    i1, i2 = _plateau_pairs(n)
+    env = np.maximum.accumulate(np.abs(coeffs)[:, ::-1], axis=1)[:, ::-1]
+    env = np.maximum(env / np.maximum(env[:, :1], 1e-300), 1e-300)
+    e1 = env[:, i1]
+    return np.any(env[:, i2] > e1 * (3.0 - (3.0 / np.log(tol)) * np.log(e1)), axis=1)
+
+
+@functools.lru_cache(maxsize=16)
+def _plateau_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """0-based indices of standardChop's pairs (j, j2 = round(1.25 j + 5)), j = 2.., j2 <= n."""
+    j = np.arange(2, n + 1)
+    j2 = np.round(1.25 * j + 5.0).astype(np.intp)
+    return _frozen(j[j2 <= n] - 1), _frozen(j2[j2 <= n] - 1)
+
+
 @functools.lru_cache(maxsize=64)
 def tail_integration_matrix(n: int) -> np.ndarray:
     """S with (S f)_k = Integral_{x_k}^{1} p(x) dx, p the interpolant of f at the nodes.
@@ -50,14 +115,7 @@ def tail_integration_matrix(n: int) -> np.ndarray:
     and Dask-worker results are compared bit for bit).
     """
     x = cc_nodes(n)
-    N = n - 1
-    # Node i is x_i = cos(pi (N - i) / N); a_k = (2/N) sum_i'' f_i cos(pi k (N - i) / N),
-    # with the end terms (i and k in {0, N}) halved. Integer argument reduction keeps cos exact.
-    k, i = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
-    to_coef = (2.0 / N) * np.cos(np.pi * ((k * (N - i)) % (2 * N)) / N)
-    to_coef[:, [0, -1]] *= 0.5
-    to_coef[[0, -1], :] *= 0.5
-    anti = C.chebint(to_coef, lbnd=-1.0, axis=0)
+    anti = C.chebint(_dct_matrix(n), lbnd=-1.0, axis=0)
     at_nodes = np.einsum("ik,kj->ij", C.chebvander(x, n), anti)
     at_one = np.einsum("ik,kj->ij", C.chebvander(np.ones(1), n), anti)
     return _frozen(at_one - at_nodes)

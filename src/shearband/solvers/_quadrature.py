@@ -1,12 +1,13 @@
 """Spectral quadrature for prescribed density profiles: one scene, or a stack solved at once.
 
-The single solve is the batched solve with B = 1: one refinement loop (:func:`_refine`) works on
+The single solve is the batched solve with B = 1: one level loop (:func:`_refine`) works on
 arrays of shape (B, n) whatever B is, and one interpolation (:func:`_velocity`) and one Newton
 iteration for the band radii (:func:`_radii`) serve both.
 """
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -17,19 +18,29 @@ import numpy as np
 from .._result import Solution, Stats, Status
 from ..model import Model
 from ..numerics._batch import STATUSES, SolutionBatch, status_code
-from ..numerics._chebyshev import barycentric_weights, cc_nodes, tail_integration_matrix
+from ..numerics._chebyshev import (
+    barycentric_weights,
+    cc_nodes,
+    chebyshev_plateau,
+    coefficient_matrix,
+    gauss_legendre,
+    tail_integration_matrix,
+)
+from ..numerics._levels import needs_confirmation
 from ..numerics._output import OutputGrid, finish
-from ..numerics._radial import TRUNCATION, max_log_p0_stack, radial_power
+from ..numerics._radial import TRUNCATION, band_too_wide, max_log_p0, max_log_p0_stack, radial_power
 from ..numerics._stack import ModelStack, stack_models, take
 from ._base import AbstractSolver
 
 __all__ = ["Quadrature"]
 
-_FIRST_NODES = 33
+_FIRST_NODES = 65
 _SUCCESS, _MAXREF, _NONFINITE = (
     status_code(Status.success), status_code(Status.max_refinements), status_code(Status.nonfinite)
 )
 _LEVELS = (0.5, float(np.exp(-1.0)))
+_LEVELS_ARRAY = np.array(_LEVELS)
+_LEVEL_ROW = _LEVELS_ARRAY[None, None, :]
 #: Stands in for a zero distance x - x_k in :func:`_radii`'s barycentric sums (see there).
 _NODE_HIT = 1e-280
 
@@ -49,17 +60,23 @@ class Quadrature(AbstractSolver):
     integrand is interpolated at n Chebyshev extreme points and integrated cumulatively
     (Clenshaw-Curtis) for V at every node; the tail beyond T is added from the asymptote
     Integral_T^inf ~ g(T) T / (a |ln Pi(T)|). The kernel average uses a Gauss(-Jacobi) rule of
-    (n + 1)/2 points. n doubles (33, 65, 129, ...) until the change of A (relative) and of V at
-    the shared nodes, and the interpolation error of ln Pi at the density's feature radii
-    (weighted by Pi there, see :func:`_unresolved`), fall below ``atol + rtol``; that, a bound
-    on the coarser level's error, is the reported error estimate. Convergence is geometric in n for analytic profiles.
-    V between nodes is the barycentric interpolant in t; r_half and r_1e are its roots, by Newton.
+    (n + 1)/2 points. One level of n = 65 nodes is evaluated; the Chebyshev coefficients of its
+    integrand decide whether it has converged (Chebfun's ``standardChop``: a plateau below
+    atol + rtol, see :func:`_estimate`), and n doubles (129, 257, ...) only when they say not.
+    A level is accepted when, besides, the interpolation error of ln Pi at the density's feature
+    radii (weighted by Pi there, see :func:`_unresolved`) is below atol + rtol; the estimate is
+    the larger of the two. Convergence is geometric in n for analytic profiles.
+
+    V between nodes is the barycentric interpolant in t, and where that falls below 1e-3 the
+    tail integral from r, summed from positive Gauss-Legendre pieces of the model's g (relative
+    accuracy in the tail, see :func:`_tail_velocity`); r_half and r_1e are roots of the
+    interpolant, by Newton.
 
     :meth:`solve_batch` solves a stack of models (same D, kernel, law and density types) with
     the same loop on (B, n) arrays: each scene has its own T and stops at its own level.
 
-    Options: ``nodes`` fixes n (2^m + 1; the estimate then compares with (n + 1)/2 nodes),
-    ``max_nodes`` caps the adaptive n, ``kernel_nodes`` fixes the kernel rule's size.
+    Options: ``nodes`` fixes n (2^m + 1), ``max_nodes`` caps the adaptive n, ``kernel_nodes``
+    fixes the kernel rule's size.
     """
 
     name: ClassVar[str] = "quadrature"
@@ -88,11 +105,11 @@ class Quadrature(AbstractSolver):
     def unsupported(cls, model: Model) -> str | None:
         if not model.density.prescribed:
             return f"the {model.density.name!r} density is not a prescribed profile"
-        return None
+        return band_too_wide(model.dimension, max_log_p0(model))
 
     def _levels(self) -> list[int]:
         if self.nodes is not None:
-            return [(self.nodes + 1) // 2, self.nodes]
+            return [self.nodes]
         levels, n = [], min(_FIRST_NODES, self.max_nodes)
         while n <= self.max_nodes:
             levels.append(n)
@@ -104,32 +121,38 @@ class Quadrature(AbstractSolver):
             return 1
         return self.kernel_nodes if self.kernel_nodes is not None else max(8, (n + 1) // 2)
 
-    def _message(self, code: int, err: float, n: int) -> str:
+    def _message(self, code: int, err: float, happy: bool, n: int) -> str:
         status = STATUSES[code]
         if code == _MAXREF:
             tol = self.atol + self.rtol
-            return (f"error estimate {err:.3g} > atol + rtol = {tol:.3g} at {n} nodes. "
-                    f"{status.value}")
+            if err > tol:
+                return (f"error estimate {err:.3g} > atol + rtol = {tol:.3g} at {n} nodes. "
+                        f"{status.value}")
+            return (f"error estimate {err:.3g} at {n} nodes, but the integrand's Chebyshev "
+                    f"coefficients reach no plateau below atol + rtol = {tol:.3g}. {status.value}")
         return status.value
 
-    def _messages(self, code: np.ndarray, err: np.ndarray, nodes: np.ndarray) -> tuple[str, ...]:
+    def _messages(self, ref: _Refined, code: np.ndarray) -> tuple[str, ...]:
         messages = [Status.success.value] * len(code)
         for i in np.nonzero(code != _SUCCESS)[0]:
-            messages[i] = self._message(int(code[i]), float(err[i]), int(nodes[i]))
+            messages[i] = self._message(int(code[i]), float(ref.err[i]), bool(ref.happy[i]),
+                                        int(ref.nodes[i]))
         return tuple(messages)
 
     def solve(self, model: Model, grid: OutputGrid) -> Solution:
         start = time.perf_counter()
-        self.check(model)
-        q, a = radial_power(model.dimension)
+        if not model.density.prescribed:
+            self.check(model)
+        q, a = radial_power(model.dimension)  # the band's width is checked by _scan
         ref = _refine(self, model, np.array([model.density.phi_range()]), q, a)
-        (n, (_, V, log_pi)), = ref.groups.items()
+        (n, (_, V, g)), = ref.groups.items()
         n_s = self._kernel_size(model.kernel, n)
         T, A = ref.T, ref.A
         if np.isfinite(A[0]):
-            r_half, r_1e = _radii(q, a, T, A, V, log_pi)[0]
+            r_half, r_1e = _radii(T, A, V, g)[0] ** q
         else:
             r_half = r_1e = np.nan
+        D = model.dimension
 
         def velocity(r: np.ndarray) -> np.ndarray:
             r = np.asarray(r, dtype=float)
@@ -137,8 +160,12 @@ class Quadrature(AbstractSolver):
 
         def rate(r: np.ndarray) -> np.ndarray:
             r = np.asarray(r, dtype=float)
-            with np.errstate(divide="ignore"):  # P(0) is infinite for D < 2
-                return A[0] * r ** (model.dimension - 2.0) * np.exp(model.log_pi(r, n_s))
+            # In logarithms: P(0) is infinite for D < 2, and far out r^(D-2) * 0 is 0, not NaN.
+            with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
+                exponent = model.log_pi(r, n_s)
+                if D != 2.0:
+                    exponent = exponent + (D - 2.0) * np.log(r)
+                return A[0] * np.exp(exponent)
 
         code, err = int(ref.code[0]), float(ref.err[0])
         return finish(
@@ -149,9 +176,9 @@ class Quadrature(AbstractSolver):
             phi=model.density.phi,
             log_p0=model.p0.log_p0,
             A=A[0],
-            r_scale=T[0] ** q / TRUNCATION ** (1.0 / (model.dimension - 1.0)),
+            r_scale=T[0] ** q / TRUNCATION ** (1.0 / (D - 1.0)),
             status=STATUSES[code],
-            message=self._message(code, err, n),
+            message=self._message(code, err, bool(ref.happy[0]), n),
             error_estimate=err,
             stats=Stats(evaluations=int(ref.evaluations[0]), nodes=n,
                         iterations=int(ref.iterations[0])),
@@ -171,31 +198,33 @@ class Quadrature(AbstractSolver):
             for m in models:
                 self.check(m)
             return super().solve_batch(models, r)
-        self.check(stacked)  # a stack shares its density type
         if isinstance(models, ModelStack):
             ranges = models.phi_ranges
         else:
             ranges = np.array([m.density.phi_range() for m in models])
-        r = np.asarray(r, dtype=float)
+        if not stacked.density.prescribed:
+            self.check(stacked)  # a stack shares its density type
         q, a = radial_power(stacked.dimension)
+        r = np.asarray(r, dtype=float)
         ref = _refine(self, stacked, ranges, q, a)
         B = len(models)
         V_out = np.empty((B, r.size))
         radii = np.full((B, 2), np.nan)
-        for n, (rows, V, log_pi) in ref.groups.items():
+        for n, (rows, V, g) in ref.groups.items():
             sub = take(stacked, rows) if len(rows) < B else stacked
             n_s = self._kernel_size(stacked.kernel, n)
             T, A = ref.T[rows], ref.A[rows]
             V_out[rows] = _velocity(sub, q, a, T, A, V, n_s, r)
             ok = np.isfinite(A)
             if np.all(ok):
-                radii[rows] = _radii(q, a, T, A, V, log_pi)
+                radii[rows] = _radii(T, A, V, g) ** q
             elif np.any(ok):
-                radii[rows[ok]] = _radii(q, a, T[ok], A[ok], V[ok], log_pi[ok])
+                radii[rows[ok]] = _radii(T[ok], A[ok], V[ok], g[ok]) ** q
         code = ref.code.copy()
         finite = np.all(np.isfinite(V_out), axis=1) & np.isfinite(ref.A)
         code[(code == _SUCCESS) & ~finite] = _NONFINITE
-        phi = np.broadcast_to(stacked.density.phi(r[None, :, None])[..., 0], (B, r.size))
+        with np.errstate(over="ignore"):  # r = 1e200: phi = phi_inf (see finish)
+            phi = np.broadcast_to(stacked.density.phi(r[None, :, None])[..., 0], (B, r.size))
         return SolutionBatch(
             method=self.name,
             r=r,
@@ -206,7 +235,7 @@ class Quadrature(AbstractSolver):
             r_1e=radii[:, 1],
             error_estimate=ref.err,
             status=code.astype(np.int8),
-            message=self._messages(code, ref.err, ref.nodes),
+            message=self._messages(ref, code),
             evaluations=ref.evaluations,
             nodes=ref.nodes,
         )
@@ -216,116 +245,237 @@ class Quadrature(AbstractSolver):
 class _Refined:
     """Per-scene results of :func:`_refine` (arrays of shape (B,)).
 
-    ``groups`` maps each final node count n to (rows, V and ln Pi at the n nodes of those rows).
+    ``groups`` maps each final node count n to (rows, V and the integrand g at the n nodes of
+    those rows).
+    ``happy``: the coefficient tail of the last level reached a plateau (see :func:`_estimate`).
     """
 
     T: np.ndarray
     A: np.ndarray
     err: np.ndarray
     code: np.ndarray
+    happy: np.ndarray
     nodes: np.ndarray
     evaluations: np.ndarray
     iterations: np.ndarray
     groups: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]
 
 
-def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, a: int) -> _Refined:
+def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, a: float
+            ) -> _Refined:
     """The level loop, for B scenes at once (``model`` a stack, ``phi_ranges`` shape (B, 2)).
 
-    Every scene has its own T. At each level the scenes still running are evaluated together;
-    a scene stops at the first level whose change from the previous one is <= atol + rtol (or
-    whose values are not finite) and drops out of the stack, so the rest go on alone.
+    Every scene has its own T. Each level is one Clenshaw-Curtis evaluation; its error estimate
+    comes from the Chebyshev coefficients of its own integrand (:func:`_estimate`), so a scene
+    stops at the first level whose coefficients have converged below atol + rtol and whose
+    nodes resolve the density's features (or whose values are not finite), and drops out of the
+    stack; only the others go on to twice the nodes. Everything is computed per scene (row),
+    so a scene's numbers do not depend on its batch.
     """
     B = len(phi_ranges)
-    T = truncation_radius(model, q, a, solver._kernel_size(model.kernel, _FIRST_NODES), phi_ranges)
+    n_scan = solver._kernel_size(model.kernel, _FIRST_NODES)
+    T, r_p, exact = _scan(model, q, a, n_scan, phi_ranges)
     tol = solver.atol + solver.rtol
-    out = _Refined(T=T, A=np.full(B, np.nan), err=np.full(B, np.inf),
-                   code=np.full(B, _MAXREF), nodes=np.zeros(B, dtype=np.int64),
-                   evaluations=np.zeros(B, dtype=np.int64),
-                   iterations=np.zeros(B, dtype=np.int64), groups={})
     levels = solver._levels()
+    # D < 2 with a nonlocal kernel: the kernel rule converges algebraically where the layer is
+    # thin against r, which the coefficients in t do not see (measured: error 2.3e-10 under an
+    # estimate of 1e-13, D = 1.5, uniform kernel, p0 = 0.99). A level passing the coefficient
+    # test is then accepted only when it also agrees with the level below to atol + rtol (A
+    # relatively, V at the shared nodes); with ``nodes`` fixed, the level below is (n + 1)/2.
+    confirm = needs_confirmation(model.dimension, model.kernel)
+    if confirm and solver.nodes is not None and solver.nodes > 3:
+        levels = [(solver.nodes + 1) // 2, solver.nodes]
+    below: tuple[np.ndarray, np.ndarray] | None = None
     rows = np.arange(B)
     half_T = 0.5 * T[:, None]
-    prev: tuple[np.ndarray, np.ndarray, int, np.ndarray] | None = None
+    evaluations = (_SCAN + r_p.shape[1]) * n_scan  # the same for every scene still running
+    probes = np.zeros(B, dtype=np.int64)  # the feature checks, per scene
+    parts = []
+    prev: tuple[int, np.ndarray] | None = None
     for level, n in enumerate(levels):
         n_s = solver._kernel_size(model.kernel, n)
         t = half_T * (1.0 + cc_nodes(n))
-        if prev is not None and prev[2] == n_s:
+        if prev is not None and prev[0] == n_s:
             # Nested nodes, same kernel rule: only the new (odd) nodes need the model.
             log_pi = np.empty(t.shape)
-            log_pi[:, ::2] = prev[3]
-            log_pi[:, 1::2] = model.log_pi(t[:, 1::2] ** q, n_s)
-            out.evaluations[rows] += (n // 2) * n_s
+            log_pi[:, ::2] = prev[1]
+            log_pi[:, 1::2] = _log_pi(model, t[:, 1::2], q, a, n_s)
+            evaluations += (n // 2) * n_s
         else:
-            log_pi = model.log_pi(t**q, n_s)
-            out.evaluations[rows] += n * n_s
-        out.iterations[rows] += 1
-        A, V = rate_integral(log_pi, t, half_T, q, a)
+            log_pi = _log_pi(model, t, q, a, n_s)
+            evaluations += n * n_s
+        g = integrand(log_pi, t, q, a)
+        A, V = _integrate(g, log_pi, half_T, a)
         finite = np.isfinite(V).all(axis=1)  # V[:, 0] = A cum[0]: finite V means finite A
-        if prev is not None:
-            with np.errstate(invalid="ignore"):
-                err = np.maximum(np.abs(A - prev[0]) / np.abs(A),
-                                 np.max(np.abs(V[:, ::2] - prev[1]), axis=1))
-            err = np.maximum(err, V[:, -1])
-            candidate = finite & (err <= tol)
-            if candidate.any():
-                # Only a level about to be accepted needs the check that it resolves the profile
-                # (applied and counted per scene, so a scene's numbers do not depend on its batch).
-                miss, probes = _unresolved(model, q, log_pi, half_T, n_s)
-                out.evaluations[rows[candidate]] += probes
-                err = np.where(candidate, np.maximum(err, miss), err)
-            converged = finite & (err <= tol)
+        if finite.all():
+            err, happy = _estimate(g, A, half_T, V, tol)
         else:
-            err = np.full(len(rows), np.inf)
-            converged = np.zeros(len(rows), dtype=bool)
-        stop = converged | ~finite
-        if level == len(levels) - 1:
-            stop[:] = True
+            with np.errstate(invalid="ignore", over="ignore"):
+                err, happy = _estimate(g, A, half_T, V, tol)
+            err = np.where(finite, err, np.inf)
+        candidate = finite & happy & (err <= tol)
+        if candidate.any():
+            # Only a level about to be accepted needs the check that it resolves the profile.
+            # The scan's ln Pi at the feature radii serves when its kernel rule is this level's.
+            known = exact[rows] if n_s == n_scan else None
+            miss, count = _unresolved(model, q, log_pi, half_T, n_s,
+                                      r_p if r_p.shape[0] == 1 else r_p[rows], known)
+            probes[rows[candidate]] += count
+            err = np.where(candidate, np.maximum(err, miss), err)
+        if confirm:
+            if below is None:
+                err = np.maximum(err, np.inf)
+            else:
+                with np.errstate(invalid="ignore"):
+                    change = np.maximum(np.abs(A - below[0]) / np.abs(A),
+                                        np.max(np.abs(V[:, ::2] - below[1]), axis=1))
+                err = np.where(finite, np.maximum(err, change), np.inf)
+            below = (A, V)
+        converged = candidate & (err <= tol)
+        stop = converged | ~finite if level < len(levels) - 1 else np.ones(len(rows), dtype=bool)
+        if stop.all():
+            parts.append((rows, n, evaluations, level + 1, A, err, happy, finite, converged,
+                          V, g))
+            break
         if stop.any():
-            done = rows[stop]
-            out.A[done], out.nodes[done] = A[stop], n
-            out.err[done] = np.where(finite[stop], err[stop], np.inf)
-            out.code[done] = np.where(converged[stop], _SUCCESS,
-                                      np.where(finite[stop], _MAXREF, _NONFINITE))
-            out.groups[n] = (done, V[stop], log_pi[stop])
-            if stop.all():
-                break
+            parts.append((rows[stop], n, evaluations, level + 1, A[stop], err[stop], happy[stop],
+                          finite[stop], converged[stop], V[stop], g[stop]))
             keep = ~stop
             rows, half_T, model = rows[keep], half_T[keep], take(model, keep)
-            A, V, log_pi = A[keep], V[keep], log_pi[keep]
-        prev = (A, V, n_s, log_pi)
+            log_pi = log_pi[keep]
+            if below is not None:
+                below = (below[0][keep], below[1][keep])
+        prev = (n_s, log_pi)
+    if len(parts) == 1:  # every scene stopped at the same level
+        _, n, evals, iters, A, err, happy, finite, converged, V, g = parts[0]
+        code = np.where(converged, _SUCCESS, _MAXREF if finite.all()
+                        else np.where(finite, _MAXREF, _NONFINITE))
+        return _Refined(T=T, A=A, err=err, code=code, happy=happy, nodes=np.full(B, n),
+                        evaluations=probes + evals, iterations=np.full(B, iters),
+                        groups={n: (rows, V, g)})
+    out = _Refined(T=T, A=np.empty(B), err=np.empty(B), code=np.empty(B, dtype=np.int64),
+                   happy=np.empty(B, dtype=bool), nodes=np.empty(B, dtype=np.int64),
+                   evaluations=probes, iterations=np.empty(B, dtype=np.int64), groups={})
+    for done, n, evals, iters, A, err, happy, finite, converged, V, g in parts:
+        out.A[done], out.err[done], out.happy[done], out.nodes[done] = A, err, happy, n
+        out.evaluations[done] += evals
+        out.iterations[done] = iters
+        out.code[done] = np.where(converged, _SUCCESS, np.where(finite, _MAXREF, _NONFINITE))
+        out.groups[n] = (done, V, g)
     return out
 
 
-def _unresolved(model: Model, q: float, log_pi: np.ndarray, half_T: np.ndarray, n_kernel: int
-                ) -> tuple[np.ndarray, int]:
-    """How badly the nodes miss the density's features: max over its ``feature_radii`` r_p of
+#: Points of the truncation scan (see :func:`truncation_radius`).
+_SCAN = 64
+
+
+def _estimate(g: np.ndarray, A: np.ndarray, half_T: np.ndarray, V: np.ndarray, tol: float
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """(error estimate, converged) of one level from the Chebyshev coefficients of its integrand.
+
+    h_k = A (T/2) c_k(g) are the coefficients of -dV/dx on [-1, 1] (x the Chebyshev variable),
+    so dropping the h_k from some k on changes V (wall speeds) and A (relative) by about their
+    size. ``converged`` is Chebfun's test (:func:`chebyshev_plateau`: the coefficients reach a
+    plateau, or decay, below ``tol``); the estimate is then the tail's size, max |h_k| over the
+    last n/8 (at least 3) coefficients. Otherwise the tail is still decaying and the estimate is
+    that size times 2 / (1 - rho), rho the decay factor per degree of the envelope over the upper
+    half (the geometric series of what n misses). Added: V at T (the truncation's own bound)
+    and the round-off of the n-term sums, eps sqrt(n) (measured: 3e-15 in A at 257 nodes on the
+    2-D hemisphere scene, whose coefficients sit at 5e-16).
+    """
+    n = g.shape[1]
+    h = np.abs(np.vecdot(coefficient_matrix(n), g[:, None, :])) * (A[:, None] * half_T)
+    env = np.maximum.accumulate(h[:, ::-1], axis=1)[:, ::-1]
+    happy = chebyshev_plateau(env, tol)
+    est = env[:, n - max(3, n // 8)]
+    if not happy.all():
+        half = n // 2
+        rho = (env[:, -1] / np.maximum(env[:, half], 1e-300)) ** (1.0 / (n - 1 - half))
+        est = np.where(happy, est, est * 2.0 / (1.0 - np.minimum(rho, 0.99)))
+    return np.maximum(np.maximum(est, V[:, -1]), _EPS * np.sqrt(n)), happy
+
+
+_EPS = float(np.finfo(float).eps)
+
+
+def _scan(model: Model, q: float, a: float, n_kernel: int, phi_ranges: np.ndarray
+          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(T (B,), the density's feature radii r_p (1 or B, m), ln Pi at r_p (B, m)): one model
+    evaluation for both.
+
+    T is :func:`truncation_radius`'s; ln Pi at r_p serves :func:`_unresolved`. Raises
+    ``ValueError`` when a scene's band is beyond the float range (:func:`band_too_wide`, the
+    quadrature's ``unsupported``).
+    """
+    log_p0 = max_log_p0_stack(model, phi_ranges)
+    wide = band_too_wide(model.dimension, float(log_p0.max()))
+    if wide is not None:
+        raise ValueError(f"quadrature: {wide}")
+    t = (TRUNCATION / -log_p0)[:, None] ** (1.0 / a) * _scan_points()
+    r_p = model.density.feature_radii()
+    B, m = len(t), r_p.shape[1]
+    r = t**q if q != 1.0 else t
+    if m:
+        r = np.concatenate([r, r_p if r_p.shape[0] == B else np.broadcast_to(r_p, (B, m))], axis=1)
+    log_pi = model.log_pi(r, n_kernel)
+    above = log_pi[:, _SCAN - 1::-1] > -(TRUNCATION + 4.0)  # reversed: from the far end
+    # One scan step past the last point above (the first, if none is).
+    index = np.minimum(_SCAN - np.argmax(above, axis=1), _SCAN - 1)
+    index[~above.any(axis=1)] = 0
+    # Rounded up to a power of 2^(1/8) (a longer domain still truncates safely, and costs at
+    # most 9 % in resolution): scenes of a batch then share node sets and interpolation
+    # matrices for their output grid.
+    T = np.exp2(np.ceil(8.0 * np.log2(t[np.arange(B), index])) / 8.0)
+    return T, r_p, log_pi[:, _SCAN:]
+
+
+@functools.cache
+def _scan_points() -> np.ndarray:
+    u = np.arange(1, _SCAN + 1) / _SCAN
+    u.setflags(write=False)
+    return u
+
+
+def _unresolved(model: Model, q: float, log_pi: np.ndarray, half_T: np.ndarray, n_kernel: int,
+                r_p: np.ndarray, exact: np.ndarray | None) -> tuple[np.ndarray, int]:
+    """How badly the nodes miss the density's features: max over its feature radii ``r_p`` of
     |ln Pi interpolated from the nodes - ln Pi(r_p)| Pi(r_p), per scene; and the evaluations.
 
-    Two levels can agree while both step over a dilated layer far thinner than the band (D = 1.5
-    with p0 -> 1: the first node beyond the wall sits thousands of grains out). The relative
-    error of K near r_p is the error of ln Pi there, and the weight Pi(r_p) (about V(r_p))
-    bounds its share of V, so this is added to the error estimate.
+    ``exact`` holds ln Pi(r_p) when known (from :func:`_scan`), else it is evaluated with the
+    level's kernel rule of ``n_kernel`` points. Two levels can agree, and the coefficients
+    decay, while the nodes step over a dilated layer far thinner than the band (D = 1.5 with
+    p0 -> 1: the first node beyond the wall sits thousands of grains out). The relative error
+    of K near r_p is the error of ln Pi there, and the weight Pi(r_p) (about V(r_p)) bounds its
+    share of V, so this is added to the error estimate.
     """
-    r_p = model.density.feature_radii()
     b, m = log_pi.shape[0], r_p.shape[1]
     if m == 0:
         return np.zeros(b), 0
-    r_p = np.broadcast_to(r_p, (b, m))
+    if r_p.shape[0] != b:
+        r_p = np.broadcast_to(r_p, (b, m))
+    count = 0
+    if exact is None:
+        exact, count = model.log_pi(r_p, n_kernel), m * n_kernel
     x = (r_p ** (1.0 / q) if q != 1.0 else r_p) / half_T - 1.0
-    exact = model.log_pi(r_p, n_kernel)
-    with np.errstate(over="ignore"):
-        miss = np.abs(_interpolate(log_pi, np.minimum(x, 1.0)) - exact) * np.exp(np.minimum(exact, 0.0))
-    return np.max(np.where(x < 1.0, miss, 0.0), axis=1), m * n_kernel
+    miss = np.abs(_interpolate(log_pi, np.minimum(x, 1.0)) - exact) * np.exp(np.minimum(exact, 0.0))
+    return np.max(np.where(x < 1.0, miss, 0.0), axis=1), count
 
 
-def integrand(log_pi: Any, t: Any, q: float, a: int, xp: Any = np) -> Any:
+def _log_pi(model: Model, t: Any, q: float, a: float, n_kernel: int, xp: Any = np) -> Any:
+    """ln Pi(t^q) = t^a <ln p0>(t^q) at the nodes t: N_g = t^a directly, not (t^q)^(D-1),
+    which loses its digits where t^q is subnormal (D = 1.01: q = 500, t < 0.24)."""
+    if q == 1.0:
+        return model.log_pi(t, n_kernel, xp)
+    return (t**a if a != 1.0 else t) * model.mean_log_p0(t**q, n_kernel, xp)
+
+
+def integrand(log_pi: Any, t: Any, q: float, a: float, xp: Any = np) -> Any:
     """g(t) = q t^(a-1) Pi(t^q) from ln Pi at t: the rate integrand in t (K dr = g dt, K in
     1/grain diameter)."""
     return q * t ** (a - 1) * xp.exp(log_pi) if a != 1 else q * xp.exp(log_pi)
 
 
-def rate_integral(log_pi: Any, t: Any, half_T: Any, q: float, a: int, xp: Any = np
+def rate_integral(log_pi: Any, t: Any, half_T: Any, q: float, a: float, xp: Any = np
                   ) -> tuple[Any, Any]:
     """A and V at the nodes from ln Pi at the nodes t (b, n) of [0, T] (``half_T`` = T/2, (b, 1)).
 
@@ -335,8 +485,12 @@ def rate_integral(log_pi: Any, t: Any, half_T: Any, q: float, a: int, xp: Any = 
     by the Clenshaw-Curtis tail-integration matrix and the tail asymptote
     g(T) T / (a |ln Pi(T)|). Written once for numpy and ``xp = jax.numpy`` (the fit's Jacobian).
     """
-    g = integrand(log_pi, t, q, a, xp)
-    n = t.shape[1]
+    return _integrate(integrand(log_pi, t, q, a, xp), log_pi, half_T, a, xp)
+
+
+def _integrate(g: Any, log_pi: Any, half_T: Any, a: float, xp: Any = np) -> tuple[Any, Any]:
+    """:func:`rate_integral` from the integrand g at the nodes."""
+    n = g.shape[1]
     # vecdot (one dot product per row and node, never split across threads), not matmul: a
     # scene's numbers then depend neither on the other scenes of its batch nor on the BLAS
     # thread count (a threaded gemv splits its sums; Dask workers run BLAS single-threaded).
@@ -370,24 +524,30 @@ def _barycentric_terms(n: int, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
 _BLOCK_ELEMENTS = 1 << 16
 
 
-def _interpolate(V: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """The barycentric interpolant of node values V (b, n) at x (b, m) in [-1, 1], or at x of
-    shape (1, m) shared by every row (one set of barycentric terms for all)."""
+def _interpolate(V: np.ndarray, x: np.ndarray, shared: bool = False) -> np.ndarray:
+    """The barycentric interpolant of node values V (b, n) at x (b, m) in [-1, 1], or, with
+    ``shared``, at x (1, m) shared by every row: then by the cached interpolation matrix of
+    those points (one per node count and point set; T is quantised and a sweep's output radii
+    are fixed, so its batches reuse a few)."""
     b, n = V.shape
-    shared = x.shape[0] == 1
+    if shared:
+        return np.vecdot(_shared_weights(n, np.ascontiguousarray(x[0]).tobytes()), V[:, None, :])
     rows = max(1, _BLOCK_ELEMENTS // (x.shape[1] * n))
-    if not shared and b > rows:
+    if b > rows:
         return np.concatenate([_interpolate(V[i:i + rows], x[i:i + rows])
                                for i in range(0, b, rows)])
     c, k, hit = _barycentric_terms(n, x)
     p = np.vecdot(c, V[:, None, :]) / np.sum(c, axis=2)  # vecdot: see rate_integral
     if hit is not None:
-        if shared:
-            cols = np.nonzero(hit[0])[0]
-            p[:, cols] = V[:, k[0, cols]]
-        else:
-            p[hit] = V[np.nonzero(hit)[0], k[hit]]
+        p[hit] = V[np.nonzero(hit)[0], k[hit]]
     return p
+
+
+@functools.lru_cache(maxsize=256)
+def _shared_weights(n: int, points: bytes) -> np.ndarray:
+    W = _interpolation_matrix(n, np.frombuffer(points))
+    W.setflags(write=False)
+    return W
 
 
 def _interpolation_matrix(n: int, x: np.ndarray) -> np.ndarray:
@@ -401,99 +561,154 @@ def _interpolation_matrix(n: int, x: np.ndarray) -> np.ndarray:
     return W
 
 
-def _velocity(model: Model, q: float, a: int, T: np.ndarray, A: np.ndarray, V: np.ndarray,
+#: Below this V (wall speeds) the interpolant of V, accurate to ~1e-16 absolute, is not
+#: accurate relative to V; there V is the tail integral (:func:`_tail_velocity`).
+_TAIL_V = 1e-3
+#: Gauss-Legendre points per piece between neighbouring nodes in :func:`_tail_velocity`.
+_PANEL_POINTS = 8
+
+
+def _velocity(model: Model, q: float, a: float, T: np.ndarray, A: np.ndarray, V: np.ndarray,
               n_kernel: int, r: np.ndarray) -> np.ndarray:
     """V at radii r (m,) of b solved scenes (node values V (b, n), domain ends T, constants A).
 
-    Inside [0, T] the interpolant: scenes with the same T (T is quantised, see
-    :func:`truncation_radius`) share their barycentric terms. Beyond T (V < 1e-17) the
-    asymptote
-    V = A Integral_t^inf g ~ A g(t) t / (a |ln Pi(t)|).
+    Inside [0, T] the interpolant of V: scenes with the same T (T is quantised, see
+    :func:`truncation_radius`) share their barycentric terms. Where that is below 1e-3, the
+    tail integral to relative accuracy instead (:func:`_tail_velocity`). Beyond T (V < 1e-17)
+    the asymptote V = A Integral_t^inf g ~ A g(t) t / (a |ln Pi(t)|), in logarithms (so that
+    r = 1e200 gives 0, not inf * 0).
     """
-    tr = r ** (1.0 / q) if q != 1.0 else r
+    tr = r ** (1.0 / q) if q != 1.0 else r  # q >= 1: no overflow
     out = np.empty((len(T), len(r)))
     if len(T) == 1:
         values, which = T, np.zeros(1, dtype=np.intp)
     else:
         values, which = np.unique(T, return_inverse=True)
-    for j, T_j in enumerate(values):
+    x = np.minimum(2.0 * tr[None, :] / values[:, None] - 1.0, 1.0)
+    for j in range(len(values)):
         rows = np.nonzero(which == j)[0] if len(values) > 1 else slice(None)
-        out[rows] = _interpolate(V[rows], np.minimum(2.0 * tr / T_j - 1.0, 1.0)[None, :])
+        out[rows] = _interpolate(V[rows], x[j:j + 1], shared=True)
     outside = tr[None, :] > T[:, None]
+    tail = ~outside & (out < _TAIL_V)
+    if tail.any():
+        i, k = np.nonzero(tail)
+        out[i, k] = _tail_velocity(model, q, a, n_kernel, T, A, V, i, x[which[i], k])
     if outside.any():
-        lp = model.log_pi(np.where(outside, r, 0.0), n_kernel)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            tail = A[:, None] * q * tr**a * np.exp(lp) / (a * -lp)
-        out = np.where(outside, tail, out)
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            lp = model.log_pi(np.where(outside, r, 0.0), n_kernel)
+            log_tail = lp + np.log(A[:, None] * q / a) + a * np.log(tr) - np.log(-lp)
+        out = np.where(outside, np.exp(np.minimum(log_tail, 0.0)), out)
     return out
 
 
-def _radii(q: float, a: int, T: np.ndarray, A: np.ndarray, V: np.ndarray, log_pi: np.ndarray
-           ) -> np.ndarray:
-    """(b, 2): the radii where V = 1/2 and V = 1/e, the roots of the interpolant of V in t.
+def _tail_velocity(model: Model, q: float, a: float, n_kernel: int, T: np.ndarray,
+                   A: np.ndarray, V: np.ndarray, rows: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """V at the points x (P,) in [-1, 1] of the scenes ``rows`` (P,), relative to V itself.
+
+        V(x) = A (Integral_x^{x_j} g + sum_{i >= j} Integral_{x_i}^{x_{i+1}} g + tail beyond T)
+
+    with x_j the first node >= x. Each piece is an 8-point Gauss-Legendre sum of positive
+    terms g = q t^(a-1) Pi(t^q), evaluated from the model (ln Pi exact to round-off of
+    |ln Pi| <= ~40, i.e. g relative to itself however small g is), so no piece is a difference
+    of O(1) numbers, unlike V from the Clenshaw-Curtis weights or from the interpolant of V.
+    Between neighbouring nodes ln Pi changes by O(1), where the rule is exact to ~1e-16. Only
+    the panels from each scene's first such point to T are evaluated (the same set whatever the
+    batch); the tail beyond T is V(T) = A g(T) T / (a |ln Pi(T)|) from the nodes.
+    """
+    n = V.shape[1]
+    nodes = cc_nodes(n)
+    j = np.searchsorted(nodes, x)
+    first = np.full(len(T), n - 1)
+    np.minimum.at(first, rows, j)
+    scenes = np.nonzero(first < n - 1)[0]
+    counts = (n - 1) - first[scenes]
+    p_rows = np.repeat(scenes, counts)
+    p_cols = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts) \
+        + np.repeat(first[scenes], counts)
+    # One Gauss-Legendre evaluation for the whole panels and the pieces from each x.
+    pieces = _gauss(model, q, a, n_kernel, T, np.concatenate([p_rows, rows]),
+                    np.concatenate([nodes[p_cols], x]), np.concatenate([nodes[p_cols + 1], nodes[j]]))
+    panels = np.zeros((len(T), n))
+    panels[p_rows, p_cols] = pieces[:len(p_rows)]
+    # Sums from the far end inward (each scene's own panels only: its numbers do not depend on
+    # its batch); column n - 1 holds the tail beyond T.
+    panels[:, -1] = V[:, -1] / A
+    suffix = np.cumsum(panels[:, ::-1], axis=1)[:, ::-1]
+    return A[rows] * (pieces[len(p_rows):] + suffix[rows, j])
+
+
+def _gauss(model: Model, q: float, a: float, n_kernel: int, T: np.ndarray, rows: np.ndarray,
+           lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Integral g dt (t = T (1 + x) / 2) from x = lo to hi (P,) for the scenes ``rows`` of the
+    stack ``model``, by Gauss-Legendre on the model's own g (see :func:`_tail_velocity`)."""
+    xg, wg = gauss_legendre(_PANEL_POINTS)
+    half = 0.5 * (hi - lo)
+    half_T = 0.5 * T[rows]
+    t = half_T[:, None] * (1.0 + ((0.5 * (hi + lo))[:, None] + half[:, None] * xg))
+    sub = take(model, rows) if len(T) > 1 else model
+    g = integrand(_log_pi(sub, t, q, a, n_kernel), t, q, a)
+    return half_T * half * np.vecdot(g, wg)
+
+
+def _radii(T: np.ndarray, A: np.ndarray, V: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """(b, 2): the radii where V = 1/2 and V = 1/e, the roots of the interpolant of V in t
+    (node values V and integrand g (b, n) on [0, T], constants A), in t (r = t^q).
 
     Each root is bracketed by the node values and started by linear interpolation on the
-    bracket; Newton steps, kept inside the bracket, take the slope from the interpolant of
-    -dV/dt = A g (g known at the nodes from ln Pi: no new model evaluations). Both interpolants
-    come from one set of barycentric terms.
+    bracket; Newton steps, clamped to the bracket, take the slope from the interpolant of
+    -dV/dx = A (T/2) g (no new model evaluations). Both interpolants come from one set of
+    barycentric terms. Iterates are in x in [-1, 1].
     """
     b, n = V.shape
     nodes = cc_nodes(n)
-    t_nodes = 0.5 * T[:, None] * (1.0 + nodes)
-    values = np.ones((b, 1, 3, n))  # V, -dV/dt and 1 (for the barycentric denominator)
+    values = np.empty((b, 1, 3, n))  # V, -dV/dx and 1 (for the barycentric denominator)
     values[:, 0, 0] = V
-    values[:, 0, 1] = A[:, None] * integrand(log_pi, t_nodes, q, a)
-    levels = np.asarray(_LEVELS)
-    k = np.minimum(np.maximum(np.argmax(V[:, :, None] <= levels, axis=1), 1), n - 1)  # (b, 2)
+    values[:, 0, 1] = g * (0.5 * A * T)[:, None]
+    values[:, 0, 2] = 1.0
+    k = np.minimum(np.maximum(np.argmax(V[:, :, None] <= _LEVEL_ROW, axis=1), 1), n - 1)  # (b, 2)
     i = np.arange(b)[:, None]
-    lo, hi, v_lo, v_hi = t_nodes[i, k - 1], t_nodes[i, k], V[i, k - 1], V[i, k]
-    tr = lo + (v_lo - levels) * (hi - lo) / (v_lo - v_hi)
-    running = np.ones(tr.shape, dtype=bool)
-    weights, scale = barycentric_weights(n), 2.0 / T[:, None]
+    lo, hi, v_lo, v_hi = nodes[k - 1], nodes[k], V[i, k - 1], V[i, k]
+    x = lo + (v_lo - _LEVELS_ARRAY) * (hi - lo) / (v_lo - v_hi)
+    weights = barycentric_weights(n)
+    running = None
     for _ in range(8):
-        d = (scale * tr - 1.0)[:, :, None] - nodes
-        # An iterate on a node (within round-off of a root there): that node's term outweighs
-        # the others by ~1e280 and the sums return its values to round-off, with no 0/0.
-        c = weights / np.where(d == 0.0, _NODE_HIT, d)
-        p = np.vecdot(c[:, :, None, :], values)  # (b, 2, 3); vecdot: see rate_integral
-        step = (p[:, :, 0] / p[:, :, 2] - levels) / (p[:, :, 1] / p[:, :, 2])
-        new = tr + step
-        # A step out of the bracket goes halfway to the end it crossed instead.
-        new = np.where(new < lo, 0.5 * (tr + lo), np.where(new > hi, 0.5 * (tr + hi), new))
-        tr = np.where(running, new, tr)
-        # Quadratic convergence: after a step of 1e-9 t the error is ~ (1e-9 t)^2 / width,
-        # far below round-off. Each root stops on its own, so a scene's radii do not depend
-        # on the other scenes of its batch.
-        running &= np.abs(step) > 1e-9 * tr
+        d = x[:, :, None] - nodes
+        # An iterate on a node (within round-off of a root there, or clamped to a bracket end):
+        # that node's term outweighs the others by ~1e280 and the sums return its values to
+        # round-off, with no 0/0.
+        d[d == 0.0] = _NODE_HIT
+        p = np.vecdot((weights / d)[:, :, None, :], values)  # (b, 2, 3); vecdot: see rate_integral
+        step = (p[:, :, 0] - _LEVELS_ARRAY * p[:, :, 2]) / p[:, :, 1]
+        new = np.minimum(np.maximum(x + step, lo), hi)
+        # Quadratic convergence: after a step of 1e-9 the error is ~ 1e-18 / width, far below
+        # round-off. Each root stops on its own, so a scene's radii do not depend on the other
+        # scenes of its batch.
+        if running is None:
+            x, running = new, np.abs(step) > 1e-9 * (1.0 + new)
+        else:
+            x = np.where(running, new, x)
+            running &= np.abs(step) > 1e-9 * (1.0 + x)
         if not running.any():
             break
-    return tr**q
+    return 0.5 * T[:, None] * (1.0 + x)
 
 
-def truncation_radius(model: Model, q: float, a: int, n_kernel: int,
-                      phi_ranges: np.ndarray | None = None, scan: int = 64) -> Any:
+def truncation_radius(model: Model, q: float, a: float, n_kernel: int,
+                      phi_ranges: np.ndarray | None = None) -> Any:
     """The end T of the t-domain of each scene: ln Pi(t^q) <= -TRUNCATION for every t >= T.
 
     ``phi_ranges`` (B, 2) holds each scene's smallest and largest packing fraction (an array
     of B radii is returned); None means the one scene ``model`` (a float is returned). The least
     negative ln p0 the density can reach, m_max, bounds ln Pi(t^q) <= t^a m_max, so
     T_b = (TRUNCATION / -m_max)^(1/a) is safe. Where the loosest packing sits near the wall only,
-    T_b is much longer than the band; ln Pi is then scanned on ``scan`` points of [0, T_b] and T
+    T_b is much longer than the band; ln Pi is then scanned on 64 points of [0, T_b] and T
     set one scan step past the last point with ln Pi > -(TRUNCATION + 4) (4 is a margin for the
     scan's coarse kernel rule), then rounded up to a power of 2^(1/8).
     """
     if phi_ranges is None:
         return float(truncation_radius(model, q, a, n_kernel,
-                                       np.array([model.density.phi_range()]), scan)[0])
-    T_b = (TRUNCATION / -max_log_p0_stack(model, phi_ranges)) ** (1.0 / a)
-    t = T_b[:, None] * (np.arange(1, scan + 1) / scan)
-    above = model.log_pi(t**q if q != 1.0 else t, n_kernel) > -(TRUNCATION + 4.0)
-    last = scan - 1 - np.argmax(above[:, ::-1], axis=1)
-    index = np.where(np.any(above, axis=1), np.minimum(last + 1, scan - 1), 0)
-    # Rounded up to a power of 2^(1/8) (a longer domain still truncates safely, and costs at
-    # most 9 % in resolution): scenes of a batch then share node sets and interpolation
-    # matrices for their output grid.
-    return np.exp2(np.ceil(8.0 * np.log2(t[np.arange(len(t)), index])) / 8.0)
+                                       np.array([model.density.phi_range()]))[0])
+    return _scan(model, q, a, n_kernel, phi_ranges)[0]
 
 
 @dataclass(frozen=True)
@@ -502,7 +717,7 @@ class Discretization:
     a kernel rule of ``n_kernel`` points."""
 
     q: float
-    a: int
+    a: float
     T: float
     n: int
     n_kernel: int
@@ -534,6 +749,6 @@ def velocity_at(model: Model, disc: Discretization, W: Any, xp: Any = np) -> Any
     ``jax.jacfwd`` gives dV(r_i)/d(parameters).
     """
     t = (0.5 * disc.T) * (1.0 + cc_nodes(disc.n))[None, :]
-    log_pi = model.log_pi(t**disc.q, disc.n_kernel, xp)
+    log_pi = _log_pi(model, t, disc.q, disc.a, disc.n_kernel, xp)
     _, V = rate_integral(log_pi, t, (0.5 * disc.T) * xp.ones((1, 1)), disc.q, disc.a, xp)
     return W @ V[0]
