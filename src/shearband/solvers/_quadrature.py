@@ -26,7 +26,6 @@ from ..numerics._chebyshev import (
     gauss_legendre,
     tail_integration_matrix,
 )
-from ..numerics._levels import needs_confirmation
 from ..numerics._output import OutputGrid, finish
 from ..numerics._radial import TRUNCATION, band_too_wide, max_log_p0, max_log_p0_stack, radial_power
 from ..numerics._stack import ModelStack, stack_models, take
@@ -282,7 +281,7 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
     # estimate of 1e-13, D = 1.5, uniform kernel, p0 = 0.99). A level passing the coefficient
     # test is then accepted only when it also agrees with the level below to atol + rtol (A
     # relatively, V at the shared nodes); with ``nodes`` fixed, the level below is (n + 1)/2.
-    confirm = needs_confirmation(model.dimension, model.kernel)
+    confirm = model.dimension < 2.0 and model.kernel != "flat"
     if confirm and solver.nodes is not None and solver.nodes > 3:
         levels = [(solver.nodes + 1) // 2, solver.nodes]
     below: tuple[np.ndarray, np.ndarray] | None = None

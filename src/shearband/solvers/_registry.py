@@ -75,12 +75,12 @@ def fallback_chain(model: Model, transient: bool = False) -> list[tuple[str, str
     ``transient``: the case has a ``[transient]`` scene, whose steady state ``solve`` reports.
     Raises ``ValueError`` when no registered method solves the model.
     """
-    if transient:
-        return [("pypde", "transient scene: its steady state by py-pde time relaxation")]
-    if model.uniform_log_p0 is not None:
-        return [("analytic", "p0 is uniform: the closed form V = p0^(r^(D-1)) is exact")]
     candidates: Sequence[tuple[str, str]] = ()
-    if model.density.prescribed:
+    if transient:
+        candidates = (("pypde", "transient scene: its steady state by py-pde time relaxation"),)
+    elif model.uniform_log_p0 is not None:
+        candidates = (("analytic", "p0 is uniform: the closed form V = p0^(r^(D-1)) is exact"),)
+    elif model.density.prescribed:
         candidates = _PRESCRIBED
     elif model.density.name == "coupled":
         candidates = _COUPLED
@@ -93,10 +93,9 @@ def fallback_chain(model: Model, transient: bool = False) -> list[tuple[str, str
         elif not chain:
             skipped.append(f"{name} cannot run it: {cannot}")
     if not chain:
-        raise ValueError(
+        raise ValueError("; ".join(skipped) if skipped else (
             f"no registered method solves the {model.density.name!r} density yet "
-            f"(registered: {', '.join(METHODS)})"
-        )
+            f"(registered: {', '.join(METHODS)})"))
     return chain
 
 
