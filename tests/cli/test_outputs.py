@@ -66,3 +66,17 @@ def test_bench_outside_the_source_tree_is_an_error(tmp_path, monkeypatch, capsys
     (tmp_path / "empty").mkdir()
     assert main(["bench", "uniform_2d", "-o", "b", "--cases", "empty"]) == 2
     assert os.listdir(tmp_path) == ["empty"]
+
+
+@pytest.mark.parametrize("kind", ["empty", "file", "under a file", "unwritable"])
+def test_bad_sweep_store_path_exits_2_before_any_work(tmp_path, monkeypatch, capsys, kind):
+    """``-o ""`` used to be read as the current directory ('.: already exists')."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "taken").write_text("keep")
+    target = {"empty": "", "file": "taken", "under a file": "taken/out",
+              "unwritable": "/proc/shearband-out"}[kind]
+    sweep = os.path.join(CASES, "sweeps", "dilatancy_prescribed_2d.toml")
+    assert main(["sweep", sweep, "-o", target, "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("shearband sweep: error: -o/--out "), err
+    assert os.listdir(tmp_path) == ["taken"] and (tmp_path / "taken").read_text() == "keep"

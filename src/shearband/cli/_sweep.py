@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import DataFileError
+from ._common import summary
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -24,7 +25,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "status is recorded), 2 on bad input.",
     )
     p.add_argument("sweep", type=Path, help="the sweep file (TOML)")
-    p.add_argument("-o", "--out", type=Path, required=True, help="the Zarr store to write")
+    p.add_argument("-o", "--out", required=True, help="the Zarr store to write")
     p.add_argument("--resume", action="store_true",
                    help="continue an existing store made from the same sweep")
     p.add_argument("--netcdf", type=Path, default=None,
@@ -81,15 +82,18 @@ def dask_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..io import check_outdir
     from ..study import load_sweep, run_sweep
 
+    out = check_outdir(args.out, "-o/--out")  # a store is a directory; checked before any work
     sweep = load_sweep(args.sweep)
     with dask_client(args.scheduler, args.workers) as client:
-        report = run_sweep(sweep, args.out, resume=args.resume, client=client,
+        report = run_sweep(sweep, out, resume=args.resume, client=client,
                            netcdf=args.netcdf, progress=not args.no_progress)
-    print(f"{args.sweep}: {report.total} points, {report.already_done} already done, "
-          f"computed {report.computed} in {report.batches} batches, {report.failed} failed, "
-          f"{report.wall_time_s:.3g} s -> {args.out}")
+    summary(args, args.sweep, "incomplete" if report.failed else "success",
+            f"{report.total} points, {report.already_done} already done, computed "
+            f"{report.computed} in {report.batches} batches, {report.failed} failed, "
+            f"{report.wall_time_s:.3g} s", out)
     if report.failed:
         sys.stderr.write(f"shearband sweep: {report.failed} points did not succeed "
                          "(see the status variable)\n")
