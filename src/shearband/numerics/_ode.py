@@ -25,9 +25,9 @@ also checked inside each of its steps (:func:`interpolation_error`) and that is 
 
 A density's features (``feature_radii``) can be far thinner than the band (a 3-grain layer at
 the wall of a 10^6-grain band for D = 1.5, p0 -> 1), and a controller that starts at T steps
-over them in every run alike, so the runs agree on a wrong answer. ``scipy_ivp`` therefore splits
-the integration at the features (:meth:`RadialODE.breakpoints`), each piece starting with a
-fresh step; ``diffrax`` integrates in one piece and reports no steps.
+over them in every run alike, so the runs agree on a wrong answer. ``scipy_ivp`` and ``diffrax``
+therefore split the integration at the features (:meth:`RadialODE.breakpoints`), each piece
+starting with a fresh step; ``diffrax`` reports no steps.
 """
 
 from __future__ import annotations

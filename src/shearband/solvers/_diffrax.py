@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import itertools
 import time
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -17,7 +18,7 @@ import numpy as np
 from .._jax import jax_modules
 from .._result import Solution, Status
 from ..model import Model, TableDensity, TableP0
-from ..numerics._ode import RadialODE, Run, solve_ode
+from ..numerics._ode import RadialODE, Run, piecewise, solve_ode
 from ..numerics._output import OutputGrid
 from ..numerics._radial import radial_power
 from ..numerics._shooting import shooting_unsupported, solve_coupled_shooting
@@ -96,20 +97,30 @@ class Diffrax(AbstractSolver):
         model = ode.model
         integrate = _integrator(type(model.p0), type(model.density), model.dimension,
                                 model.kernel, ode.n_kernel, self.solver, self.max_steps or 4096)
-        sol = integrate(_params(model.p0), _params(model.density), ode.T, tol,
-                        tol * ode.i_scale)
-        nfev = int(sol.stats["num_steps"]) * _new_stages(self.solver)
-        if not bool(sol.result == _results().successful):
-            message = f"diffrax ({self.solver}): {_result_message(sol.result)}"
-            return Run(A=np.nan, I=lambda t: np.full_like(t, np.nan), nfev=nfev, ok=False,
-                       message=message, tol=tol)
         evaluate = _evaluator()
+        # Split at the density's features, each piece starting with a fresh step (as scipy_ivp
+        # does): one controller started at T steps over a layer far thinner than the band, in
+        # every comparison run alike, so the runs agree on a wrong answer.
+        y = jnp.asarray(ode.tail(np.asarray(ode.T)), dtype=float)
+        edges = ode.breakpoints()
+        pieces, nfev = [], 0
+        for t0, t1 in itertools.pairwise(edges):
+            sol = integrate(_params(model.p0), _params(model.density), ode.T, t0, t1, y, tol,
+                            tol * ode.i_scale)
+            nfev += int(sol.stats["num_steps"]) * _new_stages(self.solver)
+            if not bool(sol.result == _results().successful):
+                message = f"diffrax ({self.solver}): {_result_message(sol.result)}"
+                return Run(A=np.nan, I=lambda t: np.full_like(t, np.nan), nfev=nfev, ok=False,
+                           message=message, tol=tol)
 
-        def dense(t: np.ndarray) -> np.ndarray:
-            t = np.atleast_1d(np.asarray(t, dtype=float))
-            return np.asarray(evaluate(sol, jnp.asarray(t)))
+            def dense(t: np.ndarray, sol: Any = sol) -> np.ndarray:
+                """I at the points t of this piece, shape (1, len(t)) like solve_ivp's."""
+                t = np.atleast_1d(np.asarray(t, dtype=float))
+                return np.asarray(evaluate(sol, jnp.asarray(t))).reshape(1, -1)
 
-        return Run(A=1.0 / float(sol.ys[-1]), I=dense, nfev=nfev, ok=True,
+            pieces.append(dense)
+            y = sol.ys[-1]
+        return Run(A=1.0 / float(y), I=piecewise(edges, pieces), nfev=nfev, ok=True,
                    message=Status.success.value, tol=tol)
 
     def _solve_prescribed(self, model: Model, grid: OutputGrid) -> Solution:
@@ -146,20 +157,21 @@ def _result_message(result: Any) -> str:
 @functools.lru_cache(maxsize=64)
 def _integrator(p0_cls: type, density_cls: type, dimension: float, kernel: str, n_kernel: int,
                 solver: str, max_steps: int) -> Any:
-    """The jitted inward integration for one static configuration (cached: compiled once)."""
+    """The jitted inward integration of one piece [t0 -> t1] for one static configuration
+    (cached: compiled once; T, the piece's ends and its start value are traced)."""
     jax, jnp = jax_modules()
     import diffrax
 
     q, a = radial_power(dimension)
     solver_cls = {"tsit5": diffrax.Tsit5, "dopri8": diffrax.Dopri8}[solver]
 
-    def run(p0_params, density_params, T, rtol, atol):
+    def run(p0_params, density_params, T, t0, t1, y0, rtol, atol):
         model = Model(dimension=dimension, kernel=kernel, p0=p0_cls(*p0_params),
                       density=density_cls(*density_params))
         ode = RadialODE(model=model, n_kernel=n_kernel, q=q, a=a, T=T)
         term = diffrax.ODETerm(lambda t, y, args: -ode.g(t, xp=jnp))
         return diffrax.diffeqsolve(
-            term, solver_cls(), t0=T, t1=0.0, dt0=None, y0=ode.tail(T, xp=jnp),
+            term, solver_cls(), t0=t0, t1=t1, dt0=None, y0=y0,
             stepsize_controller=diffrax.PIDController(rtol=rtol, atol=atol),
             saveat=diffrax.SaveAt(t1=True, dense=True), max_steps=max_steps, throw=False)
 
