@@ -51,8 +51,11 @@ def band_too_wide(dimension: float, log_p0: float) -> str | None:
     or None. Its width scale (TRUNCATION / -ln p0)^(1/(D-1)) (grain diameters, where ln Pi
     reaches -40) grows without bound as D -> 1; beyond 1e300 no float radius reaches the
     band's end (V tends to p0 for every representable r > 0: the band degenerates into a slip
-    at the wall).
+    at the wall). ln p0 = -inf (p0 underflows to 0 next to phi_max) is a band thinner than any
+    grain: representable.
     """
+    if log_p0 == -math.inf:
+        return None
     log_radius = math.log(TRUNCATION / -log_p0) / (dimension - 1.0)
     if log_radius <= _LOG_MAX_RADIUS:
         return None

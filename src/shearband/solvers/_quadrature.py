@@ -104,7 +104,9 @@ class Quadrature(AbstractSolver):
     def unsupported(cls, model: Model) -> str | None:
         if not model.density.prescribed:
             return f"the {model.density.name!r} density is not a prescribed profile"
-        return band_too_wide(model.dimension, max_log_p0(model))
+        with np.errstate(over="ignore", divide="ignore"):  # ln p0 -> -inf next to phi_max
+            worst = max_log_p0(model)
+        return band_too_wide(model.dimension, worst)
 
     def _levels(self) -> list[int]:
         if self.nodes is not None:
