@@ -262,6 +262,24 @@ def node_rates(phi: Any, grid: CoupledGrid, p0: Any, density: CoupledDensity, T:
     return NodeRates(A=A, P=P, V=A * cum if profile else None, phi_target=target)
 
 
+def collocation_residual(phi: Any, mlp: Any, p0: Any, density: CoupledDensity, T: Any,
+                         grid: CoupledGrid, smoothed: bool, xp: Any = np) -> Any:
+    """The coupled collocation residual R(phi) at the n nodes, given the kernel averages ``mlp``.
+
+    smoothing = 0:  R_i = phi_i - phi_ss(P_i[phi]);
+    smoothing > 0:  the rows of :func:`smoothing_operator` (smoothing^2 phi'' - phi + phi_ss(P)
+    at interior nodes, weighted by :func:`smoothing_weight`), R_0 = phi'(0), R_{n-1} =
+    smoothing phi'(T) + phi(T) - phi_inf. Shared by the Newton solve and the continuation.
+    """
+    rates = node_rates(phi, grid, p0, density, T, xp, mean_log_p0=mlp, profile=False)
+    if not smoothed:
+        return phi - rates.phi_target
+    weight = smoothing_weight(grid, T)[1:-1]
+    rhs = xp.concatenate([xp.zeros(1), weight * rates.phi_target[1:-1],
+                          -xp.reshape(density.phi_inf, (1,))])
+    return smoothing_operator(grid, density.smoothing, T, xp) @ phi + rhs
+
+
 def mean_log_p0_at_nodes(phi: Any, grid: CoupledGrid, p0: Any, xp: Any = np) -> Any:
     """sum_j w_j ln p0(phi(s_j r_i)) at the nodes, phi interpolated from the node values."""
     return p0.log_p0(interpolated(phi, grid, xp), xp) @ grid.w

@@ -28,6 +28,7 @@ from .._jax import jax_modules
 from ..model import CoupledDensity, Model
 from ._continuation import Discretisation
 from ._coupled import (
+    collocation_residual,
     coupled_grid,
     coupled_power,
     dense_profiles,
@@ -69,13 +70,7 @@ def _functions(n: int, m: int, dimension: float, kernel: str, q: float, law_cls:
 
     def residual_mlp(phi, mlp, lam, params):
         p0, density, T = parts(lam, params)
-        rates = node_rates(phi, grid, p0, density, T, jnp, mean_log_p0=mlp, profile=False)
-        if not smoothed:
-            return phi - rates.phi_target
-        weight = smoothing_weight(grid, T)[1:-1]
-        rhs = jnp.concatenate([jnp.zeros(1), weight * rates.phi_target[1:-1],
-                               -jnp.reshape(density.phi_inf, (1,))])
-        return smoothing_operator(grid, density.smoothing, T, jnp) @ phi + rhs
+        return collocation_residual(phi, mlp, p0, density, T, grid, smoothed, jnp)
 
     def residual(phi, lam, params):
         p0, _, _ = parts(lam, params)

@@ -16,6 +16,7 @@ from .._jax import jax_modules
 from ..model import CoupledDensity, Model
 from ._coupled import (
     CoupledGrid,
+    collocation_residual,
     interpolated,
     mean_log_p0_at_nodes,
     node_rates,
@@ -84,13 +85,7 @@ def newton_solver(n: int, m: int, dimension: float, kernel: str, q: float, law_c
 
     def residual(phi, mlp, params, grid):
         p0, density, T = parts(params)
-        rates = node_rates(phi, grid, p0, density, T, jnp, mean_log_p0=mlp, profile=False)
-        if not smoothed:
-            return phi - rates.phi_target
-        weight = smoothing_weight(grid, T)[1:-1]
-        rhs = jnp.concatenate([jnp.zeros(1), weight * rates.phi_target[1:-1],
-                               -jnp.reshape(density.phi_inf, (1,))])
-        return smoothing_operator(grid, density.smoothing, T, jnp) @ phi + rhs
+        return collocation_residual(phi, mlp, p0, density, T, grid, smoothed, jnp)
 
     jac_parts = jax.jacfwd(residual, argnums=(0, 1))
 
