@@ -90,12 +90,19 @@ def run(args: argparse.Namespace) -> int:
     with dask_client(args.scheduler, args.workers) as client:
         report = run_sweep(sweep, out, resume=args.resume, client=client,
                            netcdf=args.netcdf, progress=not args.no_progress)
-    summary(args, args.sweep, "incomplete" if report.failed else "success",
+    status = "incomplete" if report.failed else "non_unique" if report.non_unique else "success"
+    summary(args, args.sweep, status,
             f"{report.total} points, {report.already_done} already done, computed "
             f"{report.computed} in {report.batches} batches, {report.failed} failed, "
-            f"{report.wall_time_s:.3g} s", out)
-    if report.failed:
-        sys.stderr.write(f"shearband sweep: {report.failed} points did not succeed "
-                         "(see the status variable)\n")
+            f"{report.non_unique} non-unique, {report.wall_time_s:.3g} s", out)
+    if report.failed or report.non_unique:
+        # Exit 1 as `solve` does: a failure, or points with several steady states (an answer,
+        # recorded as such in the status variable; smoothing > 0 selects one).
+        if report.failed:
+            sys.stderr.write(f"shearband sweep: {report.failed} points did not succeed "
+                             "(see the status variable)\n")
+        if report.non_unique:
+            sys.stderr.write(f"shearband sweep: {report.non_unique} points have no unique steady "
+                             "state (status non_unique; smoothing > 0 selects one)\n")
         return 1
     return 0

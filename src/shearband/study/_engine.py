@@ -57,7 +57,8 @@ class Job:
 
 @dataclass(frozen=True)
 class SweepReport:
-    """What a run did: points in the sweep, already done before, computed now, failed."""
+    """What a run did: points in the sweep, already done before, computed now, failed (any
+    status but success and non_unique) and non-unique (several steady states: an answer)."""
 
     total: int
     already_done: int
@@ -65,6 +66,7 @@ class SweepReport:
     batches: int
     failed: int
     wall_time_s: float
+    non_unique: int = 0
 
 
 def plan_jobs(sweep: Sweep, done: np.ndarray | None = None) -> list[Job]:
@@ -229,7 +231,7 @@ def run_sweep(
         done = np.zeros(sweep.shape, dtype=bool)
     already = int(done.sum())
     jobs = plan_jobs(sweep, done)
-    computed = failed = 0
+    computed = failed = non_unique = 0
     results = _in_process(jobs) if client is None else _on_dask(jobs, client)
     with RegionWriter(out) as writer, tqdm(
             total=sweep.size, initial=already, unit="pt", file=sys.stderr,
@@ -243,7 +245,9 @@ def run_sweep(
         pending: tuple[Job, Any] | None = None
         for job, values in results:
             computed += job.size
-            failed += int(np.sum(values["status"] != status_code(Status.success)))
+            several = int(np.sum(values["status"] == status_code(Status.non_unique)))
+            non_unique += several
+            failed += int(np.sum(values["status"] != status_code(Status.success))) - several
             if pending is not None:
                 pending[1].result()
                 finished(pending[0])
@@ -255,5 +259,5 @@ def run_sweep(
     if netcdf is not None:
         export_netcdf(out, Path(netcdf))
     return SweepReport(total=sweep.size, already_done=already, computed=computed,
-                       batches=len(jobs), failed=failed,
+                       batches=len(jobs), failed=failed, non_unique=non_unique,
                        wall_time_s=time.perf_counter() - start)
