@@ -112,3 +112,18 @@ def test_numpy_path_never_imports_jax(tmp_path, cases_dir):
                           env={**os.environ, "PYTHONPATH": _src()})
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.split("\n")[-2] == "0 []"
+
+
+def test_a_missing_package_is_one_line_exit_2(tmp_path):
+    """An install with --no-deps (or a broken environment) used to end in a ModuleNotFoundError
+    traceback on the first coupled case; now one line names the package, exit 2, nothing written."""
+    case = os.path.join(os.path.dirname(__file__), os.pardir, os.pardir, "cases",
+                        "dilatancy_coupled_smoothed_3d.toml")
+    out = tmp_path / "out"
+    code = ("import sys; sys.modules['jax'] = None; from shearband.cli import main; "
+            f"sys.exit(main(['solve', {case!r}, '-o', {str(out)!r}]))")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    err = run.stderr.strip().splitlines()
+    assert run.returncode == 2, run.stderr
+    assert len(err) == 1 and "the package 'jax' is not installed" in err[0], err
+    assert "Traceback" not in run.stderr and not out.exists()
