@@ -100,7 +100,7 @@ def main() -> None:
     t_single = best(lambda: [solver.solve(m, grid) for m in sub], repeats=2) / len(sub)
 
     def batches():
-        return [_solve_group(key, models, r) for job in jobs for key, models, _ in job.groups]
+        return [_solve_group(key, models, r) for job in jobs for key, models, *_ in job.groups]
 
     t_batch = best(batches) / n
     first = jobs[0].groups[0][1]
