@@ -11,7 +11,8 @@ Run:
 
 ``--docs`` runs every scene and the full stability grid, writes the PNGs to docs/figures/bench and
 docs/figures/stability, and replaces the generated blocks of docs/benchmarks.md and
-docs/stability.md (between ``<!-- generated:start -->`` and ``<!-- generated:end -->``).
+docs/stability.md (between ``<!-- generated:start -->`` and ``<!-- generated:end -->``);
+``--docs --bench-only`` or ``--docs --stability-only`` regenerates one of the two.
 """
 
 from __future__ import annotations
@@ -48,6 +49,9 @@ def main() -> None:
     ap.add_argument("--docs", action="store_true", help="regenerate the figures and tables in docs/")
     ap.add_argument("--stability-only", action="store_true",
                     help="with --docs: regenerate only docs/stability.md and its figures")
+    ap.add_argument("--bench-only", action="store_true",
+                    help="with --docs: regenerate only docs/benchmarks.md and its figures "
+                    "(the full stability grid takes about an hour on 2 cores)")
     args = ap.parse_args()
     os.chdir(ROOT)  # paths in the generated text are relative to the repository root
     scenes = args.scenes or list(SCENES)
@@ -57,7 +61,7 @@ def main() -> None:
     started = time.perf_counter()
     if not (args.docs and args.stability_only):
         bench_docs(scenes, args)
-    if not args.docs:
+    if not args.docs or args.bench_only:
         return
     t0 = time.perf_counter()
     cells = run_stability(FULL)
