@@ -15,6 +15,7 @@ from shearband.errors import DataFileError
 from shearband.study import load_sweep
 from shearband.study._data import load_measured
 from shearband.study._toml import dumps_toml
+from transient_scene import TRANSIENT as TRANSIENT_SCENE
 
 UNIFORM = """
 [model]
@@ -39,24 +40,7 @@ delta_phi = 0.02
 length = 3.0
 """
 
-TRANSIENT = """
-[model]
-dimension = 3
-[p0]
-law = "free_volume"
-p0_ref = 0.99
-phi_ref = 0.60
-phi_max = 0.64
-[density]
-profile = "coupled"
-phi_inf = 0.60
-delta_phi = 0.03
-rate_scale = 0.05
-smoothing = 2.0
-[transient]
-relaxation_time = 10.0
-t_end = 200.0
-"""
+TRANSIENT = TRANSIENT_SCENE + "t_end = 200.0\n"
 
 P0_TABLE = """
 [model]

@@ -14,6 +14,7 @@ import pytest
 from shearband import load_case, solve
 from shearband.cli import main
 from shearband.forces import estimate_simulation, layers, simulate
+from transient_scene import TRANSIENT as TRANSIENT_SCENE
 
 CASES = os.path.join(os.path.dirname(__file__), os.pardir, os.pardir, "cases")
 UNIFORM_2D = os.path.join(CASES, "uniform_2d.toml")
@@ -50,26 +51,7 @@ def test_forces_just_below_the_float64_limit_works(tmp_path):
         assert main(["forces", str(case), "-o", str(tmp_path / "out")]) == 0
 
 
-SMALL = """
-[model]
-dimension = 3
-[p0]
-law = "free_volume"
-p0_ref = 0.99
-phi_ref = 0.60
-phi_max = 0.64
-[density]
-profile = "coupled"
-phi_inf = 0.60
-delta_phi = 0.03
-rate_scale = 0.05
-smoothing = 2.0
-[transient]
-relaxation_time = 10.0
-t_end = {t_end}
-n_snapshots = 11
-cells = 64
-"""
+SMALL = TRANSIENT_SCENE + "t_end = {t_end}\nn_snapshots = 11\ncells = 64\n"
 
 
 def test_relax_with_t_end_1e12(tmp_path, capsys):

@@ -10,29 +10,11 @@ import pytest
 
 from shearband import __version__
 from shearband.cli import main
+from transient_scene import TRANSIENT as TRANSIENT_SCENE
 
 CASES = os.path.join(os.path.dirname(__file__), os.pardir, os.pardir, "cases")
 
-SMALL = """
-[model]
-dimension = 3
-[p0]
-law = "free_volume"
-p0_ref = 0.99
-phi_ref = 0.60
-phi_max = 0.64
-[density]
-profile = "coupled"
-phi_inf = 0.60
-delta_phi = 0.03
-rate_scale = 0.05
-smoothing = 2.0
-[transient]
-relaxation_time = 10.0
-t_end = 100.0
-snapshots = [0.0, 10.0, 100.0]
-cells = 64
-"""
+SMALL = TRANSIENT_SCENE + "t_end = 100.0\nsnapshots = [0.0, 10.0, 100.0]\ncells = 64\n"
 
 
 def test_relax_writes_netcdf_and_png(tmp_path, capsys):
