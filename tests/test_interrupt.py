@@ -66,3 +66,24 @@ def test_immediate_never_raises_inside_jax_code():
         assert pending()
         with pytest.raises(Interrupted):
             check()
+
+
+def test_no_signal_raises_inside_an_import(tmp_path, monkeypatch):
+    """A signal landing while a module is imported only sets the flag, the second one too.
+    Raised inside an extension module's init (matplotlib's ft2font runs Python code there) it
+    failed the init and aborted the interpreter at exit (exit -6 in CI, test_sigterm_exits_143)."""
+    (tmp_path / "_sb_signal_during_import.py").write_text(
+        "import os, signal\n"
+        "os.kill(os.getpid(), signal.SIGTERM)\n"
+        "os.kill(os.getpid(), signal.SIGTERM)\n"
+        "for _ in range(1000):\n"
+        "    pass\n"
+        "FINISHED = True\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with handling_signals(), _interrupt.immediate():
+        import _sb_signal_during_import
+
+        assert _sb_signal_during_import.FINISHED and pending()
+        with pytest.raises(Interrupted) as info:
+            check()
+        assert info.value.exit_code == 143

@@ -8,8 +8,11 @@ goes on, or it leaves XLA in a state that segfaults at exit. :func:`handling_sig
 levels, at the end of every solve, between simulation chunks and batches, and before any output
 file is renamed into place. Inside :func:`immediate` (rendering and writing outputs: numpy and
 matplotlib work) a signal raises at once unless it lands in JAX code (its gc callback fires in
-any allocation once jax is imported), and a second signal raises at once anywhere (for a user
-who cannot wait).
+any allocation once jax is imported) or in an import, and a second signal raises at once anywhere
+but in an import (for a user who cannot wait). An exception raised while an extension module
+initialises (matplotlib's ``ft2font`` runs Python code from its init) fails that init and aborts
+the interpreter at exit (``Fatal Python error: PyThreadState_Get``); the pending signal is raised
+at the next :func:`check` instead.
 """
 
 from __future__ import annotations
@@ -52,12 +55,24 @@ def _in_jax(frame: FrameType | None) -> bool:
     return False
 
 
+def _importing(frame: FrameType | None) -> bool:
+    """Whether the interrupted code runs under an import (importlib's frames are on the stack,
+    also above an extension module's init function)."""
+    while frame is not None:
+        if frame.f_code.co_filename.startswith("<frozen importlib"):
+            return True
+        frame = frame.f_back
+    return False
+
+
 def _record(signum: int, frame: FrameType | None) -> None:
     global _received
     first = _received is None
     if first:
         _received = signum
-    # The flag stays set even if a raise is swallowed; inside JAX the next check() raises.
+    # The flag stays set even if no raise happens here; the next check() raises.
+    if _importing(frame):
+        return
     if (_immediate and not _in_jax(frame)) or not first:
         raise Interrupted(_received)
 
