@@ -23,6 +23,22 @@ def test_agrees_with_spectral(name, options):
                     ("spectral", {"rtol": RTOL}))
 
 
+def test_smoothed_wall_layer_estimate_is_honest():
+    """3-D flat kernel, smoothing 2, rate_scale 0.1: phi_ss(P) has a ~0.05-grain wall layer that
+    the smoothed phi does not show. Judged by the tails of V and phi alone, picard stopped at 65
+    nodes with an estimate of 5.7e-11 and A off by 2.3e-8 (the stability grid's silently wrong
+    cells); the forcing's tail in the estimate refines it. Reference: scipy_bvp at rtol 1e-12."""
+    from shearband.model import CoupledDensity, FreeVolumeP0, Model
+
+    model = Model(3.0, "flat", FreeVolumeP0(p0_ref=0.3, phi_ref=0.60, phi_max=0.64),
+                  CoupledDensity(0.60, 0.01, 0.1, 2.0))
+    ref = METHODS["scipy_bvp"](rtol=1e-12).solve(model, GRID)
+    sol = METHODS["picard"](rtol=RTOL).solve(model, GRID)
+    assert ref.success and sol.success
+    error = max(abs(sol.A / ref.A - 1.0), float(np.max(np.abs(sol.V - ref.V))))
+    assert error / max(sol.error_estimate, RTOL) <= 10.0, (error, sol.error_estimate, sol.stats.nodes)
+
+
 def test_divergence_is_detected():
     # phi_max a hair above phi_inf with strong dilatancy: the plain iteration overshoots out of
     # the law's domain within a few sweeps; the solver reports it instead of raising.

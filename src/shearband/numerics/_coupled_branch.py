@@ -166,7 +166,8 @@ class CoupledBranch:
         else:
             eq = phi - target
         floor = max(floor, float(np.max(np.abs(eq))))
-        level = Level(len(phi), np.asarray(phi), float(rates.A), np.asarray(rates.V), True, floor=floor)
+        level = Level(len(phi), np.asarray(phi), float(rates.A), np.asarray(rates.V), True, floor=floor,
+                      target=np.asarray(target))
         return tail_estimate(level)[0]
 
     def params(self) -> dict[str, Any]:

@@ -4,10 +4,17 @@ A level is one solve at n nodes. Its error estimate is read off the Chebyshev co
 the node values of V and phi: for a geometrically convergent expansion the interpolation error at n
 nodes is of the size of the last coefficients, so
 
-    estimate = 10 (max_{k >= n - n/8} |c_k(V)| + max_{k >= n - n/8} |c_k(phi)| + floor)
+    estimate = 10 (tail(V) + tail(phi) + tail(phi_ss(P)) + floor),   tail(x) = max_{k >= n - n/8} |c_k(x)|
 
 with ``floor`` the solver's own noise level (its last Newton step or Picard increment); the factor
-10 covers the amplification of phi errors into V and A (ln Pi = N_g <ln p0>). The tests check it
+10 covers the amplification of phi errors into V and A (ln Pi = N_g <ln p0>). The target
+phi_ss(P) at the nodes is the forcing of the smoothed equation phi - s^2 (phi'' + ...) = phi_ss(P):
+collocation solves it for the forcing's interpolant, so phi inherits the interpolation error of
+the forcing (the operator's inverse has sup-norm <= 1), and the smoothed phi's own tail does not
+show it. Measured on a 3-D flat-kernel cell (p0 = 0.3, delta_phi = 0.01, rate_scale = 0.1,
+smoothing 2, whose wall layer in phi_ss is ~0.05 grains wide): at 65 nodes the V and phi tails
+were 2e-12 and 3e-12, the target's 1.2e-7, and A was off by 2.3e-8. Without smoothing the target
+equals phi at the nodes. The tests check it
 against runs at much higher n. When a level misses the tolerance, the decay rate of the
 coefficients predicts the n that reaches it, rounded up to one of ``SIZES`` (so each size is
 compiled once by the JAX solver).
@@ -65,6 +72,8 @@ class Level:
     """P at the nodes (None: not computed)."""
     node_map: NodeMap = IDENTITY
     """The map of the nodes (:mod:`._map`) the level was solved on."""
+    target: np.ndarray | None = None
+    """phi_ss(P) at the nodes (None: not computed; the same as ``phi`` without smoothing)."""
 
 
 @functools.lru_cache(maxsize=32)
@@ -85,9 +94,10 @@ def tail_estimate(level: Level) -> tuple[float, float]:
     to_coef = _to_coefficients(level.n)
     k = max(3, level.n // 8)
     cV, cphi = np.abs(to_coef @ level.V), np.abs(to_coef @ level.phi)
-    est = 10.0 * (cV[-k:].max() + cphi[-k:].max() + level.floor)
+    cT = np.zeros_like(cV) if level.target is None else np.abs(to_coef @ level.target)
+    est = 10.0 * (cV[-k:].max() + cphi[-k:].max() + cT[-k:].max() + level.floor)
     # Decay factor from the envelope of |c_k| over the upper half (for predicting n).
-    env = np.maximum.accumulate((cV + cphi)[::-1])[::-1]
+    env = np.maximum.accumulate((cV + cphi + cT)[::-1])[::-1]
     half = np.arange(level.n // 2, level.n)
     logs = np.log(np.maximum(env[half], 1e-300))
     # The least-squares slope in closed form (np.polyfit's LAPACK call costs more than the solve).

@@ -150,7 +150,7 @@ class Picard(AbstractSolver):
         rates = node_rates(phi, grid, model.p0, density, T)
         return Level(n, phi, float(rates.A), np.asarray(rates.V), True, k, n * m * k, d,
                      floor=max(err, d) if np.isfinite(err) else d, P=np.asarray(rates.P),
-                     node_map=node_map)
+                     node_map=node_map, target=np.asarray(rates.phi_target))
 
     def _mix(self, phi: np.ndarray, g: np.ndarray, f: np.ndarray,
              history: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
