@@ -12,10 +12,13 @@ composition depend only on the sweep file, so every path gives the same numbers,
 from __future__ import annotations
 
 import math
+import os
 import shutil
 import sys
 import time
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections import deque
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -39,7 +42,7 @@ from ._store import (
     open_store,
 )
 
-__all__ = ["Job", "SweepReport", "plan_jobs", "run_job", "run_sweep"]
+__all__ = ["Job", "SweepReport", "available_cores", "plan_jobs", "run_job", "run_sweep"]
 
 _FAILED = status_code(Status.solver_failed)
 
@@ -177,10 +180,41 @@ def _fall_back(key: tuple[Any, ...], models: Sequence[Model], pos: np.ndarray,
         out["method_index"][p] = names.index(sol.method)
 
 
-def _in_process(jobs: Iterable[Job]) -> Iterator[tuple[Job, dict[str, Any]]]:
-    for job in jobs:
-        check_interrupt()
-        yield job, run_job(job)
+def _in_threads(jobs: Sequence[Job], threads: int) -> Iterator[tuple[Job, dict[str, Any]]]:
+    """The batches solved by ``threads`` threads of this process, yielded in order.
+
+    A batch of thousands of points is mostly large numpy operations, which release the GIL
+    (py-spy: the quadrature's batch of 2048 holds it 15 % of its time), so threads use the
+    cores without the copies and start-up of processes. At most ``threads + 1`` batches are
+    in flight; an interrupt (or any exception in the consumer) cancels the batches not
+    started and waits for the running ones, which end at their next safe point.
+    """
+    if threads == 1:
+        for job in jobs:
+            check_interrupt()
+            yield job, run_job(job)
+        return
+    with ThreadPoolExecutor(threads, thread_name_prefix="sweep-solve") as pool:
+        queue: deque[tuple[Job, Future[dict[str, Any]]]] = deque()
+        todo = iter(jobs)
+
+        def submit() -> None:
+            job = next(todo, None)
+            if job is not None:
+                queue.append((job, pool.submit(run_job, job)))
+
+        try:
+            for _ in range(threads + 1):
+                submit()
+            while queue:
+                job, future = queue.popleft()
+                values = future.result()
+                check_interrupt()
+                submit()
+                yield job, values
+        finally:
+            for _, future in queue:
+                future.cancel()
 
 
 def _on_dask(jobs: list[Job], client: Any) -> Iterator[tuple[Job, dict[str, Any]]]:
@@ -193,12 +227,20 @@ def _on_dask(jobs: list[Job], client: Any) -> Iterator[tuple[Job, dict[str, Any]
         future.release()
 
 
+def available_cores() -> int:
+    """The cores this process may run on (its CPU affinity where the OS has one)."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
 def run_sweep(
     sweep: Sweep,
     out: str | Path,
     *,
     resume: bool = False,
     client: Any = None,
+    threads: int | None = None,
     netcdf: str | Path | None = None,
     progress: bool = True,
     on_batch: Callable[[int], None] | None = None,
@@ -207,8 +249,9 @@ def run_sweep(
 
     ``resume=True`` continues an existing store made from the same sweep (its hash is checked)
     and computes only the batches not marked done; without it ``out`` must not exist.
-    ``client`` is a ``distributed.Client`` (None: in-process). ``netcdf`` exports the finished
-    store atomically. ``on_batch`` is called with the number of points of each written batch.
+    ``client`` is a ``distributed.Client`` (None: in-process, on ``threads`` threads, by default
+    one per available core). ``netcdf`` exports the finished store atomically. ``on_batch`` is
+    called with the number of points of each written batch.
     """
     from tqdm import tqdm
 
@@ -216,6 +259,9 @@ def run_sweep(
 
     start = time.perf_counter()
     out = Path(out)
+    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int)
+                                or threads < 1):
+        raise ValueError(f"run_sweep: threads = {threads!r}: expected an integer >= 1 or None")
     if netcdf is not None:
         check_netcdf_target(Path(netcdf), sweep)
     done = None
@@ -232,29 +278,30 @@ def run_sweep(
     already = int(done.sum())
     jobs = plan_jobs(sweep, done)
     computed = failed = non_unique = 0
-    results = _in_process(jobs) if client is None else _on_dask(jobs, client)
-    with RegionWriter(out) as writer, tqdm(
-            total=sweep.size, initial=already, unit="pt", file=sys.stderr,
-            disable=not progress, desc=Path(sweep.source).stem, dynamic_ncols=True) as bar:
-        def finished(job: Job) -> None:
-            bar.update(job.size)
-            if on_batch is not None:
-                on_batch(job.size)
+    writer = RegionWriter(out)
 
-        # One batch is written (in the writer's threads) while the next one is computed.
-        pending: tuple[Job, Any] | None = None
-        for job, values in results:
-            computed += job.size
-            several = int(np.sum(values["status"] == status_code(Status.non_unique)))
-            non_unique += several
-            failed += int(np.sum(values["status"] != status_code(Status.success))) - several
-            if pending is not None:
-                pending[1].result()
-                finished(pending[0])
-            pending = (job, writer.submit(job.region, values))
-        if pending is not None:
-            pending[1].result()
-            finished(pending[0])
+    def run(results: Iterator[tuple[Job, dict[str, Any]]]) -> None:
+        nonlocal computed, failed, non_unique
+        with tqdm(total=sweep.size, initial=already, unit="pt", file=sys.stderr,
+                  disable=not progress, desc=Path(sweep.source).stem,
+                  dynamic_ncols=True) as bar:
+            # The main thread writes each batch while the solver threads go on.
+            for job, values in results:
+                writer.write(job.region, values)
+                computed += job.size
+                several = int(np.sum(values["status"] == status_code(Status.non_unique)))
+                non_unique += several
+                failed += int(np.sum(values["status"] != status_code(Status.success))) - several
+                bar.update(job.size)
+                if on_batch is not None:
+                    on_batch(job.size)
+
+    if client is not None:
+        run(_on_dask(jobs, client))
+    else:
+        n = min(threads or available_cores(), max(len(jobs), 1))
+        # One BLAS thread for the whole run: the batches' limits then nest without racing.
+        blas_limited(run, _in_threads(jobs, n))
     consolidate(out)
     if netcdf is not None:
         export_netcdf(out, Path(netcdf))
