@@ -386,3 +386,83 @@ def test_unusable_scheduler_is_a_one_line_error(write_sweep, tmp_path, capsys, m
     err = capsys.readouterr().err
     assert code == 2 and f"--scheduler {address!r}: cannot connect" in err
     assert err.count("\n") == 1 and "Traceback" not in err and not out.exists()
+
+
+def test_threads_give_the_one_thread_store_bit_for_bit(write_sweep, tmp_path):
+    # Many batches of uneven groups (two methods, two kernels, an edge chunk), solved 1 and 3
+    # at a time: the stores are identical, and equal one solve per point.
+    sweep = load_sweep(write_sweep("""
+        [axes]
+        "model.kernel" = ["flat", "hemisphere"]
+        "density.delta_phi" = [0.0, 0.01, 0.03]
+        "density.length" = { logspace = [-0.3, 1.0, 7] }
+        [sweep]
+        r = { linspace = [0.0, 30.0, 11] }
+        batch_size = 5
+        """))
+    one = run_sweep(sweep, tmp_path / "one.zarr", progress=False, threads=1)
+    three = run_sweep(sweep, tmp_path / "three.zarr", progress=False, threads=3)
+    assert (one.batches, one.computed, three.computed) == (12, 42, 42)
+    assert_identical(_load(tmp_path / "one.zarr"), _load(tmp_path / "three.zarr"))
+    _assert_equal_single_solves(sweep, _load(tmp_path / "three.zarr"))
+
+
+@pytest.mark.parametrize("threads", [0, -1, 1.5, True])
+def test_bad_thread_count_is_refused_before_any_work(write_sweep, tmp_path, threads):
+    with pytest.raises(ValueError, match=rf"threads = {threads!r}: expected an integer >= 1"):
+        run_sweep(load_sweep(_small(write_sweep)), tmp_path / "o.zarr", progress=False,
+                  threads=threads)
+    assert not (tmp_path / "o.zarr").exists()
+
+
+def test_cli_threads_flag(write_sweep, tmp_path, capsys):
+    from shearband.cli import main
+
+    path = _small(write_sweep)
+    assert main(["sweep", str(path), "-o", str(tmp_path / "a.zarr"), "--no-progress",
+                 "--threads", "2"]) == 0
+    run_sweep(load_sweep(path), tmp_path / "b.zarr", progress=False, threads=1)
+    assert_identical(_load(tmp_path / "a.zarr"), _load(tmp_path / "b.zarr"))
+    capsys.readouterr()
+    for flags in (["--threads", "0"], ["--threads", "2", "--workers", "2"]):
+        with pytest.raises(SystemExit) as exc:
+            main(["sweep", str(path), "-o", str(tmp_path / "c.zarr"), "--no-progress", *flags])
+        assert exc.value.code == 2
+        err = capsys.readouterr().err
+        assert "Traceback" not in err and ("invalid count '0'" in err or "not allowed" in err)
+    assert not (tmp_path / "c.zarr").exists()
+
+
+def test_interrupt_on_threads_stops_cleanly_and_resumes(write_sweep, tmp_path):
+    # SIGINT during a threaded run: the batches in flight finish, no more start, every point
+    # marked done holds its values, and --resume completes the same store.
+    from shearband._interrupt import Interrupted, handling_signals
+
+    sweep = load_sweep(write_sweep("""
+        [axes]
+        "density.delta_phi" = { linspace = [0.002, 0.03, 10] }
+        "density.length" = { linspace = [0.5, 4.0, 6] }
+        [sweep]
+        r = { linspace = [0.0, 20.0, 7] }
+        batch_size = 3
+        """))
+    out = tmp_path / "o.zarr"
+    written = []
+
+    def on_batch(n):
+        written.append(n)
+        if len(written) == 2:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    with handling_signals(), pytest.raises(Interrupted):
+        run_sweep(sweep, out, progress=False, threads=2, on_batch=on_batch)
+    with xr.open_zarr(out) as ds:
+        done = ds.done.values
+        status = ds.status.values
+    assert 2 * 3 <= int(done.sum()) < sweep.size
+    assert np.all(status[done] == status_code(shearband.Status.success))
+    assert np.all(status[~done] == -1)
+    report = run_sweep(sweep, out, resume=True, progress=False)
+    assert report.computed == sweep.size - int(done.sum())
+    run_sweep(sweep, tmp_path / "whole.zarr", progress=False, threads=1)
+    assert_identical(_load(out), _load(tmp_path / "whole.zarr"))

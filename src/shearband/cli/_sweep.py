@@ -35,6 +35,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        help="run the batches on an existing dask.distributed scheduler")
     where.add_argument("--workers", type=_positive, default=None, metavar="N",
                        help="start a local Dask cluster of N worker processes")
+    where.add_argument("--threads", type=_positive, default=None, metavar="N",
+                       help="solve N batches at once in this process (default: one per "
+                       "available core)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(run=run)
 
@@ -45,7 +48,7 @@ def _positive(text: str) -> int:
     except ValueError:
         n = 0
     if n < 1:
-        raise argparse.ArgumentTypeError(f"invalid worker count {text!r}: expected an integer >= 1")
+        raise argparse.ArgumentTypeError(f"invalid count {text!r}: expected an integer >= 1")
     return n
 
 
@@ -88,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
     out = check_outdir(args.out, "-o/--out")  # a store is a directory; checked before any work
     sweep = load_sweep(args.sweep)
     with dask_client(args.scheduler, args.workers) as client:
-        report = run_sweep(sweep, out, resume=args.resume, client=client,
+        report = run_sweep(sweep, out, resume=args.resume, client=client, threads=args.threads,
                            netcdf=args.netcdf, progress=not args.no_progress)
     status = "incomplete" if report.failed else "non_unique" if report.non_unique else "success"
     summary(args, args.sweep, status,
