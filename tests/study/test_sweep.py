@@ -388,9 +388,12 @@ def test_unusable_scheduler_is_a_one_line_error(write_sweep, tmp_path, capsys, m
     assert err.count("\n") == 1 and "Traceback" not in err and not out.exists()
 
 
-def test_threads_give_the_one_thread_store_bit_for_bit(write_sweep, tmp_path):
+def test_threads_give_the_one_thread_store_bit_for_bit(write_sweep, tmp_path, monkeypatch):
     # Many batches of uneven groups (two methods, two kernels, an edge chunk), solved 1 and 3
-    # at a time: the stores are identical, and equal one solve per point.
+    # at a time, and in pieces of at most 2 points: the stores are identical, and equal one
+    # solve per point.
+    from shearband.study import _engine
+
     sweep = load_sweep(write_sweep("""
         [axes]
         "model.kernel" = ["flat", "hemisphere"]
@@ -404,7 +407,16 @@ def test_threads_give_the_one_thread_store_bit_for_bit(write_sweep, tmp_path):
     three = run_sweep(sweep, tmp_path / "three.zarr", progress=False, threads=3)
     assert (one.batches, one.computed, three.computed) == (12, 42, 42)
     assert_identical(_load(tmp_path / "one.zarr"), _load(tmp_path / "three.zarr"))
-    _assert_equal_single_solves(sweep, _load(tmp_path / "three.zarr"))
+    calls = []
+    solve_group = _engine._solve_group
+    monkeypatch.setattr(_engine, "SOLVE_BATCH", 2)
+    monkeypatch.setattr(_engine, "_solve_group", lambda *a: calls.append(len(a[1])) or
+                        solve_group(*a))
+    run_sweep(sweep, tmp_path / "pieces.zarr", progress=False, threads=3)
+    # A batch of 5 points goes in pieces of 1, 2 and 2, the edge batch of 2 whole.
+    assert sorted(set(calls)) == [1, 2] and sum(calls) == 42
+    assert_identical(_load(tmp_path / "one.zarr"), _load(tmp_path / "pieces.zarr"))
+    _assert_equal_single_solves(sweep, _load(tmp_path / "pieces.zarr"))
 
 
 @pytest.mark.parametrize("threads", [0, -1, 1.5, True])

@@ -62,7 +62,7 @@ def stack_models(models: Sequence[Model]) -> Model | None:
     return dataclasses.replace(models[0], p0=p0, density=density)
 
 
-def _take_part(part: Any, rows: np.ndarray) -> Any:
+def _take_part(part: Any, rows: np.ndarray | slice) -> Any:
     changes = {
         f.name: getattr(part, f.name)[rows]
         for f in dataclasses.fields(part)
@@ -71,8 +71,8 @@ def _take_part(part: Any, rows: np.ndarray) -> Any:
     return dataclasses.replace(part, **changes) if changes else part
 
 
-def take(model: Model, rows: np.ndarray) -> Model:
-    """The sub-stack of ``model`` at ``rows`` (an index or boolean mask along B)."""
+def take(model: Model, rows: np.ndarray | slice) -> Model:
+    """The sub-stack of ``model`` at ``rows`` (an index, a boolean mask or a slice along B)."""
     return dataclasses.replace(
         model, p0=_take_part(model.p0, rows), density=_take_part(model.density, rows)
     )

@@ -2,15 +2,18 @@
 
 A batch is one rectangular block of the sweep (one Zarr chunk). Inside a batch, points that
 share a solver (method, tolerances, options) and a stack key (D, kernel, law and density types)
-are solved by ONE ``solver.solve_batch`` call: vectorized numpy for ``quadrature``, whatever
-each method provides otherwise (the default loops over ``solve``). The engine does not care which
-method solves a point. Batches are computed in-process, or on a Dask cluster; either way the
-main process writes them, one at a time, so there is a single writer. The batches and their
-composition depend only on the sweep file, so every path gives the same numbers, bit for bit.
+are solved by ``solver.solve_batch`` calls on even pieces of at most :data:`SOLVE_BATCH` points:
+vectorized numpy for ``quadrature``, whatever each method provides otherwise (the default loops
+over ``solve``). The engine does not care which method solves a point. Batches are computed
+in-process on one thread per core (numpy releases the GIL in the large array operations a
+batch is made of), or on a Dask cluster; either way the main process writes them, one at a
+time, so there is a single writer. The batches and their pieces depend only on the sweep file,
+so every path gives the same numbers, bit for bit.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import shutil
@@ -29,6 +32,7 @@ from .._interrupt import check as check_interrupt
 from .._result import Attempt, Solution, Stats, Status
 from ..model import Model
 from ..numerics._batch import STATUSES, SolutionBatch, status_code
+from ..numerics._stack import ModelStack, take
 from ..numerics._threads import blas_limited
 from ..solvers import RETRY, OutputGrid, make_solver, solve_auto
 from ._spec import Sweep, iter_regions
@@ -123,6 +127,30 @@ def _solve_one(solver: Any, model: Model, r: np.ndarray) -> Solution:
                         stats=Stats())
 
 
+#: The most points one ``solve_batch`` call gets: a batch (a Zarr chunk, ``batch_size`` points)
+#: is solved in even pieces of at most this many. The quadrature's CPU time per point, measured
+#: on the development machine (31 output radii, 1 thread), is 23.3-23.5 us at 512-1024 points
+#: per call, 25.8 us at 2048 and 36 us at 8192: larger stacks fall out of the L2 cache, smaller
+#: ones pay more Python per point (and hold the GIL longer: 30 % of the time at 512).
+SOLVE_BATCH = 1024
+
+
+def _pieces(models: Sequence[Model], pos: np.ndarray
+            ) -> Iterator[tuple[Sequence[Model], np.ndarray]]:
+    """``models`` (and their positions) in even pieces of at most :data:`SOLVE_BATCH`."""
+    count = -(-len(pos) // SOLVE_BATCH)
+    if count <= 1:
+        yield models, pos
+        return
+    for lo, hi in itertools.pairwise(len(pos) * i // count for i in range(count + 1)):
+        if isinstance(models, ModelStack):
+            part: Sequence[Model] = ModelStack(stacked=take(models.stacked, slice(lo, hi)),
+                                               phi_ranges=models.phi_ranges[lo:hi])
+        else:
+            part = models[lo:hi]
+        yield part, pos[lo:hi]
+
+
 def run_job(job: Job) -> dict[str, Any]:
     """Solve one batch; return its arrays shaped like its region (a pure function)."""
     n, nr = job.size, len(job.r)
@@ -132,17 +160,19 @@ def run_job(job: Job) -> dict[str, Any]:
     out["nodes"] = np.full(n, -1, dtype=np.int32)
     out["method_index"] = np.zeros(n, dtype=np.int64)
     names: list[str] = []
-    for key, models, pos, auto in job.groups:
-        batch = blas_limited(_solve_group, key, models, job.r)  # small dense LA: one thread
-        names.append(batch.method)
-        for name in FLOAT_VARS:
-            out[name][pos] = getattr(batch, name)
-        out["V"][pos], out["phi"][pos] = batch.V, batch.phi
-        out["status"][pos] = batch.status
-        out["nodes"][pos] = batch.nodes
-        out["method_index"][pos] = len(names) - 1
-        if auto:
-            _fall_back(key, models, pos, batch, job.r, out, names)
+    for key, group, group_pos, auto in job.groups:
+        for models, pos in _pieces(group, group_pos):
+            batch = blas_limited(_solve_group, key, models, job.r)  # small dense LA: 1 thread
+            if batch.method not in names:
+                names.append(batch.method)
+            for name in FLOAT_VARS:
+                out[name][pos] = getattr(batch, name)
+            out["V"][pos], out["phi"][pos] = batch.V, batch.phi
+            out["status"][pos] = batch.status
+            out["nodes"][pos] = batch.nodes
+            out["method_index"][pos] = names.index(batch.method)
+            if auto:
+                _fall_back(key, models, pos, batch, job.r, out, names)
     shape = tuple(s.stop - s.start for s in job.region)
     result = {k: v.reshape(shape + v.shape[1:]) for k, v in out.items()}
     result["method_names"] = names
