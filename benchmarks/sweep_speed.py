@@ -5,15 +5,15 @@ dilated layer), points varying p0_ref, delta_phi and length; rtol = 1e-10; V and
 on a fixed grid of R radii. Rows:
 
 - ``solve per point``: ``Quadrature.solve(model, grid)`` once per point (the baseline).
-- ``solve_batch``: ``Quadrature.solve_batch`` on the engine's own batches (its stacks), one
-  thread: the solver time alone.
+- ``solve_batch``: ``Quadrature.solve_batch`` on the engine's own pieces of its batches (its
+  stacks), one thread: the solver time alone.
 - ``sweep engine in-process``: ``run_sweep`` end to end (store creation, chunk writes) on 1
   thread and on one thread per core (the default); ``--workers 2``: on a local Dask cluster of
   2 processes. "beyond start-up" subtracts the store creation; the engine's own overhead is
   the 1-thread engine beyond start-up minus ``solve_batch``.
 - validation (``load_sweep``: every point checked) and store creation, per point, apart.
-- ``--batches``: the per-point cost of ``solve_batch`` alone and of the engine on every core,
-  against the batch size.
+- ``--batches``: the per-point cost of ``solve_batch`` on whole batches (no pieces) and of the
+  engine on every core (pieces of at most ``SOLVE_BATCH``), against the batch size.
 - ``shearband sweep`` of ``--cli-points`` points (100 x 100 x 10 for 10^5), timed as a command
   on every core and with ``--threads 1``, and a one-point sweep for the start-up (imports,
   validation, store creation); the rate beyond start-up is points / (difference).
@@ -21,9 +21,12 @@ on a fixed grid of R radii. Rows:
   stage's wall time and CPU time (summed over threads), on 1 thread and on every core, and the
   top of a cProfile of the 1-thread run.
 
-Times are the minimum over repeats after a warm-up. The machine may be shared: compare rows of
-one run, not runs; the load average is printed. Usage: python benchmarks/sweep_speed.py
-[--points N] [--radii R] [--batch B] [--cli-points N] [--batches 512,2048,8192] [--stages]
+Times are the minimum over repeats after a warm-up, the rows of a table timed round-robin; CPU
+times (this process's threads and its ``shearband`` children) beside the wall times. The machine
+may be shared: compare rows of one run, not runs; the load average is printed.
+
+Usage: python benchmarks/sweep_speed.py [--points N] [--radii R] [--batch B] [--repeats K]
+[--cli-points N] [--batches 512,2048,8192] [--stages]
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ import cProfile
 import io
 import os
 import pstats
+import resource
 import shutil
 import subprocess
 import sys
@@ -40,19 +44,14 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from shearband.bench._timing import time_call
 from shearband.solvers import OutputGrid, Quadrature
 
 ROOT = Path(__file__).resolve().parents[1]
 CASE = ROOT / "cases" / "dilatancy_exponential_3d.toml"
-
-
-def best(fn, repeats=3):
-    """The minimum of ``repeats`` timed calls after one untimed call (seconds)."""
-    return time_call(fn, repeats=repeats, warmup=0)[1].best
 
 
 SWEEP = """
@@ -182,11 +181,32 @@ def stages(tmp: Path, args) -> None:
     print("\n".join(line for line in text.getvalue().splitlines() if line.strip())[:4000])
 
 
+def measure(calls: dict[str, Any], repeats: int) -> dict[str, tuple[float, float]]:
+    """(min wall, min CPU) seconds of each call, after one untimed call each, the calls taken
+    round-robin so that a change of the machine's load hits every row alike. CPU is this
+    process's (all its threads) plus its finished children's (the ``shearband`` commands)."""
+    for fn in calls.values():
+        fn()
+    times: dict[str, list[tuple[float, float]]] = {name: [] for name in calls}
+    for _ in range(repeats):
+        for name, fn in calls.items():
+            c0, t0 = cpu_seconds(), time.perf_counter()
+            fn()
+            times[name].append((time.perf_counter() - t0, cpu_seconds() - c0))
+    return {name: (min(w for w, _ in t), min(c for _, c in t)) for name, t in times.items()}
+
+
+def cpu_seconds() -> float:
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + children.ru_utime + children.ru_stime
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--points", type=int, default=32768)
     ap.add_argument("--radii", type=int, default=31)
     ap.add_argument("--batch", type=int, default=2048)
+    ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--cli-points", type=int, default=100_000)
     ap.add_argument("--batches", default="512,1024,2048,4096,8192",
                     help="batch sizes of the per-point cost table ('' for none)")
@@ -194,8 +214,10 @@ def main() -> None:
                     help="also the stage breakdown and profile of a --cli-points sweep")
     args = ap.parse_args()
 
+    from distributed import Client, LocalCluster
+
     from shearband.study import available_cores, load_sweep, run_sweep
-    from shearband.study._engine import _solve_group, plan_jobs
+    from shearband.study._engine import _pieces, _solve_group, plan_jobs
     from shearband.study._store import create_store
 
     cores = available_cores()
@@ -203,7 +225,6 @@ def main() -> None:
     tmp = Path(tempfile.mkdtemp())
     n_side = round(args.points ** (1 / 3))
     sweep_file = write_sweep(tmp / "bench.toml", n_side, n_side, n_side, args.radii, args.batch)
-    t_load = best(lambda: load_sweep(sweep_file))
     sweep = load_sweep(sweep_file)
     n = sweep.size
     jobs = plan_jobs(sweep)
@@ -213,79 +234,94 @@ def main() -> None:
 
     # The per-point loop is slow: time a subset of the points.
     sub = [sweep.model(idx) for idx in list(np.ndindex(sweep.shape))[: max(256, n // 32)]]
-    t_single = best(lambda: [solver.solve(m, grid) for m in sub], repeats=2) / len(sub)
 
-    def batches(jobs=jobs):
+    def pieces(jobs=jobs):  # what the engine hands solve_batch
+        return [_solve_group(key, models, r) for job in jobs for key, group, pos, _ in job.groups
+                for models, _ in _pieces(group, pos)]
+
+    def whole(jobs):  # one solve_batch per group of a batch, however large
         return [_solve_group(key, models, r) for job in jobs for key, models, *_ in job.groups]
 
-    t_batch = best(batches) / n
+    def create():
+        shutil.rmtree(tmp / "c.zarr", ignore_errors=True)
+        create_store(tmp / "c.zarr", sweep)
+
+    def engine(sweep=sweep, **kw):
+        shutil.rmtree(tmp / "o.zarr", ignore_errors=True)
+        return run_sweep(sweep, tmp / "o.zarr", progress=False, **kw)
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        t = measure({"load": lambda: load_sweep(sweep_file),
+                     "single": lambda: [solver.solve(m, grid) for m in sub],
+                     "pieces": pieces, "create": create,
+                     "engine1": lambda: engine(threads=1), "engine": engine,
+                     "dask": lambda: engine(client=client)}, args.repeats)
+    t["single"] = tuple(x * n / len(sub) for x in t["single"])
+    per = {k: (w / n, c / n) for k, (w, c) in t.items()}
+
     first = jobs[0].groups[0][1]
     batch = solver.solve_batch(first, r)
     singles = [solver.solve(m, grid) for m in first]
     agree = max(float(np.max(np.abs(batch.V - np.array([s.V for s in singles])))),
                 float(np.max(np.abs(batch.A / np.array([s.A for s in singles]) - 1.0))))
 
-    def create():
-        shutil.rmtree(tmp / "c.zarr", ignore_errors=True)
-        create_store(tmp / "c.zarr", sweep)
-
-    t_create = best(create) / n
-
-    def engine(sweep=sweep, **kw):
-        shutil.rmtree(tmp / "o.zarr", ignore_errors=True)
-        return run_sweep(sweep, tmp / "o.zarr", progress=False, **kw)
-
-    t_engine1 = best(lambda: engine(threads=1), repeats=2) / n
-    t_engine = best(engine, repeats=2) / n
-    from distributed import Client, LocalCluster
-
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                      dashboard_address=None) as cluster, Client(cluster) as client:
-        t_dask = best(lambda: engine(client=client), repeats=2) / n
-
     by_size = []
     for size in [int(s) for s in args.batches.split(",") if s]:
         sized = load_sweep(write_sweep(tmp / f"b{size}.toml", n_side, n_side, n_side,
                                        args.radii, size))
         sized_jobs = plan_jobs(sized)
-        by_size.append((size, best(lambda j=sized_jobs: batches(j)) / n,
-                        best(lambda s=sized: engine(s), repeats=2) / n))
+        ts = measure({"whole": lambda j=sized_jobs: whole(j),
+                      "engine": lambda s=sized: engine(s)}, args.repeats)
+        by_size.append((size, ts["whole"], ts["engine"]))
 
     a, b, c = cli_side(args.cli_points)
     big = write_sweep(tmp / "big.toml", a, b, c, args.radii, args.batch)
     one = write_sweep(tmp / "one.toml", 1, 1, 1, args.radii, args.batch)
     n_cli = a * b * c
-    t_one = min(time_cli(one, tmp / "one.zarr") for _ in range(2))
-    t_big = min(time_cli(big, tmp / "big.zarr") for _ in range(2))
-    t_big1 = min(time_cli(big, tmp / "big.zarr", "--threads", "1") for _ in range(2))
+    cli = measure({"one": lambda: time_cli(one, tmp / "one.zarr"),
+                   "big": lambda: time_cli(big, tmp / "big.zarr"),
+                   "big1": lambda: time_cli(big, tmp / "big.zarr", "--threads", "1")},
+                  max(2, args.repeats - 1))
 
     print(f"{n} prescribed-profile points ({CASE.name}, rtol 1e-10), V and phi at {args.radii} "
           f"radii, batch {args.batch}, {cores} cores; load average {load_before:.1f} before, "
-          f"{os.getloadavg()[0]:.1f} after")
-    print(f"{'path':<46}{'us/solve':>10}{'solves/s':>12}{'speed-up':>10}")
-    rows = [("solve per point (baseline)", t_single),
-            ("solve_batch on the engine's batches", t_batch),
-            ("sweep engine in-process, 1 thread", t_engine1),
-            ("  beyond start-up (creation subtracted)", t_engine1 - t_create),
-            (f"sweep engine in-process, {cores} threads (default)", t_engine),
-            ("  beyond start-up (creation subtracted)", t_engine - t_create),
-            ("sweep engine --workers 2 (Dask processes)", t_dask),
-            ("  beyond start-up (creation subtracted)", t_dask - t_create)]
-    for name, t in rows:
-        print(f"{name:<46}{t * 1e6:>10.2f}{1.0 / t:>12.0f}{t_single / t:>9.1f}x")
-    overhead = t_engine1 - t_create - t_batch
-    print(f"engine overhead on 1 thread beyond start-up: {overhead * 1e6:.2f} us/point "
-          f"({overhead / t_batch:+.0%} of the solver time); {cores} threads vs 1: "
-          f"{t_engine1 / t_engine:.2f}x")
-    print(f"start-up, per point: validation (load_sweep) {t_load * 1e6 / n:.2f} us, "
-          f"store creation {t_create * 1e6:.2f} us")
+          f"{os.getloadavg()[0]:.1f} after (a shared machine: wall times of one run compare, "
+          "CPU times are the steadier)")
+    print(f"{'path':<46}{'us/solve':>10}{'solves/s':>10}{'speed-up':>10}{'CPU us':>9}")
+    rows = [("solve per point (baseline)", "single", None),
+            ("solve_batch on the engine's pieces, 1 thread", "pieces", None),
+            ("sweep engine in-process, 1 thread", "engine1", None),
+            ("  beyond start-up (creation subtracted)", "engine1", "create"),
+            (f"sweep engine in-process, {cores} threads (default)", "engine", None),
+            ("  beyond start-up (creation subtracted)", "engine", "create"),
+            ("sweep engine --workers 2 (Dask processes)", "dask", None),
+            ("  beyond start-up (creation subtracted)", "dask", "create")]
+    base = per["single"][0]
+    for name, key, minus in rows:
+        w, cpu = per[key]
+        if minus is not None:
+            w, cpu = w - per[minus][0], cpu - per[minus][1]
+        shown = "n/a" if key == "dask" else f"{cpu * 1e6:.2f}"  # the workers' CPU is not ours
+        print(f"{name:<46}{w * 1e6:>10.2f}{1.0 / w:>10.0f}{base / w:>9.1f}x{shown:>9}")
+    overhead = [per["engine1"][i] - per["create"][i] - per["pieces"][i] for i in (0, 1)]
+    print(f"engine overhead on 1 thread beyond start-up: {overhead[0] * 1e6:.2f} us/point wall, "
+          f"{overhead[1] * 1e6:.2f} us CPU ({overhead[1] / per['pieces'][1]:+.0%} of the solver's "
+          f"CPU); {cores} threads vs 1 thread: {per['engine1'][0] / per['engine'][0]:.2f}x wall")
+    print(f"start-up, per point: validation (load_sweep) {per['load'][0] * 1e6:.2f} us, "
+          f"store creation {per['create'][0] * 1e6:.2f} us")
     if by_size:
-        print(f"{'batch size':>10}{'solve_batch us/pt':>19}{f'engine, {cores} threads':>20}")
-        for size, tb, te in by_size:
-            print(f"{size:>10}{tb * 1e6:>19.2f}{te * 1e6:>20.2f}")
+        print(f"{'batch size':>10}{'solve_batch, whole: us/pt, CPU':>32}"
+              f"{f'engine, {cores} threads: us/pt, CPU':>36}")
+        for size, (w1, c1), (w2, c2) in by_size:
+            print(f"{size:>10}{w1 / n * 1e6:>22.2f}{c1 / n * 1e6:>10.2f}"
+                  f"{w2 / n * 1e6:>26.2f}{c2 / n * 1e6:>10.2f}")
+    t_one, t_big, t_big1 = cli["one"][0], cli["big"][0], cli["big1"][0]
     print(f"shearband sweep of {n_cli} points: {t_big:.2f} s ({cores} threads), {t_big1:.2f} s "
           f"(--threads 1); of 1 point (start-up): {t_one:.2f} s; beyond start-up "
-          f"{n_cli / (t_big - t_one):.0f} solves/s ({n_cli / (t_big1 - t_one):.0f} on 1 thread)")
+          f"{n_cli / (t_big - t_one):.0f} solves/s ({n_cli / (t_big1 - t_one):.0f} on 1 thread); "
+          f"CPU beyond start-up {(cli['big'][1] - cli['one'][1]) / n_cli * 1e6:.2f} us/point "
+          f"({(cli['big1'][1] - cli['one'][1]) / n_cli * 1e6:.2f} on 1 thread)")
     print(f"batched vs single solves: max |dV|, |dA/A| = {agree:.1e}")
     if args.stages:
         stages(tmp, args)
