@@ -93,10 +93,22 @@ STAGES = {"create_store": "store creation", "plan_jobs": "planning (stacks per b
           "consolidate": "consolidation"}
 
 
+def run_queue_seconds() -> float:
+    """Seconds the calling thread has waited for a core (runnable, not running): Linux's
+    /proc/self/task/TID/schedstat; 0 where there is none."""
+    try:
+        with open(f"/proc/self/task/{threading.get_native_id()}/schedstat") as fh:
+            return int(fh.read().split()[1]) * 1e-9
+    except OSError:
+        return 0.0
+
+
 class Stages:
-    """Wall and CPU time (``time.thread_time``) per engine stage, each summed over its calls
-    (on several threads, solve_batch's wall time is summed over the threads), taken by
-    wrapping the engine's functions for the duration of a ``with`` block."""
+    """Per engine stage, summed over its calls: wall time, CPU time (``time.thread_time``),
+    time spent waiting for a core (the run queue: other processes on a shared machine) and the
+    rest, time blocked (the GIL, I/O). Taken by wrapping the engine's functions for the
+    duration of a ``with`` block; on several threads, solve_batch's times are summed over the
+    threads."""
 
     def __init__(self):
         from shearband.study import _engine
@@ -104,7 +116,7 @@ class Stages:
         self.targets = [(_engine, name) for name in ("create_store", "plan_jobs",
                                                        "_solve_group", "run_job", "consolidate")]
         self.targets.append((_engine.RegionWriter, "write"))
-        self.times: dict[str, list[tuple[float, float]]] = {}
+        self.times: dict[str, list[tuple[float, float, float]]] = {}
         self.lock = threading.Lock()
 
     def __enter__(self):
@@ -119,29 +131,39 @@ class Stages:
 
     def timed(self, name, fn):
         def call(*args, **kwargs):
-            t0, c0 = time.perf_counter(), time.thread_time()
+            t0, c0, q0 = time.perf_counter(), time.thread_time(), run_queue_seconds()
             try:
                 return fn(*args, **kwargs)
             finally:
+                row = (time.perf_counter() - t0, time.thread_time() - c0,
+                       run_queue_seconds() - q0)
                 with self.lock:
-                    self.times.setdefault(name, []).append(
-                        (time.perf_counter() - t0, time.thread_time() - c0))
+                    self.times.setdefault(name, []).append(row)
         return call
 
-    def total(self, name: str) -> tuple[float, float]:
-        rows = self.times.get(name, [])
-        return sum(w for w, _ in rows), sum(c for _, c in rows)
+    def total(self, name: str) -> np.ndarray:
+        """(wall, CPU, run-queue wait) seconds of ``name``, summed over its calls."""
+        return np.sum(self.times.get(name, [(0.0, 0.0, 0.0)]), axis=0)
 
-    def table(self, wall: float, cpu: float, n: int) -> list[str]:
-        rows = [(label, *self.total(name)) for name, label in STAGES.items()]
-        job_w, job_c = self.total("run_job")
-        solve_w, solve_c = self.total("_solve_group")
-        rows.insert(3, ("rest of each batch (assembly, fallback)", job_w - solve_w,
-                        job_c - solve_c))
-        lines = [f"  {'stage':<42}{'wall us/pt':>11}{'CPU us/pt':>11}"]
-        lines += [f"  {label:<42}{w / n * 1e6:>11.2f}{c / n * 1e6:>11.2f}" for label, w, c in rows]
-        lines.append(f"  {'whole run_sweep (wall; CPU of all threads)':<42}{wall / n * 1e6:>11.2f}"
+    def table(self, wall: float, cpu: float, n: int, threads: int) -> list[str]:
+        rows = [(label, self.total(name)) for name, label in STAGES.items()]
+        rows.insert(3, ("rest of each batch (assembly, fallback)",
+                        self.total("run_job") - self.total("_solve_group")))
+        head = "".join(f"{h:>11}" for h in ("wall", "CPU", "run queue", "blocked"))
+        lines = [f"  {'stage (us per point)':<42}{head}"]
+        for label, (w, c, q) in rows:
+            cells = "".join(f"{x / n * 1e6:>11.2f}" for x in (w, c, q, w - c - q))
+            lines.append(f"  {label:<42}{cells}")
+        lines.append(f"  {'whole run_sweep (CPU of all threads)':<42}{wall / n * 1e6:>11.2f}"
                      f"{cpu / n * 1e6:>11.2f}")
+        # Without other processes: the batches' time less their run-queue wait, spread over
+        # the threads, plus the main thread's stages before and after them.
+        w_job, _, q_job = self.total("run_job")
+        serial = sum(self.total(k)[0] - self.total(k)[2]
+                     for k in ("create_store", "plan_jobs", "consolidate"))
+        free = serial + (w_job - q_job) / threads
+        lines.append(f"  without the run-queue waits (free cores), about {free / n * 1e6:.2f} us "
+                     f"per point: {n / free:.0f} solves/s")
         return lines
 
 
@@ -168,7 +190,7 @@ def stages(tmp: Path, args) -> None:
             run_sweep(sweep, tmp / "st.zarr", progress=False, threads=threads)
             wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         print(f" {threads} thread(s): {wall:.2f} s, {n / wall:.0f} solves/s; CPU {cpu:.2f} s")
-        for line in st.table(wall, cpu, n):
+        for line in st.table(wall, cpu, n, threads):
             print(line)
     shutil.rmtree(tmp / "st.zarr", ignore_errors=True)
     prof = cProfile.Profile()

@@ -446,8 +446,8 @@ def test_cli_threads_flag(write_sweep, tmp_path, capsys):
 
 
 def test_interrupt_on_threads_stops_cleanly_and_resumes(write_sweep, tmp_path):
-    # SIGINT during a threaded run: the batches in flight finish, no more start, every point
-    # marked done holds its values, and --resume completes the same store.
+    # SIGINT during a threaded run: the batches in flight finish and are written, no more
+    # start, every point marked done holds its values, and --resume completes the same store.
     from shearband._interrupt import Interrupted, handling_signals
 
     sweep = load_sweep(write_sweep("""
@@ -471,7 +471,9 @@ def test_interrupt_on_threads_stops_cleanly_and_resumes(write_sweep, tmp_path):
     with xr.open_zarr(out) as ds:
         done = ds.done.values
         status = ds.status.values
-    assert 2 * 3 <= int(done.sum()) < sweep.size
+    # Written: the 2 batches before the signal and those running then (of batches 3, 4, 5:
+    # at most 3 were submitted, and which had started depends on the threads' timing).
+    assert int(done.sum()) in (2 * 3, 3 * 3, 4 * 3, 5 * 3)
     assert np.all(status[done] == status_code(shearband.Status.success))
     assert np.all(status[~done] == -1)
     report = run_sweep(sweep, out, resume=True, progress=False)

@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from .._interrupt import check as check_interrupt
+from .._interrupt import pending as interrupt_pending
 from .._result import Attempt, Solution, Stats, Status
 from ..model import Model
 from ..numerics._batch import STATUSES, SolutionBatch, status_code
@@ -216,8 +217,9 @@ def _in_threads(jobs: Sequence[Job], threads: int) -> Iterator[tuple[Job, dict[s
     A batch of thousands of points is mostly large numpy operations, which release the GIL
     (py-spy: the quadrature's batch of 2048 holds it 15 % of its time), so threads use the
     cores without the copies and start-up of processes. At most ``threads + 1`` batches are
-    in flight; an interrupt (or any exception in the consumer) cancels the batches not
-    started and waits for the running ones, which end at their next safe point.
+    in flight. After a signal no batch starts, the running ones finish and are yielded (they
+    are written: a resume need not redo them), then :class:`Interrupted` is raised; an
+    exception in the consumer cancels the batches not started and waits for the running ones.
     """
     if threads == 1:
         for job in jobs:
@@ -237,9 +239,15 @@ def _in_threads(jobs: Sequence[Job], threads: int) -> Iterator[tuple[Job, dict[s
             for _ in range(threads + 1):
                 submit()
             while queue:
+                if interrupt_pending():
+                    for _, future in queue:
+                        future.cancel()
+                    while queue and not queue[0][1].cancelled():
+                        job, future = queue.popleft()
+                        yield job, future.result()
+                    check_interrupt()
                 job, future = queue.popleft()
                 values = future.result()
-                check_interrupt()
                 submit()
                 yield job, values
         finally:
