@@ -445,10 +445,14 @@ def test_cli_threads_flag(write_sweep, tmp_path, capsys):
     assert not (tmp_path / "c.zarr").exists()
 
 
-def test_interrupt_on_threads_stops_cleanly_and_resumes(write_sweep, tmp_path):
-    # SIGINT during a threaded run: the batches in flight finish and are written, no more
-    # start, every point marked done holds its values, and --resume completes the same store.
+def test_interrupt_on_threads_stops_cleanly_and_resumes(write_sweep, tmp_path, monkeypatch):
+    # SIGINT while the third batch is being solved: it finishes and is written, no batch
+    # starts after the signal, every point marked done holds its values, and --resume
+    # completes the same store.
+    import threading
+
     from shearband._interrupt import Interrupted, handling_signals
+    from shearband.study import _engine
 
     sweep = load_sweep(write_sweep("""
         [axes]
@@ -459,21 +463,25 @@ def test_interrupt_on_threads_stops_cleanly_and_resumes(write_sweep, tmp_path):
         batch_size = 3
         """))
     out = tmp_path / "o.zarr"
-    written = []
+    third = _engine.plan_jobs(sweep)[2].region
+    started = []
+    run_job = _engine.run_job
 
-    def on_batch(n):
-        written.append(n)
-        if len(written) == 2:
+    def signalling(job):
+        started.append(job.region)
+        if job.region == third:
             os.kill(os.getpid(), signal.SIGINT)
+            assert threading.current_thread() is not threading.main_thread()
+        return run_job(job)
 
-    with handling_signals(), pytest.raises(Interrupted):
-        run_sweep(sweep, out, progress=False, threads=2, on_batch=on_batch)
+    with monkeypatch.context() as patch, handling_signals(), pytest.raises(Interrupted):
+        patch.setattr(_engine, "run_job", signalling)
+        run_sweep(sweep, out, progress=False, threads=2)
     with xr.open_zarr(out) as ds:
         done = ds.done.values
         status = ds.status.values
-    # Written: the 2 batches before the signal and those running then (of batches 3, 4, 5:
-    # at most 3 were submitted, and which had started depends on the threads' timing).
-    assert int(done.sum()) in (2 * 3, 3 * 3, 4 * 3, 5 * 3)
+    assert np.all(done[third])
+    assert int(done.sum()) == 3 * len(started) and len(started) <= 5  # 3 in flight at most
     assert np.all(status[done] == status_code(shearband.Status.success))
     assert np.all(status[~done] == -1)
     report = run_sweep(sweep, out, resume=True, progress=False)
