@@ -13,6 +13,7 @@ so every path gives the same numbers, bit for bit.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 import os
@@ -50,6 +51,7 @@ from ._store import (
 __all__ = ["Job", "SweepReport", "available_cores", "plan_jobs", "run_job", "run_sweep"]
 
 _FAILED = status_code(Status.solver_failed)
+_RETRY_CODES = np.array([status_code(s) for s in RETRY], dtype=np.int8)
 
 
 @dataclass(frozen=True)
@@ -106,9 +108,23 @@ def _in_order(values: np.ndarray) -> list[int]:
     return [int(v) for v in distinct[np.argsort(first)]]
 
 
-def _solve_group(key: tuple[Any, ...], models: Sequence[Model], r: np.ndarray) -> SolutionBatch:
+def _make_solver(key: tuple[Any, ...]) -> Any:
     name, rtol, atol, options = key
-    solver = make_solver(name, {"rtol": rtol, "atol": atol, **dict(options)})
+    return make_solver(name, {"rtol": rtol, "atol": atol, **dict(options)})
+
+
+#: The solver of a group's key, made once: ``make_solver`` checks the options against the
+#: method's type hints, about 0.5 ms, which was 0.5 us per point at two pieces per batch.
+#: Solvers are frozen, so the threads share them.
+_cached_solver = functools.lru_cache(maxsize=64)(_make_solver)
+
+
+def _solve_group(key: tuple[Any, ...], models: Sequence[Model], r: np.ndarray) -> SolutionBatch:
+    name = key[0]
+    try:
+        solver = _cached_solver(key)
+    except TypeError:  # an option value that cannot be hashed (a list): make it each time
+        solver = _make_solver(key)
     try:
         return solver.solve_batch(models, r)
     except Exception:
@@ -152,8 +168,16 @@ def _pieces(models: Sequence[Model], pos: np.ndarray
         yield part, pos[lo:hi]
 
 
+def _as_slice(pos: np.ndarray) -> slice | np.ndarray:
+    """Increasing positions as a slice when they are a run (a copy, not a scatter), else as is."""
+    if len(pos) and pos[-1] - pos[0] + 1 == len(pos):
+        return slice(int(pos[0]), int(pos[-1]) + 1)
+    return pos
+
+
 def run_job(job: Job) -> dict[str, Any]:
-    """Solve one batch; return its arrays shaped like its region (a pure function)."""
+    """Solve one batch; return its arrays shaped like its region (a pure function). The caller
+    limits BLAS to one thread (:func:`~shearband.numerics._threads.blas_limited`)."""
     n, nr = job.size, len(job.r)
     out: dict[str, Any] = {name: np.full(n, np.nan) for name in FLOAT_VARS}
     out["V"], out["phi"] = np.full((n, nr), np.nan), np.full((n, nr), np.nan)
@@ -163,15 +187,16 @@ def run_job(job: Job) -> dict[str, Any]:
     names: list[str] = []
     for key, group, group_pos, auto in job.groups:
         for models, pos in _pieces(group, group_pos):
-            batch = blas_limited(_solve_group, key, models, job.r)  # small dense LA: 1 thread
+            batch = _solve_group(key, models, job.r)
             if batch.method not in names:
                 names.append(batch.method)
+            at = _as_slice(pos)
             for name in FLOAT_VARS:
-                out[name][pos] = getattr(batch, name)
-            out["V"][pos], out["phi"][pos] = batch.V, batch.phi
-            out["status"][pos] = batch.status
-            out["nodes"][pos] = batch.nodes
-            out["method_index"][pos] = names.index(batch.method)
+                out[name][at] = getattr(batch, name)
+            out["V"][at], out["phi"][at] = batch.V, batch.phi
+            out["status"][at] = batch.status
+            out["nodes"][at] = batch.nodes
+            out["method_index"][at] = names.index(batch.method)
             if auto:
                 _fall_back(key, models, pos, batch, job.r, out, names)
     shape = tuple(s.stop - s.start for s in job.region)
@@ -189,9 +214,11 @@ def _fall_back(key: tuple[Any, ...], models: Sequence[Model], pos: np.ndarray,
     and method are replaced by the chain's answer.
     """
     name, rtol, atol, _ = key
-    retry = {status_code(s) for s in RETRY}
+    failed = np.flatnonzero(np.isin(batch.status, _RETRY_CODES))
+    if not len(failed):
+        return
     grid = OutputGrid(r=tuple(float(x) for x in r))
-    for j in np.nonzero(np.isin(batch.status, list(retry)))[0]:
+    for j in failed:
         first = Attempt(name, STATUSES[int(batch.status[j])], math.nan,
                         float(batch.error_estimate[j]))
         try:
@@ -258,7 +285,8 @@ def _in_threads(jobs: Sequence[Job], threads: int) -> Iterator[tuple[Job, dict[s
 def _on_dask(jobs: list[Job], client: Any) -> Iterator[tuple[Job, dict[str, Any]]]:
     from distributed import as_completed
 
-    futures = {client.submit(run_job, job, pure=False): job for job in jobs}
+    # Small dense linear algebra on one BLAS thread (in-process, run_sweep holds the limit).
+    futures = {client.submit(blas_limited, run_job, job, pure=False): job for job in jobs}
     for future in as_completed(futures):
         job = futures.pop(future)
         yield job, future.result()
@@ -338,7 +366,8 @@ def run_sweep(
         run(_on_dask(jobs, client))
     else:
         n = min(threads or available_cores(), max(len(jobs), 1))
-        # One BLAS thread for the whole run: the batches' limits then nest without racing.
+        # One BLAS thread (small dense linear algebra) for the whole run, set once: the limit
+        # is process-wide, so limits set and restored per batch on several threads would race.
         blas_limited(run, _in_threads(jobs, n))
     consolidate(out)
     if netcdf is not None:
