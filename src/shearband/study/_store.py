@@ -143,8 +143,8 @@ class ChunkFiles:
     A chunk file is the chunk's C-order bytes encoded by the array's compressor, named by its
     block indices joined by the dimension separator (the Zarr v2 spec); it is written under a
     temporary name and renamed onto its key, as zarr's local store does. Going around zarr's
-    asynchronous write path costs a sweep about 0.2 ms instead of 2 ms per chunk of V (2048
-    points, 31 radii), off the solver threads' cores.
+    asynchronous write path, the ten arrays of a 2048-point batch (31 radii) take 1.7 ms of CPU
+    instead of 12 ms (V alone: 0.45 ms instead of 2.2 ms), CPU the solver threads then have.
     """
 
     def __init__(self, store: Path, array: Any):
