@@ -488,3 +488,36 @@ def test_interrupt_on_threads_stops_cleanly_and_resumes(write_sweep, tmp_path, m
     assert report.computed == sweep.size - int(done.sum())
     run_sweep(sweep, tmp_path / "whole.zarr", progress=False, threads=1)
     assert_identical(_load(out), _load(tmp_path / "whole.zarr"))
+
+
+def test_cli_sigint_exits_130_and_resumes(write_sweep, tmp_path, subprocess_env):
+    # The command on its default threads: SIGINT once batches are done exits 130 with no
+    # traceback, the store keeps what was written, and --resume completes it.
+    path = write_sweep("""
+        [axes]
+        "density.delta_phi" = { linspace = [0.002, 0.03, 12] }
+        "density.length" = { linspace = [0.5, 4.0, 8] }
+        [sweep]
+        r = { linspace = [0.0, 20.0, 11] }
+        batch_size = 2
+        """, base="dilatancy_gaussian_2d_hemisphere.toml")
+    out = tmp_path / "o.zarr"
+    cmd = [sys.executable, "-m", "shearband", "sweep", str(path), "-o", str(out), "--no-progress"]
+    proc = subprocess.Popen(cmd, env=subprocess_env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60.0
+    while time.monotonic() < deadline and proc.poll() is None and _done_count(out) < 4:
+        time.sleep(0.005)
+    assert proc.poll() is None, "the sweep finished before it could be interrupted"
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "interrupted" in err.strip().splitlines()[-1]
+    done = _done_count(out)
+    assert 4 <= done < 96
+    result = subprocess.run([*cmd, "--resume"], env=subprocess_env, capture_output=True,
+                            text=True)
+    assert result.returncode == 0, result.stderr
+    assert f"{done} already done" in result.stdout
+    run_sweep(load_sweep(path), tmp_path / "whole.zarr", progress=False)
+    assert_identical(_load(out), _load(tmp_path / "whole.zarr"))
