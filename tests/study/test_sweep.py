@@ -386,3 +386,138 @@ def test_unusable_scheduler_is_a_one_line_error(write_sweep, tmp_path, capsys, m
     err = capsys.readouterr().err
     assert code == 2 and f"--scheduler {address!r}: cannot connect" in err
     assert err.count("\n") == 1 and "Traceback" not in err and not out.exists()
+
+
+def test_threads_give_the_one_thread_store_bit_for_bit(write_sweep, tmp_path, monkeypatch):
+    # Many batches of uneven groups (two methods, two kernels, an edge chunk), solved 1 and 3
+    # at a time, and in pieces of at most 2 points: the stores are identical, and equal one
+    # solve per point.
+    from shearband.study import _engine
+
+    sweep = load_sweep(write_sweep("""
+        [axes]
+        "model.kernel" = ["flat", "hemisphere"]
+        "density.delta_phi" = [0.0, 0.01, 0.03]
+        "density.length" = { logspace = [-0.3, 1.0, 7] }
+        [sweep]
+        r = { linspace = [0.0, 30.0, 11] }
+        batch_size = 5
+        """))
+    one = run_sweep(sweep, tmp_path / "one.zarr", progress=False, threads=1)
+    three = run_sweep(sweep, tmp_path / "three.zarr", progress=False, threads=3)
+    assert (one.batches, one.computed, three.computed) == (12, 42, 42)
+    assert_identical(_load(tmp_path / "one.zarr"), _load(tmp_path / "three.zarr"))
+    calls = []
+    solve_group = _engine._solve_group
+    monkeypatch.setattr(_engine, "SOLVE_BATCH", 2)
+    monkeypatch.setattr(_engine, "_solve_group", lambda *a: calls.append(len(a[1])) or
+                        solve_group(*a))
+    run_sweep(sweep, tmp_path / "pieces.zarr", progress=False, threads=3)
+    # A batch of 5 points goes in pieces of 1, 2 and 2, the edge batch of 2 whole.
+    assert sorted(set(calls)) == [1, 2] and sum(calls) == 42
+    assert_identical(_load(tmp_path / "one.zarr"), _load(tmp_path / "pieces.zarr"))
+    _assert_equal_single_solves(sweep, _load(tmp_path / "pieces.zarr"))
+
+
+@pytest.mark.parametrize("threads", [0, -1, 1.5, True])
+def test_bad_thread_count_is_refused_before_any_work(write_sweep, tmp_path, threads):
+    with pytest.raises(ValueError, match=rf"threads = {threads!r}: expected an integer >= 1"):
+        run_sweep(load_sweep(_small(write_sweep)), tmp_path / "o.zarr", progress=False,
+                  threads=threads)
+    assert not (tmp_path / "o.zarr").exists()
+
+
+def test_cli_threads_flag(write_sweep, tmp_path, capsys):
+    from shearband.cli import main
+
+    path = _small(write_sweep)
+    assert main(["sweep", str(path), "-o", str(tmp_path / "a.zarr"), "--no-progress",
+                 "--threads", "2"]) == 0
+    run_sweep(load_sweep(path), tmp_path / "b.zarr", progress=False, threads=1)
+    assert_identical(_load(tmp_path / "a.zarr"), _load(tmp_path / "b.zarr"))
+    capsys.readouterr()
+    for flags in (["--threads", "0"], ["--threads", "2", "--workers", "2"]):
+        with pytest.raises(SystemExit) as exc:
+            main(["sweep", str(path), "-o", str(tmp_path / "c.zarr"), "--no-progress", *flags])
+        assert exc.value.code == 2
+        err = capsys.readouterr().err
+        assert "Traceback" not in err and ("invalid count '0'" in err or "not allowed" in err)
+    assert not (tmp_path / "c.zarr").exists()
+
+
+def test_interrupt_on_threads_stops_cleanly_and_resumes(write_sweep, tmp_path, monkeypatch):
+    # SIGINT while the third batch is being solved: it finishes and is written, no batch
+    # starts after the signal, every point marked done holds its values, and --resume
+    # completes the same store.
+    import threading
+
+    from shearband._interrupt import Interrupted, handling_signals
+    from shearband.study import _engine
+
+    sweep = load_sweep(write_sweep("""
+        [axes]
+        "density.delta_phi" = { linspace = [0.002, 0.03, 10] }
+        "density.length" = { linspace = [0.5, 4.0, 6] }
+        [sweep]
+        r = { linspace = [0.0, 20.0, 7] }
+        batch_size = 3
+        """))
+    out = tmp_path / "o.zarr"
+    third = _engine.plan_jobs(sweep)[2].region
+    started = []
+    run_job = _engine.run_job
+
+    def signalling(job):
+        started.append(job.region)
+        if job.region == third:
+            os.kill(os.getpid(), signal.SIGINT)
+            assert threading.current_thread() is not threading.main_thread()
+        return run_job(job)
+
+    with monkeypatch.context() as patch, handling_signals(), pytest.raises(Interrupted):
+        patch.setattr(_engine, "run_job", signalling)
+        run_sweep(sweep, out, progress=False, threads=2)
+    with xr.open_zarr(out) as ds:
+        done = ds.done.values
+        status = ds.status.values
+    assert np.all(done[third])
+    assert int(done.sum()) == 3 * len(started) and len(started) <= 5  # 3 in flight at most
+    assert np.all(status[done] == status_code(shearband.Status.success))
+    assert np.all(status[~done] == -1)
+    report = run_sweep(sweep, out, resume=True, progress=False)
+    assert report.computed == sweep.size - int(done.sum())
+    run_sweep(sweep, tmp_path / "whole.zarr", progress=False, threads=1)
+    assert_identical(_load(out), _load(tmp_path / "whole.zarr"))
+
+
+def test_cli_sigint_exits_130_and_resumes(write_sweep, tmp_path, subprocess_env):
+    # The command on its default threads: SIGINT once batches are done exits 130 with no
+    # traceback, the store keeps what was written, and --resume completes it.
+    path = write_sweep("""
+        [axes]
+        "density.delta_phi" = { linspace = [0.002, 0.03, 12] }
+        "density.length" = { linspace = [0.5, 4.0, 8] }
+        [sweep]
+        r = { linspace = [0.0, 20.0, 11] }
+        batch_size = 2
+        """, base="dilatancy_gaussian_2d_hemisphere.toml")
+    out = tmp_path / "o.zarr"
+    cmd = [sys.executable, "-m", "shearband", "sweep", str(path), "-o", str(out), "--no-progress"]
+    proc = subprocess.Popen(cmd, env=subprocess_env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60.0
+    while time.monotonic() < deadline and proc.poll() is None and _done_count(out) < 4:
+        time.sleep(0.005)
+    assert proc.poll() is None, "the sweep finished before it could be interrupted"
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "interrupted" in err.strip().splitlines()[-1]
+    done = _done_count(out)
+    assert 4 <= done < 96
+    result = subprocess.run([*cmd, "--resume"], env=subprocess_env, capture_output=True,
+                            text=True)
+    assert result.returncode == 0, result.stderr
+    assert f"{done} already done" in result.stdout
+    run_sweep(load_sweep(path), tmp_path / "whole.zarr", progress=False)
+    assert_identical(_load(out), _load(tmp_path / "whole.zarr"))

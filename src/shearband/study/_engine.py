@@ -2,20 +2,27 @@
 
 A batch is one rectangular block of the sweep (one Zarr chunk). Inside a batch, points that
 share a solver (method, tolerances, options) and a stack key (D, kernel, law and density types)
-are solved by ONE ``solver.solve_batch`` call: vectorized numpy for ``quadrature``, whatever
-each method provides otherwise (the default loops over ``solve``). The engine does not care which
-method solves a point. Batches are computed in-process, or on a Dask cluster; either way the
-main process writes them, one at a time, so there is a single writer. The batches and their
-composition depend only on the sweep file, so every path gives the same numbers, bit for bit.
+are solved by ``solver.solve_batch`` calls on even pieces of at most :data:`SOLVE_BATCH` points:
+vectorized numpy for ``quadrature``, whatever each method provides otherwise (the default loops
+over ``solve``). The engine does not care which method solves a point. Batches are computed
+in-process on one thread per core (numpy releases the GIL in the large array operations a
+batch is made of), or on a Dask cluster; either way the main process writes them, one at a
+time, so there is a single writer. The batches and their pieces depend only on the sweep file,
+so every path gives the same numbers, bit for bit.
 """
 
 from __future__ import annotations
 
+import functools
+import itertools
 import math
+import os
 import shutil
 import sys
 import time
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections import deque
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,9 +30,11 @@ from typing import Any
 import numpy as np
 
 from .._interrupt import check as check_interrupt
+from .._interrupt import pending as interrupt_pending
 from .._result import Attempt, Solution, Stats, Status
 from ..model import Model
 from ..numerics._batch import STATUSES, SolutionBatch, status_code
+from ..numerics._stack import ModelStack, take
 from ..numerics._threads import blas_limited
 from ..solvers import RETRY, OutputGrid, make_solver, solve_auto
 from ._spec import Sweep, iter_regions
@@ -39,9 +48,10 @@ from ._store import (
     open_store,
 )
 
-__all__ = ["Job", "SweepReport", "plan_jobs", "run_job", "run_sweep"]
+__all__ = ["Job", "SweepReport", "available_cores", "plan_jobs", "run_job", "run_sweep"]
 
 _FAILED = status_code(Status.solver_failed)
+_RETRY_CODES = np.array([status_code(s) for s in RETRY], dtype=np.int8)
 
 
 @dataclass(frozen=True)
@@ -98,9 +108,23 @@ def _in_order(values: np.ndarray) -> list[int]:
     return [int(v) for v in distinct[np.argsort(first)]]
 
 
-def _solve_group(key: tuple[Any, ...], models: Sequence[Model], r: np.ndarray) -> SolutionBatch:
+def _make_solver(key: tuple[Any, ...]) -> Any:
     name, rtol, atol, options = key
-    solver = make_solver(name, {"rtol": rtol, "atol": atol, **dict(options)})
+    return make_solver(name, {"rtol": rtol, "atol": atol, **dict(options)})
+
+
+#: The solver of a group's key, made once: ``make_solver`` checks the options against the
+#: method's type hints, about 0.5 ms, which was 0.5 us per point at two pieces per batch.
+#: Solvers are frozen, so the threads share them.
+_cached_solver = functools.lru_cache(maxsize=64)(_make_solver)
+
+
+def _solve_group(key: tuple[Any, ...], models: Sequence[Model], r: np.ndarray) -> SolutionBatch:
+    name = key[0]
+    try:
+        solver = _cached_solver(key)
+    except TypeError:  # an option value that cannot be hashed (a list): make it each time
+        solver = _make_solver(key)
     try:
         return solver.solve_batch(models, r)
     except Exception:
@@ -120,8 +144,40 @@ def _solve_one(solver: Any, model: Model, r: np.ndarray) -> Solution:
                         stats=Stats())
 
 
+#: The most points one ``solve_batch`` call gets: a batch (a Zarr chunk, ``batch_size`` points)
+#: is solved in even pieces of at most this many. The quadrature's CPU time per point, measured
+#: on the development machine (31 output radii, 1 thread), is 23.3-23.5 us at 512-1024 points
+#: per call, 25.8 us at 2048 and 36 us at 8192: larger stacks fall out of the L2 cache, smaller
+#: ones pay more Python per point (and hold the GIL longer: 30 % of the time at 512).
+SOLVE_BATCH = 1024
+
+
+def _pieces(models: Sequence[Model], pos: np.ndarray
+            ) -> Iterator[tuple[Sequence[Model], np.ndarray]]:
+    """``models`` (and their positions) in even pieces of at most :data:`SOLVE_BATCH`."""
+    count = -(-len(pos) // SOLVE_BATCH)
+    if count <= 1:
+        yield models, pos
+        return
+    for lo, hi in itertools.pairwise(len(pos) * i // count for i in range(count + 1)):
+        if isinstance(models, ModelStack):
+            part: Sequence[Model] = ModelStack(stacked=take(models.stacked, slice(lo, hi)),
+                                               phi_ranges=models.phi_ranges[lo:hi])
+        else:
+            part = models[lo:hi]
+        yield part, pos[lo:hi]
+
+
+def _as_slice(pos: np.ndarray) -> slice | np.ndarray:
+    """Increasing positions as a slice when they are a run (a copy, not a scatter), else as is."""
+    if len(pos) and pos[-1] - pos[0] + 1 == len(pos):
+        return slice(int(pos[0]), int(pos[-1]) + 1)
+    return pos
+
+
 def run_job(job: Job) -> dict[str, Any]:
-    """Solve one batch; return its arrays shaped like its region (a pure function)."""
+    """Solve one batch; return its arrays shaped like its region (a pure function). The caller
+    limits BLAS to one thread (:func:`~shearband.numerics._threads.blas_limited`)."""
     n, nr = job.size, len(job.r)
     out: dict[str, Any] = {name: np.full(n, np.nan) for name in FLOAT_VARS}
     out["V"], out["phi"] = np.full((n, nr), np.nan), np.full((n, nr), np.nan)
@@ -129,17 +185,20 @@ def run_job(job: Job) -> dict[str, Any]:
     out["nodes"] = np.full(n, -1, dtype=np.int32)
     out["method_index"] = np.zeros(n, dtype=np.int64)
     names: list[str] = []
-    for key, models, pos, auto in job.groups:
-        batch = blas_limited(_solve_group, key, models, job.r)  # small dense LA: one thread
-        names.append(batch.method)
-        for name in FLOAT_VARS:
-            out[name][pos] = getattr(batch, name)
-        out["V"][pos], out["phi"][pos] = batch.V, batch.phi
-        out["status"][pos] = batch.status
-        out["nodes"][pos] = batch.nodes
-        out["method_index"][pos] = len(names) - 1
-        if auto:
-            _fall_back(key, models, pos, batch, job.r, out, names)
+    for key, group, group_pos, auto in job.groups:
+        for models, pos in _pieces(group, group_pos):
+            batch = _solve_group(key, models, job.r)
+            if batch.method not in names:
+                names.append(batch.method)
+            at = _as_slice(pos)
+            for name in FLOAT_VARS:
+                out[name][at] = getattr(batch, name)
+            out["V"][at], out["phi"][at] = batch.V, batch.phi
+            out["status"][at] = batch.status
+            out["nodes"][at] = batch.nodes
+            out["method_index"][at] = names.index(batch.method)
+            if auto:
+                _fall_back(key, models, pos, batch, job.r, out, names)
     shape = tuple(s.stop - s.start for s in job.region)
     result = {k: v.reshape(shape + v.shape[1:]) for k, v in out.items()}
     result["method_names"] = names
@@ -155,9 +214,11 @@ def _fall_back(key: tuple[Any, ...], models: Sequence[Model], pos: np.ndarray,
     and method are replaced by the chain's answer.
     """
     name, rtol, atol, _ = key
-    retry = {status_code(s) for s in RETRY}
+    failed = np.flatnonzero(np.isin(batch.status, _RETRY_CODES))
+    if not len(failed):
+        return
     grid = OutputGrid(r=tuple(float(x) for x in r))
-    for j in np.nonzero(np.isin(batch.status, list(retry)))[0]:
+    for j in failed:
         first = Attempt(name, STATUSES[int(batch.status[j])], math.nan,
                         float(batch.error_estimate[j]))
         try:
@@ -177,20 +238,66 @@ def _fall_back(key: tuple[Any, ...], models: Sequence[Model], pos: np.ndarray,
         out["method_index"][p] = names.index(sol.method)
 
 
-def _in_process(jobs: Iterable[Job]) -> Iterator[tuple[Job, dict[str, Any]]]:
-    for job in jobs:
-        check_interrupt()
-        yield job, run_job(job)
+def _in_threads(jobs: Sequence[Job], threads: int) -> Iterator[tuple[Job, dict[str, Any]]]:
+    """The batches solved by ``threads`` threads of this process, yielded in order.
+
+    A batch of thousands of points is mostly large numpy operations, which release the GIL
+    (py-spy: the quadrature's batch of 2048 holds it 15 % of its time), so threads use the
+    cores without the copies and start-up of processes. At most ``threads + 1`` batches are
+    in flight. After a signal no batch starts, the running ones finish and are yielded (they
+    are written: a resume need not redo them), then :class:`Interrupted` is raised; an
+    exception in the consumer cancels the batches not started and waits for the running ones.
+    """
+    if threads == 1:
+        for job in jobs:
+            check_interrupt()
+            yield job, run_job(job)
+        return
+    with ThreadPoolExecutor(threads, thread_name_prefix="sweep-solve") as pool:
+        queue: deque[tuple[Job, Future[dict[str, Any]]]] = deque()
+        todo = iter(jobs)
+
+        def submit() -> None:
+            job = next(todo, None)
+            if job is not None:
+                queue.append((job, pool.submit(run_job, job)))
+
+        try:
+            for _ in range(threads + 1):
+                submit()
+            while queue:
+                if interrupt_pending():
+                    for _, future in queue:
+                        future.cancel()
+                    while queue and not queue[0][1].cancelled():
+                        job, future = queue.popleft()
+                        yield job, future.result()
+                    check_interrupt()
+                job, future = queue.popleft()
+                values = future.result()
+                submit()
+                yield job, values
+        finally:
+            for _, future in queue:
+                future.cancel()
 
 
 def _on_dask(jobs: list[Job], client: Any) -> Iterator[tuple[Job, dict[str, Any]]]:
     from distributed import as_completed
 
-    futures = {client.submit(run_job, job, pure=False): job for job in jobs}
+    # Small dense linear algebra on one BLAS thread (in-process, run_sweep holds the limit).
+    futures = {client.submit(blas_limited, run_job, job, pure=False): job for job in jobs}
     for future in as_completed(futures):
         job = futures.pop(future)
         yield job, future.result()
         future.release()
+
+
+def available_cores() -> int:
+    """The cores this process may run on (its CPU affinity where the OS has one)."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
 
 
 def run_sweep(
@@ -199,6 +306,7 @@ def run_sweep(
     *,
     resume: bool = False,
     client: Any = None,
+    threads: int | None = None,
     netcdf: str | Path | None = None,
     progress: bool = True,
     on_batch: Callable[[int], None] | None = None,
@@ -207,8 +315,9 @@ def run_sweep(
 
     ``resume=True`` continues an existing store made from the same sweep (its hash is checked)
     and computes only the batches not marked done; without it ``out`` must not exist.
-    ``client`` is a ``distributed.Client`` (None: in-process). ``netcdf`` exports the finished
-    store atomically. ``on_batch`` is called with the number of points of each written batch.
+    ``client`` is a ``distributed.Client`` (None: in-process, on ``threads`` threads, by default
+    one per available core). ``netcdf`` exports the finished store atomically. ``on_batch`` is
+    called with the number of points of each written batch.
     """
     from tqdm import tqdm
 
@@ -216,6 +325,9 @@ def run_sweep(
 
     start = time.perf_counter()
     out = Path(out)
+    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int)
+                                or threads < 1):
+        raise ValueError(f"run_sweep: threads = {threads!r}: expected an integer >= 1 or None")
     if netcdf is not None:
         check_netcdf_target(Path(netcdf), sweep)
     done = None
@@ -232,29 +344,31 @@ def run_sweep(
     already = int(done.sum())
     jobs = plan_jobs(sweep, done)
     computed = failed = non_unique = 0
-    results = _in_process(jobs) if client is None else _on_dask(jobs, client)
-    with RegionWriter(out) as writer, tqdm(
-            total=sweep.size, initial=already, unit="pt", file=sys.stderr,
-            disable=not progress, desc=Path(sweep.source).stem, dynamic_ncols=True) as bar:
-        def finished(job: Job) -> None:
-            bar.update(job.size)
-            if on_batch is not None:
-                on_batch(job.size)
+    writer = RegionWriter(out)
 
-        # One batch is written (in the writer's threads) while the next one is computed.
-        pending: tuple[Job, Any] | None = None
-        for job, values in results:
-            computed += job.size
-            several = int(np.sum(values["status"] == status_code(Status.non_unique)))
-            non_unique += several
-            failed += int(np.sum(values["status"] != status_code(Status.success))) - several
-            if pending is not None:
-                pending[1].result()
-                finished(pending[0])
-            pending = (job, writer.submit(job.region, values))
-        if pending is not None:
-            pending[1].result()
-            finished(pending[0])
+    def run(results: Iterator[tuple[Job, dict[str, Any]]]) -> None:
+        nonlocal computed, failed, non_unique
+        with tqdm(total=sweep.size, initial=already, unit="pt", file=sys.stderr,
+                  disable=not progress, desc=Path(sweep.source).stem,
+                  dynamic_ncols=True) as bar:
+            # The main thread writes each batch while the solver threads go on.
+            for job, values in results:
+                writer.write(job.region, values)
+                computed += job.size
+                several = int(np.sum(values["status"] == status_code(Status.non_unique)))
+                non_unique += several
+                failed += int(np.sum(values["status"] != status_code(Status.success))) - several
+                bar.update(job.size)
+                if on_batch is not None:
+                    on_batch(job.size)
+
+    if client is not None:
+        run(_on_dask(jobs, client))
+    else:
+        n = min(threads or available_cores(), max(len(jobs), 1))
+        # One BLAS thread (small dense linear algebra) for the whole run, set once: the limit
+        # is process-wide, so limits set and restored per batch on several threads would race.
+        blas_limited(run, _in_threads(jobs, n))
     consolidate(out)
     if netcdf is not None:
         export_netcdf(out, Path(netcdf))
