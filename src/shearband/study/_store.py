@@ -23,11 +23,9 @@ chunks (the local store replaces a chunk file atomically).
 
 from __future__ import annotations
 
-import itertools
 import json
 import os
 import shutil
-import uuid
 from pathlib import Path
 from typing import Any
 
@@ -125,76 +123,14 @@ def _lay_out(path: Path, sweep: Sweep) -> None:
         group.create_array(name, shape=(*shape, nr), chunks=(*chunks, nr), dtype="float64",
                            fill_value=np.nan,
                            attributes={"_ARRAY_DIMENSIONS": [*dims, "r"], **attrs[name]})
-    # The codes and the done mask get no fill value (xarray would mask it as missing): every
-    # chunk is written at creation, -1 and False. All chunks of an array are equal (Zarr v2
-    # stores edge chunks whole), so each is encoded once and its bytes written chunk by chunk.
+    # The codes and the done mask get no fill value (xarray would mask it as missing): they
+    # are written whole at creation, -1 and False.
     for name, (dtype, value) in {**{n: (d, -1) for n, d in CODE_VARS.items()},
                                  "done": (np.bool_, False)}.items():
         array = group.create_array(name, shape=shape, chunks=chunks, dtype=dtype,
                                    fill_value=None,
                                    attributes={"_ARRAY_DIMENSIONS": dims, **attrs[name]})
-        files = ChunkFiles(path, array)
-        files.fill(files.encode(np.full(chunks, value, dtype=dtype)))
-
-
-class ChunkFiles:
-    """Whole chunks of one Zarr (format 2) array in a local store, written as files.
-
-    A chunk file is the chunk's C-order bytes encoded by the array's compressor, named by its
-    block indices joined by the dimension separator (the Zarr v2 spec); it is written under a
-    temporary name and renamed onto its key, as zarr's local store does. Going around zarr's
-    asynchronous write path, the ten arrays of a 2048-point batch (31 radii) take 1.7 ms of CPU
-    instead of 12 ms (V alone: 0.45 ms instead of 2.2 ms), CPU the solver threads then have.
-    """
-
-    def __init__(self, store: Path, array: Any):
-        meta = array.metadata
-        if meta.zarr_format != 2 or meta.filters or meta.order != "C":
-            raise ValueError(f"{store}/{array.path}: expected a Zarr v2 array in C order "
-                             f"without filters, got {meta}")
-        self.folder = Path(store) / array.path
-        self.shape = tuple(array.shape)
-        self.chunks = tuple(meta.chunks)
-        self.dtype = np.dtype(array.dtype)
-        self.compressor = meta.compressor
-        self.separator = meta.dimension_separator or "."
-
-    def encode(self, block: np.ndarray) -> bytes:
-        """The stored bytes of one whole chunk ``block`` (shape ``chunks``)."""
-        data = np.ascontiguousarray(block, dtype=self.dtype)
-        return data.tobytes() if self.compressor is None else bytes(self.compressor.encode(data))
-
-    def write(self, region: tuple[slice, ...], values: np.ndarray) -> None:
-        """Write ``values`` into ``region`` of the leading axes, which must be one chunk
-        (the trailing axes whole): the blocks :func:`~shearband.study._spec.iter_regions`
-        yields. An edge chunk is padded to its full shape (the padding is never read)."""
-        full = (*region, *(slice(0, n) for n in self.shape[len(region):]))
-        index = []
-        for s, c, n in zip(full, self.chunks, self.shape, strict=True):
-            if s.start % c or s.stop != min(s.start + c, n):
-                raise ValueError(f"{self.folder}: region {region} is not one chunk of {c}")
-            index.append(s.start // c)
-        if values.shape != self.chunks:
-            block = np.zeros(self.chunks, dtype=self.dtype)
-            block[tuple(slice(0, k) for k in values.shape)] = values
-            values = block
-        self._put(tuple(index), self.encode(values))
-
-    def fill(self, data: bytes) -> None:
-        """Write the encoded chunk ``data`` as every chunk of the array."""
-        counts = [range(-(-n // c)) for n, c in zip(self.shape, self.chunks, strict=True)]
-        for index in itertools.product(*counts):
-            self._put(index, data)
-
-    def _put(self, index: tuple[int, ...], data: bytes) -> None:
-        key = self.folder / self.separator.join(map(str, index))
-        tmp = key.with_name(f".{key.name}.{uuid.uuid4().hex}.partial")
-        try:
-            tmp.write_bytes(data)
-            os.replace(tmp, key)
-        except BaseException:
-            tmp.unlink(missing_ok=True)
-            raise
+        array[...] = np.full(shape, value, dtype=dtype)
 
 
 def consolidate(path: Path) -> None:
@@ -243,8 +179,8 @@ def open_store(path: Path, sweep: Sweep) -> np.ndarray | None:
 
 
 class RegionWriter:
-    """Writes finished batches into their regions, chunk files of the values first and of
-    ``done`` last (so a killed process never leaves unfinished work marked done)."""
+    """Writes finished batches into their regions through zarr, the values first and ``done``
+    last (so a killed process never leaves unfinished work marked done)."""
 
     def __init__(self, path: Path):
         import zarr
@@ -254,16 +190,16 @@ class RegionWriter:
         # differently from METHODS.
         self.method_code = {name: i for i, name in enumerate(group["method"].attrs.get(
             "flag_meanings", "").split()[1:])}
-        self.files = {name: ChunkFiles(path, group[name]) for name in
-                      (*FLOAT_VARS, *PROFILE_VARS, *CODE_VARS, "done")}
+        self.arrays = {name: group[name] for name in
+                       (*FLOAT_VARS, *PROFILE_VARS, *CODE_VARS, "done")}
 
     def write(self, region: tuple[slice, ...], values: dict[str, Any]) -> None:
         """Write the arrays of one batch (:func:`~shearband.study._engine.run_job`)."""
         codes = np.array([self.method_code[m] for m in values["method_names"]], dtype=np.int8)
         values = {**values, "method": codes[values["method_index"]]}
         for name in (*FLOAT_VARS, *PROFILE_VARS, *CODE_VARS):
-            self.files[name].write(region, values[name])
-        self.files["done"].write(region, np.ones(values["A"].shape, dtype=bool))
+            self.arrays[name][region] = values[name]
+        self.arrays["done"][region] = np.ones(values["A"].shape, dtype=bool)
 
 
 def check_netcdf_target(target: Path, sweep: Sweep) -> None:
