@@ -7,6 +7,7 @@ n are every other node of size 2n - 1, which the refinement error estimates rely
 from __future__ import annotations
 
 import functools
+import math
 
 import numpy as np
 from numpy.polynomial import chebyshev as C
@@ -17,6 +18,7 @@ __all__ = [
     "chebyshev_plateau",
     "coefficient_matrix",
     "differentiation_matrix",
+    "envelope_plateau",
     "gauss_legendre",
     "interpolation_matrix",
     "tail_integration_matrix",
@@ -86,14 +88,20 @@ def chebyshev_plateau(coeffs: np.ndarray, tol: float) -> np.ndarray:
     chop the series, is not needed here.) Fewer than 17 coefficients never converge; a zero
     series (envelope floored at 1e-300) always does.
     """
-    b, n = coeffs.shape
+    return envelope_plateau(np.maximum.accumulate(np.abs(coeffs)[:, ::-1], axis=1)[:, ::-1], tol)
+
+
+def envelope_plateau(env: np.ndarray, tol: float) -> np.ndarray:
+    """:func:`chebyshev_plateau` of coefficients whose monotone envelope max_{k >= j} |c_k|
+    (b, n) is ``env`` (not normalised: the test is invariant under a positive scale per row),
+    for a caller that needs the envelope itself too."""
+    b, n = env.shape
     if n < 17:
         return np.zeros(b, dtype=bool)
     i1, i2 = _plateau_pairs(n)
-    env = np.maximum.accumulate(np.abs(coeffs)[:, ::-1], axis=1)[:, ::-1]
     env = np.maximum(env / np.maximum(env[:, :1], 1e-300), 1e-300)
     e1 = env[:, i1]
-    return np.any(env[:, i2] > e1 * (3.0 - (3.0 / np.log(tol)) * np.log(e1)), axis=1)
+    return np.any(env[:, i2] > e1 * (3.0 - (3.0 / math.log(tol)) * np.log(e1)), axis=1)
 
 
 @functools.lru_cache(maxsize=16)

@@ -13,9 +13,24 @@ from fractions import Fraction
 
 import numpy as np
 
-from ..model import ConstantP0, FreeVolumeP0, Model
+from ..model import (
+    ConstantP0,
+    ExponentialDensity,
+    FreeVolumeP0,
+    GaussianDensity,
+    Model,
+    UniformDensity,
+)
 
-__all__ = ["TRUNCATION", "band_too_wide", "max_log_p0", "max_log_p0_stack", "radial_power"]
+__all__ = [
+    "TRUNCATION",
+    "band_too_wide",
+    "constant_log_p0",
+    "log_p0_falls",
+    "max_log_p0",
+    "max_log_p0_stack",
+    "radial_power",
+]
 
 #: The domain ends where ln Pi <= -TRUNCATION: V there is about exp(-40) ~ 4e-18 wall speeds.
 TRUNCATION = 40.0
@@ -78,6 +93,32 @@ def max_log_p0_stack(model: Model, phi_ranges: np.ndarray) -> np.ndarray:
     lo, hi = phi_ranges[:, :1, None], phi_ranges[:, 1:, None]
     phi = lo + (hi - lo) * _unit(65)[:, None]
     return np.max(model.p0.log_p0(phi), axis=(1, 2))
+
+
+def log_p0_falls(model: Model, scenes: int) -> np.ndarray | None:
+    """Per scene of a stack of ``scenes`` (B,): True where ln p0(phi(r)) is known to be
+    non-increasing in r, False where it is known to be non-decreasing (constant included);
+    None when the law or the density does not say (tables).
+
+    The free-volume law's ln p0 = -b phi / (phi_max - phi) falls with phi for b > 0, and the
+    exponential and Gaussian profiles phi = phi_inf - delta_phi e(r) (e falling from 1 to 0)
+    rise with r for delta_phi > 0: then ln p0(phi(r)) falls with r (a dilated wall layer).
+    Every kernel rule has positive weights, so its average <ln p0>(r) inherits the trend.
+    """
+    if constant_log_p0(model):
+        return np.zeros(scenes, dtype=bool)
+    if not (isinstance(model.p0, FreeVolumeP0)
+            and isinstance(model.density, ExponentialDensity | GaussianDensity)):
+        return None
+    b = np.reshape(np.log(model.p0.p0_ref) * (model.p0.phi_ref - model.p0.phi_max), -1)
+    delta = np.reshape(model.density.delta_phi, -1)
+    return np.broadcast_to((b > 0.0) == (delta > 0.0), (scenes,)) & (b != 0.0) & (delta != 0.0)
+
+
+def constant_log_p0(model: Model) -> bool:
+    """Whether ln p0 is the same at every r by the types alone (a constant law or a uniform
+    density), whatever the numbers of a stack."""
+    return isinstance(model.p0, ConstantP0) or isinstance(model.density, UniformDensity)
 
 
 @functools.lru_cache(maxsize=8)

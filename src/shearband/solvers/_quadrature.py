@@ -27,7 +27,15 @@ from ..numerics._chebyshev import (
     tail_integration_matrix,
 )
 from ..numerics._output import OutputGrid, finish
-from ..numerics._radial import TRUNCATION, band_too_wide, max_log_p0, max_log_p0_stack, radial_power
+from ..numerics._radial import (
+    TRUNCATION,
+    band_too_wide,
+    constant_log_p0,
+    log_p0_falls,
+    max_log_p0,
+    max_log_p0_stack,
+    radial_power,
+)
 from ..numerics._stack import ModelStack, stack_models, take
 from ._base import AbstractSolver
 
@@ -275,7 +283,7 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
     """
     B = len(phi_ranges)
     n_scan = solver._kernel_size(model.kernel, _FIRST_NODES)
-    T, r_p, exact = _scan(model, q, a, n_scan, phi_ranges)
+    T, r_p, exact, scanned = _scan(model, q, a, n_scan, phi_ranges)
     tol = solver.atol + solver.rtol
     levels = solver._levels()
     # D < 2 with a nonlocal kernel: the kernel rule converges algebraically where the layer is
@@ -289,7 +297,7 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
     below: tuple[np.ndarray, np.ndarray] | None = None
     rows = np.arange(B)
     half_T = 0.5 * T[:, None]
-    evaluations = (_SCAN + r_p.shape[1]) * n_scan  # the same for every scene still running
+    evaluations = scanned * n_scan  # the same for every scene still running
     probes = np.zeros(B, dtype=np.int64)  # the feature checks, per scene
     parts = []
     prev: tuple[int, np.ndarray] | None = None
@@ -400,9 +408,9 @@ _EPS = float(np.finfo(float).eps)
 
 
 def _scan(model: Model, q: float, a: float, n_kernel: int, phi_ranges: np.ndarray
-          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(T (B,), the density's feature radii r_p (1 or B, m), ln Pi at r_p (B, m)): one model
-    evaluation for both.
+          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """(T (B,), the density's feature radii r_p (1 or B, m), ln Pi at r_p (B, m), the radii
+    evaluated per scene): one model evaluation for both.
 
     T is :func:`truncation_radius`'s; ln Pi at r_p serves :func:`_unresolved`. Raises
     ``ValueError`` when a scene's band is beyond the float range (:func:`band_too_wide`, the
@@ -412,22 +420,47 @@ def _scan(model: Model, q: float, a: float, n_kernel: int, phi_ranges: np.ndarra
     wide = band_too_wide(model.dimension, float(log_p0.max()))
     if wide is not None:
         raise ValueError(f"quadrature: {wide}")
-    t = (TRUNCATION / -log_p0)[:, None] ** (1.0 / a) * _scan_points()
+    bound = (TRUNCATION / -log_p0) ** (1.0 / a)
     r_p = model.density.feature_radii()
-    B, m = len(t), r_p.shape[1]
-    r = t**q if q != 1.0 else t
-    if m:
-        r = np.concatenate([r, r_p if r_p.shape[0] == B else np.broadcast_to(r_p, (B, m))], axis=1)
-    log_pi = model.log_pi(r, n_kernel)
-    above = log_pi[:, _SCAN - 1::-1] > -(TRUNCATION + 4.0)  # reversed: from the far end
-    # One scan step past the last point above (the first, if none is).
-    index = np.minimum(_SCAN - np.argmax(above, axis=1), _SCAN - 1)
-    index[~above.any(axis=1)] = 0
+    B, m = len(bound), r_p.shape[1]
+    if constant_log_p0(model):
+        # ln p0 is the same everywhere: the bound is where ln Pi reaches -TRUNCATION.
+        T, k = bound, 0
+        log_pi = model.log_pi(r_p if r_p.shape[0] == B else np.broadcast_to(r_p, (B, m)),
+                              n_kernel) if m else np.zeros((B, 0))
+    else:
+        # Decided by the types, not the numbers, so that a stack takes its scenes' branch.
+        falls = log_p0_falls(model, B)
+        if falls is not None:
+            # ln Pi falls with t: from t0, where the far ln p0 gives ln Pi = -TRUNCATION,
+            # T1 = t0 ((TRUNCATION + 4) / -ln Pi(t0))^(1/a) has ln Pi(t) <= -(TRUNCATION + 4)
+            # for every t >= T1 (ln Pi(t) <= t^a <ln p0>(t0^q)): one evaluation, no scan.
+            far = np.reshape(model.p0.log_p0(np.asarray(model.density.phi_inf, dtype=float)), -1)
+            t = (TRUNCATION / -far)[:, None] ** (1.0 / a) * np.ones((B, 1))
+        else:
+            t = bound[:, None] * _scan_points()
+        r = t**q if q != 1.0 else t
+        if m:
+            r = np.concatenate([r, r_p if r_p.shape[0] == B else np.broadcast_to(r_p, (B, m))],
+                               axis=1)
+        log_pi = model.log_pi(r, n_kernel)
+        k = t.shape[1]
+        if falls is not None:
+            # Where ln p0(phi(r)) rises instead, T_b is reached at infinity: T = T_b.
+            T = np.where(falls, np.minimum(
+                t[:, 0] * ((TRUNCATION + 4.0) / -log_pi[:, 0]) ** (1.0 / a), bound), bound)
+        else:
+            # ln Pi scanned on 64 points of [0, T_b]: T one scan step past the last point with
+            # ln Pi > -(TRUNCATION + 4) (4 is a margin for the scan's coarse kernel rule).
+            above = log_pi[:, k - 1::-1] > -(TRUNCATION + 4.0)  # reversed: from the far end
+            index = np.minimum(k - np.argmax(above, axis=1), k - 1)
+            index[~above.any(axis=1)] = 0
+            T = t[np.arange(B), index]
+        log_pi = log_pi[:, k:]
     # Rounded up to a power of 2^(1/8) (a longer domain still truncates safely, and costs at
     # most 9 % in resolution): scenes of a batch then share node sets and interpolation
     # matrices for their output grid.
-    T = np.exp2(np.ceil(8.0 * np.log2(t[np.arange(B), index])) / 8.0)
-    return T, r_p, log_pi[:, _SCAN:]
+    return np.exp2(np.ceil(8.0 * np.log2(T)) / 8.0), r_p, log_pi, k + m
 
 
 @functools.cache
@@ -701,10 +734,13 @@ def truncation_radius(model: Model, q: float, a: float, n_kernel: int,
     ``phi_ranges`` (B, 2) holds each scene's smallest and largest packing fraction (an array
     of B radii is returned); None means the one scene ``model`` (a float is returned). The least
     negative ln p0 the density can reach, m_max, bounds ln Pi(t^q) <= t^a m_max, so
-    T_b = (TRUNCATION / -m_max)^(1/a) is safe. Where the loosest packing sits near the wall only,
-    T_b is much longer than the band; ln Pi is then scanned on 64 points of [0, T_b] and T
-    set one scan step past the last point with ln Pi > -(TRUNCATION + 4) (4 is a margin for the
-    scan's coarse kernel rule), then rounded up to a power of 2^(1/8).
+    T_b = (TRUNCATION / -m_max)^(1/a) is safe. Where ln p0(phi(r)) is known to rise with r
+    (or to be constant, :func:`~shearband.numerics._radial.log_p0_falls`), m_max is the far
+    value and T = T_b. Where it is known to fall (a dilated wall layer), T_b is much longer than
+    the band; then, in closed form, T = t0 ((TRUNCATION + 4) / -ln Pi(t0))^(1/a), t0 where the
+    far ln p0 gives -TRUNCATION: ln Pi <= -(TRUNCATION + 4) beyond it. Otherwise (tables) ln Pi
+    is scanned on 64 points of [0, T_b] and T set one scan step past the last point with
+    ln Pi > -(TRUNCATION + 4). T is then rounded up to a power of 2^(1/8).
     """
     if phi_ranges is None:
         return float(truncation_radius(model, q, a, n_kernel,
