@@ -110,9 +110,10 @@ def log_p0_falls(model: Model, scenes: int) -> np.ndarray | None:
     if not (isinstance(model.p0, FreeVolumeP0)
             and isinstance(model.density, ExponentialDensity | GaussianDensity)):
         return None
-    b = np.reshape(np.log(model.p0.p0_ref) * (model.p0.phi_ref - model.p0.phi_max), -1)
-    delta = np.reshape(model.density.delta_phi, -1)
-    return np.broadcast_to((b > 0.0) == (delta > 0.0), (scenes,)) & (b != 0.0) & (delta != 0.0)
+    b = np.log(model.p0.p0_ref) * (model.p0.phi_ref - model.p0.phi_max)  # the sign of b
+    delta = model.density.delta_phi
+    falls = np.reshape(((b > 0.0) == (delta > 0.0)) & (b != 0.0) & (delta != 0.0), -1)
+    return falls if len(falls) == scenes else np.full(scenes, falls[0])
 
 
 def constant_log_p0(model: Model) -> bool:

@@ -8,6 +8,7 @@ iteration for the band radii (:func:`_radii`) serve both.
 from __future__ import annotations
 
 import functools
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -21,8 +22,8 @@ from ..numerics._batch import STATUSES, SolutionBatch, status_code
 from ..numerics._chebyshev import (
     barycentric_weights,
     cc_nodes,
-    chebyshev_plateau,
     coefficient_matrix,
+    envelope_plateau,
     gauss_legendre,
     tail_integration_matrix,
 )
@@ -47,7 +48,7 @@ _SUCCESS, _MAXREF, _NONFINITE = (
 )
 _LEVELS = (0.5, float(np.exp(-1.0)))
 _LEVELS_ARRAY = np.array(_LEVELS)
-_LEVEL_ROW = _LEVELS_ARRAY[None, None, :]
+_LEVEL_COLUMN = _LEVELS_ARRAY[None, :, None]
 #: Stands in for a zero distance x - x_k in :func:`_radii`'s barycentric sums (see there).
 _NODE_HIT = 1e-280
 
@@ -116,14 +117,8 @@ class Quadrature(AbstractSolver):
             worst = max_log_p0(model)
         return band_too_wide(model.dimension, worst)
 
-    def _levels(self) -> list[int]:
-        if self.nodes is not None:
-            return [self.nodes]
-        levels, n = [], min(_FIRST_NODES, self.max_nodes)
-        while n <= self.max_nodes:
-            levels.append(n)
-            n = 2 * n - 1
-        return levels
+    def _levels(self) -> tuple[int, ...]:
+        return _level_sizes(self.nodes, self.max_nodes)
 
     def _kernel_size(self, kernel: str, n: int) -> int:
         if kernel == "flat":
@@ -250,6 +245,38 @@ class Quadrature(AbstractSolver):
         )
 
 
+@functools.lru_cache(maxsize=64)
+def _level_sizes(nodes: int | None, max_nodes: int) -> tuple[int, ...]:
+    """The node counts the level loop may try: ``nodes`` alone, or 65, 129, ... up to
+    ``max_nodes``."""
+    if nodes is not None:
+        return (nodes,)
+    levels, n = [], min(_FIRST_NODES, max_nodes)
+    while n <= max_nodes:
+        levels.append(n)
+        n = 2 * n - 1
+    return tuple(levels)
+
+
+@functools.lru_cache(maxsize=64)
+def _level_operators(n: int) -> np.ndarray:
+    """(2n, n): the tail-integration matrix over the coefficient matrix, so that one product
+    with the integrand gives both the cumulative integrals and the Chebyshev coefficients
+    (each row a dot product of its own: the same numbers as two products)."""
+    return _frozen(np.concatenate([tail_integration_matrix(n), coefficient_matrix(n)]))
+
+
+@functools.lru_cache(maxsize=64)
+def _shifted_nodes(n: int) -> np.ndarray:
+    """1 + x_k at the n Chebyshev extreme points: t_k = (T/2) (1 + x_k)."""
+    return _frozen(1.0 + cc_nodes(n))
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
 @dataclass
 class _Refined:
     """Per-scene results of :func:`_refine` (arrays of shape (B,)).
@@ -293,7 +320,7 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
     # relatively, V at the shared nodes); with ``nodes`` fixed, the level below is (n + 1)/2.
     confirm = model.dimension < 2.0 and model.kernel != "flat"
     if confirm and solver.nodes is not None and solver.nodes > 3:
-        levels = [(solver.nodes + 1) // 2, solver.nodes]
+        levels = ((solver.nodes + 1) // 2, solver.nodes)
     below: tuple[np.ndarray, np.ndarray] | None = None
     rows = np.arange(B)
     half_T = 0.5 * T[:, None]
@@ -303,7 +330,7 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
     prev: tuple[int, np.ndarray] | None = None
     for level, n in enumerate(levels):
         n_s = solver._kernel_size(model.kernel, n)
-        t = half_T * (1.0 + cc_nodes(n))
+        t = half_T * _shifted_nodes(n)
         if prev is not None and prev[0] == n_s:
             # Nested nodes, same kernel rule: only the new (odd) nodes need the model.
             log_pi = np.empty(t.shape)
@@ -314,22 +341,25 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
             log_pi = _log_pi(model, t, q, a, n_s)
             evaluations += n * n_s
         g = integrand(log_pi, t, q, a)
-        A, V = _integrate(g, log_pi, half_T, a)
+        both = np.vecdot(_level_operators(n), g[:, None, :])  # vecdot: see rate_integral
+        A, V = _integrate(both[:, :n], g, log_pi, half_T, a)
         finite = np.isfinite(V).all(axis=1)  # V[:, 0] = A cum[0]: finite V means finite A
         if finite.all():
-            err, happy = _estimate(g, A, half_T, V, tol)
+            err, happy = _estimate(both[:, n:], A, half_T, V, tol)
         else:
             with np.errstate(invalid="ignore", over="ignore"):
-                err, happy = _estimate(g, A, half_T, V, tol)
+                err, happy = _estimate(both[:, n:], A, half_T, V, tol)
             err = np.where(finite, err, np.inf)
         candidate = finite & happy & (err <= tol)
         if candidate.any():
             # Only a level about to be accepted needs the check that it resolves the profile.
             # The scan's ln Pi at the feature radii serves when its kernel rule is this level's.
-            known = exact[rows] if n_s == n_scan else None
+            full = len(rows) == B
+            known = (exact if full else exact[rows]) if n_s == n_scan else None
             miss, count = _unresolved(model, q, log_pi, half_T, n_s,
-                                      r_p if r_p.shape[0] == 1 else r_p[rows], known)
-            probes[rows[candidate]] += count
+                                      r_p if r_p.shape[0] == 1 or full else r_p[rows], known)
+            if count:
+                probes[rows[candidate]] += count
             err = np.where(candidate, np.maximum(err, miss), err)
         if confirm:
             if below is None:
@@ -378,13 +408,14 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
 _SCAN = 64
 
 
-def _estimate(g: np.ndarray, A: np.ndarray, half_T: np.ndarray, V: np.ndarray, tol: float
+def _estimate(coeffs: np.ndarray, A: np.ndarray, half_T: np.ndarray, V: np.ndarray, tol: float
               ) -> tuple[np.ndarray, np.ndarray]:
-    """(error estimate, converged) of one level from the Chebyshev coefficients of its integrand.
+    """(error estimate, converged) of one level from the Chebyshev coefficients ``coeffs``
+    (b, n) of its integrand g.
 
     h_k = A (T/2) c_k(g) are the coefficients of -dV/dx on [-1, 1] (x the Chebyshev variable),
     so dropping the h_k from some k on changes V (wall speeds) and A (relative) by about their
-    size. ``converged`` is Chebfun's test (:func:`chebyshev_plateau`: the coefficients reach a
+    size. ``converged`` is Chebfun's test (:func:`envelope_plateau`: the coefficients reach a
     plateau, or decay, below ``tol``); the estimate is then the tail's size, max |h_k| over the
     last n/8 (at least 3) coefficients. Otherwise the tail is still decaying and the estimate is
     that size times 2 / (1 - rho), rho the decay factor per degree of the envelope over the upper
@@ -392,16 +423,17 @@ def _estimate(g: np.ndarray, A: np.ndarray, half_T: np.ndarray, V: np.ndarray, t
     and the round-off of the n-term sums, eps sqrt(n) (measured: 3e-15 in A at 257 nodes on the
     2-D hemisphere scene, whose coefficients sit at 5e-16).
     """
-    n = g.shape[1]
-    h = np.abs(np.vecdot(coefficient_matrix(n), g[:, None, :])) * (A[:, None] * half_T)
-    env = np.maximum.accumulate(h[:, ::-1], axis=1)[:, ::-1]
-    happy = chebyshev_plateau(env, tol)
-    est = env[:, n - max(3, n // 8)]
+    n = coeffs.shape[1]
+    # The envelope of |c_k(g)|; the scale A T/2 > 0 commutes with it (and with the plateau
+    # test), so only the estimate is scaled.
+    env = np.maximum.accumulate(np.abs(coeffs)[:, ::-1], axis=1)[:, ::-1]
+    happy = envelope_plateau(env, tol)
+    est = env[:, n - max(3, n // 8)] * (A * half_T[:, 0])
     if not happy.all():
         half = n // 2
         rho = (env[:, -1] / np.maximum(env[:, half], 1e-300)) ** (1.0 / (n - 1 - half))
         est = np.where(happy, est, est * 2.0 / (1.0 - np.minimum(rho, 0.99)))
-    return np.maximum(np.maximum(est, V[:, -1]), _EPS * np.sqrt(n)), happy
+    return np.maximum(np.maximum(est, V[:, -1]), _EPS * math.sqrt(n)), happy
 
 
 _EPS = float(np.finfo(float).eps)
@@ -436,7 +468,7 @@ def _scan(model: Model, q: float, a: float, n_kernel: int, phi_ranges: np.ndarra
             # T1 = t0 ((TRUNCATION + 4) / -ln Pi(t0))^(1/a) has ln Pi(t) <= -(TRUNCATION + 4)
             # for every t >= T1 (ln Pi(t) <= t^a <ln p0>(t0^q)): one evaluation, no scan.
             far = np.reshape(model.p0.log_p0(np.asarray(model.density.phi_inf, dtype=float)), -1)
-            t = (TRUNCATION / -far)[:, None] ** (1.0 / a) * np.ones((B, 1))
+            t = (TRUNCATION / -(far if len(far) == B else np.full(B, far[0])))[:, None] ** (1.0 / a)
         else:
             t = bound[:, None] * _scan_points()
         r = t**q if q != 1.0 else t
@@ -491,8 +523,13 @@ def _unresolved(model: Model, q: float, log_pi: np.ndarray, half_T: np.ndarray, 
     if exact is None:
         exact, count = model.log_pi(r_p, n_kernel), m * n_kernel
     x = (r_p ** (1.0 / q) if q != 1.0 else r_p) / half_T - 1.0
-    miss = np.abs(_interpolate(log_pi, np.minimum(x, 1.0)) - exact) * np.exp(np.minimum(exact, 0.0))
-    return np.max(np.where(x < 1.0, miss, 0.0), axis=1), count
+    # The barycentric interpolant of ln Pi at x; a radius on a node (d = 0) returns that node's
+    # value to round-off (see _radii), which is all this check needs.
+    d = np.minimum(x, 1.0)[:, :, None] - cc_nodes(log_pi.shape[1])
+    c = barycentric_weights(log_pi.shape[1]) / np.where(d == 0.0, _NODE_HIT, d)
+    miss = np.abs(np.vecdot(c, log_pi[:, None, :]) / c.sum(axis=2) - exact) \
+        * np.exp(np.minimum(exact, 0.0))
+    return np.where(x < 1.0, miss, 0.0).max(axis=1), count
 
 
 def _log_pi(model: Model, t: Any, q: float, a: float, n_kernel: int, xp: Any = np) -> Any:
@@ -519,16 +556,19 @@ def rate_integral(log_pi: Any, t: Any, half_T: Any, q: float, a: float, xp: Any 
     by the Clenshaw-Curtis tail-integration matrix and the tail asymptote
     g(T) T / (a |ln Pi(T)|). Written once for numpy and ``xp = jax.numpy`` (the fit's Jacobian).
     """
-    return _integrate(integrand(log_pi, t, q, a, xp), log_pi, half_T, a, xp)
-
-
-def _integrate(g: Any, log_pi: Any, half_T: Any, a: float, xp: Any = np) -> tuple[Any, Any]:
-    """:func:`rate_integral` from the integrand g at the nodes."""
-    n = g.shape[1]
+    g = integrand(log_pi, t, q, a, xp)
     # vecdot (one dot product per row and node, never split across threads), not matmul: a
     # scene's numbers then depend neither on the other scenes of its batch nor on the BLAS
     # thread count (a threaded gemv splits its sums; Dask workers run BLAS single-threaded).
-    cum = half_T * xp.vecdot(tail_integration_matrix(n), g[:, None, :])
+    return _integrate(xp.vecdot(tail_integration_matrix(g.shape[1]), g[:, None, :]), g, log_pi,
+                      half_T, a, xp)
+
+
+def _integrate(tail: Any, g: Any, log_pi: Any, half_T: Any, a: float, xp: Any = np
+               ) -> tuple[Any, Any]:
+    """:func:`rate_integral` from the integrand g at the nodes and ``tail``, the
+    tail-integration matrix times g."""
+    cum = half_T * tail
     # ln Pi(T) <= -TRUNCATION < 0 by the choice of T, so the asymptote is always defined
     # (and 0 where Pi(T) underflows).
     cum = cum + (g[:, -1:] * (2.0 * half_T) / (a * -log_pi[:, -1:]))
@@ -690,38 +730,42 @@ def _radii(T: np.ndarray, A: np.ndarray, V: np.ndarray, g: np.ndarray) -> np.nda
 
     Each root is bracketed by the node values and started by linear interpolation on the
     bracket; Newton steps, clamped to the bracket, take the slope from the interpolant of
-    -dV/dx = A (T/2) g (no new model evaluations). Both interpolants come from one set of
-    barycentric terms. Iterates are in x in [-1, 1].
+    -dV/dx = A (T/2) g (no new model evaluations). In the barycentric form both interpolants
+    share the denominator sum_k w_k / (x - x_k), which cancels from the Newton step
+    (p(V) - level) / p(-dV/dx): one sum of each per step. Iterates are in x in [-1, 1]; the
+    first two steps are taken by every root (from a linear start they leave an error of
+    ~1e-8 of the bracket at worst), the later ones only by the roots still moving.
     """
     b, n = V.shape
     nodes = cc_nodes(n)
-    values = np.empty((b, 1, 3, n))  # V, -dV/dx and 1 (for the barycentric denominator)
-    values[:, 0, 0] = V
-    values[:, 0, 1] = g * (0.5 * A * T)[:, None]
-    values[:, 0, 2] = 1.0
-    k = np.minimum(np.maximum(np.argmax(V[:, :, None] <= _LEVEL_ROW, axis=1), 1), n - 1)  # (b, 2)
+    k = np.minimum(np.maximum((V[:, None, :] <= _LEVEL_COLUMN).argmax(axis=2), 1), n - 1)  # (b, 2)
     i = np.arange(b)[:, None]
     lo, hi, v_lo, v_hi = nodes[k - 1], nodes[k], V[i, k - 1], V[i, k]
     x = lo + (v_lo - _LEVELS_ARRAY) * (hi - lo) / (v_lo - v_hi)
+    values = np.empty((b, 2, 2, n))  # per root: V - level and -dV/dx at the nodes
+    values[:, :, 0] = V[:, None, :] - _LEVEL_COLUMN
+    values[:, :, 1] = (g * (0.5 * A * T)[:, None])[:, None, :]
     weights = barycentric_weights(n)
     running = None
-    for _ in range(8):
+    for it in range(8):
         d = x[:, :, None] - nodes
         # An iterate on a node (within round-off of a root there, or clamped to a bracket end):
         # that node's term outweighs the others by ~1e280 and the sums return its values to
         # round-off, with no 0/0.
-        d[d == 0.0] = _NODE_HIT
-        p = np.vecdot((weights / d)[:, :, None, :], values)  # (b, 2, 3); vecdot: see rate_integral
-        step = (p[:, :, 0] - _LEVELS_ARRAY * p[:, :, 2]) / p[:, :, 1]
-        new = np.minimum(np.maximum(x + step, lo), hi)
+        p = np.vecdot((weights / np.where(d == 0.0, _NODE_HIT, d))[:, :, None, :], values)
+        new = np.minimum(np.maximum(x + p[:, :, 0] / p[:, :, 1], lo), hi)
+        if it < 1:
+            x = new
+            continue
         # Quadratic convergence: after a step of 1e-9 the error is ~ 1e-18 / width, far below
         # round-off. Each root stops on its own, so a scene's radii do not depend on the other
         # scenes of its batch.
+        step = np.abs(new - x) > 1e-9 * (1.0 + new)
         if running is None:
-            x, running = new, np.abs(step) > 1e-9 * (1.0 + new)
+            x, running = new, step
         else:
             x = np.where(running, new, x)
-            running &= np.abs(step) > 1e-9 * (1.0 + x)
+            running &= step
         if not running.any():
             break
     return 0.5 * T[:, None] * (1.0 + x)
