@@ -74,6 +74,14 @@ class UniformDensity(AbstractDensity):
         return self.phi_inf
 
 
+#: Feature radii of the exponential and Gaussian profiles, in units of their length (built
+#: once: a solver asks for them on every solve).
+_EXPONENTIAL_FEATURES = np.array([0.25, 0.5, 1.0, 2.0, 4.0, 8.0])
+_EXPONENTIAL_FEATURES.setflags(write=False)
+_GAUSSIAN_FEATURES = np.array([0.5, 1.0, 1.5, 2.0, 3.0, 4.0])
+_GAUSSIAN_FEATURES.setflags(write=False)
+
+
 @dataclass(frozen=True)
 class ExponentialDensity(AbstractDensity):
     """phi(r) = phi_inf - delta_phi exp(-r / length); length in grain diameters."""
@@ -87,7 +95,7 @@ class ExponentialDensity(AbstractDensity):
         return self.phi_inf - self.delta_phi * xp.exp(-r / self.length)
 
     def feature_radii(self) -> np.ndarray:
-        return np.reshape(self.length, (-1, 1)) * np.array([0.25, 0.5, 1.0, 2.0, 4.0, 8.0])
+        return np.asarray(self.length).reshape(-1, 1) * _EXPONENTIAL_FEATURES
 
     def phi_range(self) -> tuple[float, float]:
         ends = (self.phi_inf, self.phi_inf - self.delta_phi)
@@ -111,7 +119,7 @@ class GaussianDensity(AbstractDensity):
         return self.phi_inf - self.delta_phi * xp.exp(-(r**2) / (2.0 * self.length**2))
 
     def feature_radii(self) -> np.ndarray:
-        return np.reshape(self.length, (-1, 1)) * np.array([0.5, 1.0, 1.5, 2.0, 3.0, 4.0])
+        return np.asarray(self.length).reshape(-1, 1) * _GAUSSIAN_FEATURES
 
     def phi_range(self) -> tuple[float, float]:
         ends = (self.phi_inf, self.phi_inf - self.delta_phi)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -107,7 +106,9 @@ def finish(
         P = rate(r)
     if status is Status.success and not (np.isfinite(V).all() and np.isfinite(A)):
         status, message = Status.nonfinite, Status.nonfinite.value
-    stats = dataclasses.replace(stats, wall_time_s=time.perf_counter() - started)
+    # Built directly: dataclasses.replace costs more than the rest of a fast solve's assembly.
+    stats = Stats(evaluations=stats.evaluations, nodes=stats.nodes, iterations=stats.iterations,
+                  residual=stats.residual, wall_time_s=time.perf_counter() - started)
     return Solution(
         r=r,
         V=V,

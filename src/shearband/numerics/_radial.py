@@ -89,7 +89,7 @@ def max_log_p0_stack(model: Model, phi_ranges: np.ndarray) -> np.ndarray:
     """:func:`max_log_p0` of each scene of a stack (``phi_ranges`` (B, 2)): at the ends of the
     range for the monotone laws (constant, free volume), else on 65 points."""
     if isinstance(model.p0, ConstantP0 | FreeVolumeP0):
-        return np.max(model.p0.log_p0(phi_ranges[:, :, None]), axis=(1, 2))
+        return model.p0.log_p0(phi_ranges[:, :, None]).max(axis=(1, 2))
     lo, hi = phi_ranges[:, :1, None], phi_ranges[:, 1:, None]
     phi = lo + (hi - lo) * _unit(65)[:, None]
     return np.max(model.p0.log_p0(phi), axis=(1, 2))
@@ -112,8 +112,8 @@ def log_p0_falls(model: Model, scenes: int) -> np.ndarray | None:
         return None
     b = np.log(model.p0.p0_ref) * (model.p0.phi_ref - model.p0.phi_max)  # the sign of b
     delta = model.density.delta_phi
-    falls = np.reshape(((b > 0.0) == (delta > 0.0)) & (b != 0.0) & (delta != 0.0), -1)
-    return falls if len(falls) == scenes else np.full(scenes, falls[0])
+    falls = ((b > 0.0) == (delta > 0.0)) & (b != 0.0) & (delta != 0.0)
+    return falls.reshape(scenes) if np.size(falls) == scenes else np.full(scenes, bool(falls))
 
 
 def constant_log_p0(model: Model) -> bool:

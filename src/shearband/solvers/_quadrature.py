@@ -49,7 +49,7 @@ _SUCCESS, _MAXREF, _NONFINITE = (
 _LEVELS = (0.5, float(np.exp(-1.0)))
 _LEVELS_ARRAY = np.array(_LEVELS)
 _LEVEL_COLUMN = _LEVELS_ARRAY[None, :, None]
-#: Stands in for a zero distance x - x_k in :func:`_radii`'s barycentric sums (see there).
+#: Stands in for a zero distance x - x_k in :func:`_unresolved`'s barycentric sums.
 _NODE_HIT = 1e-280
 
 
@@ -467,8 +467,9 @@ def _scan(model: Model, q: float, a: float, n_kernel: int, phi_ranges: np.ndarra
             # ln Pi falls with t: from t0, where the far ln p0 gives ln Pi = -TRUNCATION,
             # T1 = t0 ((TRUNCATION + 4) / -ln Pi(t0))^(1/a) has ln Pi(t) <= -(TRUNCATION + 4)
             # for every t >= T1 (ln Pi(t) <= t^a <ln p0>(t0^q)): one evaluation, no scan.
-            far = np.reshape(model.p0.log_p0(np.asarray(model.density.phi_inf, dtype=float)), -1)
-            t = (TRUNCATION / -(far if len(far) == B else np.full(B, far[0])))[:, None] ** (1.0 / a)
+            far = model.p0.log_p0(model.density.phi_inf)  # a number, or (B, 1, 1) in a stack
+            far = far.reshape(B, 1) if np.size(far) == B and np.ndim(far) else np.full((B, 1), far)
+            t = (TRUNCATION / -far) ** (1.0 / a)  # on arrays, as in every stack
         else:
             t = bound[:, None] * _scan_points()
         r = t**q if q != 1.0 else t
@@ -523,8 +524,9 @@ def _unresolved(model: Model, q: float, log_pi: np.ndarray, half_T: np.ndarray, 
     if exact is None:
         exact, count = model.log_pi(r_p, n_kernel), m * n_kernel
     x = (r_p ** (1.0 / q) if q != 1.0 else r_p) / half_T - 1.0
-    # The barycentric interpolant of ln Pi at x; a radius on a node (d = 0) returns that node's
-    # value to round-off (see _radii), which is all this check needs.
+    # The barycentric interpolant of ln Pi at x. A radius on a node (d = 0) is given the
+    # distance _NODE_HIT: that node's term outweighs the others by ~1e280 and the sums return
+    # its value to round-off, which is all this check needs.
     d = np.minimum(x, 1.0)[:, :, None] - cc_nodes(log_pi.shape[1])
     c = barycentric_weights(log_pi.shape[1]) / np.where(d == 0.0, _NODE_HIT, d)
     miss = np.abs(np.vecdot(c, log_pi[:, None, :]) / c.sum(axis=2) - exact) \
@@ -732,40 +734,38 @@ def _radii(T: np.ndarray, A: np.ndarray, V: np.ndarray, g: np.ndarray) -> np.nda
     bracket; Newton steps, clamped to the bracket, take the slope from the interpolant of
     -dV/dx = A (T/2) g (no new model evaluations). In the barycentric form both interpolants
     share the denominator sum_k w_k / (x - x_k), which cancels from the Newton step
-    (p(V) - level) / p(-dV/dx): one sum of each per step. Iterates are in x in [-1, 1]; the
-    first two steps are taken by every root (from a linear start they leave an error of
-    ~1e-8 of the bracket at worst), the later ones only by the roots still moving.
+    (p(V) - level) / p(-dV/dx): one sum of each per step. Iterates are in x, kept one ulp
+    inside the bracket, so that x - x_k is never 0 (a root on a node is then found within an
+    ulp of it). Three steps are taken by every root (from the linear start they leave ~1e-16
+    of the bracket); only a root whose third step still moved it by more than 1e-9 (1 + |x|)
+    goes on, alone, so a scene's radii do not depend on the other scenes of its batch.
     """
     b, n = V.shape
     nodes = cc_nodes(n)
     k = np.minimum(np.maximum((V[:, None, :] <= _LEVEL_COLUMN).argmax(axis=2), 1), n - 1)  # (b, 2)
     i = np.arange(b)[:, None]
     lo, hi, v_lo, v_hi = nodes[k - 1], nodes[k], V[i, k - 1], V[i, k]
-    x = lo + (v_lo - _LEVELS_ARRAY) * (hi - lo) / (v_lo - v_hi)
+    lo, hi = np.nextafter(lo, hi), np.nextafter(hi, lo)
+    x = np.minimum(np.maximum(lo + (v_lo - _LEVELS_ARRAY) * (hi - lo) / (v_lo - v_hi), lo), hi)
     values = np.empty((b, 2, 2, n))  # per root: V - level and -dV/dx at the nodes
     values[:, :, 0] = V[:, None, :] - _LEVEL_COLUMN
     values[:, :, 1] = (g * (0.5 * A * T)[:, None])[:, None, :]
     weights = barycentric_weights(n)
     running = None
-    for it in range(8):
-        d = x[:, :, None] - nodes
-        # An iterate on a node (within round-off of a root there, or clamped to a bracket end):
-        # that node's term outweighs the others by ~1e280 and the sums return its values to
-        # round-off, with no 0/0.
-        p = np.vecdot((weights / np.where(d == 0.0, _NODE_HIT, d))[:, :, None, :], values)
+    for it in range(12):
+        p = np.vecdot((weights / (x[:, :, None] - nodes))[:, :, None, :], values)
         new = np.minimum(np.maximum(x + p[:, :, 0] / p[:, :, 1], lo), hi)
-        if it < 1:
+        if it < 2:
             x = new
             continue
         # Quadratic convergence: after a step of 1e-9 the error is ~ 1e-18 / width, far below
-        # round-off. Each root stops on its own, so a scene's radii do not depend on the other
-        # scenes of its batch.
-        step = np.abs(new - x) > 1e-9 * (1.0 + new)
+        # round-off.
+        moved = np.abs(new - x) > 1e-9 * (1.0 + np.abs(new))
         if running is None:
-            x, running = new, step
+            x, running = new, moved
         else:
             x = np.where(running, new, x)
-            running &= step
+            running &= moved
         if not running.any():
             break
     return 0.5 * T[:, None] * (1.0 + x)
