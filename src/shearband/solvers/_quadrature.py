@@ -640,7 +640,7 @@ def _interpolation_matrix(n: int, x: np.ndarray) -> np.ndarray:
 #: Below this V (wall speeds) the interpolant of V, accurate to ~1e-16 absolute, is not
 #: accurate relative to V; there V is the tail integral (:func:`_tail_velocity`).
 _TAIL_V = 1e-3
-#: Gauss-Legendre points per piece between neighbouring nodes in :func:`_tail_velocity`.
+#: Gauss-Legendre points per panel of :func:`_tail_velocity`.
 _PANEL_POINTS = 8
 
 
@@ -681,49 +681,77 @@ def _tail_velocity(model: Model, q: float, a: float, n_kernel: int, T: np.ndarra
                    A: np.ndarray, V: np.ndarray, rows: np.ndarray, x: np.ndarray) -> np.ndarray:
     """V at the points x (P,) in [-1, 1] of the scenes ``rows`` (P,), relative to V itself.
 
-        V(x) = A (Integral_x^{x_j} g + sum_{i >= j} Integral_{x_i}^{x_{i+1}} g + tail beyond T)
+        V(x) = A (Integral_x^{e_j} g + sum_{i >= j} Integral_{e_i}^{e_{i+1}} g + tail beyond T)
 
-    with x_j the first node >= x. Each piece is an 8-point Gauss-Legendre sum of positive
-    terms g = q t^(a-1) Pi(t^q), evaluated from the model (ln Pi exact to round-off of
-    |ln Pi| <= ~40, i.e. g relative to itself however small g is), so no piece is a difference
-    of O(1) numbers, unlike V from the Clenshaw-Curtis weights or from the interpolant of V.
-    Between neighbouring nodes ln Pi changes by O(1), where the rule is exact to ~1e-16. Only
-    the panels from each scene's first such point to T are evaluated (the same set whatever the
-    batch); the tail beyond T is V(T) = A g(T) T / (a |ln Pi(T)|) from the nodes.
+    over panels whose edges e_i are the nodes of the 65-node level (every node when n < 65;
+    nested in every finer level), e_j the first edge >= x. Each panel is an 8-point
+    Gauss-Legendre sum of positive terms g = q t^(a-1) Pi(t^q), evaluated from the model (ln Pi
+    exact to round-off of |ln Pi| <= ~40, i.e. g relative to itself however small g is), so no
+    panel is a difference of O(1) numbers, unlike V from the Clenshaw-Curtis weights or from
+    the interpolant of V. Across a panel ln Pi changes by O(1) (it falls by 40 over the 64
+    panels of [0, T]), where the rule is exact to ~1e-16; panels of a finer level's own nodes
+    would cost 2-4x the evaluations for nothing (the regression of the 2-D hemisphere scene,
+    whose kernel rule has 129 points at 257 nodes). The piece from x to e_j is the same rule on
+    [x, e_j], with ln Pi at its points interpolated (degree 7) from the 8 model values of the
+    panel holding x: no model evaluation per point. Only the panels from each scene's first such
+    panel to T are evaluated (the same set whatever the batch); the tail beyond T is
+    V(T) = A g(T) T / (a |ln Pi(T)|) from the nodes.
     """
     n = V.shape[1]
-    nodes = cc_nodes(n)
-    j = np.searchsorted(nodes, x)
-    first = np.full(len(T), n - 1)
-    np.minimum.at(first, rows, j)
-    scenes = np.nonzero(first < n - 1)[0]
-    counts = (n - 1) - first[scenes]
+    edges = cc_nodes(n)[::max(1, (n - 1) // (_FIRST_NODES - 1))]
+    m = len(edges) - 1  # panels
+    j = np.maximum(np.searchsorted(edges, x), 1)  # x in the panel j - 1 = [e_{j-1}, e_j]
+    first = np.full(len(T), m)
+    np.minimum.at(first, rows, j - 1)
+    scenes = np.nonzero(first < m)[0]
+    counts = m - first[scenes]
+    offsets = np.cumsum(counts) - counts
     p_rows = np.repeat(scenes, counts)
-    p_cols = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts) \
-        + np.repeat(first[scenes], counts)
-    # One Gauss-Legendre evaluation for the whole panels and the pieces from each x.
-    pieces = _gauss(model, q, a, n_kernel, T, np.concatenate([p_rows, rows]),
-                    np.concatenate([nodes[p_cols], x]), np.concatenate([nodes[p_cols + 1], nodes[j]]))
-    panels = np.zeros((len(T), n))
-    panels[p_rows, p_cols] = pieces[:len(p_rows)]
+    p_cols = np.arange(counts.sum()) - np.repeat(offsets - first[scenes], counts)
+    log_pi, pieces = _gauss(model, q, a, n_kernel, T, p_rows, edges[p_cols], edges[p_cols + 1])
+    panels = np.zeros((len(T), m + 1))
+    panels[p_rows, p_cols] = pieces
     # Sums from the far end inward (each scene's own panels only: its numbers do not depend on
-    # its batch); column n - 1 holds the tail beyond T.
+    # its batch); column m holds the tail beyond T.
     panels[:, -1] = V[:, -1] / A
     suffix = np.cumsum(panels[:, ::-1], axis=1)[:, ::-1]
-    return A[rows] * (pieces[len(p_rows):] + suffix[rows, j])
+    # The piece [x, e_j]: its Gauss points u in the coordinates of its panel's rule.
+    own = np.zeros(len(T), dtype=np.intp)
+    own[scenes] = offsets
+    f = log_pi[own[rows] + (j - 1) - first[rows]]  # (P, 8): ln Pi at the panel's points
+    xg, wg = gauss_legendre(_PANEL_POINTS)
+    lo, hi = edges[j - 1], edges[j]
+    half = 0.5 * (hi - x)
+    u = ((0.5 * (hi + x) - 0.5 * (hi + lo))[:, None] + half[:, None] * xg) / (0.5 * (hi - lo))[:, None]
+    d = u[:, :, None] - xg
+    c = _lagrange_weights(_PANEL_POINTS) / np.where(d == 0.0, _NODE_HIT, d)
+    half_T = 0.5 * T[rows]
+    t = half_T[:, None] * (1.0 + (0.5 * (hi + x))[:, None] + half[:, None] * xg)
+    g = integrand(np.vecdot(c, f[:, None, :]) / c.sum(axis=2), t, q, a)
+    return A[rows] * (half_T * half * np.vecdot(g, wg) + suffix[rows, j])
+
+
+@functools.lru_cache(maxsize=4)
+def _lagrange_weights(m: int) -> np.ndarray:
+    """Barycentric weights 1 / prod_{j != i} (x_i - x_j) of the m Gauss-Legendre points."""
+    x = gauss_legendre(m)[0]
+    diff = x[:, None] - x[None, :]
+    np.fill_diagonal(diff, 1.0)
+    return _frozen(1.0 / diff.prod(axis=1))
 
 
 def _gauss(model: Model, q: float, a: float, n_kernel: int, T: np.ndarray, rows: np.ndarray,
-           lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Integral g dt (t = T (1 + x) / 2) from x = lo to hi (P,) for the scenes ``rows`` of the
-    stack ``model``, by Gauss-Legendre on the model's own g (see :func:`_tail_velocity`)."""
+           lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(ln Pi at the rule's points (P, 8), Integral g dt (P,)), t = T (1 + x) / 2, from x = lo
+    to hi (P,) for the scenes ``rows`` of the stack ``model``, by Gauss-Legendre on the model's
+    own g (see :func:`_tail_velocity`)."""
     xg, wg = gauss_legendre(_PANEL_POINTS)
     half = 0.5 * (hi - lo)
     half_T = 0.5 * T[rows]
     t = half_T[:, None] * (1.0 + ((0.5 * (hi + lo))[:, None] + half[:, None] * xg))
     sub = take(model, rows) if len(T) > 1 else model
-    g = integrand(_log_pi(sub, t, q, a, n_kernel), t, q, a)
-    return half_T * half * np.vecdot(g, wg)
+    log_pi = _log_pi(sub, t, q, a, n_kernel)
+    return log_pi, half_T * half * np.vecdot(integrand(log_pi, t, q, a), wg)
 
 
 def _radii(T: np.ndarray, A: np.ndarray, V: np.ndarray, g: np.ndarray) -> np.ndarray:
