@@ -49,7 +49,7 @@ _SUCCESS, _MAXREF, _NONFINITE = (
 _LEVELS = (0.5, float(np.exp(-1.0)))
 _LEVELS_ARRAY = np.array(_LEVELS)
 _LEVEL_COLUMN = _LEVELS_ARRAY[None, :, None]
-#: Stands in for a zero distance x - x_k in :func:`_unresolved`'s barycentric sums.
+#: Stands in for a zero distance to a Gauss point in :func:`_interpolated_piece`'s sums.
 _NODE_HIT = 1e-280
 
 
@@ -524,13 +524,7 @@ def _unresolved(model: Model, q: float, log_pi: np.ndarray, half_T: np.ndarray, 
     if exact is None:
         exact, count = model.log_pi(r_p, n_kernel), m * n_kernel
     x = (r_p ** (1.0 / q) if q != 1.0 else r_p) / half_T - 1.0
-    # The barycentric interpolant of ln Pi at x. A radius on a node (d = 0) is given the
-    # distance _NODE_HIT: that node's term outweighs the others by ~1e280 and the sums return
-    # its value to round-off, which is all this check needs.
-    d = np.minimum(x, 1.0)[:, :, None] - cc_nodes(log_pi.shape[1])
-    c = barycentric_weights(log_pi.shape[1]) / np.where(d == 0.0, _NODE_HIT, d)
-    miss = np.abs(np.vecdot(c, log_pi[:, None, :]) / c.sum(axis=2) - exact) \
-        * np.exp(np.minimum(exact, 0.0))
+    miss = np.abs(_interpolate(log_pi, np.minimum(x, 1.0)) - exact) * np.exp(np.minimum(exact, 0.0))
     return np.where(x < 1.0, miss, 0.0).max(axis=1), count
 
 
@@ -692,43 +686,59 @@ def _tail_velocity(model: Model, q: float, a: float, n_kernel: int, T: np.ndarra
     panels of [0, T]), where the rule is exact to ~1e-16; panels of a finer level's own nodes
     would cost 2-4x the evaluations for nothing (the regression of the 2-D hemisphere scene,
     whose kernel rule has 129 points at 257 nodes). The piece from x to e_j is the same rule on
-    [x, e_j], with ln Pi at its points interpolated (degree 7) from the 8 model values of the
-    panel holding x: no model evaluation per point. Only the panels from each scene's first such
-    panel to T are evaluated (the same set whatever the batch); the tail beyond T is
+    [x, e_j]: with the flat kernel from the model, with a kernel rule of n_s > 1 points (a
+    model evaluation n_s times dearer) from ln Pi interpolated (degree 7) from the 8 model
+    values of the panel holding x. Only the panels from each scene's first such panel to T are
+    evaluated (the same set whatever the batch); the tail beyond T is
     V(T) = A g(T) T / (a |ln Pi(T)|) from the nodes.
     """
     n = V.shape[1]
     edges = cc_nodes(n)[::max(1, (n - 1) // (_FIRST_NODES - 1))]
     m = len(edges) - 1  # panels
     j = np.maximum(np.searchsorted(edges, x), 1)  # x in the panel j - 1 = [e_{j-1}, e_j]
+    interpolated = n_kernel > 1
     first = np.full(len(T), m)
-    np.minimum.at(first, rows, j - 1)
+    np.minimum.at(first, rows, j - 1 if interpolated else j)
     scenes = np.nonzero(first < m)[0]
     counts = m - first[scenes]
     offsets = np.cumsum(counts) - counts
     p_rows = np.repeat(scenes, counts)
     p_cols = np.arange(counts.sum()) - np.repeat(offsets - first[scenes], counts)
-    log_pi, pieces = _gauss(model, q, a, n_kernel, T, p_rows, edges[p_cols], edges[p_cols + 1])
+    lo, hi = edges[j - 1], edges[j]
+    if interpolated:
+        log_pi, pieces = _gauss(model, q, a, n_kernel, T, p_rows, edges[p_cols], edges[p_cols + 1])
+        own = np.zeros(len(T), dtype=np.intp)
+        own[scenes] = offsets
+        tail = _interpolated_piece(log_pi[own[rows] + (j - 1) - first[rows]], q, a, T[rows],
+                                   lo, hi, x)
+    else:
+        # One Gauss-Legendre evaluation for the panels and the pieces from each x.
+        _, pieces = _gauss(model, q, a, n_kernel, T, np.concatenate([p_rows, rows]),
+                           np.concatenate([edges[p_cols], x]), np.concatenate([edges[p_cols + 1], hi]))
+        pieces, tail = pieces[:len(p_rows)], pieces[len(p_rows):]
     panels = np.zeros((len(T), m + 1))
     panels[p_rows, p_cols] = pieces
     # Sums from the far end inward (each scene's own panels only: its numbers do not depend on
     # its batch); column m holds the tail beyond T.
     panels[:, -1] = V[:, -1] / A
     suffix = np.cumsum(panels[:, ::-1], axis=1)[:, ::-1]
-    # The piece [x, e_j]: its Gauss points u in the coordinates of its panel's rule.
-    own = np.zeros(len(T), dtype=np.intp)
-    own[scenes] = offsets
-    f = log_pi[own[rows] + (j - 1) - first[rows]]  # (P, 8): ln Pi at the panel's points
+    return A[rows] * (tail + suffix[rows, j])
+
+
+def _interpolated_piece(f: np.ndarray, q: float, a: float, T: np.ndarray, lo: np.ndarray,
+                        hi: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Integral_x^hi g dt (P,) by the panels' Gauss-Legendre rule on [x, hi], with ln Pi at its
+    points interpolated from ``f`` (P, 8), ln Pi at the rule's points on [lo, hi] (the panel
+    holding x): the barycentric form of the degree-7 interpolant."""
     xg, wg = gauss_legendre(_PANEL_POINTS)
-    lo, hi = edges[j - 1], edges[j]
     half = 0.5 * (hi - x)
-    u = ((0.5 * (hi + x) - 0.5 * (hi + lo))[:, None] + half[:, None] * xg) / (0.5 * (hi - lo))[:, None]
-    d = u[:, :, None] - xg
+    points = (0.5 * (hi + x))[:, None] + half[:, None] * xg
+    d = ((points - (0.5 * (hi + lo))[:, None]) / (0.5 * (hi - lo))[:, None])[:, :, None] - xg
     c = _lagrange_weights(_PANEL_POINTS) / np.where(d == 0.0, _NODE_HIT, d)
-    half_T = 0.5 * T[rows]
-    t = half_T[:, None] * (1.0 + (0.5 * (hi + x))[:, None] + half[:, None] * xg)
-    g = integrand(np.vecdot(c, f[:, None, :]) / c.sum(axis=2), t, q, a)
-    return A[rows] * (half_T * half * np.vecdot(g, wg) + suffix[rows, j])
+    half_T = 0.5 * T
+    g = integrand(np.vecdot(c, f[:, None, :]) / c.sum(axis=2), half_T[:, None] * (1.0 + points),
+                  q, a)
+    return half_T * half * np.vecdot(g, wg)
 
 
 @functools.lru_cache(maxsize=4)
