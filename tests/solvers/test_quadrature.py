@@ -317,3 +317,114 @@ def test_thin_layer_with_a_nonlocal_kernel_below_d2_is_confirmed(kernel):
     sol = Quadrature().solve(model, OutputGrid(r=tuple(ref.r)))
     assert sol.status is Status.max_refinements
     assert max(ref.errors(sol.A, sol.V)) <= sol.error_estimate
+
+
+@pytest.mark.parametrize("kernel", ["flat", "hemisphere"])
+@pytest.mark.parametrize("D", [2.0, 3.0])
+@pytest.mark.parametrize("density", [ExponentialDensity(0.6, 0.02, 3.0), ExponentialDensity(0.6, -0.02, 3.0),
+                                     GaussianDensity(0.6, 0.03, 5.0), GaussianDensity(0.6, -0.01, 2.0)],
+                         ids=["exp-dilated", "exp-compacted", "gauss-dilated", "gauss-compacted"])
+def test_closed_form_truncation_bounds_ln_pi_and_is_tight(density, D, kernel):
+    """T in closed form (no scan) where ln p0(phi(r)) is monotone: ln Pi(t^q) <= -40 for every
+    t >= T (on a dense grid to 20 T, the kernel rule of the 65-node level), and T is at most
+    2^(1/8) (the rounding) times 1.1 past the root of ln Pi = -44 (dilated: the one step from
+    the far value) or -40 (compacted: the bound), found by Brent."""
+    from scipy.optimize import brentq
+
+    from shearband.numerics._radial import log_p0_falls
+    from shearband.solvers._quadrature import truncation_radius
+
+    model = Model(D, kernel, FreeVolumeP0(0.99, 0.6, 0.64), density)
+    assert bool(log_p0_falls(model, 1)[0]) == (density.delta_phi > 0)
+    q, a = radial_power(D)
+    n_s = 1 if kernel == "flat" else 33
+    T = truncation_radius(model, q, a, n_s)
+
+    def log_pi(t):
+        return model.log_pi(np.asarray(t, dtype=float) ** q, n_s)
+
+    t = np.geomspace(T, 20.0 * T, 2000)
+    assert np.all(log_pi(t) <= -40.0)
+    # Dilated: one step from the far value to ln Pi = -44; compacted: the bound, ln Pi = -40.
+    level = 44.0 if density.delta_phi > 0 else 40.0
+    root = brentq(lambda s: float(log_pi(np.array([s]))[0]) + level, 1e-6, T)
+    assert root <= T <= 2.0 ** 0.125 * 1.1 * root
+
+
+def test_log_p0_trend_is_known_only_for_monotone_laws():
+    from shearband.model import TableP0
+    from shearband.numerics._radial import log_p0_falls
+
+    law = FreeVolumeP0(0.99, 0.6, 0.64)
+    assert log_p0_falls(Model(3.0, "flat", ConstantP0(0.9), ExponentialDensity(0.6, 0.02, 3.0)), 2).tolist() == [False, False]
+    assert log_p0_falls(Model(3.0, "flat", law, UniformDensity(0.6)), 1).tolist() == [False]
+    table = TableP0((0.5, 0.6, 0.7), (0.999, 0.99, 0.9))
+    assert log_p0_falls(Model(3.0, "flat", table, ExponentialDensity(0.6, 0.02, 3.0)), 1) is None
+
+
+def test_cached_state_is_shared_by_structure_only():
+    """Two models that differ in one number (p0_ref) give bit-identical results whichever is
+    solved first and whatever the caches hold (node sets, level operators, kernel rules and
+    output interpolation matrices are keyed on sizes and points, never on a model)."""
+    from shearband.model._kernels import kernel_nodes
+    from shearband.solvers import _quadrature as quad
+
+    density = GaussianDensity(0.8, 0.03, 2.0)
+    models = [Model(2.0, "hemisphere", FreeVolumeP0(p, 0.8, 0.84), density) for p in (0.7, 0.75)]
+    grid = OutputGrid(r=(0.0, 1.0, 5.0, 30.0, 60.0))
+
+    def solve(m):
+        return Quadrature(rtol=1e-10).solve(m, grid)
+
+    first = [solve(m) for m in models]
+    assert first[0].A != first[1].A and first[0].stats.nodes == first[1].stats.nodes == 257
+    for cached in (quad._level_operators, quad._shifted_nodes, quad._level_sizes, quad._shared_weights,
+                   quad._lagrange_weights, kernel_nodes):
+        cached.cache_clear()
+    second = [solve(m) for m in reversed(models)][::-1]
+    for a, b in zip(first, second):
+        assert (a.A, a.r_half, a.r_1e, a.error_estimate) == (b.A, b.r_half, b.r_1e, b.error_estimate)
+        assert np.array_equal(a.V, b.V) and np.array_equal(a.P, b.P)
+
+
+def test_tail_on_coarse_panels_with_a_nonlocal_kernel_to_relative_accuracy():
+    """The 2-D hemisphere scene (257 nodes, a 129-point kernel rule: tail panels on the 65-node
+    level's nodes, pieces interpolated from their panel): |V/V_ref - 1| <= 1e-12 where
+    1e-12 <= V <= 1e-3, V_ref the same model's K = exp(ln Pi) (its 129-point kernel rule)
+    integrated by QUADPACK to 2e-14 from r outward."""
+    from scipy.integrate import quad
+
+    model = Model(2.0, "hemisphere", FreeVolumeP0(0.7, 0.8, 0.84), GaussianDensity(0.8, 0.03, 2.0))
+    r = np.array([22.0, 31.7, 43.3, 58.9, 71.0, 76.0])
+    sol = Quadrature(rtol=1e-10).solve(model, OutputGrid(r=tuple(r)))
+    assert sol.success and sol.stats.nodes == 257
+
+    def K(x):
+        return float(np.exp(model.log_pi(np.array([x]), 129))[0])
+
+    def integral(lo, hi):
+        return quad(K, lo, hi, epsabs=0.0, epsrel=2e-14, limit=400)[0]
+
+    end = 200.0  # ln Pi(200) ~ -71: the rest is below 1e-30 of every V here
+    A_ref = 1.0 / (integral(0.0, 10.0) + integral(10.0, end))
+    V_ref = np.array([A_ref * integral(x, end) for x in r])
+    assert np.all((V_ref >= 1e-12) & (V_ref <= 1e-3))
+    assert abs(sol.A / A_ref - 1.0) <= 1e-12
+    assert np.max(np.abs(sol.V / V_ref - 1.0)) / 1e-12 <= 1.0
+
+
+def test_end_slope_differentiates_the_interpolant_at_one():
+    """sum_j d_j f_j = p'(1): T_k'(1) = k^2 for every Chebyshev polynomial up to degree n - 1,
+    and the slope of exp(sin 3x) to its interpolation error (65 nodes), against the closed
+    form."""
+    from numpy.polynomial import chebyshev as C
+
+    from shearband.numerics._chebyshev import cc_nodes, end_slope
+
+    for n in (9, 33, 65):
+        x = cc_nodes(n)
+        slopes = [end_slope(n) @ C.chebval(x, np.eye(n)[k]) for k in range(n)]
+        np.testing.assert_allclose(slopes, np.arange(n) ** 2, rtol=1e-12, atol=1e-12)
+    x = cc_nodes(65)
+    exact = 3.0 * np.cos(3.0) * np.exp(np.sin(3.0))
+    assert abs(end_slope(65) @ np.exp(np.sin(3.0 * x)) / exact - 1.0) <= 1e-11

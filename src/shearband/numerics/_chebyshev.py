@@ -18,6 +18,7 @@ __all__ = [
     "chebyshev_plateau",
     "coefficient_matrix",
     "differentiation_matrix",
+    "end_slope",
     "envelope_plateau",
     "gauss_legendre",
     "interpolation_matrix",
@@ -64,6 +65,14 @@ def coefficient_matrix(n: int) -> np.ndarray:
     points (p = sum_k a_k T_k). Written out (no LAPACK/BLAS), so it is bit-identical in every
     process, like :func:`tail_integration_matrix`."""
     return _frozen(_dct_matrix(n))
+
+
+@functools.lru_cache(maxsize=64)
+def end_slope(n: int) -> np.ndarray:
+    """d with sum_j d_j f_j = p'(1), p the interpolant of f at the n extreme points:
+    p'(1) = sum_k a_k T_k'(1) = sum_k k^2 a_k. Written out like :func:`coefficient_matrix`
+    (no LAPACK/BLAS), so it is bit-identical in every process."""
+    return _frozen(np.einsum("k,kj->j", np.arange(n, dtype=float) ** 2, _dct_matrix(n)))
 
 
 @functools.lru_cache(maxsize=16)

@@ -23,6 +23,7 @@ from ..numerics._chebyshev import (
     barycentric_weights,
     cc_nodes,
     coefficient_matrix,
+    end_slope,
     envelope_plateau,
     gauss_legendre,
     tail_integration_matrix,
@@ -550,7 +551,11 @@ def rate_integral(log_pi: Any, t: Any, half_T: Any, q: float, a: float, xp: Any 
         A = 1 / (Integral_0^T g dt + Integral_T^inf g dt)
 
     by the Clenshaw-Curtis tail-integration matrix and the tail asymptote
-    g(T) T / (a |ln Pi(T)|). Written once for numpy and ``xp = jax.numpy`` (the fit's Jacobian).
+    Integral_T^inf g dt = g(T) / |d ln Pi/dt (T)|, exact where ln Pi is linear in t^a beyond T
+    (ln Pi = m t^a + c: uniform p0, and a nonlocal kernel's far field, whose wall layer adds the
+    constant c), with the slope from the interpolant of ln Pi. (The former g(T) T / (a |ln Pi(T)|)
+    assumed c = 0: on the 2-D hemisphere scene it was 1 % off, an error of 1e-11 relative to
+    V = 1e-11.) Written once for numpy and ``xp = jax.numpy`` (the fit's Jacobian).
     """
     g = integrand(log_pi, t, q, a, xp)
     # vecdot (one dot product per row and node, never split across threads), not matmul: a
@@ -565,9 +570,12 @@ def _integrate(tail: Any, g: Any, log_pi: Any, half_T: Any, a: float, xp: Any = 
     """:func:`rate_integral` from the integrand g at the nodes and ``tail``, the
     tail-integration matrix times g."""
     cum = half_T * tail
-    # ln Pi(T) <= -TRUNCATION < 0 by the choice of T, so the asymptote is always defined
-    # (and 0 where Pi(T) underflows).
-    cum = cum + (g[:, -1:] * (2.0 * half_T) / (a * -log_pi[:, -1:]))
+    # ln Pi(T) <= -TRUNCATION < 0 by the choice of T and ln Pi falls there; the slope is held
+    # to at least half the c = 0 one, a (ln Pi(T)) / T, so that the asymptote is always
+    # defined (and 0 where Pi(T) underflows).
+    slope = xp.minimum(xp.vecdot(end_slope(g.shape[1]), log_pi)[:, None] / half_T,
+                       (0.5 * a) * log_pi[:, -1:] / (2.0 * half_T))
+    cum = cum + g[:, -1:] / -slope
     A = 1.0 / cum[:, 0]
     return A, A[:, None] * cum
 
