@@ -424,7 +424,8 @@ def test_end_slope_differentiates_the_interpolant_at_one():
     for n in (9, 33, 65):
         x = cc_nodes(n)
         slopes = [end_slope(n) @ C.chebval(x, np.eye(n)[k]) for k in range(n)]
-        np.testing.assert_allclose(slopes, np.arange(n) ** 2, rtol=1e-12, atol=1e-12)
+        # Errors normalised by the largest slope, (n - 1)^2: the sums cancel terms that size.
+        assert np.max(np.abs(np.array(slopes) - np.arange(n) ** 2)) / (n - 1) ** 2 <= 1e-13
     x = cc_nodes(65)
     exact = 3.0 * np.cos(3.0) * np.exp(np.sin(3.0))
     assert abs(end_slope(65) @ np.exp(np.sin(3.0 * x)) / exact - 1.0) <= 1e-11
