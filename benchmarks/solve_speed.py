@@ -13,11 +13,17 @@ least as accurate. Both are timed in this one process (minimum of repeats after 
 shared machine compare the ratios, not the absolute times). The last lines give quadrature's
 fastest warm time at an error <= 1e-12 (the issue-11 target: <= 50 us) and its ratio to
 solve_bvp at the best accuracy solve_bvp reaches. Run:  python benchmarks/solve_speed.py
+
+``--profile`` prints instead where one warm rtol = 1e-10 solve spends its CPU time
+(``time.process_time``, minimum of repeats): each stage timed alone on the solve's own
+intermediate arrays (docs/benchmarks.md, "Where the quadrature's time goes").
 """
 
 from __future__ import annotations
 
 import sys
+import time
+import timeit
 from pathlib import Path
 
 import numpy as np
@@ -41,9 +47,66 @@ def best_time(fn, repeats: int = 30, warmup: int = 3) -> float:
     return time_call(fn, repeats=repeats, warmup=warmup - 1)[1].best
 
 
+def profile(model, grid) -> None:
+    """The stages of one warm solve, each timed alone (CPU time, minimum of repeats)."""
+    from shearband import _result
+    from shearband.solvers import _quadrature as Q
+
+    def cpu(fn):
+        for _ in range(200):
+            fn()
+        return min(timeit.repeat(fn, number=300, repeat=15, timer=time.process_time)) / 300
+
+    solver = Quadrature(rtol=1e-10)
+    q, a = radial_power(model.dimension)
+    ranges = np.array([model.density.phi_range()])
+    r = np.array(grid.r)
+    T, r_p, exact, _ = Q._scan(model, q, a, 1, ranges)
+    half_T = 0.5 * T[:, None]
+
+    def level():
+        t = half_T * Q._shifted_nodes(65)
+        log_pi = Q._log_pi(model, t, q, a, 1)
+        g = Q.integrand(log_pi, t, q, a)
+        both = np.vecdot(Q._level_operators(65), g[:, None, :])
+        return (log_pi, g, both, *Q._integrate(both[:, :65], g, log_pi, half_T, a))
+
+    log_pi, g, both, A, V = level()
+    sol = solver.solve(model, grid)
+    stages = [
+        ("the whole solve", lambda: solver.solve(model, grid)),
+        ("level loop (_refine), in all", lambda: Q._refine(solver, model, ranges, q, a)),
+        ("  truncation T and ln Pi at the feature radii (_scan)",
+         lambda: Q._scan(model, q, a, 1, ranges)),
+        ("  the level: ln Pi at 65 nodes, g, one 130 x 65 product, A, V", level),
+        ("  coefficient-tail estimate, standardChop (_estimate)",
+         lambda: Q._estimate(both[:, 65:], A, half_T, V, 1e-10)),
+        ("  feature-radius check (_unresolved)",
+         lambda: Q._unresolved(model, q, log_pi, half_T, 1, r_p, exact)),
+        ("band radii r_half, r_1e: Newton (_radii)", lambda: Q._radii(T, A, V, g)),
+        ("V at the output radii (_velocity)", lambda: Q._velocity(model, q, a, T, A, V, 1, r)),
+        ("P at the output radii", lambda: sol.rate(r)),
+        ("phi and p0 at the output radii", lambda: np.exp(model.p0.log_p0(model.density.phi(r)))),
+        ("the Solution (five read-only copies)", lambda: _result.Solution(
+            r=r, V=r, P=r, phi=r, p0=r, A=1.0, r_half=1.0, r_1e=1.0, method="quadrature",
+            status=_result.Status.success, message="", error_estimate=0.0, stats=_result.Stats())),
+        ("one numpy ufunc call on 65 floats (np.exp)", lambda: np.exp(g)),
+        ("one numpy binary operation on 2 floats", lambda: A + A),
+    ]
+    whole = None
+    print("| stage | CPU time (us) | share of the solve |\n| --- | --- | --- |")
+    for name, fn in stages:
+        t = cpu(fn)
+        whole = whole or t
+        print(f"| {name} | {t * 1e6:.1f} | {t / whole:.0%} |")
+
+
 def main() -> None:
     case = sb.load_case(ROOT / "cases" / "dilatancy_exponential_3d.toml")
     model = case.model
+    if "--profile" in sys.argv[1:]:
+        profile(model, OutputGrid(r=RADII))
+        return
     A_ref, V_ref = flat_reference(
         3, lambda r: free_volume_log_p0(exponential_phi(r, 0.6, 0.02, 3.0), 0.99, 0.6, 0.64), RADII
     )

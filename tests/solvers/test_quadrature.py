@@ -356,7 +356,8 @@ def test_log_p0_trend_is_known_only_for_monotone_laws():
     from shearband.numerics._radial import log_p0_falls
 
     law = FreeVolumeP0(0.99, 0.6, 0.64)
-    assert log_p0_falls(Model(3.0, "flat", ConstantP0(0.9), ExponentialDensity(0.6, 0.02, 3.0)), 2).tolist() == [False, False]
+    constant = Model(3.0, "flat", ConstantP0(0.9), ExponentialDensity(0.6, 0.02, 3.0))
+    assert log_p0_falls(constant, 2).tolist() == [False, False]
     assert log_p0_falls(Model(3.0, "flat", law, UniformDensity(0.6)), 1).tolist() == [False]
     table = TableP0((0.5, 0.6, 0.7), (0.999, 0.99, 0.9))
     assert log_p0_falls(Model(3.0, "flat", table, ExponentialDensity(0.6, 0.02, 3.0)), 1) is None
@@ -382,7 +383,7 @@ def test_cached_state_is_shared_by_structure_only():
                    quad._lagrange_weights, kernel_nodes):
         cached.cache_clear()
     second = [solve(m) for m in reversed(models)][::-1]
-    for a, b in zip(first, second):
+    for a, b in zip(first, second, strict=True):
         assert (a.A, a.r_half, a.r_1e, a.error_estimate) == (b.A, b.r_half, b.r_1e, b.error_estimate)
         assert np.array_equal(a.V, b.V) and np.array_equal(a.P, b.P)
 
