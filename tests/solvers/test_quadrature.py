@@ -430,3 +430,21 @@ def test_end_slope_differentiates_the_interpolant_at_one():
     x = cc_nodes(65)
     exact = 3.0 * np.cos(3.0) * np.exp(np.sin(3.0))
     assert abs(end_slope(65) @ np.exp(np.sin(3.0 * x)) / exact - 1.0) <= 1e-11
+
+
+def test_batch_with_both_trends_matches_single_solves():
+    """A stack mixing dilated and compacted layers (ln p0(phi(r)) falling in some scenes, rising
+    in others: both branches of the closed-form T in one stack) and varying phi_inf, with
+    Gaussian and exponential profiles and a nonlocal kernel: every scene bit-identical to its
+    single solve, V in the tail included."""
+    r = np.linspace(0.0, 120.0, 41)
+    for kernel, density in (("flat", ExponentialDensity), ("hemisphere", GaussianDensity)):
+        models = [Model(3.0, kernel, FreeVolumeP0(0.99, 0.6, 0.64), density(phi, d, L))
+                  for phi in (0.58, 0.6) for d in (-0.02, 0.01, 0.03) for L in (0.7, 6.0)]
+        batch = Quadrature(rtol=1e-10).solve_batch(models, r)
+        assert np.any(batch.V < 1e-8)
+        for i, m in enumerate(models):
+            sol = Quadrature(rtol=1e-10).solve(m, OutputGrid(r=tuple(r)))
+            assert (batch.A[i], batch.r_half[i], batch.r_1e[i], batch.error_estimate[i]) == (
+                sol.A, sol.r_half, sol.r_1e, sol.error_estimate)
+            assert np.array_equal(batch.V[i], sol.V) and batch.message[i] == sol.message
