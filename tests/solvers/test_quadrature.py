@@ -228,10 +228,14 @@ def _standard_chop(coeffs, tol):
     return n
 
 
-def test_chebyshev_plateau_is_standard_chops_test(rng):
+def test_envelope_plateau_is_standard_chops_test(rng):
     """Happy exactly when standardChop's cutoff is below n, on 2000 random decaying series with
-    noise plateaus, and never for fewer than 17 coefficients."""
-    from shearband.numerics._chebyshev import chebyshev_plateau
+    noise plateaus (given as their envelopes, scaled at random: the test is scale-invariant), and
+    never for fewer than 17 coefficients."""
+    from shearband.numerics._chebyshev import envelope_plateau
+
+    def envelope(c):
+        return np.maximum.accumulate(np.abs(c)[::-1])[::-1][None, :]
 
     agree = 0
     for _ in range(2000):
@@ -239,10 +243,11 @@ def test_chebyshev_plateau_is_standard_chops_test(rng):
         c = rng.uniform(0.5, 0.99) ** np.arange(n) * rng.uniform(0.5, 1.5, n)
         c += 10 ** rng.uniform(-17, -6) * rng.standard_normal(n)
         tol = 10 ** rng.uniform(-15, -4)
-        agree += bool(chebyshev_plateau(c[None, :], tol)[0]) == (_standard_chop(c, tol) < n)
+        scaled = envelope(c) * 2.0 ** rng.integers(-20, 20)
+        agree += bool(envelope_plateau(scaled, tol)[0]) == (_standard_chop(c, tol) < n)
     assert agree == 2000
-    assert not chebyshev_plateau(np.full((1, 16), 1e-20), 1e-10)[0]
-    assert chebyshev_plateau(np.zeros((1, 17)), 1e-10)[0]
+    assert not envelope_plateau(np.full((1, 16), 1e-20), 1e-10)[0]
+    assert envelope_plateau(np.zeros((1, 17)), 1e-10)[0]
 
 
 def test_levels_double_only_when_the_coefficients_say_so(scene):

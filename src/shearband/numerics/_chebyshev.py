@@ -15,7 +15,6 @@ from numpy.polynomial import chebyshev as C
 __all__ = [
     "barycentric_weights",
     "cc_nodes",
-    "chebyshev_plateau",
     "coefficient_matrix",
     "differentiation_matrix",
     "end_slope",
@@ -82,13 +81,14 @@ def gauss_legendre(m: int) -> tuple[np.ndarray, np.ndarray]:
     return _frozen(x), _frozen(w)
 
 
-def chebyshev_plateau(coeffs: np.ndarray, tol: float) -> np.ndarray:
-    """Whether each row of Chebyshev coefficients (b, n) has converged to ``tol``: (b,) bools.
+def envelope_plateau(env: np.ndarray, tol: float) -> np.ndarray:
+    """Whether each row of Chebyshev coefficients has converged to ``tol``: (b,) bools, from
+    their monotone envelope ``env`` (b, n), env_j = max_{k >= j} |c_k| (not normalised: the test
+    is invariant under a positive scale per row; the caller needs the envelope itself too).
 
     The plateau and decay tests of Chebfun's ``standardChop`` (Aurentz & Trefethen, "Chopping a
-    Chebyshev series", ACM TOMS 43, 2017), vectorised over rows: with the monotone envelope
-    e_j = max_{k >= j} |c_k| / max |c| (j = 1..n), the series has converged when some j has
-    j2 = round(1.25 j + 5) <= n and
+    Chebyshev series", ACM TOMS 43, 2017), vectorised over rows: with e_j = env_j / env_1
+    (j = 1..n), the series has converged when some j has j2 = round(1.25 j + 5) <= n and
 
         e_j2 / e_j > r_j = 3 (1 - log e_j / log tol),
 
@@ -97,13 +97,6 @@ def chebyshev_plateau(coeffs: np.ndarray, tol: float) -> np.ndarray:
     chop the series, is not needed here.) Fewer than 17 coefficients never converge; a zero
     series (envelope floored at 1e-300) always does.
     """
-    return envelope_plateau(np.maximum.accumulate(np.abs(coeffs)[:, ::-1], axis=1)[:, ::-1], tol)
-
-
-def envelope_plateau(env: np.ndarray, tol: float) -> np.ndarray:
-    """:func:`chebyshev_plateau` of coefficients whose monotone envelope max_{k >= j} |c_k|
-    (b, n) is ``env`` (not normalised: the test is invariant under a positive scale per row),
-    for a caller that needs the envelope itself too."""
     b, n = env.shape
     if n < 17:
         return np.zeros(b, dtype=bool)
