@@ -7,6 +7,7 @@ n are every other node of size 2n - 1, which the refinement error estimates rely
 from __future__ import annotations
 
 import functools
+import math
 
 import numpy as np
 from numpy.polynomial import chebyshev as C
@@ -14,9 +15,10 @@ from numpy.polynomial import chebyshev as C
 __all__ = [
     "barycentric_weights",
     "cc_nodes",
-    "chebyshev_plateau",
     "coefficient_matrix",
     "differentiation_matrix",
+    "end_slope",
+    "envelope_plateau",
     "gauss_legendre",
     "interpolation_matrix",
     "tail_integration_matrix",
@@ -64,6 +66,14 @@ def coefficient_matrix(n: int) -> np.ndarray:
     return _frozen(_dct_matrix(n))
 
 
+@functools.lru_cache(maxsize=64)
+def end_slope(n: int) -> np.ndarray:
+    """d with sum_j d_j f_j = p'(1), p the interpolant of f at the n extreme points:
+    p'(1) = sum_k a_k T_k'(1) = sum_k k^2 a_k. Written out like :func:`coefficient_matrix`
+    (no LAPACK/BLAS), so it is bit-identical in every process."""
+    return _frozen(np.einsum("k,kj->j", np.arange(n, dtype=float) ** 2, _dct_matrix(n)))
+
+
 @functools.lru_cache(maxsize=16)
 def gauss_legendre(m: int) -> tuple[np.ndarray, np.ndarray]:
     """The m-point Gauss-Legendre rule on [-1, 1]: (nodes, weights), exact to degree 2m - 1."""
@@ -71,13 +81,14 @@ def gauss_legendre(m: int) -> tuple[np.ndarray, np.ndarray]:
     return _frozen(x), _frozen(w)
 
 
-def chebyshev_plateau(coeffs: np.ndarray, tol: float) -> np.ndarray:
-    """Whether each row of Chebyshev coefficients (b, n) has converged to ``tol``: (b,) bools.
+def envelope_plateau(env: np.ndarray, tol: float) -> np.ndarray:
+    """Whether each row of Chebyshev coefficients has converged to ``tol``: (b,) bools, from
+    their monotone envelope ``env`` (b, n), env_j = max_{k >= j} |c_k| (not normalised: the test
+    is invariant under a positive scale per row; the caller needs the envelope itself too).
 
     The plateau and decay tests of Chebfun's ``standardChop`` (Aurentz & Trefethen, "Chopping a
-    Chebyshev series", ACM TOMS 43, 2017), vectorised over rows: with the monotone envelope
-    e_j = max_{k >= j} |c_k| / max |c| (j = 1..n), the series has converged when some j has
-    j2 = round(1.25 j + 5) <= n and
+    Chebyshev series", ACM TOMS 43, 2017), vectorised over rows: with e_j = env_j / env_1
+    (j = 1..n), the series has converged when some j has j2 = round(1.25 j + 5) <= n and
 
         e_j2 / e_j > r_j = 3 (1 - log e_j / log tol),
 
@@ -86,14 +97,13 @@ def chebyshev_plateau(coeffs: np.ndarray, tol: float) -> np.ndarray:
     chop the series, is not needed here.) Fewer than 17 coefficients never converge; a zero
     series (envelope floored at 1e-300) always does.
     """
-    b, n = coeffs.shape
+    b, n = env.shape
     if n < 17:
         return np.zeros(b, dtype=bool)
     i1, i2 = _plateau_pairs(n)
-    env = np.maximum.accumulate(np.abs(coeffs)[:, ::-1], axis=1)[:, ::-1]
     env = np.maximum(env / np.maximum(env[:, :1], 1e-300), 1e-300)
     e1 = env[:, i1]
-    return np.any(env[:, i2] > e1 * (3.0 - (3.0 / np.log(tol)) * np.log(e1)), axis=1)
+    return np.any(env[:, i2] > e1 * (3.0 - (3.0 / math.log(tol)) * np.log(e1)), axis=1)
 
 
 @functools.lru_cache(maxsize=16)

@@ -8,6 +8,7 @@ iteration for the band radii (:func:`_radii`) serve both.
 from __future__ import annotations
 
 import functools
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -21,13 +22,22 @@ from ..numerics._batch import STATUSES, SolutionBatch, status_code
 from ..numerics._chebyshev import (
     barycentric_weights,
     cc_nodes,
-    chebyshev_plateau,
     coefficient_matrix,
+    end_slope,
+    envelope_plateau,
     gauss_legendre,
     tail_integration_matrix,
 )
 from ..numerics._output import OutputGrid, finish
-from ..numerics._radial import TRUNCATION, band_too_wide, max_log_p0, max_log_p0_stack, radial_power
+from ..numerics._radial import (
+    TRUNCATION,
+    band_too_wide,
+    constant_log_p0,
+    log_p0_falls,
+    max_log_p0,
+    max_log_p0_stack,
+    radial_power,
+)
 from ..numerics._stack import ModelStack, stack_models, take
 from ._base import AbstractSolver
 
@@ -39,8 +49,8 @@ _SUCCESS, _MAXREF, _NONFINITE = (
 )
 _LEVELS = (0.5, float(np.exp(-1.0)))
 _LEVELS_ARRAY = np.array(_LEVELS)
-_LEVEL_ROW = _LEVELS_ARRAY[None, None, :]
-#: Stands in for a zero distance x - x_k in :func:`_radii`'s barycentric sums (see there).
+_LEVEL_COLUMN = _LEVELS_ARRAY[None, :, None]
+#: Stands in for a zero distance to a Gauss point in :func:`_interpolated_piece`'s sums.
 _NODE_HIT = 1e-280
 
 
@@ -108,14 +118,8 @@ class Quadrature(AbstractSolver):
             worst = max_log_p0(model)
         return band_too_wide(model.dimension, worst)
 
-    def _levels(self) -> list[int]:
-        if self.nodes is not None:
-            return [self.nodes]
-        levels, n = [], min(_FIRST_NODES, self.max_nodes)
-        while n <= self.max_nodes:
-            levels.append(n)
-            n = 2 * n - 1
-        return levels
+    def _levels(self) -> tuple[int, ...]:
+        return _level_sizes(self.nodes, self.max_nodes)
 
     def _kernel_size(self, kernel: str, n: int) -> int:
         if kernel == "flat":
@@ -242,6 +246,38 @@ class Quadrature(AbstractSolver):
         )
 
 
+@functools.lru_cache(maxsize=64)
+def _level_sizes(nodes: int | None, max_nodes: int) -> tuple[int, ...]:
+    """The node counts the level loop may try: ``nodes`` alone, or 65, 129, ... up to
+    ``max_nodes``."""
+    if nodes is not None:
+        return (nodes,)
+    levels, n = [], min(_FIRST_NODES, max_nodes)
+    while n <= max_nodes:
+        levels.append(n)
+        n = 2 * n - 1
+    return tuple(levels)
+
+
+@functools.lru_cache(maxsize=64)
+def _level_operators(n: int) -> np.ndarray:
+    """(2n, n): the tail-integration matrix over the coefficient matrix, so that one product
+    with the integrand gives both the cumulative integrals and the Chebyshev coefficients
+    (each row a dot product of its own: the same numbers as two products)."""
+    return _frozen(np.concatenate([tail_integration_matrix(n), coefficient_matrix(n)]))
+
+
+@functools.lru_cache(maxsize=64)
+def _shifted_nodes(n: int) -> np.ndarray:
+    """1 + x_k at the n Chebyshev extreme points: t_k = (T/2) (1 + x_k)."""
+    return _frozen(1.0 + cc_nodes(n))
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
 @dataclass
 class _Refined:
     """Per-scene results of :func:`_refine` (arrays of shape (B,)).
@@ -275,7 +311,7 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
     """
     B = len(phi_ranges)
     n_scan = solver._kernel_size(model.kernel, _FIRST_NODES)
-    T, r_p, exact = _scan(model, q, a, n_scan, phi_ranges)
+    T, r_p, exact, scanned = _scan(model, q, a, n_scan, phi_ranges)
     tol = solver.atol + solver.rtol
     levels = solver._levels()
     # D < 2 with a nonlocal kernel: the kernel rule converges algebraically where the layer is
@@ -285,17 +321,17 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
     # relatively, V at the shared nodes); with ``nodes`` fixed, the level below is (n + 1)/2.
     confirm = model.dimension < 2.0 and model.kernel != "flat"
     if confirm and solver.nodes is not None and solver.nodes > 3:
-        levels = [(solver.nodes + 1) // 2, solver.nodes]
+        levels = ((solver.nodes + 1) // 2, solver.nodes)
     below: tuple[np.ndarray, np.ndarray] | None = None
     rows = np.arange(B)
     half_T = 0.5 * T[:, None]
-    evaluations = (_SCAN + r_p.shape[1]) * n_scan  # the same for every scene still running
+    evaluations = scanned * n_scan  # the same for every scene still running
     probes = np.zeros(B, dtype=np.int64)  # the feature checks, per scene
     parts = []
     prev: tuple[int, np.ndarray] | None = None
     for level, n in enumerate(levels):
         n_s = solver._kernel_size(model.kernel, n)
-        t = half_T * (1.0 + cc_nodes(n))
+        t = half_T * _shifted_nodes(n)
         if prev is not None and prev[0] == n_s:
             # Nested nodes, same kernel rule: only the new (odd) nodes need the model.
             log_pi = np.empty(t.shape)
@@ -306,22 +342,25 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
             log_pi = _log_pi(model, t, q, a, n_s)
             evaluations += n * n_s
         g = integrand(log_pi, t, q, a)
-        A, V = _integrate(g, log_pi, half_T, a)
+        both = np.vecdot(_level_operators(n), g[:, None, :])  # vecdot: see rate_integral
+        A, V = _integrate(both[:, :n], g, log_pi, half_T, a)
         finite = np.isfinite(V).all(axis=1)  # V[:, 0] = A cum[0]: finite V means finite A
         if finite.all():
-            err, happy = _estimate(g, A, half_T, V, tol)
+            err, happy = _estimate(both[:, n:], A, half_T, V, tol)
         else:
             with np.errstate(invalid="ignore", over="ignore"):
-                err, happy = _estimate(g, A, half_T, V, tol)
+                err, happy = _estimate(both[:, n:], A, half_T, V, tol)
             err = np.where(finite, err, np.inf)
         candidate = finite & happy & (err <= tol)
         if candidate.any():
             # Only a level about to be accepted needs the check that it resolves the profile.
             # The scan's ln Pi at the feature radii serves when its kernel rule is this level's.
-            known = exact[rows] if n_s == n_scan else None
+            full = len(rows) == B
+            known = (exact if full else exact[rows]) if n_s == n_scan else None
             miss, count = _unresolved(model, q, log_pi, half_T, n_s,
-                                      r_p if r_p.shape[0] == 1 else r_p[rows], known)
-            probes[rows[candidate]] += count
+                                      r_p if r_p.shape[0] == 1 or full else r_p[rows], known)
+            if count:
+                probes[rows[candidate]] += count
             err = np.where(candidate, np.maximum(err, miss), err)
         if confirm:
             if below is None:
@@ -370,13 +409,14 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
 _SCAN = 64
 
 
-def _estimate(g: np.ndarray, A: np.ndarray, half_T: np.ndarray, V: np.ndarray, tol: float
+def _estimate(coeffs: np.ndarray, A: np.ndarray, half_T: np.ndarray, V: np.ndarray, tol: float
               ) -> tuple[np.ndarray, np.ndarray]:
-    """(error estimate, converged) of one level from the Chebyshev coefficients of its integrand.
+    """(error estimate, converged) of one level from the Chebyshev coefficients ``coeffs``
+    (b, n) of its integrand g.
 
     h_k = A (T/2) c_k(g) are the coefficients of -dV/dx on [-1, 1] (x the Chebyshev variable),
     so dropping the h_k from some k on changes V (wall speeds) and A (relative) by about their
-    size. ``converged`` is Chebfun's test (:func:`chebyshev_plateau`: the coefficients reach a
+    size. ``converged`` is Chebfun's test (:func:`envelope_plateau`: the coefficients reach a
     plateau, or decay, below ``tol``); the estimate is then the tail's size, max |h_k| over the
     last n/8 (at least 3) coefficients. Otherwise the tail is still decaying and the estimate is
     that size times 2 / (1 - rho), rho the decay factor per degree of the envelope over the upper
@@ -384,25 +424,26 @@ def _estimate(g: np.ndarray, A: np.ndarray, half_T: np.ndarray, V: np.ndarray, t
     and the round-off of the n-term sums, eps sqrt(n) (measured: 3e-15 in A at 257 nodes on the
     2-D hemisphere scene, whose coefficients sit at 5e-16).
     """
-    n = g.shape[1]
-    h = np.abs(np.vecdot(coefficient_matrix(n), g[:, None, :])) * (A[:, None] * half_T)
-    env = np.maximum.accumulate(h[:, ::-1], axis=1)[:, ::-1]
-    happy = chebyshev_plateau(env, tol)
-    est = env[:, n - max(3, n // 8)]
+    n = coeffs.shape[1]
+    # The envelope of |c_k(g)|; the scale A T/2 > 0 commutes with it (and with the plateau
+    # test), so only the estimate is scaled.
+    env = np.maximum.accumulate(np.abs(coeffs)[:, ::-1], axis=1)[:, ::-1]
+    happy = envelope_plateau(env, tol)
+    est = env[:, n - max(3, n // 8)] * (A * half_T[:, 0])
     if not happy.all():
         half = n // 2
         rho = (env[:, -1] / np.maximum(env[:, half], 1e-300)) ** (1.0 / (n - 1 - half))
         est = np.where(happy, est, est * 2.0 / (1.0 - np.minimum(rho, 0.99)))
-    return np.maximum(np.maximum(est, V[:, -1]), _EPS * np.sqrt(n)), happy
+    return np.maximum(np.maximum(est, V[:, -1]), _EPS * math.sqrt(n)), happy
 
 
 _EPS = float(np.finfo(float).eps)
 
 
 def _scan(model: Model, q: float, a: float, n_kernel: int, phi_ranges: np.ndarray
-          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(T (B,), the density's feature radii r_p (1 or B, m), ln Pi at r_p (B, m)): one model
-    evaluation for both.
+          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """(T (B,), the density's feature radii r_p (1 or B, m), ln Pi at r_p (B, m), the radii
+    evaluated per scene): one model evaluation for both.
 
     T is :func:`truncation_radius`'s; ln Pi at r_p serves :func:`_unresolved`. Raises
     ``ValueError`` when a scene's band is beyond the float range (:func:`band_too_wide`, the
@@ -412,22 +453,48 @@ def _scan(model: Model, q: float, a: float, n_kernel: int, phi_ranges: np.ndarra
     wide = band_too_wide(model.dimension, float(log_p0.max()))
     if wide is not None:
         raise ValueError(f"quadrature: {wide}")
-    t = (TRUNCATION / -log_p0)[:, None] ** (1.0 / a) * _scan_points()
+    bound = (TRUNCATION / -log_p0) ** (1.0 / a)
     r_p = model.density.feature_radii()
-    B, m = len(t), r_p.shape[1]
-    r = t**q if q != 1.0 else t
-    if m:
-        r = np.concatenate([r, r_p if r_p.shape[0] == B else np.broadcast_to(r_p, (B, m))], axis=1)
-    log_pi = model.log_pi(r, n_kernel)
-    above = log_pi[:, _SCAN - 1::-1] > -(TRUNCATION + 4.0)  # reversed: from the far end
-    # One scan step past the last point above (the first, if none is).
-    index = np.minimum(_SCAN - np.argmax(above, axis=1), _SCAN - 1)
-    index[~above.any(axis=1)] = 0
+    B, m = len(bound), r_p.shape[1]
+    if constant_log_p0(model):
+        # ln p0 is the same everywhere: the bound is where ln Pi reaches -TRUNCATION.
+        T, k = bound, 0
+        log_pi = model.log_pi(r_p if r_p.shape[0] == B else np.broadcast_to(r_p, (B, m)),
+                              n_kernel) if m else np.zeros((B, 0))
+    else:
+        # Decided by the types, not the numbers, so that a stack takes its scenes' branch.
+        falls = log_p0_falls(model, B)
+        if falls is not None:
+            # ln Pi falls with t: from t0, where the far ln p0 gives ln Pi = -TRUNCATION,
+            # T1 = t0 ((TRUNCATION + 4) / -ln Pi(t0))^(1/a) has ln Pi(t) <= -(TRUNCATION + 4)
+            # for every t >= T1 (ln Pi(t) <= t^a <ln p0>(t0^q)): one evaluation, no scan.
+            far = model.p0.log_p0(model.density.phi_inf)  # a number, or (B, 1, 1) in a stack
+            far = far.reshape(B, 1) if np.size(far) == B and np.ndim(far) else np.full((B, 1), far)
+            t = (TRUNCATION / -far) ** (1.0 / a)  # on arrays, as in every stack
+        else:
+            t = bound[:, None] * _scan_points()
+        r = t**q if q != 1.0 else t
+        if m:
+            r = np.concatenate([r, r_p if r_p.shape[0] == B else np.broadcast_to(r_p, (B, m))],
+                               axis=1)
+        log_pi = model.log_pi(r, n_kernel)
+        k = t.shape[1]
+        if falls is not None:
+            # Where ln p0(phi(r)) rises instead, T_b is reached at infinity: T = T_b.
+            T = np.where(falls, np.minimum(
+                t[:, 0] * ((TRUNCATION + 4.0) / -log_pi[:, 0]) ** (1.0 / a), bound), bound)
+        else:
+            # ln Pi scanned on 64 points of [0, T_b]: T one scan step past the last point with
+            # ln Pi > -(TRUNCATION + 4) (4 is a margin for the scan's coarse kernel rule).
+            above = log_pi[:, k - 1::-1] > -(TRUNCATION + 4.0)  # reversed: from the far end
+            index = np.minimum(k - np.argmax(above, axis=1), k - 1)
+            index[~above.any(axis=1)] = 0
+            T = t[np.arange(B), index]
+        log_pi = log_pi[:, k:]
     # Rounded up to a power of 2^(1/8) (a longer domain still truncates safely, and costs at
     # most 9 % in resolution): scenes of a batch then share node sets and interpolation
     # matrices for their output grid.
-    T = np.exp2(np.ceil(8.0 * np.log2(t[np.arange(B), index])) / 8.0)
-    return T, r_p, log_pi[:, _SCAN:]
+    return np.exp2(np.ceil(8.0 * np.log2(T)) / 8.0), r_p, log_pi, k + m
 
 
 @functools.cache
@@ -459,7 +526,7 @@ def _unresolved(model: Model, q: float, log_pi: np.ndarray, half_T: np.ndarray, 
         exact, count = model.log_pi(r_p, n_kernel), m * n_kernel
     x = (r_p ** (1.0 / q) if q != 1.0 else r_p) / half_T - 1.0
     miss = np.abs(_interpolate(log_pi, np.minimum(x, 1.0)) - exact) * np.exp(np.minimum(exact, 0.0))
-    return np.max(np.where(x < 1.0, miss, 0.0), axis=1), count
+    return np.where(x < 1.0, miss, 0.0).max(axis=1), count
 
 
 def _log_pi(model: Model, t: Any, q: float, a: float, n_kernel: int, xp: Any = np) -> Any:
@@ -484,21 +551,31 @@ def rate_integral(log_pi: Any, t: Any, half_T: Any, q: float, a: float, xp: Any 
         A = 1 / (Integral_0^T g dt + Integral_T^inf g dt)
 
     by the Clenshaw-Curtis tail-integration matrix and the tail asymptote
-    g(T) T / (a |ln Pi(T)|). Written once for numpy and ``xp = jax.numpy`` (the fit's Jacobian).
+    Integral_T^inf g dt = g(T) / |d ln Pi/dt (T)|, exact where ln Pi is linear in t^a beyond T
+    (ln Pi = m t^a + c: uniform p0, and a nonlocal kernel's far field, whose wall layer adds the
+    constant c), with the slope from the interpolant of ln Pi. (The former g(T) T / (a |ln Pi(T)|)
+    assumed c = 0: on the 2-D hemisphere scene it was 1 % off, an error of 1e-11 relative to
+    V = 1e-11.) Written once for numpy and ``xp = jax.numpy`` (the fit's Jacobian).
     """
-    return _integrate(integrand(log_pi, t, q, a, xp), log_pi, half_T, a, xp)
-
-
-def _integrate(g: Any, log_pi: Any, half_T: Any, a: float, xp: Any = np) -> tuple[Any, Any]:
-    """:func:`rate_integral` from the integrand g at the nodes."""
-    n = g.shape[1]
+    g = integrand(log_pi, t, q, a, xp)
     # vecdot (one dot product per row and node, never split across threads), not matmul: a
     # scene's numbers then depend neither on the other scenes of its batch nor on the BLAS
     # thread count (a threaded gemv splits its sums; Dask workers run BLAS single-threaded).
-    cum = half_T * xp.vecdot(tail_integration_matrix(n), g[:, None, :])
-    # ln Pi(T) <= -TRUNCATION < 0 by the choice of T, so the asymptote is always defined
-    # (and 0 where Pi(T) underflows).
-    cum = cum + (g[:, -1:] * (2.0 * half_T) / (a * -log_pi[:, -1:]))
+    return _integrate(xp.vecdot(tail_integration_matrix(g.shape[1]), g[:, None, :]), g, log_pi,
+                      half_T, a, xp)
+
+
+def _integrate(tail: Any, g: Any, log_pi: Any, half_T: Any, a: float, xp: Any = np
+               ) -> tuple[Any, Any]:
+    """:func:`rate_integral` from the integrand g at the nodes and ``tail``, the
+    tail-integration matrix times g."""
+    cum = half_T * tail
+    # ln Pi(T) <= -TRUNCATION < 0 by the choice of T and ln Pi falls there; the slope is held
+    # to at least half the c = 0 one, a (ln Pi(T)) / T, so that the asymptote is always
+    # defined (and 0 where Pi(T) underflows).
+    slope = xp.minimum(xp.vecdot(end_slope(g.shape[1]), log_pi)[:, None] / half_T,
+                       (0.5 * a) * log_pi[:, -1:] / (2.0 * half_T))
+    cum = cum + g[:, -1:] / -slope
     A = 1.0 / cum[:, 0]
     return A, A[:, None] * cum
 
@@ -565,7 +642,7 @@ def _interpolation_matrix(n: int, x: np.ndarray) -> np.ndarray:
 #: Below this V (wall speeds) the interpolant of V, accurate to ~1e-16 absolute, is not
 #: accurate relative to V; there V is the tail integral (:func:`_tail_velocity`).
 _TAIL_V = 1e-3
-#: Gauss-Legendre points per piece between neighbouring nodes in :func:`_tail_velocity`.
+#: Gauss-Legendre points per panel of :func:`_tail_velocity`.
 _PANEL_POINTS = 8
 
 
@@ -606,49 +683,93 @@ def _tail_velocity(model: Model, q: float, a: float, n_kernel: int, T: np.ndarra
                    A: np.ndarray, V: np.ndarray, rows: np.ndarray, x: np.ndarray) -> np.ndarray:
     """V at the points x (P,) in [-1, 1] of the scenes ``rows`` (P,), relative to V itself.
 
-        V(x) = A (Integral_x^{x_j} g + sum_{i >= j} Integral_{x_i}^{x_{i+1}} g + tail beyond T)
+        V(x) = A (Integral_x^{e_j} g + sum_{i >= j} Integral_{e_i}^{e_{i+1}} g + tail beyond T)
 
-    with x_j the first node >= x. Each piece is an 8-point Gauss-Legendre sum of positive
-    terms g = q t^(a-1) Pi(t^q), evaluated from the model (ln Pi exact to round-off of
-    |ln Pi| <= ~40, i.e. g relative to itself however small g is), so no piece is a difference
-    of O(1) numbers, unlike V from the Clenshaw-Curtis weights or from the interpolant of V.
-    Between neighbouring nodes ln Pi changes by O(1), where the rule is exact to ~1e-16. Only
-    the panels from each scene's first such point to T are evaluated (the same set whatever the
-    batch); the tail beyond T is V(T) = A g(T) T / (a |ln Pi(T)|) from the nodes.
+    over panels whose edges e_i are the nodes of the 65-node level (every node when n < 65;
+    nested in every finer level), e_j the first edge >= x. Each panel is an 8-point
+    Gauss-Legendre sum of positive terms g = q t^(a-1) Pi(t^q), evaluated from the model (ln Pi
+    exact to round-off of |ln Pi| <= ~40, i.e. g relative to itself however small g is), so no
+    panel is a difference of O(1) numbers, unlike V from the Clenshaw-Curtis weights or from
+    the interpolant of V. Across a panel ln Pi changes by O(1) (it falls by 40 over the 64
+    panels of [0, T]), where the rule is exact to ~1e-16; panels of a finer level's own nodes
+    would cost 2-4x the evaluations for nothing (the regression of the 2-D hemisphere scene,
+    whose kernel rule has 129 points at 257 nodes). The piece from x to e_j is the same rule on
+    [x, e_j]: with the flat kernel from the model, with a kernel rule of n_s > 1 points (a
+    model evaluation n_s times dearer) from ln Pi interpolated (degree 7) from the 8 model
+    values of the panel holding x. Only the panels from each scene's first such panel to T are
+    evaluated (the same set whatever the batch); the tail beyond T is
+    V(T) = A g(T) T / (a |ln Pi(T)|) from the nodes.
     """
     n = V.shape[1]
-    nodes = cc_nodes(n)
-    j = np.searchsorted(nodes, x)
-    first = np.full(len(T), n - 1)
-    np.minimum.at(first, rows, j)
-    scenes = np.nonzero(first < n - 1)[0]
-    counts = (n - 1) - first[scenes]
+    edges = cc_nodes(n)[::max(1, (n - 1) // (_FIRST_NODES - 1))]
+    m = len(edges) - 1  # panels
+    j = np.maximum(np.searchsorted(edges, x), 1)  # x in the panel j - 1 = [e_{j-1}, e_j]
+    interpolated = n_kernel > 1
+    first = np.full(len(T), m)
+    np.minimum.at(first, rows, j - 1 if interpolated else j)
+    scenes = np.nonzero(first < m)[0]
+    counts = m - first[scenes]
+    offsets = np.cumsum(counts) - counts
     p_rows = np.repeat(scenes, counts)
-    p_cols = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts) \
-        + np.repeat(first[scenes], counts)
-    # One Gauss-Legendre evaluation for the whole panels and the pieces from each x.
-    pieces = _gauss(model, q, a, n_kernel, T, np.concatenate([p_rows, rows]),
-                    np.concatenate([nodes[p_cols], x]), np.concatenate([nodes[p_cols + 1], nodes[j]]))
-    panels = np.zeros((len(T), n))
-    panels[p_rows, p_cols] = pieces[:len(p_rows)]
+    p_cols = np.arange(counts.sum()) - np.repeat(offsets - first[scenes], counts)
+    lo, hi = edges[j - 1], edges[j]
+    if interpolated:
+        log_pi, pieces = _gauss(model, q, a, n_kernel, T, p_rows, edges[p_cols], edges[p_cols + 1])
+        own = np.zeros(len(T), dtype=np.intp)
+        own[scenes] = offsets
+        tail = _interpolated_piece(log_pi[own[rows] + (j - 1) - first[rows]], q, a, T[rows],
+                                   lo, hi, x)
+    else:
+        # One Gauss-Legendre evaluation for the panels and the pieces from each x.
+        _, pieces = _gauss(model, q, a, n_kernel, T, np.concatenate([p_rows, rows]),
+                           np.concatenate([edges[p_cols], x]), np.concatenate([edges[p_cols + 1], hi]))
+        pieces, tail = pieces[:len(p_rows)], pieces[len(p_rows):]
+    panels = np.zeros((len(T), m + 1))
+    panels[p_rows, p_cols] = pieces
     # Sums from the far end inward (each scene's own panels only: its numbers do not depend on
-    # its batch); column n - 1 holds the tail beyond T.
+    # its batch); column m holds the tail beyond T.
     panels[:, -1] = V[:, -1] / A
     suffix = np.cumsum(panels[:, ::-1], axis=1)[:, ::-1]
-    return A[rows] * (pieces[len(p_rows):] + suffix[rows, j])
+    return A[rows] * (tail + suffix[rows, j])
+
+
+def _interpolated_piece(f: np.ndarray, q: float, a: float, T: np.ndarray, lo: np.ndarray,
+                        hi: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Integral_x^hi g dt (P,) by the panels' Gauss-Legendre rule on [x, hi], with ln Pi at its
+    points interpolated from ``f`` (P, 8), ln Pi at the rule's points on [lo, hi] (the panel
+    holding x): the barycentric form of the degree-7 interpolant."""
+    xg, wg = gauss_legendre(_PANEL_POINTS)
+    half = 0.5 * (hi - x)
+    points = (0.5 * (hi + x))[:, None] + half[:, None] * xg
+    d = ((points - (0.5 * (hi + lo))[:, None]) / (0.5 * (hi - lo))[:, None])[:, :, None] - xg
+    c = _lagrange_weights(_PANEL_POINTS) / np.where(d == 0.0, _NODE_HIT, d)
+    half_T = 0.5 * T
+    g = integrand(np.vecdot(c, f[:, None, :]) / c.sum(axis=2), half_T[:, None] * (1.0 + points),
+                  q, a)
+    return half_T * half * np.vecdot(g, wg)
+
+
+@functools.lru_cache(maxsize=4)
+def _lagrange_weights(m: int) -> np.ndarray:
+    """Barycentric weights 1 / prod_{j != i} (x_i - x_j) of the m Gauss-Legendre points."""
+    x = gauss_legendre(m)[0]
+    diff = x[:, None] - x[None, :]
+    np.fill_diagonal(diff, 1.0)
+    return _frozen(1.0 / diff.prod(axis=1))
 
 
 def _gauss(model: Model, q: float, a: float, n_kernel: int, T: np.ndarray, rows: np.ndarray,
-           lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Integral g dt (t = T (1 + x) / 2) from x = lo to hi (P,) for the scenes ``rows`` of the
-    stack ``model``, by Gauss-Legendre on the model's own g (see :func:`_tail_velocity`)."""
+           lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(ln Pi at the rule's points (P, 8), Integral g dt (P,)), t = T (1 + x) / 2, from x = lo
+    to hi (P,) for the scenes ``rows`` of the stack ``model``, by Gauss-Legendre on the model's
+    own g (see :func:`_tail_velocity`)."""
     xg, wg = gauss_legendre(_PANEL_POINTS)
     half = 0.5 * (hi - lo)
     half_T = 0.5 * T[rows]
     t = half_T[:, None] * (1.0 + ((0.5 * (hi + lo))[:, None] + half[:, None] * xg))
     sub = take(model, rows) if len(T) > 1 else model
-    g = integrand(_log_pi(sub, t, q, a, n_kernel), t, q, a)
-    return half_T * half * np.vecdot(g, wg)
+    log_pi = _log_pi(sub, t, q, a, n_kernel)
+    return log_pi, half_T * half * np.vecdot(integrand(log_pi, t, q, a), wg)
 
 
 def _radii(T: np.ndarray, A: np.ndarray, V: np.ndarray, g: np.ndarray) -> np.ndarray:
@@ -657,38 +778,40 @@ def _radii(T: np.ndarray, A: np.ndarray, V: np.ndarray, g: np.ndarray) -> np.nda
 
     Each root is bracketed by the node values and started by linear interpolation on the
     bracket; Newton steps, clamped to the bracket, take the slope from the interpolant of
-    -dV/dx = A (T/2) g (no new model evaluations). Both interpolants come from one set of
-    barycentric terms. Iterates are in x in [-1, 1].
+    -dV/dx = A (T/2) g (no new model evaluations). In the barycentric form both interpolants
+    share the denominator sum_k w_k / (x - x_k), which cancels from the Newton step
+    (p(V) - level) / p(-dV/dx): one sum of each per step. Iterates are in x, kept one ulp
+    inside the bracket, so that x - x_k is never 0 (a root on a node is then found within an
+    ulp of it). Three steps are taken by every root (from the linear start they leave ~1e-16
+    of the bracket); only a root whose third step still moved it by more than 1e-9 (1 + |x|)
+    goes on, alone, so a scene's radii do not depend on the other scenes of its batch.
     """
     b, n = V.shape
     nodes = cc_nodes(n)
-    values = np.empty((b, 1, 3, n))  # V, -dV/dx and 1 (for the barycentric denominator)
-    values[:, 0, 0] = V
-    values[:, 0, 1] = g * (0.5 * A * T)[:, None]
-    values[:, 0, 2] = 1.0
-    k = np.minimum(np.maximum(np.argmax(V[:, :, None] <= _LEVEL_ROW, axis=1), 1), n - 1)  # (b, 2)
+    k = np.minimum(np.maximum((V[:, None, :] <= _LEVEL_COLUMN).argmax(axis=2), 1), n - 1)  # (b, 2)
     i = np.arange(b)[:, None]
     lo, hi, v_lo, v_hi = nodes[k - 1], nodes[k], V[i, k - 1], V[i, k]
-    x = lo + (v_lo - _LEVELS_ARRAY) * (hi - lo) / (v_lo - v_hi)
+    lo, hi = np.nextafter(lo, hi), np.nextafter(hi, lo)
+    x = np.minimum(np.maximum(lo + (v_lo - _LEVELS_ARRAY) * (hi - lo) / (v_lo - v_hi), lo), hi)
+    values = np.empty((b, 2, 2, n))  # per root: V - level and -dV/dx at the nodes
+    values[:, :, 0] = V[:, None, :] - _LEVEL_COLUMN
+    values[:, :, 1] = (g * (0.5 * A * T)[:, None])[:, None, :]
     weights = barycentric_weights(n)
     running = None
-    for _ in range(8):
-        d = x[:, :, None] - nodes
-        # An iterate on a node (within round-off of a root there, or clamped to a bracket end):
-        # that node's term outweighs the others by ~1e280 and the sums return its values to
-        # round-off, with no 0/0.
-        d[d == 0.0] = _NODE_HIT
-        p = np.vecdot((weights / d)[:, :, None, :], values)  # (b, 2, 3); vecdot: see rate_integral
-        step = (p[:, :, 0] - _LEVELS_ARRAY * p[:, :, 2]) / p[:, :, 1]
-        new = np.minimum(np.maximum(x + step, lo), hi)
+    for it in range(12):
+        p = np.vecdot((weights / (x[:, :, None] - nodes))[:, :, None, :], values)
+        new = np.minimum(np.maximum(x + p[:, :, 0] / p[:, :, 1], lo), hi)
+        if it < 2:
+            x = new
+            continue
         # Quadratic convergence: after a step of 1e-9 the error is ~ 1e-18 / width, far below
-        # round-off. Each root stops on its own, so a scene's radii do not depend on the other
-        # scenes of its batch.
+        # round-off.
+        moved = np.abs(new - x) > 1e-9 * (1.0 + np.abs(new))
         if running is None:
-            x, running = new, np.abs(step) > 1e-9 * (1.0 + new)
+            x, running = new, moved
         else:
             x = np.where(running, new, x)
-            running &= np.abs(step) > 1e-9 * (1.0 + x)
+            running &= moved
         if not running.any():
             break
     return 0.5 * T[:, None] * (1.0 + x)
@@ -701,10 +824,13 @@ def truncation_radius(model: Model, q: float, a: float, n_kernel: int,
     ``phi_ranges`` (B, 2) holds each scene's smallest and largest packing fraction (an array
     of B radii is returned); None means the one scene ``model`` (a float is returned). The least
     negative ln p0 the density can reach, m_max, bounds ln Pi(t^q) <= t^a m_max, so
-    T_b = (TRUNCATION / -m_max)^(1/a) is safe. Where the loosest packing sits near the wall only,
-    T_b is much longer than the band; ln Pi is then scanned on 64 points of [0, T_b] and T
-    set one scan step past the last point with ln Pi > -(TRUNCATION + 4) (4 is a margin for the
-    scan's coarse kernel rule), then rounded up to a power of 2^(1/8).
+    T_b = (TRUNCATION / -m_max)^(1/a) is safe. Where ln p0(phi(r)) is known to rise with r
+    (or to be constant, :func:`~shearband.numerics._radial.log_p0_falls`), m_max is the far
+    value and T = T_b. Where it is known to fall (a dilated wall layer), T_b is much longer than
+    the band; then, in closed form, T = t0 ((TRUNCATION + 4) / -ln Pi(t0))^(1/a), t0 where the
+    far ln p0 gives -TRUNCATION: ln Pi <= -(TRUNCATION + 4) beyond it. Otherwise (tables) ln Pi
+    is scanned on 64 points of [0, T_b] and T set one scan step past the last point with
+    ln Pi > -(TRUNCATION + 4). T is then rounded up to a power of 2^(1/8).
     """
     if phi_ranges is None:
         return float(truncation_radius(model, q, a, n_kernel,
