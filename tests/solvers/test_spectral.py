@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 
 from shearband import Status
-from shearband.numerics._newton import newton_solver
 from shearband.solvers import METHODS, select_method
 
 from ._coupled_cases import (
@@ -57,18 +56,6 @@ def test_routes_named_in_message():
     assert "route: collocation Newton with smoothing" in smooth.message
 
 
-def test_compiled_once_per_configuration():
-    c = case("dilatancy_coupled_smoothed_3d")
-    solver = METHODS["spectral"](nodes=49)
-    solver.solve(c.model, GRID)
-    before = newton_solver.cache_info()
-    other = case("dilatancy_coupled_smoothed_3d", density__delta_phi=0.015,
-                 density__rate_scale=0.07)
-    solver.solve(other.model, GRID)
-    after = newton_solver.cache_info()
-    assert after.misses == before.misses and after.hits > before.hits
-
-
 def test_auto_selects_spectral_for_coupled_and_analytic_for_uniform():
     assert select_method(case("dilatancy_coupled_smoothed_3d").model)[0] == "spectral"
     assert select_method(case("dilatancy_coupled_2d", density__delta_phi=0.0).model)[0] == (
@@ -97,37 +84,6 @@ def test_bad_options():
         METHODS["spectral"](node=33)
     with pytest.raises(ValueError, match="nodes = 40"):
         METHODS["spectral"](nodes=40)
-
-
-def test_newton_core_vmaps_over_parameters():
-    # The compiled core is a pure function of (phi0, params): a batch of parameter sets solves
-    # in one vmapped call, each as it would alone (what a sweep helper relies on).
-    import jax
-    import jax.numpy as jnp
-
-    from shearband.numerics._coupled import (
-        coupled_grid,
-        coupled_power,
-        first_guess,
-        kernel_size,
-        truncation,
-    )
-    from shearband.numerics._newton import grid_arrays, model_params
-
-    model = case("dilatancy_coupled_smoothed_3d").model
-    T, (q, _), n = truncation(model), coupled_power(model), 49
-    m = kernel_size(model.kernel, n)
-    newton = newton_solver(n, m, model.dimension, model.kernel, q, type(model.p0), True)
-    grid = coupled_grid(n, m, model.dimension, model.kernel, q)
-    phi0, arrays = first_guess(model, grid, T), grid_arrays(grid)
-    singles = [model_params(model, T, d) for d in (0.01, 0.02)]
-    batch = jax.tree.map(lambda *xs: jnp.stack(xs), *singles)
-    out = jax.vmap(newton, in_axes=(None, 0, None))(phi0, batch, arrays)
-    assert bool(np.all(out["converged"]))
-    for phi, A, params in zip(out["phi"], out["A"], singles, strict=True):
-        alone = newton(phi0, params, arrays)
-        np.testing.assert_allclose(phi, alone["phi"], rtol=0, atol=1e-12)
-        assert abs(A - alone["A"]) <= 1e-12 * abs(alone["A"])
 
 
 @pytest.mark.parametrize(("dimension", "rtol"), [(1.5, 1e-6), (2.5, RTOL)])

@@ -1,40 +1,49 @@
-"""The JAX core of the ``spectral`` solver: the collocation residual and its Newton iteration.
+"""The Newton core of the ``spectral`` solver: the collocation residual, its analytic Jacobian, LU.
 
-Pure functions of ``(phi0, params)`` for one static configuration (n, m, D, kernel, q, p0 law class,
-smoothed or not), jitted once per configuration and cached here, so repeated solves and a later
-``jax.vmap`` over ``params`` do not recompile. ``params`` is a pytree of floats:
-``{"p0": {law fields}, "density": {CoupledDensity fields}, "T": T}``.
+numpy and LAPACK only (no compile, nothing to trace): at the 33-257 nodes of a level the work is
+a handful of small dense products and one LU factorisation, and a jitted JAX loop measured 3-4x
+slower per iteration than this at 129 nodes besides its seconds of compile per configuration
+(docs/benchmarks.md, "Where the coupled solve's time goes"). ``model_params`` (the physical
+parameters as a pytree of floats) stays here for the JAX users of the same equations
+(continuation, shooting).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+from dataclasses import dataclass
 from typing import Any
 
-from .._jax import jax_modules
+import numpy as np
+
 from ..model import CoupledDensity, Model
 from ._coupled import (
     CoupledGrid,
-    collocation_residual,
-    interpolated,
-    mean_log_p0_at_nodes,
     node_rates,
     smoothing_operator,
     smoothing_weight,
 )
+from ._radial import TRUNCATION
 
-__all__ = ["MAX_NEWTON", "STEP_TOL", "grid_arrays", "model_params", "newton_solver"]
+__all__ = ["MAX_NEWTON", "STEP_TOL", "NewtonResult", "collocation_newton", "collocation_system",
+           "model_params"]
 
 #: Newton stops when the largest update of phi falls below this (phi is O(1)).
 STEP_TOL = 1e-13
-#: A step below this that shrinks by less than 10x marks the round-off floor (converged).
+#: A full Newton step below this that shrinks by less than 10x marks the round-off floor.
 STALL_TOL = 1e-9
 MAX_NEWTON = 40
+#: A step that shrinks by less than this factor against the last one refreshes the Jacobian;
+#: otherwise its LU factors are reused (chord steps, which then converge at least this fast).
+REFRESH = 0.05
+#: Central-difference step of d ln p0 / d phi (phi is O(1); the laws are smooth). Its relative
+#: error of ~1e-12 only touches the Jacobian, never the residual that decides the answer.
+DIFF_PHI = 1e-6
 
 
 def model_params(model: Model, T: float, delta_phi: float | None = None) -> dict[str, Any]:
-    """The physical parameters of ``model`` as the pytree the compiled functions take."""
+    """The physical parameters of ``model`` as the pytree the JAX users of the equations take."""
     density = model.density
     assert isinstance(density, CoupledDensity)
     fields = {f.name: float(getattr(density, f.name)) for f in dataclasses.fields(density)}
@@ -45,97 +54,190 @@ def model_params(model: Model, T: float, delta_phi: float | None = None) -> dict
     return {"p0": law, "density": fields, "T": float(T)}
 
 
-#: The array fields of a CoupledGrid, passed to the compiled solver as arguments (so that a new
-#: node map is new data, not a new compile); the rest of the grid is static.
-GRID_ARRAYS = ("x", "xi", "interp", "s", "w", "cum", "d1", "d2", "r_pow")
+@dataclass(frozen=True, eq=False)
+class _Operators:
+    """The T-dependent, phi-independent pieces of one level's residual and Jacobian."""
 
-
-@functools.lru_cache(maxsize=32)
-def grid_arrays(grid: CoupledGrid) -> dict[str, Any]:
-    """The arrays of ``grid`` that ``newton_solver``'s function takes as its third argument, as
-    JAX arrays (cached per grid, itself cached: the (n, m, n) interpolation tensor is copied to
-    the device once, not at every solve)."""
-    _, jnp = jax_modules()
-    return {name: jnp.asarray(getattr(grid, name)) for name in GRID_ARRAYS}
+    L: np.ndarray | None
+    """:func:`smoothing_operator` (None without smoothing)."""
+    row_weight: np.ndarray
+    """d R_i / d phi_ss(P_i): q^2 t^(2q-1) inside and 0 on the boundary rows (smoothed), or -1."""
+    t_a: np.ndarray
+    """t^a = N_g at the nodes: d ln Pi_i / d mlp_i."""
+    dI: np.ndarray
+    """d I / d Pi_i, I = Integral_0^T g dt + tail, g = q t^(a-1) Pi (Clenshaw-Curtis, tail)."""
+    K_scale: np.ndarray
+    """K_i / Pi_i = r_i^(D-2) (the wall node's limit is applied separately)."""
+    interp: np.ndarray
+    """The (n m, n) interpolation to the kernel points."""
 
 
 @functools.lru_cache(maxsize=64)
-def newton_solver(n: int, m: int, dimension: float, kernel: str, q: float, law_cls: type,
-                  smoothed: bool):
-    """The jitted ``newton(phi0, params, arrays) -> dict``: phi, iterations, converged, residual,
-    floor (round-off level of phi), and A, V, P at the nodes; ``arrays`` = ``grid_arrays(grid)``
-    of the n-node grid of this configuration, on any node map.
+def _operators(grid: CoupledGrid, T: float, smoothing: float) -> _Operators:
+    """The pieces of :func:`node_rates` and :func:`collocation_residual` that do not depend on phi
+    (cached per level configuration and T, so that a Newton step is a dozen vector operations)."""
+    t = 0.5 * T * grid.xi
+    g0 = grid.q * t ** (grid.a - 1.0)  # as in node_rates (a >= 1)
+    dI = 0.5 * T * grid.cum[0] * g0
+    dI[-1] += g0[-1] * T / (grid.a * TRUNCATION)
+    if smoothing > 0.0:
+        L = smoothing_operator(grid, smoothing, T)
+        row_weight = np.zeros(grid.n)
+        row_weight[1:-1] = smoothing_weight(grid, T)[1:-1]
+    else:
+        L, row_weight = None, -np.ones(grid.n)
+    out = _Operators(L=L, row_weight=row_weight, t_a=t**grid.a, dI=dI,
+                     K_scale=(0.5 * T) ** (grid.q * (grid.dimension - 2.0)) * grid.r_pow,
+                     interp=grid.interp.reshape(grid.n * grid.m, grid.n))
+    for arr in (row_weight, out.t_a, dI, out.K_scale) + (() if L is None else (L,)):
+        arr.setflags(write=False)
+    return out
 
-    Residual R(phi) (n equations for the n node values):
+
+@dataclass(frozen=True)
+class NewtonResult:
+    """One collocation Newton solve: the node values and how it went."""
+
+    phi: np.ndarray
+    converged: bool
+    iterations: int
+    jacobians: int
+    """LU factorisations (the rest of the iterations were chord steps)."""
+    evaluations: int
+    """ln p0 evaluations (the residuals' and the Jacobians' central differences)."""
+    residual: float
+    floor: float
+    """The round-off level of phi: the last step, or the unweighted equation's residual."""
+    A: float
+    V: np.ndarray
+    P: np.ndarray
+
+
+def _density(model: Model, delta_phi: float | None) -> CoupledDensity:
+    density = model.density
+    assert isinstance(density, CoupledDensity)
+    if delta_phi is None:
+        return density
+    return dataclasses.replace(density, delta_phi=float(delta_phi))
+
+
+def collocation_system(model: Model, grid: CoupledGrid, T: float,
+                       delta_phi: float | None = None):
+    """(residual, jacobian) of the collocation equations at the n nodes of ``grid``.
+
+    ``residual(phi) -> (state, R)``; ``jacobian(state) -> dR/dphi`` (n x n) at the same phi.
+    Residual (``_coupled.collocation_residual`` term for term, from operators cached per level;
+    A eliminated as A = 1 / Integral K):
       smoothing = 0:  R_i = phi_i - phi_ss(P_i[phi])
-      smoothing > 0:  R_i = smoothing^2 phi''(r_i) - phi_i + phi_ss(P_i[phi]) at interior nodes
-                      (times q^2 t_i^(2q-2), see ``smoothing_operator``), R_0 = phi'(0),
+      smoothing > 0:  R_i = q^2 t_i^(2q-1) (smoothing^2 phi''(r_i) - phi_i + phi_ss(P_i[phi]))
+                      at interior nodes, R_0 = d^q phi / dt^q (0) (phi'(0) = 0),
                       R_{n-1} = smoothing phi'(T) + phi(T) - phi_inf (decaying mode only).
-    A is eliminated (A = 1 / Integral K). The Jacobian is exact, by JAX autodiff split along the
-    chain rule: R depends on phi directly and through the kernel averages
-    mlp_i = sum_j w_j ln p0(phi(s_j r_i)); d mlp / d phi = sum_j w_j ln p0'(u_ij) E[i, j, :]
-    costs n m n, whereas jacfwd through the (n m, n) interpolation would cost n times more.
+    Jacobian, analytic along the chain rule (phi dimensionless, P in 1/tau0):
+      mlp_i = sum_j w_j ln p0(phi(s_j r_i)),  M = d mlp / d phi = sum_j w_j ln p0'(u_ij) E[i, j, :]
+      ln Pi_i = t_i^a mlp_i,  P_i = A K_i,  A = 1 / I,  I = sum_i dI_i Pi_i
+      dP / dphi = diag(P t^a) M - P (A (dI Pi t^a) M)^T   (a rank-one correction through A)
+      dR / dphi = L + diag(row weight phi_ss'(P)) dP / dphi   (L the smoothing operator, or I)
+    with the wall row's target held (D != 2: P(0) = 0 or infinite); ln p0' by central
+    differences (``DIFF_PHI``). ``delta_phi`` replaces the density's (continuation).
     """
-    jax, jnp = jax_modules()
-    static = {"n": n, "m": m, "dimension": dimension, "kernel": kernel, "q": q,
-              "a": q * (dimension - 1.0), "node_map": None}
+    density = _density(model, delta_phi)
+    p0, n, m, smoothed = model.p0, grid.n, grid.m, density.smoothing > 0.0
+    ops = _operators(grid, float(T), float(density.smoothing) if smoothed else 0.0)
+    D = grid.dimension
+    # The wall row's target for D != 2 (P(0) = 0 or infinite), as in node_rates.
+    wall_phi = density.phi_inf if D > 2.0 else density.phi_inf - density.delta_phi
+    far = np.zeros(n)
+    far[-1] = -density.phi_inf
 
-    def parts(params):
-        return law_cls(**params["p0"]), CoupledDensity(**params["density"]), params["T"]
+    def residual(phi):
+        u = ops.interp @ phi
+        lp = p0.log_p0(u)
+        mlp = lp if m == 1 else lp.reshape(n, m) @ grid.w
+        Pi = np.exp(ops.t_a * mlp)
+        A = 1.0 / (ops.dI @ Pi)
+        P = A * ops.K_scale * Pi
+        if D != 2.0:
+            P[0] = 0.0  # finite in the Jacobian's state; its row is held there
+        target = density.phi_ss(P)
+        if D != 2.0:
+            target[0] = wall_phi
+        R = ops.L @ phi + ops.row_weight * target + far if smoothed else phi - target
+        return (u, Pi, A, P), R
 
-    def residual(phi, mlp, params, grid):
-        p0, density, T = parts(params)
-        return collocation_residual(phi, mlp, p0, density, T, grid, smoothed, jnp)
-
-    jac_parts = jax.jacfwd(residual, argnums=(0, 1))
-
-    def full_residual(phi, params, grid):
-        p0, _, _ = parts(params)
-        return residual(phi, mean_log_p0_at_nodes(phi, grid, p0, jnp), params, grid)
-
-    def step(phi, params, grid):
-        p0, _, _ = parts(params)
-        u = interpolated(phi, grid, jnp)
-        logp, dlogp = jax.jvp(lambda v: p0.log_p0(v, jnp), (u,), (jnp.ones_like(u),))
-        mlp = logp @ grid.w
-        R = residual(phi, mlp, params, grid)
-        J_phi, J_mlp = jac_parts(phi, mlp, params, grid)
-        dmlp = jnp.einsum("ij,ijk->ik", dlogp * grid.w, grid.interp)
-        delta = jnp.linalg.solve(J_phi + J_mlp @ dmlp, -R)
-        return phi + delta, jnp.max(jnp.abs(delta))
-
-    def newton(phi0, params, arrays):
-        grid = CoupledGrid(**static, **arrays)
-
-        def cond(state):
-            _, k, last, prev = state
-            # Stop at STEP_TOL, or when a small step no longer shrinks quadratically: the
-            # iteration has reached the round-off floor of the collocation matrices.
-            stalled = (last < STALL_TOL) & (last > 0.1 * prev)
-            return (k < MAX_NEWTON) & (last > STEP_TOL) & ~stalled & jnp.isfinite(last)
-
-        def body(state):
-            phi, k, last, _ = state
-            phi, new = step(phi, params, grid)
-            return phi, k + 1, new, last
-
-        one = jnp.asarray(1.0)
-        phi, k, last, prev = jax.lax.while_loop(cond, body, (phi0, 0, one, one))
-        res = jnp.max(jnp.abs(full_residual(phi, params, grid)))
-        converged = (last <= STEP_TOL) | ((last < STALL_TOL) & (last > 0.1 * prev))
-        p0, density, T = parts(params)
-        rates = node_rates(phi, grid, p0, density, T, jnp)
-        # The round-off floor of the collocation equations (it grows like n^4 for phi'' rows):
-        # the residual of the unweighted equation, which bounds the phi error, as
-        # |(smoothing^2 d^2/dr^2 - 1)^-1| <= 1.
-        if smoothed:
-            w = smoothing_weight(grid, T)[1:-1]
-            L = smoothing_operator(grid, density.smoothing, T, jnp)
-            eq = (L @ phi)[1:-1] / w + rates.phi_target[1:-1]
+    def jacobian(state):
+        u, Pi, A, P = state
+        dlp = (p0.log_p0(u + DIFF_PHI) - p0.log_p0(u - DIFF_PHI)) * (0.5 / DIFF_PHI)
+        E = grid.interp
+        if m == 1:
+            M = (dlp * grid.w[0])[:, None] * E[:, 0, :]
         else:
-            eq = phi - rates.phi_target
-        floor = jnp.maximum(last, jnp.max(jnp.abs(eq)))
-        return {"phi": phi, "iterations": k, "converged": converged & jnp.isfinite(res),
-                "residual": res, "floor": floor, "A": rates.A, "V": rates.V, "P": rates.P}
+            M = np.matmul((dlp.reshape(n, m) * grid.w)[:, None, :], E)[:, 0, :]
+        dss = -density.delta_phi * density.rate_scale / (P + density.rate_scale) ** 2
+        rows = ops.row_weight * dss * P
+        if D != 2.0:
+            rows[0] = 0.0  # the wall target is held
+        J = (rows * ops.t_a)[:, None] * M - np.outer(rows, A * (ops.dI * Pi * ops.t_a) @ M)
+        if ops.L is None:
+            J[np.diag_indices(n)] += 1.0
+        else:
+            J += ops.L
+        return J
 
-    return jax.jit(newton)
+    return residual, jacobian
+
+
+def collocation_newton(model: Model, grid: CoupledGrid, T: float, phi0: np.ndarray,
+                       delta_phi: float | None = None) -> NewtonResult:
+    """Solve the collocation equations R(phi) = 0 (:func:`collocation_system`) by Newton's method.
+
+    LU by LAPACK; the factors are reused while steps shrink by at least ``REFRESH`` (chord
+    steps), refreshed otherwise. Stops at a step of at most ``STEP_TOL``, or at the round-off
+    floor (a full step below ``STALL_TOL`` that shrinks by less than 10x); not converged after
+    ``MAX_NEWTON`` steps or at a non-finite value. Starts from ``phi0``.
+    """
+    from scipy.linalg.lapack import dgetrf, dgetrs
+
+    residual, jacobian = collocation_system(model, grid, T, delta_phi)
+    density = _density(model, delta_phi)
+    n, m, smoothed = grid.n, grid.m, density.smoothing > 0.0
+    ops = _operators(grid, float(T), float(density.smoothing) if smoothed else 0.0)
+    phi = np.array(phi0, dtype=float)
+    k = jacobians = 0
+    step = last = np.inf
+    lu = None
+    fresh = converged = False
+    with np.errstate(all="ignore"):  # a wild iterate shows up as a non-finite step below
+        state, R = residual(phi)
+        while k < MAX_NEWTON:
+            if lu is None:
+                lu = dgetrf(jacobian(state), overwrite_a=True)
+                jacobians += 1
+                fresh = True
+            delta = dgetrs(lu[0], lu[1], R)[0]
+            step, last = float(np.max(np.abs(delta))), step
+            if not np.isfinite(step):
+                break
+            phi = phi - delta
+            k += 1
+            state, R = residual(phi)
+            if step <= STEP_TOL or (fresh and step < STALL_TOL and step > 0.1 * last):
+                converged = True
+                break
+            fresh = False
+            if step > REFRESH * last:
+                lu = None
+        res = float(np.max(np.abs(R)))
+        rates = node_rates(phi, grid, model.p0, density, T)
+    converged = converged and np.isfinite(res)
+    # The round-off floor of the collocation equations (it grows like n^4 for phi'' rows): the
+    # residual of the unweighted equation, which bounds the phi error, as
+    # |(smoothing^2 d^2/dr^2 - 1)^-1| <= 1.
+    if smoothed:
+        target = np.asarray(rates.phi_target)
+        eq = (ops.L @ phi)[1:-1] / ops.row_weight[1:-1] + target[1:-1]
+    else:
+        eq = phi - np.asarray(rates.phi_target)
+    floor = max(step if np.isfinite(step) else np.inf, float(np.max(np.abs(eq))))
+    return NewtonResult(phi=phi, converged=bool(converged), iterations=k, jacobians=jacobians,
+                        evaluations=(k + 1 + 2 * jacobians) * n * m, residual=res, floor=floor,
+                        A=float(rates.A), V=np.asarray(rates.V), P=np.asarray(rates.P))

@@ -75,17 +75,17 @@ class Spectral(AbstractSolver):
     kernel rule of max(8, (n+1)/2) points in u = s^(1/q) (``_coupled.coupled_kernel_rule``:
     phi(s r) = phi(u t) is analytic in u, also at D < 2); smoothing > 0 by Chebyshev
     differentiation matrices with the rows phi'(0) = 0 and smoothing phi'(T) + phi(T) = phi_inf
-    (the decaying mode: P(T) ~ 0). Newton with the exact Jacobian from JAX autodiff (float64),
-    compiled once per (n, kernel nodes, D, kernel, q, law) with the physical parameters as
-    arguments (``_newton.newton_solver``); when a plain Newton solve fails, continuation in
-    delta_phi (2, 4, ..., 32 steps). Error estimate: the Chebyshev coefficient tail of V and phi
+    (the decaying mode: P(T) ~ 0). Newton in numpy with the Jacobian assembled analytically
+    (chain rule through the kernel averages and A) and LAPACK LU, its factors reused as chord
+    steps while they converge fast (``_newton.collocation_newton``: no compile); when a plain
+    Newton solve fails, continuation in delta_phi (2, 4, ..., 32 steps). Error estimate: the Chebyshev coefficient tail of V and phi
     (``_levels``); n grows (33, 49, 65, 97, ...; the coefficients' decay rate predicts the next
     n) until the estimate is at most atol + rtol. Order: spectral (geometric in n for analytic
     profiles).
 
     Flat kernel with smoothing = 0 (the rate is local): the pointwise route, in numpy on the same
     nodes and equations. Newton on all node values at once, whose Jacobian is diagonal plus rank
-    one (``_pointwise_newton``: O(n) per step, no compile); where it does not converge or reaches
+    one (``_pointwise_newton``: O(n) per step); where it does not converge or reaches
     an unstable local root, the bracketed route (``_pointwise_bracketed``: a bracketed root of
     the local equation at each node inside Brent's method on A), as robust as before.
 
@@ -137,34 +137,22 @@ def _pointwise(model: Model) -> bool:
 def _newton_level(model: Model, T: float, n: int, previous: Level | None,
                   node_map: NodeMap) -> Level:
     """One collocation Newton solve at n nodes (continuation in delta_phi if plain Newton fails)."""
-    from ..numerics._newton import grid_arrays, model_params, newton_solver
+    from ..numerics._newton import collocation_newton
 
     density = model.density
     assert isinstance(density, CoupledDensity)
     q, _ = coupled_power(model)
-    m = kernel_size(model.kernel, n)
-    grid = coupled_grid(n, m, model.dimension, model.kernel, q, node_map)
-    solver = newton_solver(n, m, model.dimension, model.kernel, q, type(model.p0),
-                           density.smoothing > 0.0)
-    arrays = grid_arrays(grid)
-
-    def newton(phi0, params):
-        return solver(phi0, params, arrays)
-
+    grid = coupled_grid(n, kernel_size(model.kernel, n), model.dimension, model.kernel, q, node_map)
     guess = (first_guess(model, grid, T) if previous is None
              else resample(previous.phi, n, previous.node_map, node_map))
     iterations = evaluations = 0
-    params = {None: model_params(model, T, None)}
 
     def attempt(phi0, delta):
         nonlocal iterations, evaluations
-        if delta not in params:
-            params[delta] = model_params(model, T, delta)
-        out = newton(phi0, params[delta])
-        k = int(out["iterations"])
-        iterations += k
-        evaluations += (k + 1) * n * m
-        return out, bool(out["converged"])
+        out = collocation_newton(model, grid, T, phi0, delta)
+        iterations += out.iterations
+        evaluations += out.evaluations
+        return out, out.converged
 
     out, ok = attempt(guess, None)
     note, steps = "", 2
@@ -173,22 +161,20 @@ def _newton_level(model: Model, T: float, n: int, previous: Level | None,
         phi = np.full(n, density.phi_inf)
         for frac in np.arange(1, steps + 1) / steps:
             out, ok = attempt(phi, frac * density.delta_phi)
-            phi = out["phi"]
+            phi = out.phi
             if not ok:
                 break
         if ok:
             note = f"Newton needed continuation in delta_phi over {steps} steps"
         steps *= 2
-    res = float(out["residual"])
-    phi = np.asarray(out["phi"])
     if not ok:
-        return Level(n, phi, np.nan, np.full(n, np.nan), False, iterations, evaluations, res,
-                     note=(f"Newton did not converge at {n} nodes (residual {res:.3g}), not even "
-                           f"with continuation in delta_phi over {MAX_CONTINUATION} steps"),
+        return Level(n, out.phi, np.nan, np.full(n, np.nan), False, iterations, evaluations,
+                     out.residual,
+                     note=(f"Newton did not converge at {n} nodes (residual {out.residual:.3g}), "
+                           f"not even with continuation in delta_phi over {MAX_CONTINUATION} steps"),
                      node_map=node_map)
-    return Level(n, phi, float(out["A"]), np.asarray(out["V"]), True, iterations, evaluations,
-                 res, floor=float(out["floor"]), note=note, P=np.asarray(out["P"]),
-                 node_map=node_map)
+    return Level(n, out.phi, out.A, out.V, True, iterations, evaluations, out.residual,
+                 floor=out.floor, note=note, P=out.P, node_map=node_map)
 
 
 def pointwise_A_bracket(model: Model) -> tuple[float, float]:
