@@ -136,12 +136,21 @@ def differentiation_matrix(n: int, order: int = 1) -> np.ndarray:
 def interpolation_matrix(n: int, points: np.ndarray) -> np.ndarray:
     """E with (E f)_i = p(points_i), p the interpolant of f at the n extreme points.
 
-    Barycentric interpolation (SciPy's ``BarycentricInterpolator`` applied to the identity), which
-    is exact at points that coincide with nodes and stable for every n.
+    Barycentric interpolation of the second kind, E_ij = (w_j / (y_i - x_j)) / sum_k w_k /
+    (y_i - x_k), formed directly (SciPy's ``BarycentricInterpolator`` applied to the identity
+    computes the same sums through an n x n product per point): exact at points that coincide
+    with nodes (their rows are unit rows) and stable for every n.
     """
-    from scipy.interpolate import BarycentricInterpolator
-
-    eye = np.eye(n)
-    return BarycentricInterpolator(cc_nodes(n), eye, wi=barycentric_weights(n))(
-        np.asarray(points, dtype=float).ravel()
-    )
+    y = np.asarray(points, dtype=float).ravel()
+    # In place: one (points, n) array, not one per step (each is a fresh allocation, whose page
+    # faults cost more than the arithmetic for a few hundred points).
+    E = np.subtract.outer(y, cc_nodes(n))
+    hit = E == 0.0
+    rows = np.nonzero(hit.any(axis=1))[0]
+    if len(rows):
+        E[hit] = 1.0
+    np.divide(barycentric_weights(n), E, out=E)
+    E /= E.sum(axis=1, keepdims=True)
+    if len(rows):
+        E[rows] = hit[rows]
+    return E

@@ -31,7 +31,6 @@ import numpy as np
 from .._result import Solution, Stats, Status
 from ..model import KERNELS, CoupledDensity, Model
 from ._chebyshev import (
-    barycentric_weights,
     cc_nodes,
     differentiation_matrix,
     interpolation_matrix,
@@ -79,6 +78,8 @@ FRONT_CHANGE = 1e-3
 #: The front's half-maximum width must span this many samples, refined up to FRONT_ZOOMS times.
 FRONT_RESOLVED = 16
 FRONT_ZOOMS = 4
+#: Newton steps of :func:`node_band_radii` before Brent's method takes over.
+NEWTON_RADII = 50
 #: Bisection steps of the front sampler's local root: 0.1 / 2^40 ~ 1e-13 (it locates fronts only).
 LOCAL_BISECTIONS = 40
 
@@ -327,12 +328,40 @@ def smoothing_operator(grid: CoupledGrid, smoothing: Any, T: Any, xp: Any = np) 
     return xp.concatenate([wall, inner, far], axis=0)
 
 
-def node_interpolant(grid: CoupledGrid, values: np.ndarray, T: float):
-    """The interpolant of node values (in the grid's Chebyshev variable y), as a function of t."""
-    from scipy.interpolate import BarycentricInterpolator
+class _Evaluation:
+    """The interpolation matrix from a grid's nodes to the last points asked for (t in [0, T]).
 
-    interp = BarycentricInterpolator(cc_nodes(grid.n), values, wi=barycentric_weights(grid.n))
-    return lambda t: interp(np.clip(grid.node_map.eta(2.0 * np.asarray(t) / T) - 1.0, -1.0, 1.0))
+    The interpolants of one solution (V, phi, P) share one: the output assembly evaluates all
+    three at the same radii, and the matrix costs far more than the products.
+    """
+
+    def __init__(self, grid: CoupledGrid, T: float) -> None:
+        self.grid, self.T = grid, T
+        self.t: np.ndarray | None = None
+        self.E = np.empty((0, grid.n))
+
+    def matrix(self, t: np.ndarray) -> np.ndarray:
+        if self.t is None or self.t.shape != t.shape or not np.array_equal(self.t, t):
+            y = np.clip(self.grid.node_map.eta(2.0 * t / self.T) - 1.0, -1.0, 1.0)
+            self.t, self.E = t.copy(), interpolation_matrix(self.grid.n, y)
+        return self.E
+
+
+def node_interpolant(grid: CoupledGrid, values: np.ndarray, T: float,
+                     evaluation: _Evaluation | None = None):
+    """The interpolant of node values (in the grid's Chebyshev variable y), as a function of t.
+
+    ``evaluation``: an interpolation matrix cache shared with the other interpolants of the
+    same grid and T (:class:`_Evaluation`; a new one by default).
+    """
+    cache = _Evaluation(grid, T) if evaluation is None else evaluation
+    values = np.asarray(values, dtype=float)
+
+    def interpolant(t):
+        t = np.asarray(t, dtype=float)
+        return (cache.matrix(t.ravel()) @ values).reshape(t.shape)
+
+    return interpolant
 
 
 def layer_map(model: Model, T: float, A: float, phi_of_t) -> NodeMap | None:
@@ -477,7 +506,9 @@ def dense_profiles(model: Model, grid: CoupledGrid, T: float, phi: np.ndarray, A
     by the kernel rule instead. Beyond T phi = phi_inf, V follows the asymptote
     A g(t) t / (a |ln Pi(t)|) and P = A K (both below ~1e-17).
     """
-    V_interp, phi_interp = node_interpolant(grid, V, T), node_interpolant(grid, phi, T)
+    evaluation = _Evaluation(grid, T)
+    V_interp = node_interpolant(grid, V, T, evaluation)
+    phi_interp = node_interpolant(grid, phi, T, evaluation)
     s, w = grid.s, grid.w
     phi_inf = model.density.phi_far
     q, a = grid.q, grid.a
@@ -517,7 +548,7 @@ def dense_profiles(model: Model, grid: CoupledGrid, T: float, phi: np.ndarray, A
 
     if model.dimension < 2.0:
         return velocity, rate_kernel, phi_at
-    P_interp = node_interpolant(grid, P, T)
+    P_interp = node_interpolant(grid, P, T, evaluation)
 
     def rate(r: np.ndarray) -> np.ndarray:
         return piecewise(r, P_interp, lambda r_out, _: rate_kernel(r_out))
@@ -529,11 +560,12 @@ def node_band_radii(velocity, rate, r_nodes: np.ndarray, V_nodes: np.ndarray,
                     levels: tuple[float, ...]) -> list[float]:
     """The r where the dense V equals each of ``levels`` (grain diameters), all at once.
 
-    SciPy's vectorised Newton (V' = -P, from the linear interpolation between the bracketing
-    nodes: a few steps), falling back to Brent's method inside the node interval should Newton
-    leave it. NaN where V never falls to the level on the nodes (or is not finite).
+    Newton's method on V(r) - level = 0 with V' = -P, vectorised over the levels and started
+    from the linear interpolation between the bracketing nodes (a few steps), falling back to
+    Brent's method inside the node interval where Newton leaves it or does not settle.
+    NaN where V never falls to the level on the nodes (or is not finite).
     """
-    from scipy.optimize import brentq, newton
+    from scipy.optimize import brentq
 
     out = [float("nan")] * len(levels)
     if not np.all(np.isfinite(V_nodes)):
@@ -555,12 +587,20 @@ def node_band_radii(velocity, rate, r_nodes: np.ndarray, V_nodes: np.ndarray,
     if not todo:
         return out
     lv = np.array([levels[k] for k in todo])
-    lo_a, hi_a = np.array(lo), np.array(hi)
-    root = newton(lambda r: velocity(r) - lv, np.array(x0), fprime=lambda r: -rate(r),
-                  tol=1e-14 * float(np.max(hi_a)), maxiter=50, full_output=True)
-    x, converged = root.root, root.converged
+    lo_a, hi_a, x = np.array(lo), np.array(hi), np.array(x0)
+    tol = 1e-14 * float(np.max(hi_a))
+    converged = False
+    with np.errstate(all="ignore"):  # a step out of the band shows up as non-finite: Brent
+        for _ in range(NEWTON_RADII):
+            dx = (velocity(x) - lv) / rate(x)
+            x = x + dx
+            if not np.all(np.isfinite(x)):
+                break
+            if np.all(np.abs(dx) <= tol):
+                converged = True
+                break
     for j, k in enumerate(todo):
-        if converged[j] and lo_a[j] <= x[j] <= hi_a[j]:
+        if converged and lo_a[j] <= x[j] <= hi_a[j]:
             out[k] = float(x[j])
         else:
             out[k] = float(brentq(lambda r, v=levels[k]: float(velocity(np.asarray([r]))[0]) - v,
