@@ -78,6 +78,8 @@ FRONT_CHANGE = 1e-3
 #: The front's half-maximum width must span this many samples, refined up to FRONT_ZOOMS times.
 FRONT_RESOLVED = 16
 FRONT_ZOOMS = 4
+#: Point sets at least this large (output grids) keep their interpolation matrix in a cache.
+OUTPUT_CACHE_POINTS = 16
 #: Newton steps of :func:`node_band_radii` before Brent's method takes over.
 NEWTON_RADII = 50
 #: Bisection steps of the front sampler's local root: 0.1 / 2^40 ~ 1e-13 (it locates fronts only).
@@ -342,9 +344,27 @@ class _Evaluation:
 
     def matrix(self, t: np.ndarray) -> np.ndarray:
         if self.t is None or self.t.shape != t.shape or not np.array_equal(self.t, t):
-            y = np.clip(self.grid.node_map.eta(2.0 * t / self.T) - 1.0, -1.0, 1.0)
-            self.t, self.E = t.copy(), interpolation_matrix(self.grid.n, y)
+            grid = self.grid
+            if len(t) >= OUTPUT_CACHE_POINTS:
+                E = _output_matrix(grid.n, grid.node_map, float(self.T), t.tobytes())
+            else:
+                E = interpolation_matrix(grid.n, _node_y(grid.node_map, self.T, t))
+            self.t, self.E = t.copy(), E
         return self.E
+
+
+def _node_y(node_map: NodeMap, T: float, t: np.ndarray) -> np.ndarray:
+    """The Chebyshev variable y in [-1, 1] of the points t in [0, T]."""
+    return np.clip(node_map.eta(2.0 * t / T) - 1.0, -1.0, 1.0)
+
+
+@functools.lru_cache(maxsize=16)
+def _output_matrix(n: int, node_map: NodeMap, T: float, t_bytes: bytes) -> np.ndarray:
+    """The interpolation matrix to an output grid (cached: repeated solves with the same nodes,
+    T and output radii, as in a sweep over rate or smoothing, build it once)."""
+    E = interpolation_matrix(n, _node_y(node_map, T, np.frombuffer(t_bytes)))
+    E.setflags(write=False)
+    return E
 
 
 def node_interpolant(grid: CoupledGrid, values: np.ndarray, T: float,
@@ -655,7 +675,16 @@ def finish_coupled(method: str, model: Model, grid: OutputGrid, T: float, run: L
     P_nodes = level.P if level.P is not None else np.full(level.n, np.nan)
     velocity, rate, phi_at = dense_profiles(model, cgrid, T, level.phi, level.A, level.V, P_nodes)
     r_nodes = (0.5 * T * cgrid.xi) ** q
-    r_half, r_1e = node_band_radii(velocity, rate, r_nodes, level.V, (0.5, float(np.exp(-1.0))))
+    if model.dimension >= 2.0:
+        # Every band radius is bracketed by nodes, inside [0, T], where V and P are the node
+        # interpolants: Newton evaluates them there directly, one shared matrix per step.
+        evaluation = _Evaluation(cgrid, T)
+        V_t = node_interpolant(cgrid, level.V, T, evaluation)
+        P_t = node_interpolant(cgrid, P_nodes, T, evaluation)
+        V_r, P_r = (lambda r: V_t(r ** (1.0 / q))), (lambda r: P_t(r ** (1.0 / q)))
+    else:
+        V_r, P_r = velocity, rate  # P(0) is infinite: P from the kernel rule (dense_profiles)
+    r_half, r_1e = node_band_radii(V_r, P_r, r_nodes, level.V, (0.5, float(np.exp(-1.0))))
     solution = finish(
         method=method, grid=grid, velocity=velocity, rate=rate, phi=phi_at,
         log_p0=model.p0.log_p0, A=level.A, r_scale=r_nodes[-1] / 40.0 ** (

@@ -78,10 +78,10 @@ class Spectral(AbstractSolver):
     (the decaying mode: P(T) ~ 0). Newton in numpy with the Jacobian assembled analytically
     (chain rule through the kernel averages and A) and LAPACK LU, its factors reused as chord
     steps while they converge fast (``_newton.collocation_newton``: no compile); when a plain
-    Newton solve fails, continuation in delta_phi (2, 4, ..., 32 steps). Error estimate: the Chebyshev coefficient tail of V and phi
-    (``_levels``); n grows (33, 49, 65, 97, ...; the coefficients' decay rate predicts the next
-    n) until the estimate is at most atol + rtol. Order: spectral (geometric in n for analytic
-    profiles).
+    Newton solve fails, continuation in delta_phi (2, 4, ..., 32 steps). Error estimate: the
+    Chebyshev coefficient tail of V and phi (``_levels``); n grows (33, 49, 65, 97, ...; the
+    coefficients' decay rate predicts the next n) until the estimate is at most atol + rtol.
+    Order: spectral (geometric in n for analytic profiles).
 
     Flat kernel with smoothing = 0 (the rate is local): the pointwise route, in numpy on the same
     nodes and equations. Newton on all node values at once, whose Jacobian is diagonal plus rank
