@@ -15,6 +15,7 @@ from shearband.numerics._coupled import (
     first_guess,
     kernel_size,
     mean_log_p0_at_nodes,
+    node_rates,
     truncation,
 )
 from shearband.numerics._newton import collocation_newton, collocation_system
@@ -90,3 +91,15 @@ def test_non_finite_start_is_not_converged():
     model, grid, T, phi = _system("3-D hemisphere smoothed")
     out = collocation_newton(model, grid, T, np.full_like(phi, np.nan))
     assert not out.converged and out.iterations == 0
+
+
+@pytest.mark.parametrize("name", CONFIGS)
+def test_result_profiles_are_node_rates_at_the_root(name):
+    # A, V and P come from the last residual's state; node_rates is the shared definition.
+    model, grid, T, phi0 = _system(name)
+    out = collocation_newton(model, grid, T, phi0)
+    assert out.converged
+    rates = node_rates(out.phi, grid, model.p0, model.density, T)
+    assert abs(out.A - rates.A) <= 1e-14 * rates.A
+    np.testing.assert_allclose(out.V, rates.V, rtol=1e-13, atol=1e-16)
+    np.testing.assert_allclose(out.P, rates.P, rtol=1e-13, atol=1e-16)

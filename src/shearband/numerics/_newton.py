@@ -20,7 +20,6 @@ import numpy as np
 from ..model import CoupledDensity, Model
 from ._coupled import (
     CoupledGrid,
-    node_rates,
     smoothing_operator,
     smoothing_weight,
 )
@@ -66,6 +65,8 @@ class _Operators:
     """t^a = N_g at the nodes: d ln Pi_i / d mlp_i."""
     dI: np.ndarray
     """d I / d Pi_i, I = Integral_0^T g dt + tail, g = q t^(a-1) Pi (Clenshaw-Curtis, tail)."""
+    tail: np.ndarray
+    """V_i / (A Pi): Integral_{t_i}^T g dt + tail as a matrix acting on Pi."""
     K_scale: np.ndarray
     """K_i / Pi_i = r_i^(D-2) (the wall node's limit is applied separately)."""
     interp: np.ndarray
@@ -78,18 +79,19 @@ def _operators(grid: CoupledGrid, T: float, smoothing: float) -> _Operators:
     (cached per level configuration and T, so that a Newton step is a dozen vector operations)."""
     t = 0.5 * T * grid.xi
     g0 = grid.q * t ** (grid.a - 1.0)  # as in node_rates (a >= 1)
-    dI = 0.5 * T * grid.cum[0] * g0
-    dI[-1] += g0[-1] * T / (grid.a * TRUNCATION)
+    tail = 0.5 * T * grid.cum * g0
+    tail[:, -1] += g0[-1] * T / (grid.a * TRUNCATION)
+    dI = tail[0].copy()
     if smoothing > 0.0:
         L = smoothing_operator(grid, smoothing, T)
         row_weight = np.zeros(grid.n)
         row_weight[1:-1] = smoothing_weight(grid, T)[1:-1]
     else:
         L, row_weight = None, -np.ones(grid.n)
-    out = _Operators(L=L, row_weight=row_weight, t_a=t**grid.a, dI=dI,
+    out = _Operators(L=L, row_weight=row_weight, t_a=t**grid.a, dI=dI, tail=tail,
                      K_scale=(0.5 * T) ** (grid.q * (grid.dimension - 2.0)) * grid.r_pow,
                      interp=grid.interp.reshape(grid.n * grid.m, grid.n))
-    for arr in (row_weight, out.t_a, dI, out.K_scale) + (() if L is None else (L,)):
+    for arr in (row_weight, out.t_a, dI, tail, out.K_scale) + (() if L is None else (L,)):
         arr.setflags(write=False)
     return out
 
@@ -199,7 +201,8 @@ def collocation_newton(model: Model, grid: CoupledGrid, T: float, phi0: np.ndarr
 
     residual, jacobian = collocation_system(model, grid, T, delta_phi)
     density = _density(model, delta_phi)
-    n, m, smoothed = grid.n, grid.m, density.smoothing > 0.0
+    smoothed = density.smoothing > 0.0
+    n, m = grid.n, grid.m
     ops = _operators(grid, float(T), float(density.smoothing) if smoothed else 0.0)
     phi = np.array(phi0, dtype=float)
     k = jacobians = 0
@@ -227,17 +230,17 @@ def collocation_newton(model: Model, grid: CoupledGrid, T: float, phi0: np.ndarr
             if step > REFRESH * last:
                 lu = None
         res = float(np.max(np.abs(R)))
-        rates = node_rates(phi, grid, model.p0, density, T)
+        _, Pi, A, P = state
+        if grid.dimension < 2.0:
+            P = P.copy()
+            P[0] = np.inf  # as node_rates reports it (the state holds 0 there)
+        V = A * (ops.tail @ Pi)
+        # The round-off floor of the collocation equations (it grows like n^4 for phi'' rows):
+        # the residual of the unweighted equation, which bounds the phi error, as
+        # |(smoothing^2 d^2/dr^2 - 1)^-1| <= 1; for smoothing = 0 the residual itself.
+        eq = R[1:-1] / ops.row_weight[1:-1] if smoothed else R
+        floor = max(step if np.isfinite(step) else np.inf, float(np.max(np.abs(eq))))
     converged = converged and np.isfinite(res)
-    # The round-off floor of the collocation equations (it grows like n^4 for phi'' rows): the
-    # residual of the unweighted equation, which bounds the phi error, as
-    # |(smoothing^2 d^2/dr^2 - 1)^-1| <= 1.
-    if smoothed:
-        target = np.asarray(rates.phi_target)
-        eq = (ops.L @ phi)[1:-1] / ops.row_weight[1:-1] + target[1:-1]
-    else:
-        eq = phi - np.asarray(rates.phi_target)
-    floor = max(step if np.isfinite(step) else np.inf, float(np.max(np.abs(eq))))
     return NewtonResult(phi=phi, converged=bool(converged), iterations=k, jacobians=jacobians,
                         evaluations=(k + 1 + 2 * jacobians) * n * m, residual=res, floor=floor,
-                        A=float(rates.A), V=np.asarray(rates.V), P=np.asarray(rates.P))
+                        A=float(A), V=V, P=P)
