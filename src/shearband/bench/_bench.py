@@ -10,9 +10,18 @@ from pathlib import Path
 
 from ..io import write_bytes, write_text
 from ..solvers import METHODS
+from ._baselines import BASELINES
 from ._charts import work_precision_png
 from ._scenes import SCENES, cases_dir
-from ._work_precision import METHOD_BUDGET_S, Point, compile_table, points_csv, run_scene, summary_markdown
+from ._work_precision import (
+    METHOD_BUDGET_S,
+    Point,
+    compile_table,
+    points_csv,
+    run_scene,
+    solver_class,
+    summary_markdown,
+)
 
 __all__ = ["TOTAL_BUDGET_S", "BenchResult", "run_bench"]
 
@@ -39,7 +48,7 @@ def run_bench(scenes: Sequence[str], outdir: Path, methods: Sequence[str] | None
     directory = cases_dir() if directory is None else directory
     by_scene: dict[str, list[Point]] = {}
     notes: dict[str, str] = {}
-    chosen = list(METHODS) if methods is None else list(methods)
+    chosen = [*METHODS, *BASELINES] if methods is None else list(methods)
     runs = {}
     for name in scenes:
         scene = SCENES[name]
@@ -47,7 +56,7 @@ def run_bench(scenes: Sequence[str], outdir: Path, methods: Sequence[str] | None
         if case is None:
             notes[name] = f"case file {os.path.relpath(directory / scene.case)} does not exist yet"
             continue
-        able = [m for m in chosen if METHODS[m].unsupported(case.model) is None]
+        able = [m for m in chosen if solver_class(m).unsupported(case.model) is None]
         if not able:
             notes[name] = f"no registered method solves it yet ({', '.join(chosen)} cannot)"
             continue

@@ -111,6 +111,9 @@ KNOBS: dict[str, Knob] = {
                    levels=(17, 25, 33, 49, 65), step=lambda n: 1.0 / (n - 1), fixed={"rtol": 1e-9}),
     # solve_bvp's mesh is adapted to its tolerance (then halved for the estimate): no fixed mesh.
     "scipy_bvp": Knob(tolerances=tuple(10.0**-k for k in range(4, 11)), adaptive=True),
+    # The hand-written solve_bvp baseline (``_baselines``): its tol is a residual tolerance and
+    # its mesh adapts to it; below 1e-10 it needs tens of thousands of mesh nodes.
+    "solve_bvp_local": Knob(tolerances=tuple(10.0**-k for k in range(4, 12)), adaptive=True),
     # Finite volumes, order 2 in the cell size; each tolerance point may refine up to 2048 cells
     # (a dense Jacobian per step), so the sweep stops at 1e-6.
     "pypde": Knob(tolerances=(1e-3, 1e-4, 1e-5, 1e-6), resolution="cells", tied=("max_cells",),

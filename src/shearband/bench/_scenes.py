@@ -42,6 +42,8 @@ SCENES: dict[str, Scene] = {s.name: s for s in (
     Scene("coupled_3d", "coupled density, 3-D, flat", "dilatancy_coupled_3d.toml"),
     Scene("coupled_3d_smoothed", "coupled density with smoothing, 3-D, hemisphere",
           "dilatancy_coupled_smoothed_3d.toml"),
+    Scene("coupled_2d_smoothed", "coupled density with smoothing, 2-D, flat",
+          "dilatancy_coupled_smoothed_2d.toml"),
 )}
 
 

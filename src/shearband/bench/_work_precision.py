@@ -1,6 +1,7 @@
 """Work-precision runs: every method that can solve a scene, swept, timed and measured.
 
-For each scene and each registered method with ``unsupported(model) is None`` the sweep of
+For each scene and each registered method (and outside baseline, :mod:`._baselines`) with
+``unsupported(model) is None`` the sweep of
 :mod:`._knobs` is run; each point records the two errors against the scene's reference
 (:mod:`._reference`), the warm time (:mod:`._timing`), the one-off compile time and the
 machine-independent cost (``stats.evaluations``, ``stats.nodes``). A run that raises or ends
@@ -21,6 +22,7 @@ import numpy as np
 
 from .._case import Case
 from ..solvers import METHODS, OutputGrid, make_solver
+from ._baselines import BASELINES
 from ._knobs import knob_for
 from ._reference import Reference, reference_for
 from ._timing import time_call
@@ -73,6 +75,15 @@ class Point:
 _PRIMED: set[str] = set()
 
 
+def solver_class(method: str):
+    """The class of a registered method or of an outside baseline (:data:`BASELINES`)."""
+    return METHODS[method] if method in METHODS else BASELINES[method]
+
+
+def _make(method: str, options):
+    return make_solver(method, options) if method in METHODS else BASELINES[method](**options)
+
+
 def prime(method: str) -> None:
     """One untimed loose solve of ``method`` on a scene no benchmark uses (D = 2.5, uniform
     kernel), so that the first timed call does not pay the process's one-off imports; a JIT
@@ -85,9 +96,9 @@ def prime(method: str) -> None:
     law = FreeVolumeP0(p0_ref=0.9, phi_ref=0.6, phi_max=0.64)
     for density in (ExponentialDensity(0.6, 0.01, 2.0), CoupledDensity(0.6, 0.01, 0.1, 0.0)):
         model = Model(2.5, "uniform", law, density)
-        if METHODS[method].unsupported(model) is None:
+        if solver_class(method).unsupported(model) is None:
             try:
-                make_solver(method, {"rtol": 1e-3, "atol": 1e-6}).solve(model, OutputGrid(r=(0.0, 1.0)))
+                _make(method, {"rtol": 1e-3, "atol": 1e-6}).solve(model, OutputGrid(r=(0.0, 1.0)))
             except Exception:  # priming is best effort; the timed runs record real failures
                 pass
 
@@ -98,7 +109,7 @@ def _run_point(scene: str, method: str, sweep: str, setting, case: Case, ref: Re
                   value=setting.value, reference=ref.label)
     started = time.perf_counter()
     try:
-        solver = make_solver(method, dict(setting.options))
+        solver = _make(method, dict(setting.options))
         sol, timing = time_call(lambda: solver.solve(case.model, grid))
     except Exception as exc:  # a crash is a failed point on the chart, not an abort
         elapsed = time.perf_counter() - started
@@ -116,16 +127,17 @@ def _run_point(scene: str, method: str, sweep: str, setting, case: Case, ref: Re
 
 def run_scene(scene: str, case: Case, methods: Iterable[str] | None = None,
               log: Callable[[str], None] = print, budget_s: float = METHOD_BUDGET_S) -> list[Point]:
-    """All sweep points of every method (of ``methods``, default all) that solves ``case``.
+    """All sweep points of every method (of ``methods``, default all registered methods and
+    baselines) that solves ``case``.
 
     A method's sweep runs loosest/coarsest first; once it has spent ``budget_s`` seconds the
     remaining (tighter) points are recorded as skipped.
     """
-    names = list(METHODS) if methods is None else list(methods)
+    names = [*METHODS, *BASELINES] if methods is None else list(methods)
     shared: Reference | None = None
     points: list[Point] = []
     for method in names:
-        why = METHODS[method].unsupported(case.model)
+        why = solver_class(method).unsupported(case.model)
         if why is not None:
             log(f"  {method}: skipped ({why})")
             continue
