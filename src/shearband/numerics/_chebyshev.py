@@ -142,16 +142,15 @@ def interpolation_matrix(n: int, points: np.ndarray) -> np.ndarray:
     with nodes (their rows are unit rows) and stable for every n.
     """
     y = np.asarray(points, dtype=float).ravel()
-    x = cc_nodes(n)
     # In place: one (points, n) array, not one per step (each is a fresh allocation, whose page
-    # faults cost more than the arithmetic for a few hundred points). A point on a node makes
-    # its row's sum infinite; those rows are set to unit rows afterwards.
-    E = np.subtract.outer(y, x)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        np.divide(barycentric_weights(n), E, out=E)
-        total = E.sum(axis=1, keepdims=True)
-        E /= total
-    rows = np.nonzero(~np.isfinite(total[:, 0]))[0]
+    # faults cost more than the arithmetic for a few hundred points).
+    E = np.subtract.outer(y, cc_nodes(n))
+    hit = E == 0.0
+    rows = np.nonzero(hit.any(axis=1))[0]
     if len(rows):
-        E[rows] = y[rows, None] == x[None, :]
+        E[hit] = 1.0
+    np.divide(barycentric_weights(n), E, out=E)
+    E /= E.sum(axis=1, keepdims=True)
+    if len(rows):
+        E[rows] = hit[rows]
     return E

@@ -577,12 +577,13 @@ def dense_profiles(model: Model, grid: CoupledGrid, T: float, phi: np.ndarray, A
 
 
 def node_band_radii(velocity, rate, r_nodes: np.ndarray, V_nodes: np.ndarray,
-                    levels: tuple[float, ...]) -> list[float]:
+                    levels: tuple[float, ...], both=None) -> list[float]:
     """The r where the dense V equals each of ``levels`` (grain diameters), all at once.
 
     Newton's method on V(r) - level = 0 with V' = -P, vectorised over the levels and started
     from the linear interpolation between the bracketing nodes (a few steps), falling back to
     Brent's method inside the node interval where Newton leaves it or does not settle.
+    ``both`` (optional): r -> (V(r), P(r)) in one evaluation, for the Newton steps.
     NaN where V never falls to the level on the nodes (or is not finite).
     """
     from scipy.optimize import brentq
@@ -612,7 +613,8 @@ def node_band_radii(velocity, rate, r_nodes: np.ndarray, V_nodes: np.ndarray,
     converged = False
     with np.errstate(all="ignore"):  # a step out of the band shows up as non-finite: Brent
         for _ in range(NEWTON_RADII):
-            dx = (velocity(x) - lv) / rate(x)
+            V, P = both(x) if both is not None else (velocity(x), rate(x))
+            dx = (V - lv) / P
             x = x + dx
             if not np.all(np.isfinite(x)):
                 break
@@ -675,16 +677,19 @@ def finish_coupled(method: str, model: Model, grid: OutputGrid, T: float, run: L
     P_nodes = level.P if level.P is not None else np.full(level.n, np.nan)
     velocity, rate, phi_at = dense_profiles(model, cgrid, T, level.phi, level.A, level.V, P_nodes)
     r_nodes = (0.5 * T * cgrid.xi) ** q
+    both = None
     if model.dimension >= 2.0:
         # Every band radius is bracketed by nodes, inside [0, T], where V and P are the node
-        # interpolants: Newton evaluates them there directly, one shared matrix per step.
-        evaluation = _Evaluation(cgrid, T)
-        V_t = node_interpolant(cgrid, level.V, T, evaluation)
-        P_t = node_interpolant(cgrid, P_nodes, T, evaluation)
-        V_r, P_r = (lambda r: V_t(r ** (1.0 / q))), (lambda r: P_t(r ** (1.0 / q)))
-    else:
-        V_r, P_r = velocity, rate  # P(0) is infinite: P from the kernel rule (dense_profiles)
-    r_half, r_1e = node_band_radii(V_r, P_r, r_nodes, level.V, (0.5, float(np.exp(-1.0))))
+        # interpolants (for D < 2 P(0) is infinite: P from the kernel rule, dense_profiles):
+        # each Newton step evaluates both with one interpolation matrix.
+        VP = np.stack([level.V, P_nodes], axis=1)
+
+        def both(r):
+            E = interpolation_matrix(level.n, _node_y(cgrid.node_map, T, r ** (1.0 / q)))
+            return (E @ VP).T
+
+    r_half, r_1e = node_band_radii(velocity, rate, r_nodes, level.V, (0.5, float(np.exp(-1.0))),
+                                   both)
     solution = finish(
         method=method, grid=grid, velocity=velocity, rate=rate, phi=phi_at,
         log_p0=model.p0.log_p0, A=level.A, r_scale=r_nodes[-1] / 40.0 ** (

@@ -150,11 +150,13 @@ def collocation_system(model: Model, grid: CoupledGrid, T: float,
     wall_phi = density.phi_inf if D > 2.0 else density.phi_inf - density.delta_phi
     far = np.zeros(n)
     far[-1] = -density.phi_inf
+    flat, diagonal = grid.kernel == "flat", np.diag_indices(n)
 
     def residual(phi):
-        u = ops.interp @ phi
+        # Flat kernel: the one kernel point is the node itself (s = 1), phi(s r_i) = phi_i.
+        u = phi if flat else ops.interp @ phi
         lp = p0.log_p0(u)
-        mlp = lp if m == 1 else lp.reshape(n, m) @ grid.w
+        mlp = lp if flat else lp.reshape(n, m) @ grid.w
         Pi = np.exp(ops.t_a * mlp)
         A = 1.0 / (ops.dI @ Pi)
         P = A * ops.K_scale * Pi
@@ -169,18 +171,18 @@ def collocation_system(model: Model, grid: CoupledGrid, T: float,
     def jacobian(state):
         u, Pi, A, P = state
         dlp = (p0.log_p0(u + DIFF_PHI) - p0.log_p0(u - DIFF_PHI)) * (0.5 / DIFF_PHI)
-        E = grid.interp
-        if m == 1:
-            M = (dlp * grid.w[0])[:, None] * E[:, 0, :]
-        else:
-            M = np.matmul((dlp.reshape(n, m) * grid.w)[:, None, :], E)[:, 0, :]
         dss = -density.delta_phi * density.rate_scale / (P + density.rate_scale) ** 2
         rows = ops.row_weight * dss * P
         if D != 2.0:
             rows[0] = 0.0  # the wall target is held
-        J = (rows * ops.t_a)[:, None] * M - np.outer(rows, A * (ops.dI * Pi * ops.t_a) @ M)
+        if flat:  # M = diag(ln p0'(phi)): O(n^2) only for the rank-one term and L
+            J = np.outer(rows, -A * (ops.dI * Pi * ops.t_a) * dlp)
+            J[diagonal] += rows * ops.t_a * dlp
+        else:
+            M = np.matmul((dlp.reshape(n, m) * grid.w)[:, None, :], grid.interp)[:, 0, :]
+            J = (rows * ops.t_a)[:, None] * M - np.outer(rows, A * (ops.dI * Pi * ops.t_a) @ M)
         if ops.L is None:
-            J[np.diag_indices(n)] += 1.0
+            J[diagonal] += 1.0
         else:
             J += ops.L
         return J
