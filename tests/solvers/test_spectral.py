@@ -108,3 +108,20 @@ def test_continuation_rescues_newton():
     pic = METHODS["picard"](rtol=1e-12, nodes=33).solve(c.model, GRID)  # iterated to 1e-15
     assert abs(spec.A - pic.A) / pic.A < 1e-12
     np.testing.assert_allclose(spec.V, pic.V, rtol=0, atol=1e-12)
+
+
+def test_table_law_refused_on_the_collocation_route(tmp_path):
+    # PCHIP is only C1 at its knots: measured on this case (17 knots) spectral's estimate was
+    # 1.2e-10 and it differed from scipy_bvp by 8.3e-10, so the route refuses the law and says why.
+    from shearband import parse_case
+
+    base = case("dilatancy_coupled_smoothed_2d")
+    phi = np.linspace(0.75, 0.83, 17)
+    table = tmp_path / "p0.csv"
+    table.write_text("phi,p0\n" + "".join(f"{x:.17g},{v:.17g}\n" for x, v in
+                                           zip(phi, base.model.p0.p0(phi), strict=True)))
+    tabled = parse_case({**base.data, "p0": {"law": "table", "file": str(table)}},
+                        source="table", base_dir=None)
+    assert "only C1 at its knots" in METHODS["spectral"].unsupported(tabled.model)
+    pointwise = tabled.with_values({"density.smoothing": 0.0})
+    assert METHODS["spectral"].unsupported(pointwise.model) is None

@@ -35,7 +35,8 @@ __all__ = ["Spectral"]
 
 #: The most continuation steps in delta_phi tried when a plain Newton solve fails (2, 4, ...).
 MAX_CONTINUATION = 32
-#: Laws whose ln p0 is written for any array namespace (the table law is numpy-only).
+#: Laws whose ln p0 is analytic in phi and written for any array namespace (the continuation's
+#: JAX Jacobian needs the latter). The table law's PCHIP interpolant is only C1 at its knots.
 JAX_LAWS = (ConstantP0, FreeVolumeP0)
 #: Pointwise Newton: steps before the bracketed route takes over, and the step that ends it.
 POINT_MAX_NEWTON = 30
@@ -108,8 +109,9 @@ class Spectral(AbstractSolver):
         if reason is not None:
             return reason
         if not _pointwise(model) and not isinstance(model.p0, JAX_LAWS):
-            return (f"the {model.p0.name!r} p0 law is numpy-only; spectral Newton needs a JAX law "
-                    "(it runs the table law only for the flat kernel with smoothing = 0)")
+            return (f"the {model.p0.name!r} p0 law is only C1 at its knots (PCHIP): the collocation "
+                    "route's geometric convergence and coefficient-tail estimate need an analytic "
+                    "law (spectral runs the table law only for the flat kernel with smoothing = 0)")
         return None
 
     def solve(self, model: Model, grid: OutputGrid) -> Solution:
