@@ -116,14 +116,29 @@ def test_numpy_path_never_imports_jax(tmp_path, cases_dir):
 
 def test_a_missing_package_is_one_line_exit_2(tmp_path):
     """An install with --no-deps (or a broken environment) used to end in a ModuleNotFoundError
-    traceback on the first coupled case; now one line names the package, exit 2, nothing written."""
+    traceback on the first JAX method; now one line names the package, exit 2, nothing written."""
+    source = os.path.join(os.path.dirname(__file__), os.pardir, os.pardir, "cases",
+                          "dilatancy_coupled_smoothed_3d.toml")
+    case = tmp_path / "diffrax.toml"
+    with open(source, encoding="utf-8") as f:
+        case.write_text(f.read().replace('method = "auto"', 'method = "diffrax"'))
+    out = tmp_path / "out"
+    code = ("import sys; sys.modules['jax'] = None; from shearband.cli import main; "
+            f"sys.exit(main(['solve', {str(case)!r}, '-o', {str(out)!r}]))")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    err = run.stderr.strip().splitlines()
+    assert run.returncode == 2, run.stderr
+    assert len(err) == 1 and "the package 'jax' is not installed" in err[0], err
+    assert "Traceback" not in run.stderr and not out.exists()
+
+
+def test_coupled_spectral_runs_without_jax(tmp_path):
+    """spectral's Newton core is numpy: a smoothed coupled case solves with JAX unimportable."""
     case = os.path.join(os.path.dirname(__file__), os.pardir, os.pardir, "cases",
                         "dilatancy_coupled_smoothed_3d.toml")
     out = tmp_path / "out"
     code = ("import sys; sys.modules['jax'] = None; from shearband.cli import main; "
             f"sys.exit(main(['solve', {case!r}, '-o', {str(out)!r}]))")
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    err = run.stderr.strip().splitlines()
-    assert run.returncode == 2, run.stderr
-    assert len(err) == 1 and "the package 'jax' is not installed" in err[0], err
-    assert "Traceback" not in run.stderr and not out.exists()
+    assert run.returncode == 0, run.stderr
+    assert "success; spectral" in run.stdout and (out / "summary.json").exists()

@@ -6,7 +6,7 @@ Private modules, no public names: the methods are the API. Nothing here imports 
 - ``_chebyshev``: Clenshaw-Curtis nodes, weights, integration, differentiation, interpolation;
 - ``_levels``: adaptive node counts and the Chebyshev coefficient-tail error estimate;
 - ``_coupled``: the coupled-density rate operator on Chebyshev nodes (spectral, picard);
-- ``_newton``: the jitted JAX collocation Newton iteration (spectral);
+- ``_newton``: the collocation Newton iteration, analytic Jacobian and LAPACK LU (spectral);
 - ``_ode``: the radial ODE and its tolerance-refinement loop (scipy_ivp, diffrax);
 - ``_shooting``: diffrax shooting with optimistix for the coupled density (diffrax);
 - ``_relaxation``: the finite-volume grid and PDE of the transient equation (pypde, relax);

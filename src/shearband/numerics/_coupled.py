@@ -17,7 +17,9 @@ Given phi at the nodes, the rate operator P[phi] is
 with Clenshaw-Curtis integration and the quadrature solver's asymptotic tail beyond T. The steady
 density is phi_ss(P) (``CoupledDensity.phi_ss``, the physics). Every function here takes the array
 namespace ``xp`` (numpy or jax.numpy) and the law/density as objects whose fields may be traced JAX
-values, so that the JAX Newton solver and the numpy Picard iteration evaluate the same equations.
+values, so that the JAX continuation, the numpy Newton core (``_newton``, whose lean residual
+is checked against :func:`collocation_residual` in its tests) and the Picard iteration evaluate
+the same equations.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The coupled steady state as a continuation problem R(phi, lambda) = 0 on ``spectral``'s nodes.
 
-The equations are those of the ``spectral`` solver (``_newton.newton_solver``, MODEL.md ``coupled``;
+The equations are those of the ``spectral`` solver (``_newton.collocation_system``, MODEL.md ``coupled``;
 phi dimensionless, r in grain diameters, rates in 1/tau0) at n Chebyshev nodes of t in [0, T],
 r = t^q, with one numeric field of the p0 law or of the coupled density made the argument lambda:
 
@@ -10,7 +10,7 @@ r = t^q, with one numeric field of the p0 law or of the coupled density made the
 
 T is fixed along a branch (the largest truncation bound over its parameter interval), so that the
 unknowns keep their meaning. The Jacobian is exact (JAX): d R / d phi split along the chain rule
-through the kernel averages as in ``newton_solver``, d R / d lambda by one forward-mode derivative.
+through the kernel averages as in ``collocation_system``, d R / d lambda by one forward-mode derivative.
 The transient equation relaxation_time d phi/dt = smoothing^2 phi'' - (phi - phi_ss(P)) is
 M d phi/dt = R with M = diag(0, q^2 t_i^(2q-1), 0) (time in units of relaxation_time; the boundary
 rows are constraints), or M = -I without smoothing.
@@ -149,7 +149,7 @@ class CoupledBranch:
     def estimate(self, phi: np.ndarray, lam: float, floor: float) -> float:
         """The Chebyshev coefficient-tail estimate of ``spectral`` (``_levels.tail_estimate``).
 
-        Its noise floor is, as in ``newton_solver``, the larger of the corrector's last step and
+        Its noise floor is, as in ``collocation_newton``, the larger of the corrector's last step and
         the residual of the unweighted equation (smoothing^2 phi'' - phi + phi_ss(P), whose
         round-off grows like n^4), which bounds the phi error.
         """

@@ -9,8 +9,8 @@ nodes is of the size of the last coefficients, so
 with ``floor`` the solver's own noise level (its last Newton step or Picard increment); the factor
 10 covers the amplification of phi errors into V and A (ln Pi = N_g <ln p0>). The tests check it
 against runs at much higher n. When a level misses the tolerance, the decay rate of the
-coefficients predicts the n that reaches it, rounded up to one of ``SIZES`` (so each size is
-compiled once by the JAX solver).
+coefficients predicts the n that reaches it, rounded up to one of ``SIZES`` (so each size's
+operators are built once and cached).
 """
 
 from __future__ import annotations
