@@ -125,3 +125,17 @@ def test_table_law_refused_on_the_collocation_route(tmp_path):
     assert "only C1 at its knots" in METHODS["spectral"].unsupported(tabled.model)
     pointwise = tabled.with_values({"density.smoothing": 0.0})
     assert METHODS["spectral"].unsupported(pointwise.model) is None
+
+
+@pytest.mark.parametrize("name", ["dilatancy_coupled_smoothed_2d", "dilatancy_coupled_smoothed_3d",
+                                  "dilatancy_coupled_3d"])
+def test_band_radii_are_roots_of_the_dense_profile(name):
+    # r_half and r_1e come from Newton on the node interpolants started at the cubic Hermite
+    # root (two evaluations); they must be where the reported V(r) takes the two levels.
+    from scipy.optimize import brentq
+
+    sol = METHODS["spectral"](rtol=RTOL).solve(case(name).model, GRID)
+    for radius, level in ((sol.r_half, 0.5), (sol.r_1e, np.exp(-1.0))):
+        root = brentq(lambda r, v=level: float(sol.velocity(np.array([r]))[0]) - v,
+                      0.5 * radius, 1.5 * radius, xtol=1e-15, rtol=8.9e-16)
+        assert abs(radius - root) <= 1e-13 * root

@@ -25,6 +25,7 @@ the same equations.
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -579,13 +580,17 @@ def dense_profiles(model: Model, grid: CoupledGrid, T: float, phi: np.ndarray, A
 
 
 def node_band_radii(velocity, rate, r_nodes: np.ndarray, V_nodes: np.ndarray,
-                    levels: tuple[float, ...], both=None) -> list[float]:
+                    levels: tuple[float, ...], both=None,
+                    P_nodes: np.ndarray | None = None) -> list[float]:
     """The r where the dense V equals each of ``levels`` (grain diameters), all at once.
 
-    Newton's method on V(r) - level = 0 with V' = -P, vectorised over the levels and started
-    from the linear interpolation between the bracketing nodes (a few steps), falling back to
-    Brent's method inside the node interval where Newton leaves it or does not settle.
-    ``both`` (optional): r -> (V(r), P(r)) in one evaluation, for the Newton steps.
+    Newton's method on V(r) - level = 0 with V' = -P, vectorised over the levels, started from
+    the root of the cubic Hermite interpolant of (V, -P) between the bracketing nodes when
+    ``P_nodes`` is given (error ~h^4 max|d4V/dr4| / 384, h the node spacing), else from the
+    linear one. It stops when a step is below 1e-14 r_max, or when the quadratic convergence of
+    the last two steps predicts the next one below that (|dx_k|^3 <= tol |dx_(k-1)|^2 after a
+    100x shrink). Brent's method inside the node interval takes over where Newton leaves it or
+    does not settle. ``both`` (optional): r -> (V(r), P(r)) in one evaluation, for the steps.
     NaN where V never falls to the level on the nodes (or is not finite).
     """
     from scipy.optimize import brentq
@@ -602,17 +607,20 @@ def node_band_radii(velocity, rate, r_nodes: np.ndarray, V_nodes: np.ndarray,
         if i == 0:
             out[k] = 0.0
             continue
-        a, b, Va, Vb = r_nodes[i - 1], r_nodes[i], V_nodes[i - 1], V_nodes[i]
+        a, b, Va, Vb = (float(v) for v in (r_nodes[i - 1], r_nodes[i], V_nodes[i - 1], V_nodes[i]))
         todo.append(k)
         lo.append(a)
         hi.append(b)
-        x0.append(a + (b - a) * (Va - level) / (Va - Vb))
+        s = (Va - level) / (Va - Vb)
+        if P_nodes is not None:
+            s = _hermite_root(b - a, Va, Vb, -float(P_nodes[i - 1]), -float(P_nodes[i]), level, s)
+        x0.append(a + (b - a) * s)
     if not todo:
         return out
     lv = np.array([levels[k] for k in todo])
     lo_a, hi_a, x = np.array(lo), np.array(hi), np.array(x0)
     tol = 1e-14 * float(np.max(hi_a))
-    converged = False
+    converged, last = False, None
     with np.errstate(all="ignore"):  # a step out of the band shows up as non-finite: Brent
         for _ in range(NEWTON_RADII):
             V, P = both(x) if both is not None else (velocity(x), rate(x))
@@ -620,9 +628,12 @@ def node_band_radii(velocity, rate, r_nodes: np.ndarray, V_nodes: np.ndarray,
             x = x + dx
             if not np.all(np.isfinite(x)):
                 break
-            if np.all(np.abs(dx) <= tol):
+            size = np.abs(dx)
+            if np.all(size <= tol) or (last is not None and np.all(size <= 0.01 * last)
+                                       and np.all(size**3 <= tol * last**2)):
                 converged = True
                 break
+            last = size
     for j, k in enumerate(todo):
         if converged and lo_a[j] <= x[j] <= hi_a[j]:
             out[k] = float(x[j])
@@ -630,6 +641,26 @@ def node_band_radii(velocity, rate, r_nodes: np.ndarray, V_nodes: np.ndarray,
             out[k] = float(brentq(lambda r, v=levels[k]: float(velocity(np.asarray([r]))[0]) - v,
                                   lo_a[j], hi_a[j], xtol=1e-14 * hi_a[j], rtol=1e-15))
     return out
+
+
+def _hermite_root(h: float, Va: float, Vb: float, Da: float, Db: float, level: float,
+                  s: float) -> float:
+    """s in [0, 1] where the cubic Hermite interpolant of values (Va, Vb) and slopes (Da, Db)
+    on an interval of length h equals ``level`` (four Newton steps from ``s``; ``s`` itself
+    when they leave [0, 1] or meet a non-finite value)."""
+    start = s
+    for _ in range(4):
+        s2, s3 = s * s, s * s * s
+        H = ((2 * s3 - 3 * s2 + 1) * Va + (s3 - 2 * s2 + s) * h * Da + (3 * s2 - 2 * s3) * Vb
+             + (s3 - s2) * h * Db)
+        dH = ((6 * s2 - 6 * s) * (Va - Vb) + (3 * s2 - 4 * s + 1) * h * Da
+              + (3 * s2 - 2 * s) * h * Db)
+        if dH == 0.0 or not math.isfinite(H) or not math.isfinite(dH):
+            return start
+        s -= (H - level) / dH
+        if not 0.0 <= s <= 1.0:
+            return start
+    return s
 
 
 def coupled_unsupported(model: Model) -> str | None:
@@ -691,7 +722,7 @@ def finish_coupled(method: str, model: Model, grid: OutputGrid, T: float, run: L
             return (E @ VP).T
 
     r_half, r_1e = node_band_radii(velocity, rate, r_nodes, level.V, (0.5, float(np.exp(-1.0))),
-                                   both)
+                                   both, P_nodes if both is not None else None)
     solution = finish(
         method=method, grid=grid, velocity=velocity, rate=rate, phi=phi_at,
         log_p0=model.p0.log_p0, A=level.A, r_scale=r_nodes[-1] / 40.0 ** (
