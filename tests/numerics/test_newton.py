@@ -95,7 +95,7 @@ def test_non_finite_start_is_not_converged():
 
 @pytest.mark.parametrize("name", CONFIGS)
 def test_result_profiles_are_node_rates_at_the_root(name):
-    # A, V and P come from the last residual's state; node_rates is the shared definition.
+    # A, V, P and phi_ss(P) come from the last residual's state; node_rates is the shared definition.
     model, grid, T, phi0 = _system(name)
     out = collocation_newton(model, grid, T, phi0)
     assert out.converged
@@ -103,3 +103,4 @@ def test_result_profiles_are_node_rates_at_the_root(name):
     assert abs(out.A - rates.A) <= 1e-14 * rates.A
     np.testing.assert_allclose(out.V, rates.V, rtol=1e-13, atol=1e-16)
     np.testing.assert_allclose(out.P, rates.P, rtol=1e-13, atol=1e-16)
+    np.testing.assert_allclose(out.target, rates.phi_target, rtol=1e-14, atol=0.0)

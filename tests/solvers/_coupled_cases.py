@@ -68,8 +68,16 @@ def difference(a, b) -> float:
 
 @functools.cache
 def reference(name: str):
-    """spectral at 257 nodes (far above what rtol = 1e-10 needs), computed once per session."""
+    """The reference of a coupled case, computed once per session: where the smoothed local ODE
+    system applies, the hand-written ``solve_bvp`` of it (``bench._baselines``) at tol = 1e-12
+    (an independent method, within 2e-14 of tol = 1e-13 on the 3-D case), since spectral's own
+    smoothed rows reach their round-off floor (~1e-11 at 257 nodes); else spectral at 257 nodes
+    (far above what rtol = 1e-10 needs)."""
+    from shearband.bench._baselines import HandWrittenBVP
+
     c = case(name)
+    if HandWrittenBVP.unsupported(c.model) is None:
+        return HandWrittenBVP(rtol=1e-12).solve(c.model, GRID)
     return METHODS["spectral"](nodes=257).solve(c.model, GRID)
 
 

@@ -113,6 +113,8 @@ class NewtonResult:
     A: float
     V: np.ndarray
     P: np.ndarray
+    target: np.ndarray
+    """phi_ss(P) at the nodes (the wall limit applied): the forcing of the smoothed equation."""
 
 
 def _density(model: Model, delta_phi: float | None) -> CoupledDensity:
@@ -166,10 +168,10 @@ def collocation_system(model: Model, grid: CoupledGrid, T: float,
         if D != 2.0:
             target[0] = wall_phi
         R = ops.L @ phi + ops.row_weight * target + far if smoothed else phi - target
-        return (u, Pi, A, P), R
+        return (u, Pi, A, P, target), R
 
     def jacobian(state):
-        u, Pi, A, P = state
+        u, Pi, A, P, _ = state
         dlp = (p0.log_p0(u + DIFF_PHI) - p0.log_p0(u - DIFF_PHI)) * (0.5 / DIFF_PHI)
         dss = -density.delta_phi * density.rate_scale / (P + density.rate_scale) ** 2
         rows = ops.row_weight * dss * P
@@ -232,7 +234,7 @@ def collocation_newton(model: Model, grid: CoupledGrid, T: float, phi0: np.ndarr
             if step > REFRESH * last:
                 lu = None
         res = float(np.max(np.abs(R)))
-        _, Pi, A, P = state
+        _, Pi, A, P, target = state
         if grid.dimension < 2.0:
             P = P.copy()
             P[0] = np.inf  # as node_rates reports it (the state holds 0 there)
@@ -245,4 +247,4 @@ def collocation_newton(model: Model, grid: CoupledGrid, T: float, phi0: np.ndarr
     converged = converged and np.isfinite(res)
     return NewtonResult(phi=phi, converged=bool(converged), iterations=k, jacobians=jacobians,
                         evaluations=(k + 1 + 2 * jacobians) * n * m, residual=res, floor=floor,
-                        A=float(A), V=V, P=P)
+                        A=float(A), V=V, P=P, target=target)

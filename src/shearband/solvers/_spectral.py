@@ -176,7 +176,7 @@ def _newton_level(model: Model, T: float, n: int, previous: Level | None,
                            f"not even with continuation in delta_phi over {MAX_CONTINUATION} steps"),
                      node_map=node_map)
     return Level(n, out.phi, out.A, out.V, True, iterations, evaluations, out.residual,
-                 floor=out.floor, note=note, P=out.P, node_map=node_map)
+                 floor=out.floor, note=note, P=out.P, node_map=node_map, target=out.target)
 
 
 def pointwise_A_bracket(model: Model) -> tuple[float, float]:
