@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 
 from shearband import Status
-from shearband.numerics._newton import newton_solver
 from shearband.solvers import METHODS, select_method
 
 from ._coupled_cases import (
@@ -57,18 +56,6 @@ def test_routes_named_in_message():
     assert "route: collocation Newton with smoothing" in smooth.message
 
 
-def test_compiled_once_per_configuration():
-    c = case("dilatancy_coupled_smoothed_3d")
-    solver = METHODS["spectral"](nodes=49)
-    solver.solve(c.model, GRID)
-    before = newton_solver.cache_info()
-    other = case("dilatancy_coupled_smoothed_3d", density__delta_phi=0.015,
-                 density__rate_scale=0.07)
-    solver.solve(other.model, GRID)
-    after = newton_solver.cache_info()
-    assert after.misses == before.misses and after.hits > before.hits
-
-
 def test_auto_selects_spectral_for_coupled_and_analytic_for_uniform():
     assert select_method(case("dilatancy_coupled_smoothed_3d").model)[0] == "spectral"
     assert select_method(case("dilatancy_coupled_2d", density__delta_phi=0.0).model)[0] == (
@@ -99,37 +86,6 @@ def test_bad_options():
         METHODS["spectral"](nodes=40)
 
 
-def test_newton_core_vmaps_over_parameters():
-    # The compiled core is a pure function of (phi0, params): a batch of parameter sets solves
-    # in one vmapped call, each as it would alone (what a sweep helper relies on).
-    import jax
-    import jax.numpy as jnp
-
-    from shearband.numerics._coupled import (
-        coupled_grid,
-        coupled_power,
-        first_guess,
-        kernel_size,
-        truncation,
-    )
-    from shearband.numerics._newton import grid_arrays, model_params
-
-    model = case("dilatancy_coupled_smoothed_3d").model
-    T, (q, _), n = truncation(model), coupled_power(model), 49
-    m = kernel_size(model.kernel, n)
-    newton = newton_solver(n, m, model.dimension, model.kernel, q, type(model.p0), True)
-    grid = coupled_grid(n, m, model.dimension, model.kernel, q)
-    phi0, arrays = first_guess(model, grid, T), grid_arrays(grid)
-    singles = [model_params(model, T, d) for d in (0.01, 0.02)]
-    batch = jax.tree.map(lambda *xs: jnp.stack(xs), *singles)
-    out = jax.vmap(newton, in_axes=(None, 0, None))(phi0, batch, arrays)
-    assert bool(np.all(out["converged"]))
-    for phi, A, params in zip(out["phi"], out["A"], singles, strict=True):
-        alone = newton(phi0, params, arrays)
-        np.testing.assert_allclose(phi, alone["phi"], rtol=0, atol=1e-12)
-        assert abs(A - alone["A"]) <= 1e-12 * abs(alone["A"])
-
-
 @pytest.mark.parametrize(("dimension", "rtol"), [(1.5, 1e-6), (2.5, RTOL)])
 def test_fractional_dimension_agrees_with_picard(dimension, rtol):
     # r = t^q with q from D - 1 = 1/2 or 3/2 (doubled without smoothing); for D < 2 P(0) is
@@ -152,3 +108,34 @@ def test_continuation_rescues_newton():
     pic = METHODS["picard"](rtol=1e-12, nodes=33).solve(c.model, GRID)  # iterated to 1e-15
     assert abs(spec.A - pic.A) / pic.A < 1e-12
     np.testing.assert_allclose(spec.V, pic.V, rtol=0, atol=1e-12)
+
+
+def test_table_law_refused_on_the_collocation_route(tmp_path):
+    # PCHIP is only C1 at its knots: measured on this case (17 knots) spectral's estimate was
+    # 1.2e-10 and it differed from scipy_bvp by 8.3e-10, so the route refuses the law and says why.
+    from shearband import parse_case
+
+    base = case("dilatancy_coupled_smoothed_2d")
+    phi = np.linspace(0.75, 0.83, 17)
+    table = tmp_path / "p0.csv"
+    table.write_text("phi,p0\n" + "".join(f"{x:.17g},{v:.17g}\n" for x, v in
+                                           zip(phi, base.model.p0.p0(phi), strict=True)))
+    tabled = parse_case({**base.data, "p0": {"law": "table", "file": str(table)}},
+                        source="table", base_dir=None)
+    assert "only C1 at its knots" in METHODS["spectral"].unsupported(tabled.model)
+    pointwise = tabled.with_values({"density.smoothing": 0.0})
+    assert METHODS["spectral"].unsupported(pointwise.model) is None
+
+
+@pytest.mark.parametrize("name", ["dilatancy_coupled_smoothed_2d", "dilatancy_coupled_smoothed_3d",
+                                  "dilatancy_coupled_3d"])
+def test_band_radii_are_roots_of_the_dense_profile(name):
+    # r_half and r_1e come from Newton on the node interpolants started at the cubic Hermite
+    # root (two evaluations); they must be where the reported V(r) takes the two levels.
+    from scipy.optimize import brentq
+
+    sol = METHODS["spectral"](rtol=RTOL).solve(case(name).model, GRID)
+    for radius, level in ((sol.r_half, 0.5), (sol.r_1e, np.exp(-1.0))):
+        root = brentq(lambda r, v=level: float(sol.velocity(np.array([r]))[0]) - v,
+                      0.5 * radius, 1.5 * radius, xtol=1e-15, rtol=8.9e-16)
+        assert abs(radius - root) <= 1e-13 * root

@@ -17,12 +17,15 @@ Given phi at the nodes, the rate operator P[phi] is
 with Clenshaw-Curtis integration and the quadrature solver's asymptotic tail beyond T. The steady
 density is phi_ss(P) (``CoupledDensity.phi_ss``, the physics). Every function here takes the array
 namespace ``xp`` (numpy or jax.numpy) and the law/density as objects whose fields may be traced JAX
-values, so that the JAX Newton solver and the numpy Picard iteration evaluate the same equations.
+values, so that the JAX continuation, the numpy Newton core (``_newton``, whose lean residual
+is checked against :func:`collocation_residual` in its tests) and the Picard iteration evaluate
+the same equations.
 """
 
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -31,7 +34,6 @@ import numpy as np
 from .._result import Solution, Stats, Status
 from ..model import KERNELS, CoupledDensity, Model
 from ._chebyshev import (
-    barycentric_weights,
     cc_nodes,
     differentiation_matrix,
     interpolation_matrix,
@@ -79,6 +81,10 @@ FRONT_CHANGE = 1e-3
 #: The front's half-maximum width must span this many samples, refined up to FRONT_ZOOMS times.
 FRONT_RESOLVED = 16
 FRONT_ZOOMS = 4
+#: Point sets at least this large (output grids) keep their interpolation matrix in a cache.
+OUTPUT_CACHE_POINTS = 16
+#: Newton steps of :func:`node_band_radii` before Brent's method takes over.
+NEWTON_RADII = 50
 #: Bisection steps of the front sampler's local root: 0.1 / 2^40 ~ 1e-13 (it locates fronts only).
 LOCAL_BISECTIONS = 40
 
@@ -327,12 +333,58 @@ def smoothing_operator(grid: CoupledGrid, smoothing: Any, T: Any, xp: Any = np) 
     return xp.concatenate([wall, inner, far], axis=0)
 
 
-def node_interpolant(grid: CoupledGrid, values: np.ndarray, T: float):
-    """The interpolant of node values (in the grid's Chebyshev variable y), as a function of t."""
-    from scipy.interpolate import BarycentricInterpolator
+class _Evaluation:
+    """The interpolation matrix from a grid's nodes to the last points asked for (t in [0, T]).
 
-    interp = BarycentricInterpolator(cc_nodes(grid.n), values, wi=barycentric_weights(grid.n))
-    return lambda t: interp(np.clip(grid.node_map.eta(2.0 * np.asarray(t) / T) - 1.0, -1.0, 1.0))
+    The interpolants of one solution (V, phi, P) share one: the output assembly evaluates all
+    three at the same radii, and the matrix costs far more than the products.
+    """
+
+    def __init__(self, grid: CoupledGrid, T: float) -> None:
+        self.grid, self.T = grid, T
+        self.t: np.ndarray | None = None
+        self.E = np.empty((0, grid.n))
+
+    def matrix(self, t: np.ndarray) -> np.ndarray:
+        if self.t is None or self.t.shape != t.shape or not np.array_equal(self.t, t):
+            grid = self.grid
+            if len(t) >= OUTPUT_CACHE_POINTS:
+                E = _output_matrix(grid.n, grid.node_map, float(self.T), t.tobytes())
+            else:
+                E = interpolation_matrix(grid.n, _node_y(grid.node_map, self.T, t))
+            self.t, self.E = t.copy(), E
+        return self.E
+
+
+def _node_y(node_map: NodeMap, T: float, t: np.ndarray) -> np.ndarray:
+    """The Chebyshev variable y in [-1, 1] of the points t in [0, T]."""
+    return np.clip(node_map.eta(2.0 * t / T) - 1.0, -1.0, 1.0)
+
+
+@functools.lru_cache(maxsize=16)
+def _output_matrix(n: int, node_map: NodeMap, T: float, t_bytes: bytes) -> np.ndarray:
+    """The interpolation matrix to an output grid (cached: repeated solves with the same nodes,
+    T and output radii, as in a sweep over rate or smoothing, build it once)."""
+    E = interpolation_matrix(n, _node_y(node_map, T, np.frombuffer(t_bytes)))
+    E.setflags(write=False)
+    return E
+
+
+def node_interpolant(grid: CoupledGrid, values: np.ndarray, T: float,
+                     evaluation: _Evaluation | None = None):
+    """The interpolant of node values (in the grid's Chebyshev variable y), as a function of t.
+
+    ``evaluation``: an interpolation matrix cache shared with the other interpolants of the
+    same grid and T (:class:`_Evaluation`; a new one by default).
+    """
+    cache = _Evaluation(grid, T) if evaluation is None else evaluation
+    values = np.asarray(values, dtype=float)
+
+    def interpolant(t):
+        t = np.asarray(t, dtype=float)
+        return (cache.matrix(t.ravel()) @ values).reshape(t.shape)
+
+    return interpolant
 
 
 def layer_map(model: Model, T: float, A: float, phi_of_t) -> NodeMap | None:
@@ -477,7 +529,9 @@ def dense_profiles(model: Model, grid: CoupledGrid, T: float, phi: np.ndarray, A
     by the kernel rule instead. Beyond T phi = phi_inf, V follows the asymptote
     A g(t) t / (a |ln Pi(t)|) and P = A K (both below ~1e-17).
     """
-    V_interp, phi_interp = node_interpolant(grid, V, T), node_interpolant(grid, phi, T)
+    evaluation = _Evaluation(grid, T)
+    V_interp = node_interpolant(grid, V, T, evaluation)
+    phi_interp = node_interpolant(grid, phi, T, evaluation)
     s, w = grid.s, grid.w
     phi_inf = model.density.phi_far
     q, a = grid.q, grid.a
@@ -517,7 +571,7 @@ def dense_profiles(model: Model, grid: CoupledGrid, T: float, phi: np.ndarray, A
 
     if model.dimension < 2.0:
         return velocity, rate_kernel, phi_at
-    P_interp = node_interpolant(grid, P, T)
+    P_interp = node_interpolant(grid, P, T, evaluation)
 
     def rate(r: np.ndarray) -> np.ndarray:
         return piecewise(r, P_interp, lambda r_out, _: rate_kernel(r_out))
@@ -526,14 +580,20 @@ def dense_profiles(model: Model, grid: CoupledGrid, T: float, phi: np.ndarray, A
 
 
 def node_band_radii(velocity, rate, r_nodes: np.ndarray, V_nodes: np.ndarray,
-                    levels: tuple[float, ...]) -> list[float]:
+                    levels: tuple[float, ...], both=None,
+                    P_nodes: np.ndarray | None = None) -> list[float]:
     """The r where the dense V equals each of ``levels`` (grain diameters), all at once.
 
-    SciPy's vectorised Newton (V' = -P, from the linear interpolation between the bracketing
-    nodes: a few steps), falling back to Brent's method inside the node interval should Newton
-    leave it. NaN where V never falls to the level on the nodes (or is not finite).
+    Newton's method on V(r) - level = 0 with V' = -P, vectorised over the levels, started from
+    the root of the cubic Hermite interpolant of (V, -P) between the bracketing nodes when
+    ``P_nodes`` is given (error ~h^4 max|d4V/dr4| / 384, h the node spacing), else from the
+    linear one. It stops when a step is below 1e-14 r_max, or when the quadratic convergence of
+    the last two steps predicts the next one below that (|dx_k|^3 <= tol |dx_(k-1)|^2 after a
+    100x shrink). Brent's method inside the node interval takes over where Newton leaves it or
+    does not settle. ``both`` (optional): r -> (V(r), P(r)) in one evaluation, for the steps.
+    NaN where V never falls to the level on the nodes (or is not finite).
     """
-    from scipy.optimize import brentq, newton
+    from scipy.optimize import brentq
 
     out = [float("nan")] * len(levels)
     if not np.all(np.isfinite(V_nodes)):
@@ -547,25 +607,60 @@ def node_band_radii(velocity, rate, r_nodes: np.ndarray, V_nodes: np.ndarray,
         if i == 0:
             out[k] = 0.0
             continue
-        a, b, Va, Vb = r_nodes[i - 1], r_nodes[i], V_nodes[i - 1], V_nodes[i]
+        a, b, Va, Vb = (float(v) for v in (r_nodes[i - 1], r_nodes[i], V_nodes[i - 1], V_nodes[i]))
         todo.append(k)
         lo.append(a)
         hi.append(b)
-        x0.append(a + (b - a) * (Va - level) / (Va - Vb))
+        s = (Va - level) / (Va - Vb)
+        if P_nodes is not None:
+            s = _hermite_root(b - a, Va, Vb, -float(P_nodes[i - 1]), -float(P_nodes[i]), level, s)
+        x0.append(a + (b - a) * s)
     if not todo:
         return out
     lv = np.array([levels[k] for k in todo])
-    lo_a, hi_a = np.array(lo), np.array(hi)
-    root = newton(lambda r: velocity(r) - lv, np.array(x0), fprime=lambda r: -rate(r),
-                  tol=1e-14 * float(np.max(hi_a)), maxiter=50, full_output=True)
-    x, converged = root.root, root.converged
+    lo_a, hi_a, x = np.array(lo), np.array(hi), np.array(x0)
+    tol = 1e-14 * float(np.max(hi_a))
+    converged, last = False, None
+    with np.errstate(all="ignore"):  # a step out of the band shows up as non-finite: Brent
+        for _ in range(NEWTON_RADII):
+            V, P = both(x) if both is not None else (velocity(x), rate(x))
+            dx = (V - lv) / P
+            x = x + dx
+            if not np.all(np.isfinite(x)):
+                break
+            size = np.abs(dx)
+            if np.all(size <= tol) or (last is not None and np.all(size <= 0.01 * last)
+                                       and np.all(size**3 <= tol * last**2)):
+                converged = True
+                break
+            last = size
     for j, k in enumerate(todo):
-        if converged[j] and lo_a[j] <= x[j] <= hi_a[j]:
+        if converged and lo_a[j] <= x[j] <= hi_a[j]:
             out[k] = float(x[j])
         else:
             out[k] = float(brentq(lambda r, v=levels[k]: float(velocity(np.asarray([r]))[0]) - v,
                                   lo_a[j], hi_a[j], xtol=1e-14 * hi_a[j], rtol=1e-15))
     return out
+
+
+def _hermite_root(h: float, Va: float, Vb: float, Da: float, Db: float, level: float,
+                  s: float) -> float:
+    """s in [0, 1] where the cubic Hermite interpolant of values (Va, Vb) and slopes (Da, Db)
+    on an interval of length h equals ``level`` (four Newton steps from ``s``; ``s`` itself
+    when they leave [0, 1] or meet a non-finite value)."""
+    start = s
+    for _ in range(4):
+        s2, s3 = s * s, s * s * s
+        H = ((2 * s3 - 3 * s2 + 1) * Va + (s3 - 2 * s2 + s) * h * Da + (3 * s2 - 2 * s3) * Vb
+             + (s3 - s2) * h * Db)
+        dH = ((6 * s2 - 6 * s) * (Va - Vb) + (3 * s2 - 4 * s + 1) * h * Da
+              + (3 * s2 - 2 * s) * h * Db)
+        if dH == 0.0 or not math.isfinite(H) or not math.isfinite(dH):
+            return start
+        s -= (H - level) / dH
+        if not 0.0 <= s <= 1.0:
+            return start
+    return s
 
 
 def coupled_unsupported(model: Model) -> str | None:
@@ -615,7 +710,19 @@ def finish_coupled(method: str, model: Model, grid: OutputGrid, T: float, run: L
     P_nodes = level.P if level.P is not None else np.full(level.n, np.nan)
     velocity, rate, phi_at = dense_profiles(model, cgrid, T, level.phi, level.A, level.V, P_nodes)
     r_nodes = (0.5 * T * cgrid.xi) ** q
-    r_half, r_1e = node_band_radii(velocity, rate, r_nodes, level.V, (0.5, float(np.exp(-1.0))))
+    both = None
+    if model.dimension >= 2.0:
+        # Every band radius is bracketed by nodes, inside [0, T], where V and P are the node
+        # interpolants (for D < 2 P(0) is infinite: P from the kernel rule, dense_profiles):
+        # each Newton step evaluates both with one interpolation matrix.
+        VP = np.stack([level.V, P_nodes], axis=1)
+
+        def both(r):
+            E = interpolation_matrix(level.n, _node_y(cgrid.node_map, T, r ** (1.0 / q)))
+            return (E @ VP).T
+
+    r_half, r_1e = node_band_radii(velocity, rate, r_nodes, level.V, (0.5, float(np.exp(-1.0))),
+                                   both, P_nodes if both is not None else None)
     solution = finish(
         method=method, grid=grid, velocity=velocity, rate=rate, phi=phi_at,
         log_p0=model.p0.log_p0, A=level.A, r_scale=r_nodes[-1] / 40.0 ** (

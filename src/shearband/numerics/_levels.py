@@ -16,8 +16,8 @@ smoothing 2, whose wall layer in phi_ss is ~0.05 grains wide): at 65 nodes the V
 were 2e-12 and 3e-12, the target's 1.2e-7, and A was off by 2.3e-8. Without smoothing the target
 equals phi at the nodes. The tests check it
 against runs at much higher n. When a level misses the tolerance, the decay rate of the
-coefficients predicts the n that reaches it, rounded up to one of ``SIZES`` (so each size is
-compiled once by the JAX solver).
+coefficients predicts the n that reaches it, rounded up to one of ``SIZES`` (so each size's
+operators are built once and cached).
 """
 
 from __future__ import annotations
