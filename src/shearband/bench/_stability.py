@@ -33,10 +33,12 @@ import dataclasses
 import io
 import itertools
 import math
+import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 from ..model import KERNELS, CoupledDensity, ExponentialDensity, FreeVolumeP0, Model
+from ..numerics._threads import blas_limited
 from ..numerics._uniqueness import applies, non_unique_note, pilot_solution
 from ..solvers import METHODS, RETRY, OutputGrid, fallback_chain, make_solver
 from ._knobs import knob_for
@@ -100,6 +102,9 @@ class Cell:
     """"yes", or "no" (several local roots: non_unique expected from every method)."""
     any_correct: bool = False
     """Whether any method (auto aside) is correct on this cell."""
+    seconds: float = math.nan
+    """The method's wall time on the cell (s), its own reference excluded; auto's row has the
+    sum over the methods its chain ran."""
 
 
 def cell_models(grid: Grid) -> list[tuple[dict, Model]]:
@@ -170,31 +175,45 @@ def run_cell(method: str, model: Model, ref: Reference | None,
     return cls, sol.status.name, error, sol.error_estimate, tol, reason
 
 
+def solve_cell(coords: Mapping, model: Model, names: Sequence[str],
+               log: Callable[[str], None] = print) -> list[Cell]:
+    """The rows of one cell: every method of ``names`` that can solve it, then auto's row (none
+    where no method can). ``seconds`` is each method's wall time, its own reference excluded.
+    Runs with one BLAS thread, as ``shearband solve`` does (:func:`blas_limited`): pypde's dense
+    LU steps were 1.7-5x slower threaded beside another job on 2 cores."""
+    return blas_limited(_solve_cell, coords, model, names, log)
+
+
+def _solve_cell(coords: Mapping, model: Model, names: Sequence[str], log: Callable[[str], None]) -> list[Cell]:
+    able = [m for m in names if METHODS[m].unsupported(model) is None]
+    if not able:
+        return []
+    shared = reference_for(model)
+    unique = cell_is_unique(model, shared)
+    mine = []
+    for method in able:
+        t0 = time.perf_counter()
+        ref = shared if shared is None or shared.method != method else reference_for(model, method)
+        t_ref = time.perf_counter() - t0
+        cls, status, err, est, tol, reason = run_cell(method, model, ref, unique)
+        mine.append(Cell(method=method, cls=cls, status=status, error=err, error_estimate=est,
+                         tolerance=tol, reference=ref.label if ref else "none", reason=reason,
+                         unique="yes" if unique else "no", seconds=time.perf_counter() - t0 - t_ref,
+                         **coords))
+        if cls != "correct":
+            log(f"  {method:<12} {where(mine[-1])}: {cls}: {status} {reason[:110]}")
+    auto = _auto_row(model, mine, names)
+    rows = mine + ([auto] if auto is not None else [])
+    any_correct = any(c.cls == "correct" for c in mine)
+    return [dataclasses.replace(c, any_correct=any_correct) for c in rows]
+
+
 def run_stability(grid: Grid, methods: Sequence[str] | None = None,
                   log: Callable[[str], None] = print) -> list[Cell]:
-    """Every cell of ``grid`` for every method (of ``methods``) that can solve it, and auto."""
+    """Every cell of ``grid`` for every method (of ``methods``) that can solve it, and auto, in
+    this process (:func:`~shearband.bench._stability_run.run_grid` runs them in parallel)."""
     names = list(METHODS) if methods is None else list(methods)
-    cells = []
-    for coords, model in cell_models(grid):
-        able = [m for m in names if METHODS[m].unsupported(model) is None]
-        if not able:
-            continue
-        shared = reference_for(model)
-        unique = cell_is_unique(model, shared)
-        mine = []
-        for method in able:
-            ref = shared if shared is None or shared.method != method else reference_for(model, method)
-            cls, status, err, est, tol, reason = run_cell(method, model, ref, unique)
-            mine.append(Cell(method=method, cls=cls, status=status, error=err, error_estimate=est,
-                             tolerance=tol, reference=ref.label if ref else "none", reason=reason,
-                             unique="yes" if unique else "no", **coords))
-            if cls != "correct":
-                log(f"  {method:<12} {_where(mine[-1])}: {cls}: {status} {reason[:110]}")
-        auto = _auto_row(model, mine, names)
-        rows = mine + ([auto] if auto is not None else [])
-        any_correct = any(c.cls == "correct" for c in mine)
-        cells += [dataclasses.replace(c, any_correct=any_correct) for c in rows]
-    return cells
+    return [c for coords, model in cell_models(grid) for c in solve_cell(coords, model, names, log)]
 
 
 def _auto_row(model: Model, rows: Sequence[Cell], names: Sequence[str]) -> Cell | None:
@@ -211,11 +230,14 @@ def _auto_row(model: Model, rows: Sequence[Cell], names: Sequence[str]) -> Cell 
     run = [by_method[m] for m in chain]
     retry = {s.name for s in RETRY} | {"exception"}
     pick = next((c for c in run if c.status not in retry), run[-1])
-    tried = ", ".join(c.method for c in run[: run.index(pick) + 1])
-    return dataclasses.replace(pick, method=AUTO_ROW, reason=f"[{tried}] {pick.reason}".rstrip())
+    ran = run[: run.index(pick) + 1]
+    tried = ", ".join(c.method for c in ran)
+    return dataclasses.replace(pick, method=AUTO_ROW, reason=f"[{tried}] {pick.reason}".rstrip(),
+                               seconds=sum(c.seconds for c in ran))
 
 
-def _where(c: Cell) -> str:
+def where(c: Cell) -> str:
+    """The cell's coordinates, one line."""
     rate = "" if c.family == "prescribed" else f" rate_scale={c.rate_scale:g} smoothing={c.smoothing:g}"
     return f"{c.family} D={c.dimension:g} {c.kernel} p0={c.p0:g} delta_phi={c.delta_phi:g}{rate}"
 
@@ -257,7 +279,7 @@ def summary_markdown(cells: Sequence[Cell]) -> str:
     odd = [c for c in cells if c.cls != "correct"]
     if odd:
         lines += ["", "Cells that are not `correct`:", ""]
-        lines += [f"- `{c.method}` {_where(c)}: **{c.cls}** ({c.status}) {c.reason}" for c in odd]
+        lines += [f"- `{c.method}` {where(c)}: **{c.cls}** ({c.status}) {c.reason}" for c in odd]
     return "\n".join(lines) + "\n"
 
 
