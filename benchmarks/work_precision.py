@@ -13,6 +13,13 @@ Run:
 docs/figures/stability, and replaces the generated blocks of docs/benchmarks.md and
 docs/stability.md (between ``<!-- generated:start -->`` and ``<!-- generated:end -->``);
 ``--docs --bench-only`` or ``--docs --stability-only`` regenerates one of the two.
+
+The stability grid runs in ``--jobs`` worker processes (default 2) and is resumable: each
+finished cell is appended to ``--results`` (default out/stability/cells.jsonl), keyed on the cell,
+the methods and a hash of src/shearband, so running the same command again after an interrupt
+solves only the cells left, and an edit of the source invalidates every stored cell. Per-cell
+progress (each method's status, error, estimate and time) goes to ``--progress`` (default
+out/stability/progress.log).
 """
 
 from __future__ import annotations
@@ -20,6 +27,7 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -28,8 +36,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
 from shearband.bench import SCENES, run_bench  # noqa: E402
-from shearband.bench._stability import FULL, run_stability  # noqa: E402
+from shearband.bench._stability import FULL  # noqa: E402
 from shearband.bench._stability_io import write_stability  # noqa: E402
+from shearband.bench._stability_run import run_grid, source_hash  # noqa: E402
 from shearband.io import write_text  # noqa: E402
 
 BLOCK = re.compile(r"(<!-- generated:start -->\n).*?(<!-- generated:end -->)", re.S)
@@ -51,8 +60,15 @@ def main() -> None:
                     help="with --docs: regenerate only docs/stability.md and its figures")
     ap.add_argument("--bench-only", action="store_true",
                     help="with --docs: regenerate only docs/benchmarks.md and its figures "
-                    "(the full stability grid takes about an hour on 2 cores)")
+                    "(the full stability grid: see docs/stability.md, Budget)")
+    ap.add_argument("--jobs", type=int, default=2, help="worker processes of the stability grid (default 2)")
+    ap.add_argument("--results", type=Path, default=ROOT / "out" / "stability" / "cells.jsonl",
+                    help="the stability grid's per-cell results file, reused where the source is unchanged")
+    ap.add_argument("--progress", type=Path, default=ROOT / "out" / "stability" / "progress.log",
+                    help="the stability grid's per-cell progress log (appended)")
     args = ap.parse_args()
+    if args.jobs < 1:
+        ap.error(f"--jobs {args.jobs}: expected an integer >= 1")
     os.chdir(ROOT)  # paths in the generated text are relative to the repository root
     scenes = args.scenes or list(SCENES)
     if args.docs:
@@ -64,17 +80,32 @@ def main() -> None:
     if not args.docs or args.bench_only:
         return
     t0 = time.perf_counter()
-    cells = run_stability(FULL)
+    args.results.parent.mkdir(parents=True, exist_ok=True)
+    args.progress.parent.mkdir(parents=True, exist_ok=True)
+    cells = run_grid(FULL, jobs=args.jobs, results=args.results, progress=args.progress)
     stab_dir = ROOT / "docs" / "figures" / "stability"
     summary = write_stability(cells, FULL, stab_dir)
     (stab_dir / "stability.md").unlink()
     stab_seconds = time.perf_counter() - t0
     methods = dict.fromkeys(c.method for c in cells)
     figures = "".join(f"![{m}](figures/stability/stability_{m}.png)\n\n" for m in methods)
+    work = sum(c.seconds for c in cells if c.method != "auto")
+    n_cells = len({(c.family, c.dimension, c.kernel, c.p0, c.delta_phi, c.rate_scale, c.smoothing) for c in cells})
     replace_block(ROOT / "docs" / "stability.md",
-                  f"{len(cells)} cells, {stab_seconds:.0f} s.\n\n{summary}\n{figures}")
+                  f"{n_cells} cells, {len(cells)} rows (auto's included); source {source_hash()} "
+                  f"(commit {_commit()}); this run {stab_seconds:.0f} s in {args.jobs} processes, "
+                  f"the methods' times summed over every cell {work:.0f} s.\n\n{summary}\n{figures}")
     print(summary)
     print(f"docs regenerated in {time.perf_counter() - started:.0f} s (stability {stab_seconds:.0f} s)")
+
+
+def _commit() -> str:
+    """The checked-out commit, with "+ local changes" when the tree differs from it."""
+    def git(*cmd: str) -> str:
+        return subprocess.run(["git", *cmd], cwd=ROOT, capture_output=True, text=True, check=False).stdout.strip()
+
+    head = git("rev-parse", "--short=9", "HEAD") or "unknown"
+    return head + (" + local changes" if git("status", "--porcelain", "--", "src") else "")
 
 
 def bench_docs(scenes: list[str], args: argparse.Namespace) -> None:

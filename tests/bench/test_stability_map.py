@@ -147,6 +147,15 @@ def test_coverage_counts_auto_and_spectral_on_unique_cells():
     assert coverage(rows, "spectral", (3.0,)) == (2, 2)
     assert coverage(rows, AUTO_ROW, (3.0,)) == (2, 2)
     assert coverage(rows, "spectral", (1.5,)) == (0, 0)
+    table = coverage_markdown(rows)
+    assert "| D = 3 | 2 | 0 | 2/2 (100.0 %) | 2/2 (100.0 %) | 2/2 (100.0 %) |" in table
+    assert "| D in {2, 3} | 2 |" in table and "D = 1.5" not in table and "| D = 2 |" not in table
+    assert "Silently wrong: 0 rows on 0 cells." in table
+    # One spectral row made silently wrong: the coverage and the count both see it.
+    bad = [dataclasses.replace(c, cls="silently wrong") if c.method == "spectral" and c.rate_scale == 1.0 else c
+           for c in rows]
+    assert coverage(bad, "spectral", (3.0,)) == (1, 2)
+    assert "Silently wrong: 1 rows on 1 cells." in coverage_markdown(bad)
 
 
 def test_the_full_grid_has_its_smoothed_cells_where_a_method_runs_them():

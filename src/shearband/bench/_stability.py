@@ -268,14 +268,18 @@ def panels(cells: Sequence[Cell], grid: Grid) -> dict[str, tuple[list[str], list
 
 
 def summary_markdown(cells: Sequence[Cell]) -> str:
-    """Counts per method and class, then every cell that is not correct, with its reason."""
+    """Counts per method and class with the method's summed wall time, the coverage table, then
+    every cell that is not correct, with its reason."""
     methods = list(dict.fromkeys(c.method for c in cells))
     classes = ("correct", "reported failure", "silently wrong", "unchecked")
-    lines = ["| method | cells | " + " | ".join(classes) + " |", "|" + " --- |" * (len(classes) + 2)]
+    lines = ["| method | cells | " + " | ".join(classes) + " | time (s) |", "|" + " --- |" * (len(classes) + 3)]
     for m in methods:
         mine = [c for c in cells if c.method == m]
-        lines.append(f"| {m} | {len(mine)} | " + " | ".join(str(sum(c.cls == k for c in mine)) for k in classes) + " |")
-    lines += ["", coverage_markdown(cells)]
+        seconds = sum(c.seconds for c in mine if math.isfinite(c.seconds))
+        lines.append(f"| {m} | {len(mine)} | " + " | ".join(str(sum(c.cls == k for c in mine)) for k in classes)
+                     + f" | {seconds:.0f} |")
+    lines += ["", "auto's time is that of the methods its chain ran, already counted in their rows.",
+              "", coverage_markdown(cells)]
     odd = [c for c in cells if c.cls != "correct"]
     if odd:
         lines += ["", "Cells that are not `correct`:", ""]
@@ -305,8 +309,10 @@ def coverage(cells: Sequence[Cell], method: str, dimensions: Iterable[float]) ->
 
 
 def coverage_markdown(cells: Sequence[Cell]) -> str:
-    """The coverage table: unique coupled cells solved correctly by spectral, by auto, by any."""
-    groups = (("D in {2, 3}", (2.0, 3.0)), ("D = 1.5", (1.5,)))
+    """The coverage table: unique coupled cells solved correctly by spectral, by auto, by any
+    method, per D family (D in {2, 3} together and apart, D = 1.5); then the non-unique cells
+    reported ``non_unique`` by every method that runs them, and the silently wrong rows."""
+    groups = (("D in {2, 3}", (2.0, 3.0)), ("D = 2", (2.0,)), ("D = 3", (3.0,)), ("D = 1.5", (1.5,)))
     lines = ["| coupled cells | unique | non-unique | spectral correct | auto correct | any method correct |",
              "| --- | --- | --- | --- | --- | --- |"]
     per_cell = _cells(cells)
@@ -326,6 +332,10 @@ def coverage_markdown(cells: Sequence[Cell]) -> str:
         lines.append(f"| {label} | {n} | {len(keyed) - n} | {pct(spectral)} | {pct(auto)} | {pct(anyone)} |")
     flagged = [rows for rows in per_cell.values() if rows[0].unique == "no"]
     every = sum(all(c.status == "non_unique" for c in rows) for rows in flagged)
+    wrong = [c for c in cells if c.cls == "silently wrong"]
+    wrong_cells = len({(c.family, c.dimension, c.kernel, c.p0, c.delta_phi, c.rate_scale, c.smoothing)
+                       for c in wrong})
     lines.append("")
     lines.append(f"Non-unique cells reported `non_unique` by every method that runs them: {every}/{len(flagged)}.")
+    lines.append(f"Silently wrong: {len(wrong)} rows on {wrong_cells} cells.")
     return "\n".join(lines)
