@@ -38,7 +38,7 @@ sys.path.insert(0, str(ROOT / "src"))
 from shearband.bench import SCENES, run_bench  # noqa: E402
 from shearband.bench._stability import FULL  # noqa: E402
 from shearband.bench._stability_io import write_stability  # noqa: E402
-from shearband.bench._stability_run import run_grid, source_hash  # noqa: E402
+from shearband.bench._stability_run import cell_costs, run_grid, source_hash  # noqa: E402
 from shearband.io import write_text  # noqa: E402
 
 BLOCK = re.compile(r"(<!-- generated:start -->\n).*?(<!-- generated:end -->)", re.S)
@@ -89,12 +89,13 @@ def main() -> None:
     stab_seconds = time.perf_counter() - t0
     methods = dict.fromkeys(c.method for c in cells)
     figures = "".join(f"![{m}](figures/stability/stability_{m}.png)\n\n" for m in methods)
-    work = sum(c.seconds for c in cells if c.method != "auto")
+    wall, cpu = cell_costs(args.results, FULL)
     n_cells = len({(c.family, c.dimension, c.kernel, c.p0, c.delta_phi, c.rate_scale, c.smoothing) for c in cells})
     replace_block(ROOT / "docs" / "stability.md",
                   f"{n_cells} cells, {len(cells)} rows (auto's included); source {source_hash()} "
-                  f"(commit {_commit()}); this run {stab_seconds:.0f} s in {args.jobs} processes, "
-                  f"the methods' times summed over every cell {work:.0f} s.\n\n{summary}\n{figures}")
+                  f"(commit {_commit()}). This run: {stab_seconds:.0f} s in {args.jobs} processes; "
+                  f"every cell from scratch, summed: {wall:.0f} s wall, {cpu:.0f} s CPU (references "
+                  f"included; a shared machine).\n\n{summary}\n{figures}")
     print(summary)
     print(f"docs regenerated in {time.perf_counter() - started:.0f} s (stability {stab_seconds:.0f} s)")
 

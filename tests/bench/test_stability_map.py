@@ -102,7 +102,7 @@ def test_stability_cli_writes_map(tmp_path, capsys):
                                                       "stability_auto.png"]
     lines = (out / "stability.csv").read_text().splitlines()
     assert lines[0].startswith("family,method,dimension,kernel,p0,delta_phi,rate_scale,smoothing,class,")
-    assert lines[0].endswith(",unique,any_correct,seconds")
+    assert lines[0].endswith(",unique,any_correct,seconds,cpu_seconds")
     assert len(lines) == 1 + 2 * 16 and all(",correct," in line for line in lines[1:])
     assert main(["stability", "--methods", "nope", "-o", str(tmp_path / "x")]) == 2
     assert not (tmp_path / "x").exists()

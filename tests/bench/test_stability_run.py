@@ -4,7 +4,7 @@ import json
 
 from shearband.bench import _stability_run
 from shearband.bench._stability import Grid, cells_csv, run_stability
-from shearband.bench._stability_run import cell_key, load_results, run_grid
+from shearband.bench._stability_run import cell_costs, cell_key, load_results, run_grid
 
 # Two D values x two p0 x two delta_phi: 8 prescribed cells, 8 coupled cells no method of the
 # two runs (quadrature is prescribed-only), the uniform ones solved by analytic.
@@ -13,9 +13,10 @@ METHODS = ["analytic", "quadrature"]
 
 
 def _csv(cells):
-    """The CSV without the wall times (the one column that differs between runs)."""
+    """The CSV without the wall and CPU times (the two columns that differ between runs)."""
     lines = cells_csv(cells).splitlines()
-    return [line.rsplit(",", 1)[0] for line in lines]
+    assert lines[0].endswith(",seconds,cpu_seconds")
+    return [line.rsplit(",", 2)[0] for line in lines]
 
 
 def test_parallel_run_equals_the_serial_run_and_resumes(tmp_path, monkeypatch):
@@ -23,7 +24,9 @@ def test_parallel_run_equals_the_serial_run_and_resumes(tmp_path, monkeypatch):
     results, progress = tmp_path / "cells.jsonl", tmp_path / "progress.log"
     parallel = run_grid(GRID, METHODS, jobs=2, results=results, progress=progress, log=lambda _: None)
     assert _csv(parallel) == _csv(serial)  # grid order, whatever order the cells finished in
-    assert all(c.seconds >= 0.0 for c in parallel)
+    assert all(c.seconds >= 0.0 and c.cpu_seconds >= 0.0 for c in parallel)
+    wall, cpu = cell_costs(results, GRID, METHODS)
+    assert wall >= sum(c.seconds for c in parallel if c.method != "auto") and cpu > 0.0
     stored = results.read_text().splitlines()
     cells = {(c.family, c.dimension, c.p0, c.delta_phi) for c in serial}
     assert len(stored) == len(cells) == 12  # 8 prescribed + the 4 uniform coupled cells

@@ -18,6 +18,7 @@ Every reference is reported on ``N_POINTS`` fixed radii from the wall to where V
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from collections.abc import Iterable
@@ -25,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._result import Solution, Status
 from ..model import Model
 from ..numerics._output import band_radius
 from ..solvers import METHODS, OutputGrid, make_solver
@@ -164,21 +166,28 @@ def prescribed_reference(model: Model) -> Reference:
     return Reference(r=r, V=V_unnorm / total_all, A=dm1 / total_all, label=label)
 
 
-def method_reference(model: Model, exclude: Iterable[str] = ()) -> Reference | None:
-    """Another registered method at the tightest tolerance it reaches, or None when none can."""
-    excluded = set(exclude)
+def method_reference(model: Model, exclude: Iterable[str] = (), skip: Iterable[str] = ()) -> Reference | None:
+    """Another registered method at the tightest tolerance it reaches, or None when none can.
+
+    A candidate is retried at the next looser tolerance only after it ran out of resolution or
+    iterations (``max_refinements``, ``max_iterations``): a breakdown (non-finite values, a
+    divergence, an exception) is not a matter of tolerance, and the stability map's smoothed
+    3-D cells spent up to 70 s per attempt on a shooting that ended ``nonfinite`` at every one.
+    ``skip``: methods not tried either (the stability map's, whose default run broke down).
+    """
+    excluded = set(exclude) | set(skip)
     names = [n for n in REFERENCE_ORDER if n in METHODS]
     for name in names:
         if name in excluded or METHODS[name].unsupported(model) is not None:
             continue
         for rtol in REFERENCE_TOLERANCES:
-            try:
-                sol = make_solver(name, {"rtol": rtol, "atol": 1e-3 * rtol}).solve(
-                    model, OutputGrid(r=(0.0,)))
-            except Exception:  # a reference candidate that breaks is simply not used
+            sol = _attempt(model, name, rtol)
+            if sol is None:  # a reference candidate that breaks is simply not used
                 break
             if not sol.success:
-                continue
+                if sol.status in (Status.max_refinements, Status.max_iterations):
+                    continue
+                break
             r_end = band_radius(sol.velocity, V_END, sol.r_1e if math.isfinite(sol.r_1e) else 1.0)
             if not math.isfinite(r_end):
                 break
@@ -189,10 +198,21 @@ def method_reference(model: Model, exclude: Iterable[str] = ()) -> Reference | N
     return None
 
 
-def reference_for(model: Model, method: str | None = None) -> Reference | None:
-    """The best reference for ``model`` that is independent of ``method`` (None if there is none)."""
+@functools.lru_cache(maxsize=32)
+def _attempt(model: Model, name: str, rtol: float) -> Solution | None:
+    """One candidate solve (None if it raised), kept: a cell's shared reference and the
+    reference of the method it came from try the same candidates on the same model."""
+    try:
+        return make_solver(name, {"rtol": rtol, "atol": 1e-3 * rtol}).solve(model, OutputGrid(r=(0.0,)))
+    except Exception:
+        return None
+
+
+def reference_for(model: Model, method: str | None = None, skip: Iterable[str] = ()) -> Reference | None:
+    """The best reference for ``model`` that is independent of ``method`` (None if there is
+    none); ``skip``: methods not tried as the reference (see :func:`method_reference`)."""
     if model.uniform_log_p0 is not None:
         return closed_form(model)
     if model.density.prescribed:
         return prescribed_reference(model)
-    return method_reference(model, exclude=() if method is None else (method,))
+    return method_reference(model, exclude=() if method is None else (method,), skip=skip)

@@ -37,6 +37,7 @@ import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
+from .._result import Solution, Status
 from ..model import KERNELS, CoupledDensity, ExponentialDensity, FreeVolumeP0, Model
 from ..numerics._threads import blas_limited
 from ..numerics._uniqueness import applies, non_unique_note, pilot_solution
@@ -105,6 +106,9 @@ class Cell:
     seconds: float = math.nan
     """The method's wall time on the cell (s), its own reference excluded; auto's row has the
     sum over the methods its chain ran."""
+    cpu_seconds: float = math.nan
+    """The same in CPU time of the process (s, every thread): what the run costs on idle cores,
+    whatever else shares the machine."""
 
 
 def cell_models(grid: Grid) -> list[tuple[dict, Model]]:
@@ -153,19 +157,51 @@ def classify(success: bool, error: float, estimate: float, tolerance: float,
     return "correct" if error <= bound else "silently wrong"
 
 
-def run_cell(method: str, model: Model, ref: Reference | None,
-             unique: bool = True) -> tuple[str, str, float, float, float, str]:
-    """(class, status, error, estimate, tolerance, reason) of ``method``'s default solve (at its
-    knob's ``stability_rtol`` where one is set)."""
+@dataclass(frozen=True)
+class Run:
+    """One method's default solve of a cell, before it is checked against a reference."""
+
+    method: str
+    tolerance: float
+    solution: Solution | None
+    """None when the solve raised (``error`` says what)."""
+    error: str
+    seconds: float
+    cpu_seconds: float
+
+    @property
+    def broke_down(self) -> bool:
+        """An exception or a breakdown status (not a lack of resolution or iterations)."""
+        return self.solution is None or self.solution.status in BREAKDOWN
+
+
+#: Statuses after which the method is not tried as a reference on the same cell: its runs at
+#: tighter tolerances would break down the same way (:func:`~shearband.bench.method_reference`).
+BREAKDOWN = frozenset({Status.nonfinite, Status.diverged, Status.unstable, Status.solver_failed})
+
+
+def solve_default(method: str, model: Model) -> Run:
+    """``method``'s default solve (at its knob's ``stability_rtol`` where one is set), timed."""
     rtol = knob_for(method).stability_rtol
     solver = make_solver(method, None if rtol is None else {"rtol": rtol, "atol": 1e-3 * rtol})
     tol = solver.atol + solver.rtol
-    grid = OutputGrid(r=tuple(ref.r) if ref is not None else (0.0,))
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
-        sol = solver.solve(model, grid)
+        sol, error = solver.solve(model, OutputGrid(r=(0.0,))), ""
     except Exception as exc:  # a crash is reported (not silent), and named as such
-        return "reported failure", "exception", math.nan, math.nan, tol, f"{type(exc).__name__}: {exc}"
-    error = max(ref.errors(sol.A, sol.V)) if ref is not None else math.nan
+        sol, error = None, f"{type(exc).__name__}: {exc}"
+    return Run(method, tol, sol, error, time.perf_counter() - t0, time.process_time() - c0)
+
+
+def check_run(run: Run, ref: Reference | None,
+              unique: bool = True) -> tuple[str, str, float, float, float, str]:
+    """(class, status, error, estimate, tolerance, reason) of a run against ``ref`` (its V at
+    the reference's points from the solution's dense profile, which is what it returns on an
+    output grid)."""
+    sol, tol = run.solution, run.tolerance
+    if sol is None:
+        return "reported failure", "exception", math.nan, math.nan, tol, run.error
+    error = max(ref.errors(sol.A, sol.velocity(ref.r))) if ref is not None else math.nan
     cls = classify(sol.success, error, sol.error_estimate, tol, sol.status.name, unique)
     reason = "" if sol.success else sol.message
     if cls == "silently wrong" and not unique:
@@ -175,12 +211,22 @@ def run_cell(method: str, model: Model, ref: Reference | None,
     return cls, sol.status.name, error, sol.error_estimate, tol, reason
 
 
+def run_cell(method: str, model: Model, ref: Reference | None,
+             unique: bool = True) -> tuple[str, str, float, float, float, str]:
+    """(class, status, error, estimate, tolerance, reason) of ``method``'s default solve."""
+    return check_run(solve_default(method, model), ref, unique)
+
+
 def solve_cell(coords: Mapping, model: Model, names: Sequence[str],
                log: Callable[[str], None] = print) -> list[Cell]:
     """The rows of one cell: every method of ``names`` that can solve it, then auto's row (none
-    where no method can). ``seconds`` is each method's wall time, its own reference excluded.
-    Runs with one BLAS thread, as ``shearband solve`` does (:func:`blas_limited`): pypde's dense
-    LU steps were 1.7-5x slower threaded beside another job on 2 cores."""
+    where no method can). ``seconds`` is each method's wall time (its reference excluded).
+
+    The methods run first; a method whose run broke down (:data:`BREAKDOWN`, or an exception)
+    is then not tried as the cell's reference, which would repeat the breakdown at three tighter
+    tolerances (the diffrax shooting on the smoothed 3-D cells: ~50 s per attempt, ``nonfinite``
+    each time). Runs with one BLAS thread, as ``shearband solve`` does (:func:`blas_limited`):
+    pypde's dense LU steps were 1.7-5x slower threaded beside another job on 2 cores."""
     return blas_limited(_solve_cell, coords, model, names, log)
 
 
@@ -188,20 +234,22 @@ def _solve_cell(coords: Mapping, model: Model, names: Sequence[str], log: Callab
     able = [m for m in names if METHODS[m].unsupported(model) is None]
     if not able:
         return []
-    shared = reference_for(model)
+    runs = [solve_default(method, model) for method in able]
+    broken = [r.method for r in runs if r.broke_down]
+    shared = reference_for(model, skip=broken)
     unique = cell_is_unique(model, shared)
     mine = []
-    for method in able:
-        t0 = time.perf_counter()
-        ref = shared if shared is None or shared.method != method else reference_for(model, method)
-        t_ref = time.perf_counter() - t0
-        cls, status, err, est, tol, reason = run_cell(method, model, ref, unique)
-        mine.append(Cell(method=method, cls=cls, status=status, error=err, error_estimate=est,
+    for run in runs:
+        ref = shared
+        if shared is not None and shared.method == run.method:
+            ref = reference_for(model, run.method, skip=broken)
+        cls, status, err, est, tol, reason = check_run(run, ref, unique)
+        mine.append(Cell(method=run.method, cls=cls, status=status, error=err, error_estimate=est,
                          tolerance=tol, reference=ref.label if ref else "none", reason=reason,
-                         unique="yes" if unique else "no", seconds=time.perf_counter() - t0 - t_ref,
-                         **coords))
+                         unique="yes" if unique else "no", seconds=run.seconds,
+                         cpu_seconds=run.cpu_seconds, **coords))
         if cls != "correct":
-            log(f"  {method:<12} {where(mine[-1])}: {cls}: {status} {reason[:110]}")
+            log(f"  {run.method:<12} {where(mine[-1])}: {cls}: {status} {reason[:110]}")
     auto = _auto_row(model, mine, names)
     rows = mine + ([auto] if auto is not None else [])
     any_correct = any(c.cls == "correct" for c in mine)
@@ -233,7 +281,7 @@ def _auto_row(model: Model, rows: Sequence[Cell], names: Sequence[str]) -> Cell 
     ran = run[: run.index(pick) + 1]
     tried = ", ".join(c.method for c in ran)
     return dataclasses.replace(pick, method=AUTO_ROW, reason=f"[{tried}] {pick.reason}".rstrip(),
-                               seconds=sum(c.seconds for c in ran))
+                               seconds=sum(c.seconds for c in ran), cpu_seconds=sum(c.cpu_seconds for c in ran))
 
 
 def where(c: Cell) -> str:
@@ -272,13 +320,16 @@ def summary_markdown(cells: Sequence[Cell]) -> str:
     every cell that is not correct, with its reason."""
     methods = list(dict.fromkeys(c.method for c in cells))
     classes = ("correct", "reported failure", "silently wrong", "unchecked")
-    lines = ["| method | cells | " + " | ".join(classes) + " | time (s) |", "|" + " --- |" * (len(classes) + 3)]
+    lines = ["| method | cells | " + " | ".join(classes) + " | wall (s) | CPU (s) |",
+             "|" + " --- |" * (len(classes) + 4)]
     for m in methods:
         mine = [c for c in cells if c.method == m]
-        seconds = sum(c.seconds for c in mine if math.isfinite(c.seconds))
+        wall = sum(c.seconds for c in mine if math.isfinite(c.seconds))
+        cpu = sum(c.cpu_seconds for c in mine if math.isfinite(c.cpu_seconds))
         lines.append(f"| {m} | {len(mine)} | " + " | ".join(str(sum(c.cls == k for c in mine)) for k in classes)
-                     + f" | {seconds:.0f} |")
-    lines += ["", "auto's time is that of the methods its chain ran, already counted in their rows.",
+                     + f" | {wall:.0f} | {cpu:.0f} |")
+    lines += ["", "Times: the methods' own solves, summed over the cells (references and checks apart); "
+              "auto's are those of the methods its chain ran, already counted in their rows.",
               "", coverage_markdown(cells)]
     odd = [c for c in cells if c.cls != "correct"]
     if odd:

@@ -27,7 +27,7 @@ from pathlib import Path
 from ..solvers import METHODS
 from ._stability import Cell, Grid, cell_models, solve_cell, where
 
-__all__ = ["cell_key", "load_results", "run_grid", "source_hash"]
+__all__ = ["cell_costs", "cell_key", "load_results", "run_grid", "source_hash", "tree_hash"]
 
 
 @functools.cache
@@ -68,6 +68,23 @@ def load_results(path: Path) -> dict[str, list[Cell]]:
     return out
 
 
+def cell_costs(path: Path, grid: Grid, methods: Sequence[str] | None = None) -> tuple[float, float]:
+    """(wall s, CPU s) summed over the cells of ``grid`` stored in ``path`` for the current source
+    and ``methods``, references and checks included: what a run from scratch costs."""
+    names = list(METHODS) if methods is None else list(methods)
+    keys = {cell_key(coords, names) for coords, _ in _models(grid)}
+    wall = cpu = 0.0
+    for line in Path(path).read_text(encoding="utf-8").splitlines():
+        try:
+            entry = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if entry["key"] in keys:
+            wall, cpu = wall + entry["seconds"], cpu + entry["cpu_seconds"]
+            keys.discard(entry["key"])
+    return wall, cpu
+
+
 def _cost_rank(coords: Mapping) -> int:
     """0 for the costliest cells (smoothed coupled), 1 for nonlocal coupled, 2 for the rest."""
     if coords["family"] != "coupled":
@@ -87,19 +104,22 @@ def _models(grid: Grid) -> list:
     return cell_models(grid)
 
 
-def _solve_index(grid: Grid, index: int, names: Sequence[str]) -> tuple[int, list[Cell], float]:
-    t0 = time.perf_counter()
+def _solve_index(grid: Grid, index: int, names: Sequence[str]) -> tuple[int, list[Cell], float, float]:
+    """(index, rows, wall s, CPU s) of one cell, references included."""
+    t0, c0 = time.perf_counter(), time.process_time()
     coords, model = _models(grid)[index]
     rows = solve_cell(coords, model, names, log=lambda _: None)
-    return index, rows, time.perf_counter() - t0
+    return index, rows, time.perf_counter() - t0, time.process_time() - c0
 
 
-def progress_lines(rows: Sequence[Cell], seconds: float, done: int, total: int, elapsed: float) -> str:
-    """One line for the cell, one per method: class, status, error, estimate, time."""
+def progress_lines(rows: Sequence[Cell], seconds: float, cpu: float, done: int, total: int,
+                   elapsed: float) -> str:
+    """One line for the cell (wall and CPU time, references included), one per method: class,
+    status, error, estimate, wall and CPU time."""
     head = (f"[{done}/{total} {elapsed:.0f} s] {where(rows[0])} unique={rows[0].unique} "
-            f"any_correct={rows[0].any_correct} {seconds:.1f} s\n")
+            f"any_correct={rows[0].any_correct} {seconds:.1f} s (CPU {cpu:.1f} s)\n")
     body = "".join(f"    {r.method:<11} {r.cls:<16} {r.status:<16} error={r.error:.2e} "
-                   f"estimate={r.error_estimate:.2e} {r.seconds:.2f} s"
+                   f"estimate={r.error_estimate:.2e} {r.seconds:.2f} s (CPU {r.cpu_seconds:.2f} s)"
                    f"{'' if r.cls == 'correct' else ' | ' + r.reason[:200]}\n" for r in rows)
     return head + body
 
@@ -129,13 +149,14 @@ def run_grid(grid: Grid, methods: Sequence[str] | None = None, jobs: int = 2,
             prog.write(f"# {time.strftime('%Y-%m-%d %H:%M:%S')} {len(todo)} cells to run, {jobs} processes, "
                        f"source {source_hash()}\n")
             prog.flush()
-        for n, (index, rows, seconds) in enumerate(_execute(grid, todo, names, jobs, cache), 1):
+        for n, (index, rows, seconds, cpu) in enumerate(_execute(grid, todo, names, jobs, cache), 1):
             by_index[index] = rows
             if sink is not None:
-                sink.write(json.dumps({"key": keys[index], "rows": [_row_dict(r) for r in rows]}) + "\n")
+                sink.write(json.dumps({"key": keys[index], "seconds": seconds, "cpu_seconds": cpu,
+                                       "rows": [_row_dict(r) for r in rows]}) + "\n")
                 sink.flush()
             if prog is not None:
-                prog.write(progress_lines(rows, seconds, n, len(todo), time.perf_counter() - started))
+                prog.write(progress_lines(rows, seconds, cpu, n, len(todo), time.perf_counter() - started))
                 prog.flush()
             for r in rows:
                 if r.cls != "correct":
@@ -145,7 +166,7 @@ def run_grid(grid: Grid, methods: Sequence[str] | None = None, jobs: int = 2,
 
 def _execute(grid: Grid, todo: Sequence[int], names: Sequence[str], jobs: int,
              cache: str | None):
-    """Yield (index, rows, seconds) per cell as the cells finish."""
+    """Yield (index, rows, wall s, CPU s) per cell as the cells finish."""
     if jobs <= 1:
         _init_worker(cache)
         for index in todo:
