@@ -36,7 +36,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
 from shearband.bench import SCENES, run_bench  # noqa: E402
-from shearband.bench._stability import FULL  # noqa: E402
+from shearband.bench._stability import FULL, cell_id  # noqa: E402
 from shearband.bench._stability_io import write_stability  # noqa: E402
 from shearband.bench._stability_run import cell_costs, run_grid, source_hash  # noqa: E402
 from shearband.io import write_text  # noqa: E402
@@ -90,7 +90,7 @@ def main() -> None:
     methods = dict.fromkeys(c.method for c in cells)
     figures = "".join(f"![{m}](figures/stability/stability_{m}.png)\n\n" for m in methods)
     wall, cpu = cell_costs(args.results, FULL)
-    n_cells = len({(c.family, c.dimension, c.kernel, c.p0, c.delta_phi, c.rate_scale, c.smoothing) for c in cells})
+    n_cells = len({cell_id(c) for c in cells})
     replace_block(ROOT / "docs" / "stability.md",
                   f"{n_cells} cells, {len(cells)} rows (auto's included); source {source_hash()} "
                   f"(commit {_commit()}). This run: {stab_seconds:.0f} s in {args.jobs} processes; "

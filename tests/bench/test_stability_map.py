@@ -156,6 +156,10 @@ def test_coverage_counts_auto_and_spectral_on_unique_cells():
            for c in rows]
     assert coverage(bad, "spectral", (3.0,)) == (1, 2)
     assert "Silently wrong: 1 rows on 1 cells." in coverage_markdown(bad)
+    # Prescribed cells (rate_scale and smoothing NaN) are one cell per coordinates too.
+    pres = [dataclasses.replace(c, family="prescribed", rate_scale=math.nan, smoothing=math.nan, cls="silently wrong")
+            for c in rows if c.rate_scale == 1.0]
+    assert len(pres) > 1 and f"Silently wrong: {len(pres)} rows on 1 cells." in coverage_markdown(pres)
 
 
 def test_the_full_grid_has_its_smoothed_cells_where_a_method_runs_them():

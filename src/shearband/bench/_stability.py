@@ -338,11 +338,17 @@ def summary_markdown(cells: Sequence[Cell]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def cell_id(c: Cell) -> tuple:
+    """The coordinates of ``c``'s cell, a dict key (NaN, the prescribed cells' rate_scale and
+    smoothing, as None: NaN != NaN)."""
+    return (c.family, c.dimension, c.kernel, c.p0, c.delta_phi,
+            *(None if math.isnan(v) else v for v in (c.rate_scale, c.smoothing)))
+
+
 def _cells(cells: Sequence[Cell]) -> dict[tuple, list[Cell]]:
     out: dict[tuple, list[Cell]] = {}
     for c in cells:
-        key = (c.family, c.dimension, c.kernel, c.p0, c.delta_phi, c.rate_scale, c.smoothing)
-        out.setdefault(key, []).append(c)
+        out.setdefault(cell_id(c), []).append(c)
     return out
 
 
@@ -384,8 +390,7 @@ def coverage_markdown(cells: Sequence[Cell]) -> str:
     flagged = [rows for rows in per_cell.values() if rows[0].unique == "no"]
     every = sum(all(c.status == "non_unique" for c in rows) for rows in flagged)
     wrong = [c for c in cells if c.cls == "silently wrong"]
-    wrong_cells = len({(c.family, c.dimension, c.kernel, c.p0, c.delta_phi, c.rate_scale, c.smoothing)
-                       for c in wrong})
+    wrong_cells = len({cell_id(c) for c in wrong})
     lines.append("")
     lines.append(f"Non-unique cells reported `non_unique` by every method that runs them: {every}/{len(flagged)}.")
     lines.append(f"Silently wrong: {len(wrong)} rows on {wrong_cells} cells.")
