@@ -70,6 +70,8 @@ __all__ = [
 MAP_WIDTH = 0.1
 #: The node count at which :func:`layer_map` scores its candidate maps.
 SCORE_NODES = 129
+#: A level's interpolant scores maps only at SCORE_NODES nodes or more, or below this estimate.
+MAP_TRUST = 1e-6
 #: The narrowest feature width a map is built for (a jump between local roots is narrower).
 MIN_WIDTH = 1e-9
 #: Samples of the profile on which :func:`layer_map` looks for a front, and the least change of
@@ -79,6 +81,8 @@ FRONT_CHANGE = 1e-3
 #: The front's half-maximum width must span this many samples, refined up to FRONT_ZOOMS times.
 FRONT_RESOLVED = 16
 FRONT_ZOOMS = 4
+#: The ratio of successive wall-term widths tried for smoothing > 0 (``_smoothed_wall_widths``).
+WALL_LADDER = 3.0
 #: Bisection steps of the front sampler's local root: 0.1 / 2^40 ~ 1e-13 (it locates fronts only).
 LOCAL_BISECTIONS = 40
 
@@ -374,6 +378,12 @@ def layer_map(model: Model, T: float, A: float, phi_of_t) -> NodeMap | None:
     front = _front(phi_of_xi, 0.0, density.delta_phi)
     if front is not None:
         candidates.append(NodeMap((front,)))
+    if density.smoothing > 0.0:
+        for eps in _smoothed_wall_widths(density.smoothing, T, q):
+            wall = (0.0, eps)
+            candidates.append(NodeMap((wall,)))
+            if front is not None and front[0] > 10.0 * eps:
+                candidates.append(NodeMap((wall, front)))
     if len(candidates) == 1:
         return None
     eta = 2.0 * np.sin(0.5 * np.pi * np.arange(SCORE_NODES) / (SCORE_NODES - 1)) ** 2
@@ -384,6 +394,21 @@ def layer_map(model: Model, T: float, A: float, phi_of_t) -> NodeMap | None:
         scores.append(coefficient_tail(values) if np.all(np.isfinite(values)) else np.inf)
     best = candidates[int(np.argmin(scores))]
     return None if best.identity else best
+
+
+def _smoothed_wall_widths(smoothing: float, T: float, q: float) -> np.ndarray:
+    """The wall-term widths (in xi) :func:`layer_map` tries for smoothing > 0.
+
+    phi'(0) = 0 bends phi over about ``smoothing`` grains at the wall (xi ~ 2 smoothing / T),
+    while P, and with it phi_ss(P), falls over the band (xi ~ 2 / 40 of the domain, less when
+    the truncation bound is loose: T = 9800 grains for a 100-grain band at p0 = 0.99,
+    delta_phi = 0.05). No single width from these fits every cell (measured: the fewest nodes
+    between 3 and 100 times the smoothing width), so a ladder from the smoothing width up by
+    factors of ``WALL_LADDER`` to ``MAP_WIDTH`` / 2 goes to the score.
+    """
+    first = max(2.0 * smoothing ** (1.0 / q) / T, MIN_WIDTH)
+    count = int(np.floor(np.log(0.5 * MAP_WIDTH / first) / np.log(WALL_LADDER))) + 1
+    return first * WALL_LADDER ** np.arange(max(count, 0))
 
 
 def _front(phi_of_xi, start: float, delta_phi: float) -> tuple[float, float] | None:
@@ -445,8 +470,13 @@ def _local_root(model: Model, r: np.ndarray, A: float) -> np.ndarray:
 def level_map(model: Model, T: float, level: Level) -> NodeMap | None:
     """:func:`layer_map` for a solved level: its A, and for its profile the local root at that A
     where the equation is local (flat kernel, smoothing = 0: :func:`_local_root`), else the
-    level's interpolant.
+    level's interpolant. None for an interpolant too coarse to score maps with (fewer than
+    ``SCORE_NODES`` nodes and an error estimate above ``MAP_TRUST``: measured, a 33-node level
+    of a smoothed front at p0 = 0.3 shows no front and its score picks a wall map that needs
+    257 nodes where the front map needs 97).
     """
+    from ._levels import tail_estimate
+
     q, _ = coupled_power(model)
     density = model.density
     assert isinstance(density, CoupledDensity)
@@ -454,6 +484,8 @@ def level_map(model: Model, T: float, level: Level) -> NodeMap | None:
         def phi_of_t(t):
             return _local_root(model, np.asarray(t) ** q, level.A)
     else:
+        if level.n < SCORE_NODES and tail_estimate(level)[0] > MAP_TRUST:
+            return None
         grid = coupled_grid(level.n, kernel_size(model.kernel, level.n), model.dimension,
                             model.kernel, q, level.node_map)
         phi_of_t = node_interpolant(grid, level.phi, T)

@@ -126,36 +126,52 @@ def run_levels(solve_level: Callable[[int, Level | None, NodeMap], Level], tol: 
 
     ``remap`` (optional, adaptive n only): given a level that misses ``tol`` and whose coefficient
     decay predicts more than ``REMAP_NEED`` nodes (or any such level on a map already), returns
-    a node map clustered at the layers and fronts it finds (None: none found). When that map
-    differs from the current one (``NodeMap.close_to``) the run starts again from ``FIRST``
-    nodes on it, seeded with the level. At most ``MAX_REMAPS`` times: the second look sees the
-    front where the first mapped level, with its better A, puts it. With ``nodes`` fixed the
-    nodes are the plain Chebyshev points.
+    a node map clustered at the layers and fronts it finds (None: none found, or the level too
+    coarse to tell; the next level is then at most ``REMAP_NEED`` nodes, to look again). When
+    that map differs from the current one (``NodeMap.close_to``) the run starts again from
+    ``FIRST`` nodes on it, seeded with the level. At most ``MAX_REMAPS`` maps are adopted: the
+    second look sees the front where the first mapped level, with its better A, puts it. When
+    the first solve on a new map fails, the map is dropped and the run goes on from the level
+    before it without further maps. With ``nodes`` fixed the nodes are the plain Chebyshev
+    points.
     """
     n = nodes if nodes is not None else min(FIRST, max_nodes)
     previous, count, iterations, evaluations = None, 0, 0, 0
     node_map, remaps = IDENTITY, 0 if remap is not None else MAX_REMAPS
+    # The last level before the current map was adopted, to go back to if the map fails.
+    before_map: Level | None = None
     while True:
         check_interrupt()
         level = solve_level(n, previous, node_map)
         count += 1
         iterations += level.iterations
         evaluations += level.evaluations
-        if not level.ok:
+        if not level.ok and before_map is not None and previous is before_map:
+            # The first solve on a new map failed: drop the map, go on from the level before it.
+            level, node_map, remaps, before_map = before_map, before_map.node_map, MAX_REMAPS, None
+            n = level.n
+        elif not level.ok:
             return LevelRun(level, np.inf, level.status, count, iterations, evaluations)
         est, decay = tail_estimate(level)
+        declined = False
         if est > tol and nodes is None and remaps < MAX_REMAPS and (
                 not node_map.identity or _need(n, est, decay, tol) > REMAP_NEED):
-            remaps += 1
             found = remap(level)  # type: ignore[misc]
             if found is not None and not found.close_to(node_map):
-                node_map, previous, n = found, level, min(FIRST, max_nodes)
+                remaps += 1
+                before_map, previous = level, level
+                node_map, n = found, min(FIRST, max_nodes)
                 continue
+            declined = found is None
         if est <= tol:
             return LevelRun(level, est, Status.success, count, iterations, evaluations)
         if nodes is not None or n >= max_nodes:
             return LevelRun(level, est, Status.max_refinements, count, iterations, evaluations)
         need = _need(n, est, decay, tol)
+        if declined and n < REMAP_NEED:
+            # No map from this level (its profile may be too coarse to show a front): look
+            # again from a level of REMAP_NEED nodes before jumping further.
+            need = min(need, REMAP_NEED)
         bigger = [s for s in SIZES if s > n and s <= max_nodes]
         n = next((s for s in bigger if s >= need), bigger[-1])
         previous = level
