@@ -83,10 +83,10 @@ def test_max_refinements_when_nodes_capped():
 
 
 def test_newton_failure_is_reported():
-    # phi_max just above phi_inf: the iterates' interpolants leave the law's domain and Newton
-    # cannot converge even with continuation; the solver says so instead of raising.
-    c = case("dilatancy_coupled_2d", p0__phi_max=0.801, density__delta_phi=0.06,
-             density__rate_scale=0.05)
+    # phi_max just above phi_inf, p0 = 0.05 and a wall dilatancy of 0.5 at rate_scale 0.001:
+    # Newton cannot converge even with continuation; the solver says so instead of raising.
+    c = case("dilatancy_coupled_2d", p0__phi_max=0.801, p0__p0_ref=0.05, density__delta_phi=0.5,
+             density__rate_scale=0.001)
     sol = METHODS["spectral"](nodes=33).solve(c.model, GRID)
     assert sol.status is Status.solver_failed
     assert "continuation" in sol.message and np.isnan(sol.A)
@@ -145,8 +145,8 @@ def test_continuation_rescues_newton():
     # Strong dilatancy near phi_max: plain Newton from the first guess fails at 33 nodes and the
     # continuation in delta_phi reaches the discrete solution, which picard (same nodes, same
     # equations, a different iteration) confirms.
-    c = case("dilatancy_coupled_2d", p0__phi_max=0.81, density__delta_phi=0.08,
-             density__rate_scale=0.05)
+    c = case("dilatancy_coupled_2d", p0__phi_max=0.81, p0__p0_ref=0.05, density__delta_phi=0.08,
+             density__rate_scale=0.001)
     spec = METHODS["spectral"](rtol=1e-8, nodes=33).solve(c.model, GRID)
     assert "Newton needed continuation in delta_phi" in spec.message
     pic = METHODS["picard"](rtol=1e-12, nodes=33).solve(c.model, GRID)  # iterated to 1e-15

@@ -8,9 +8,10 @@ the interpolant in the Chebyshev variable. The kernel rule is Gauss-Jacobi in u 
 (:func:`coupled_kernel_rule`).
 Given phi at the nodes, the rate operator P[phi] is
 
-    ln p0 at s_j r_i:   phi(s_j r_i) = sum_k E[i, j, k] phi_k    (barycentric interpolation, t_ij =
-                                                                 s_j^(1/q) t_i: same x for every T)
-    ln Pi(r_i) = N_g(r_i) sum_j w_j ln p0(phi(s_j r_i))
+    kernel average:     <ln p0>_i = sum_j w_j f(s_j r_i) = sum_k Q[i, k] ln p0(phi_k),
+                        f = ln p0(phi) interpolated from the nodes (barycentric, t_ij = s_j^(1/q) t_i:
+                        the same x for every T),  Q[i, k] = sum_j w_j E[i, j, k]
+    ln Pi(r_i) = N_g(r_i) <ln p0>_i
     g(t) = q t^(a-1) Pi(t^q)  (= K dr/dt),   A = 1 / (Integral_0^T g dt + tail),   P_i = A K(r_i)
     V(r_i) = A (Integral_{t_i}^T g dt + tail)
 
@@ -57,6 +58,8 @@ __all__ = [
     "layer_map",
     "level_map",
     "map_note",
+    "mean_log_p0_at_nodes",
+    "mean_log_p0_jacobian",
     "node_band_radii",
     "node_interpolant",
     "node_rates",
@@ -81,6 +84,8 @@ FRONT_CHANGE = 1e-3
 #: The front's half-maximum width must span this many samples, refined up to FRONT_ZOOMS times.
 FRONT_RESOLVED = 16
 FRONT_ZOOMS = 4
+#: Interpolation points per block of rows when :func:`_kernel_average` forms Q.
+KERNEL_BLOCK = 4096
 #: The ratio of successive wall-term widths tried for smoothing > 0 (``_smoothed_wall_widths``).
 WALL_LADDER = 3.0
 #: Bisection steps of the front sampler's local root: 0.1 / 2^40 ~ 1e-13 (it locates fronts only).
@@ -92,11 +97,11 @@ class CoupledGrid:
     """The T-independent operators of one discretisation (n radial nodes, m kernel nodes).
 
     ``x``: nodes on [-1, 1]; ``xi`` = 1 + x, computed without round-off near the wall (t = T xi / 2);
-    ``node_map``: the map of the nodes (:mod:`._map`); ``interp``: (n, m, n) interpolation to the kernel
-    points; ``s``, ``w``: the kernel rule (:func:`coupled_kernel_rule`); ``cum``: tail-integration
-    matrix on [-1, 1]; ``d1``, ``d2``: first and second derivative on [-1, 1]; ``r_pow``:
-    xi^(q (D - 2)) with its wall value replaced by 1 (the wall limit is applied separately,
-    see :func:`node_rates`).
+    ``node_map``: the map of the nodes (:mod:`._map`); ``average``: the (n, n) kernel average Q
+    (module docstring; the identity for the flat kernel); ``s``, ``w``: the kernel rule
+    (:func:`coupled_kernel_rule`); ``cum``: tail-integration matrix on [-1, 1]; ``d1``, ``d2``:
+    first and second derivative on [-1, 1]; ``r_pow``: xi^(q (D - 2)) with its wall value
+    replaced by 1 (the wall limit is applied separately, see :func:`node_rates`).
     """
 
     n: int
@@ -108,7 +113,7 @@ class CoupledGrid:
     x: np.ndarray
     xi: np.ndarray
     node_map: NodeMap
-    interp: np.ndarray
+    average: np.ndarray
     s: np.ndarray
     w: np.ndarray
     cum: np.ndarray
@@ -189,9 +194,7 @@ def coupled_grid(n: int, m: int, dimension: float, kernel: str, q: float,
     eta = 2.0 * np.sin(0.5 * np.pi * np.arange(n) / (n - 1)) ** 2
     xi = node_map.xi(eta)
     s, w = coupled_kernel_rule(kernel, dimension, m, q)
-    # y of the point s_j^(1/q) t_i (xi = u_j xi_i), independent of T.
-    ys = np.clip(node_map.eta(np.asarray(s)[None, :] ** (1.0 / q) * xi[:, None]) - 1.0, -1.0, 1.0)
-    interp = interpolation_matrix(n, ys).reshape(n, len(s), n)
+    average = _kernel_average(n, xi, node_map, s, w, q)
     cum, d1, d2 = tail_integration_matrix(n), differentiation_matrix(n, 1), differentiation_matrix(n, 2)
     if not node_map.identity:
         dh, d2h = node_map.dh(xi), node_map.dh(xi, 2)
@@ -203,12 +206,38 @@ def coupled_grid(n: int, m: int, dimension: float, kernel: str, q: float,
     r_pow = np.ones(n)
     r_pow[1:] = xi[1:] ** (q * (dimension - 2.0))
     x = xi - 1.0
-    for arr in (interp, r_pow, xi, x, cum, d1, d2):
+    for arr in (average, r_pow, xi, x, cum, d1, d2):
         arr.setflags(write=False)
     return CoupledGrid(
         n=n, m=len(s), dimension=dimension, kernel=kernel, q=q, a=float(a), x=x, xi=xi,
-        node_map=node_map, interp=interp, s=s, w=w, cum=cum, d1=d1, d2=d2, r_pow=r_pow,
+        node_map=node_map, average=average, s=s, w=w, cum=cum, d1=d1, d2=d2, r_pow=r_pow,
     )
+
+
+def _kernel_average(n: int, xi: np.ndarray, node_map: NodeMap, s: np.ndarray, w: np.ndarray,
+                    q: float) -> np.ndarray:
+    """Q[i, k] = sum_j w_j E[i, j, k]: the kernel average of the interpolant of node values.
+
+    E[i, j, :] interpolates (barycentrically, in the Chebyshev variable y) at the kernel point
+    t = s_j^(1/q) t_i. Averaging f = ln p0(phi) rather than ln p0 of the averaged-over phi is
+    the same kernel rule applied to the interpolant of f instead of phi: f is as analytic as
+    phi (ln p0 is analytic on the density's range), so both converge at the interpolant's
+    geometric rate, while Q contracts the (n, m, n) tensor once per grid: the residual and its
+    Jacobian cost n^2 instead of n^2 m (D = 1.5 hemisphere, 129 nodes, m = 65). Formed in
+    blocks of rows so the (n m, n) matrix never exists whole.
+    """
+    if len(s) == 1 and s[0] == 1.0:
+        return np.eye(n)  # the flat kernel: f at the node itself
+    out = np.empty((n, n))
+    u = np.asarray(s) ** (1.0 / q)
+    rows = max(1, KERNEL_BLOCK // len(s))
+    for start in range(0, n, rows):
+        block = slice(start, min(n, start + rows))
+        # y of the points u_j xi_i (xi = 2 t / T), independent of T.
+        ys = np.clip(node_map.eta(u[None, :] * xi[block, None]) - 1.0, -1.0, 1.0)
+        E = interpolation_matrix(n, ys).reshape(ys.shape[0], len(s), n)
+        out[block] = np.einsum("j,ijk->ik", w, E)
+    return out
 
 
 def truncation(model: Model) -> float:
@@ -285,14 +314,13 @@ def collocation_residual(phi: Any, mlp: Any, p0: Any, density: CoupledDensity, T
 
 
 def mean_log_p0_at_nodes(phi: Any, grid: CoupledGrid, p0: Any, xp: Any = np) -> Any:
-    """sum_j w_j ln p0(phi(s_j r_i)) at the nodes, phi interpolated from the node values."""
-    return p0.log_p0(interpolated(phi, grid, xp), xp) @ grid.w
+    """<ln p0>_i = sum_k Q[i, k] ln p0(phi_k): the kernel average at the nodes (module doc)."""
+    return grid.average @ p0.log_p0(phi, xp)
 
 
-def interpolated(phi: Any, grid: CoupledGrid, xp: Any = np) -> Any:
-    """phi at the kernel points s_j r_i, shape (n, m)."""
-    # A (n m, n) matrix product (BLAS) rather than an einsum, which numpy does not dispatch to BLAS.
-    return (grid.interp.reshape(grid.n * grid.m, grid.n) @ phi).reshape(grid.n, grid.m)
+def mean_log_p0_jacobian(dlog_p0: Any, grid: CoupledGrid) -> Any:
+    """d <ln p0>_i / d phi_k = Q[i, k] ln p0'(phi_k), given ``dlog_p0`` = ln p0'(phi) at the nodes."""
+    return grid.average * dlog_p0[None, :]
 
 
 def smoothing_weight(grid: CoupledGrid, T: Any) -> Any:

@@ -32,9 +32,9 @@ from ._coupled import (
     coupled_grid,
     coupled_power,
     dense_profiles,
-    interpolated,
     kernel_size,
     mean_log_p0_at_nodes,
+    mean_log_p0_jacobian,
     node_band_radii,
     node_rates,
     resample,
@@ -80,10 +80,9 @@ def _functions(n: int, m: int, dimension: float, kernel: str, q: float, law_cls:
 
     def jacobian(phi, lam, params):
         p0, _, _ = parts(lam, params)
-        u = interpolated(phi, grid, jnp)
-        logp, dlogp = jax.jvp(lambda v: p0.log_p0(v, jnp), (u,), (jnp.ones_like(u),))
-        J_phi, J_mlp = jac_parts(phi, logp @ grid.w, lam, params)
-        dmlp = jnp.einsum("ij,ijk->ik", dlogp * grid.w, grid.interp)
+        logp, dlogp = jax.jvp(lambda v: p0.log_p0(v, jnp), (phi,), (jnp.ones_like(phi),))
+        J_phi, J_mlp = jac_parts(phi, grid.average @ logp, lam, params)
+        dmlp = mean_log_p0_jacobian(dlogp, grid)
         J_lam = jax.jvp(lambda s: residual(phi, s, params), (lam,), (jnp.ones_like(lam),))[1]
         return J_phi + J_mlp @ dmlp, J_lam
 

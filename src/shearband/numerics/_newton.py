@@ -17,8 +17,8 @@ from ..model import CoupledDensity, Model
 from ._coupled import (
     CoupledGrid,
     collocation_residual,
-    interpolated,
     mean_log_p0_at_nodes,
+    mean_log_p0_jacobian,
     node_rates,
     smoothing_operator,
     smoothing_weight,
@@ -47,14 +47,14 @@ def model_params(model: Model, T: float, delta_phi: float | None = None) -> dict
 
 #: The array fields of a CoupledGrid, passed to the compiled solver as arguments (so that a new
 #: node map is new data, not a new compile); the rest of the grid is static.
-GRID_ARRAYS = ("x", "xi", "interp", "s", "w", "cum", "d1", "d2", "r_pow")
+GRID_ARRAYS = ("x", "xi", "average", "s", "w", "cum", "d1", "d2", "r_pow")
 
 
 @functools.lru_cache(maxsize=32)
 def grid_arrays(grid: CoupledGrid) -> dict[str, Any]:
     """The arrays of ``grid`` that ``newton_solver``'s function takes as its third argument, as
-    JAX arrays (cached per grid, itself cached: the (n, m, n) interpolation tensor is copied to
-    the device once, not at every solve)."""
+    JAX arrays (cached per grid, itself cached: the kernel average matrix is copied to the device
+    once, not at every solve)."""
     _, jnp = jax_modules()
     return {name: jnp.asarray(getattr(grid, name)) for name in GRID_ARRAYS}
 
@@ -73,8 +73,8 @@ def newton_solver(n: int, m: int, dimension: float, kernel: str, q: float, law_c
                       R_{n-1} = smoothing phi'(T) + phi(T) - phi_inf (decaying mode only).
     A is eliminated (A = 1 / Integral K). The Jacobian is exact, by JAX autodiff split along the
     chain rule: R depends on phi directly and through the kernel averages
-    mlp_i = sum_j w_j ln p0(phi(s_j r_i)); d mlp / d phi = sum_j w_j ln p0'(u_ij) E[i, j, :]
-    costs n m n, whereas jacfwd through the (n m, n) interpolation would cost n times more.
+    mlp_i = sum_k Q[i, k] ln p0(phi_k) (``_coupled.mean_log_p0_at_nodes``);
+    d mlp / d phi = Q diag(ln p0'(phi)) costs n^2.
     """
     jax, jnp = jax_modules()
     static = {"n": n, "m": m, "dimension": dimension, "kernel": kernel, "q": q,
@@ -95,12 +95,11 @@ def newton_solver(n: int, m: int, dimension: float, kernel: str, q: float, law_c
 
     def step(phi, params, grid):
         p0, _, _ = parts(params)
-        u = interpolated(phi, grid, jnp)
-        logp, dlogp = jax.jvp(lambda v: p0.log_p0(v, jnp), (u,), (jnp.ones_like(u),))
-        mlp = logp @ grid.w
+        logp, dlogp = jax.jvp(lambda v: p0.log_p0(v, jnp), (phi,), (jnp.ones_like(phi),))
+        mlp = grid.average @ logp
         R = residual(phi, mlp, params, grid)
         J_phi, J_mlp = jac_parts(phi, mlp, params, grid)
-        dmlp = jnp.einsum("ij,ijk->ik", dlogp * grid.w, grid.interp)
+        dmlp = mean_log_p0_jacobian(dlogp, grid)
         delta = jnp.linalg.solve(J_phi + J_mlp @ dmlp, -R)
         return phi + delta, jnp.max(jnp.abs(delta))
 
