@@ -88,8 +88,9 @@ FRONT_ZOOMS = 4
 KERNEL_BLOCK = 4096
 #: The ratio of successive wall-term widths tried for smoothing > 0 (``_smoothed_wall_widths``).
 WALL_LADDER = 3.0
-#: Bisection steps of the front sampler's local root: 0.1 / 2^40 ~ 1e-13 (it locates fronts only).
-LOCAL_BISECTIONS = 40
+#: Bisection steps of the front sampler's local root (delta_phi / 2^24 ~ 6e-10 for 0.01), before
+#: one secant step inside the last bracket (to round-off where the root is simple).
+LOCAL_BISECTIONS = 24
 
 
 @dataclass(frozen=True, eq=False)
@@ -476,23 +477,33 @@ def _front(phi_of_xi, start: float, delta_phi: float) -> tuple[float, float] | N
 
 
 def _local_root(model: Model, r: np.ndarray, A: float) -> np.ndarray:
-    """A root of phi = phi_ss(A r^(D-2) exp(r^(D-1) ln p0(phi))) at each r (flat kernel), by
-    ``LOCAL_BISECTIONS`` vectorised bisection steps on [phi_inf - delta_phi, phi_inf] (where the
-    left side is negative and the right positive). For locating fronts, where the Python
-    overhead of a general bracketed solver per call would dominate a solve; the wall node of
-    D != 2 takes its limit, as in :func:`node_rates`."""
+    """A root of G(phi) = phi - phi_ss(A r^(D-2) exp(r^(D-1) ln p0(phi))) = 0 at each r (flat
+    kernel), by ``LOCAL_BISECTIONS`` vectorised bisection steps on [phi_inf - delta_phi,
+    phi_inf] (where G <= 0 on the left and >= 0 on the right), then one secant step between
+    the last bracket's ends, kept inside it. For locating fronts and scoring maps, where the
+    Python overhead of a general bracketed solver per call would dominate a solve; the wall
+    node of D != 2 takes its limit, as in :func:`node_rates` (there G vanishes at an end)."""
     density = model.density
     assert isinstance(density, CoupledDensity)
     D = model.dimension
-    lo = np.full(np.shape(r), density.phi_inf - density.delta_phi)
-    hi = np.full(np.shape(r), density.phi_inf)
+    r = np.asarray(r, dtype=float)
+
+    def G(phi):
+        P = A * r ** (D - 2.0) * np.exp(r ** (D - 1.0) * model.p0.log_p0(phi))
+        return phi - density.phi_ss(P)
+
+    lo = np.full(r.shape, density.phi_inf - density.delta_phi)
+    hi = np.full(r.shape, density.phi_inf)
     with np.errstate(all="ignore"):
+        g_lo, g_hi = G(lo), G(hi)
         for _ in range(LOCAL_BISECTIONS):
             mid = 0.5 * (lo + hi)
-            P = A * r ** (D - 2.0) * np.exp(r ** (D - 1.0) * model.p0.log_p0(mid))
-            negative = mid - density.phi_ss(P) < 0.0
+            g_mid = G(mid)
+            negative = g_mid < 0.0
             lo, hi = np.where(negative, mid, lo), np.where(negative, hi, mid)
-    return 0.5 * (lo + hi)
+            g_lo, g_hi = np.where(negative, g_mid, g_lo), np.where(negative, g_hi, g_mid)
+        secant = lo - g_lo * (hi - lo) / (g_hi - g_lo)
+    return np.where(np.isfinite(secant), np.clip(secant, lo, hi), 0.5 * (lo + hi))
 
 
 def level_map(model: Model, T: float, level: Level) -> NodeMap | None:

@@ -129,8 +129,8 @@ def run_levels(solve_level: Callable[[int, Level | None, NodeMap], Level], tol: 
     a node map clustered at the layers and fronts it finds (None: none found, or the level too
     coarse to tell; the next level is then at most ``REMAP_NEED`` nodes, to look again). When
     that map differs from the current one (``NodeMap.close_to``) the run starts again from
-    ``FIRST`` nodes on it, seeded with the level. At most ``MAX_REMAPS`` maps are adopted: the
-    second look sees the front where the first mapped level, with its better A, puts it. When
+    ``FIRST`` nodes on it, seeded with the level. At most ``MAX_REMAPS`` looks that return a map:
+    the second sees the front where the first mapped level, with its better A, puts it. When
     the first solve on a new map fails, the map is dropped and the run goes on from the level
     before it without further maps. With ``nodes`` fixed the nodes are the plain Chebyshev
     points.
@@ -157,12 +157,12 @@ def run_levels(solve_level: Callable[[int, Level | None, NodeMap], Level], tol: 
         if est > tol and nodes is None and remaps < MAX_REMAPS and (
                 not node_map.identity or _need(n, est, decay, tol) > REMAP_NEED):
             found = remap(level)  # type: ignore[misc]
-            if found is not None and not found.close_to(node_map):
-                remaps += 1
+            declined = found is None
+            remaps += 0 if declined else 1
+            if not declined and not found.close_to(node_map):
                 before_map, previous = level, level
                 node_map, n = found, min(FIRST, max_nodes)
                 continue
-            declined = found is None
         if est <= tol:
             return LevelRun(level, est, Status.success, count, iterations, evaluations)
         if nodes is not None or n >= max_nodes:

@@ -29,10 +29,12 @@ import numpy as np
 
 __all__ = ["IDENTITY", "NodeMap"]
 
-#: Bisection steps of the inverse map (to 2 / 2^48 ~ 7e-15), then Newton steps (h' is known),
-#: which restore the relative precision of nodes within 1e-9 of the wall.
+#: Bisection steps of the inverse map: until the bracket is a quarter of the narrowest feature
+#: (h' varies on that scale, so Newton converges quadratically from there), at most BISECTIONS
+#: (to 2 / 2^48 ~ 7e-15); then Newton steps (h' is known), which also restore the relative
+#: precision of nodes within 1e-9 of the wall.
 BISECTIONS = 48
-NEWTON_STEPS = 3
+NEWTON_STEPS = 4
 
 
 @dataclass(frozen=True)
@@ -83,13 +85,14 @@ class NodeMap:
         return out if self.identity else self._scale() * out
 
     def xi(self, eta: np.ndarray) -> np.ndarray:
-        """xi = g(eta), the inverse of h: bisection (h is increasing on [0, 2]), then Newton
-        steps kept inside the last bracket."""
+        """xi = g(eta), the inverse of h: bisection (h is increasing on [0, 2]) to a quarter of
+        the narrowest feature width, then Newton steps kept inside the last bracket."""
         eta = np.asarray(eta, dtype=float)
         if self.identity:
             return eta.copy()
         lo, hi = np.zeros(eta.shape), np.full(eta.shape, 2.0)
-        for _ in range(BISECTIONS):
+        narrowest = min(ek for _, ek in self.features)
+        for _ in range(min(BISECTIONS, int(np.ceil(np.log2(8.0 / narrowest))))):
             mid = 0.5 * (lo + hi)
             below = self.eta(mid) < eta
             lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
