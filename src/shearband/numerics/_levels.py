@@ -130,9 +130,9 @@ def run_levels(solve_level: Callable[[int, Level | None, NodeMap], Level], tol: 
     coarse to tell; the next level is then at most ``REMAP_NEED`` nodes, to look again). When
     that map differs from the current one (``NodeMap.close_to``) the run starts again from
     ``FIRST`` nodes on it, seeded with the level. At most ``MAX_REMAPS`` looks that return a map:
-    the second sees the front where the first mapped level, with its better A, puts it. When
-    the first solve on a new map fails, the map is dropped and the run goes on from the level
-    before it without further maps. With ``nodes`` fixed the nodes are the plain Chebyshev
+    the second sees the front where the first mapped level, with its better A, puts it. When a
+    solve on an adopted map fails, the map is dropped and the run goes on from the level before
+    it (on its map) without further maps. With ``nodes`` fixed the nodes are the plain Chebyshev
     points.
     """
     n = nodes if nodes is not None else min(FIRST, max_nodes)
@@ -146,8 +146,8 @@ def run_levels(solve_level: Callable[[int, Level | None, NodeMap], Level], tol: 
         count += 1
         iterations += level.iterations
         evaluations += level.evaluations
-        if not level.ok and before_map is not None and previous is before_map:
-            # The first solve on a new map failed: drop the map, go on from the level before it.
+        if not level.ok and before_map is not None:
+            # A solve on the adopted map failed: drop the map, go on from the level before it.
             level, node_map, remaps, before_map = before_map, before_map.node_map, MAX_REMAPS, None
             n = level.n
         elif not level.ok:
