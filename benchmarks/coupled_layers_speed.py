@@ -12,7 +12,9 @@ Families (flat kernel and no smoothing unless said; free-volume law, phi_max = 0
   rate_scale = 0.01 (the hardest point of issue 10's 16 x 8 sweep with a unique local root: a
   front of ~0.01 grains at r ~ 11, loop gain 0.9).
 
-Each method at rtol = 1e-10 (atol = 0): its first call, then the min and median of warm calls.
+Each method at rtol = 1e-10 (atol = 0): its first call and a warm-up, then ``--repeats`` rounds
+that time each method once in turn (interleaved, so that a load change on the shared machine
+touches both), and the min and median over the rounds.
 Accuracy against spectral at rtol = 1e-13 (up to 385 nodes), itself checked against scipy_bvp
 at rtol = 1e-12 where scipy_bvp runs (it refuses D < 2: P is singular at the wall).
 Accuracy = max(|A - A_ref| / A_ref, max_r |V - V_ref|) on 400 radii through the band.
@@ -22,10 +24,12 @@ The ratio is scipy_bvp's warm min over spectral's, in this run.
 from __future__ import annotations
 
 import argparse
+import statistics
+import time
 
 import numpy as np
 
-from shearband.bench._timing import time_call
+from shearband.bench._timing import Timing
 from shearband.model import CoupledDensity, FreeVolumeP0, Model
 from shearband.solvers import METHODS, OutputGrid
 
@@ -59,6 +63,26 @@ def accuracy(sol, ref, r) -> float:
     return max(abs(sol.A - ref.A) / ref.A, float(np.max(np.abs(sol.velocity(r) - ref.velocity(r)))))
 
 
+def interleaved(calls: dict, repeats: int) -> dict:
+    """{name: (first result, Timing)}: each call once cold and once warm, then ``repeats``
+    rounds timing every call once per round."""
+    first, results = {}, {}
+    for name, fn in calls.items():
+        t0 = time.perf_counter()
+        results[name] = fn()
+        first[name] = time.perf_counter() - t0
+        fn()
+    times: dict = {name: [] for name in calls}
+    for _ in range(repeats):
+        for name, fn in calls.items():
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
+    return {name: (results[name], Timing(first=first[name], best=min(t), repeats=len(t),
+                                         median=statistics.median(t)))
+            for name, t in times.items()}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=10)
@@ -70,18 +94,18 @@ def main() -> None:
     for label, model in CELLS.items():
         ref = METHODS["spectral"](rtol=1e-13, atol=0.0, max_nodes=385).solve(model, GRID)
         r = radii(ref)
-        rows = []
+        reasons, calls = {}, {}
         for name in ("spectral", "scipy_bvp"):
             reason = METHODS[name].unsupported(model)
             if reason is None and name == "scipy_bvp" and model.dimension < 2.0:
                 reason = "P is singular at the wall for D < 2"
             if reason is not None:
-                rows.append((name, None, reason))
-                continue
-            solver = METHODS[name](rtol=1e-10, atol=0.0)
-            repeats = args.repeats if name == "spectral" else max(2, args.repeats // 5)
-            sol, t = time_call(lambda s=solver, m=model: s.solve(m, GRID), repeats=repeats, warmup=1)
-            rows.append((name, (sol, t), ""))
+                reasons[name] = reason
+            else:
+                solver = METHODS[name](rtol=1e-10, atol=0.0)
+                calls[name] = lambda s=solver, m=model: s.solve(m, GRID)
+        timed = interleaved(calls, args.repeats)
+        rows = [(name, timed.get(name), reasons.get(name, "")) for name in ("spectral", "scipy_bvp")]
         spec_best = rows[0][1][1].best if rows[0][1] else float("nan")
         for name, run, reason in rows:
             if run is None:
