@@ -47,7 +47,7 @@ class Picard(AbstractSolver):
 
     Solves the equations of ``spectral`` (MODEL.md, ``coupled``) on the same Chebyshev nodes in
     r = t^q on [0, T] (``_coupled``: rate operator P[phi] by the quadrature machinery, kernel
-    averages by barycentric interpolation, A = 1 / Integral K). One sweep:
+    averages as the (n, n) matrix Q on ln p0(phi), A = 1 / Integral K). One sweep:
 
         P = P[phi_k] at the nodes,
         G(phi_k) = phi_ss(P)                                       (smoothing = 0)

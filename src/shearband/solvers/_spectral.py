@@ -71,9 +71,11 @@ class Spectral(AbstractSolver):
     Unknowns: phi at n nodes (A eliminated as A = 1 / Integral K): the Chebyshev extreme points,
     or where a level asks for it a clustering map of them at the wall layer and the steepest
     front (``_map``, ``_coupled.layer_map``: geometric convergence whatever the layer width).
-    Kernel averages by barycentric interpolation from the nodes to s_j r_i and a Gauss-Jacobi
-    kernel rule of max(8, (n+1)/2) points in u = s^(1/q) (``_coupled.coupled_kernel_rule``:
-    phi(s r) = phi(u t) is analytic in u, also at D < 2); smoothing > 0 by Chebyshev
+    Kernel averages <ln p0>_i = sum_k Q[i, k] ln p0(phi_k): barycentric interpolation of
+    ln p0(phi) from the nodes to s_j r_i and a Gauss-Jacobi kernel rule of max(8, (n+1)/2)
+    points in u = s^(1/q), contracted once per grid into the (n, n) matrix Q
+    (``_coupled.coupled_kernel_rule``: phi(s r) = phi(u t) is analytic in u, also at D < 2);
+    smoothing > 0 by Chebyshev
     differentiation matrices with the rows phi'(0) = 0 and smoothing phi'(T) + phi(T) = phi_inf
     (the decaying mode: P(T) ~ 0). Newton with the exact Jacobian from JAX autodiff (float64),
     compiled once per (n, kernel nodes, D, kernel, q, law) with the physical parameters as
