@@ -68,3 +68,13 @@ def test_kernel_rule_limit_is_reported():
     assert "max_kernel_nodes = 100" in sol.message and "unchecked" in sol.message
     with pytest.raises(ValueError, match="max_kernel_nodes = 0"):
         METHODS["scipy_bvp"](max_kernel_nodes=0)
+
+
+def test_a_failed_run_with_a_nan_profile_is_a_status():
+    """p0 = 0.05, delta_phi = 0.5 at rate_scale 0.001 next to phi_max: solve_bvp fails and its
+    profile is NaN inside the band; the band-radius search raised ValueError from Brent's
+    method (NaN in the bracket) instead of the run returning its status."""
+    c = case("dilatancy_coupled_2d", p0__phi_max=0.801, p0__p0_ref=0.05, density__delta_phi=0.5,
+             density__rate_scale=0.001)
+    sol = METHODS["scipy_bvp"]().solve(c.model, GRID)
+    assert not sol.success and sol.status is not Status.success

@@ -8,9 +8,10 @@ the interpolant in the Chebyshev variable. The kernel rule is Gauss-Jacobi in u 
 (:func:`coupled_kernel_rule`).
 Given phi at the nodes, the rate operator P[phi] is
 
-    ln p0 at s_j r_i:   phi(s_j r_i) = sum_k E[i, j, k] phi_k    (barycentric interpolation, t_ij =
-                                                                 s_j^(1/q) t_i: same x for every T)
-    ln Pi(r_i) = N_g(r_i) sum_j w_j ln p0(phi(s_j r_i))
+    kernel average:     <ln p0>_i = sum_j w_j f(s_j r_i) = sum_k Q[i, k] ln p0(phi_k),
+                        f = ln p0(phi) interpolated from the nodes (barycentric, t_ij = s_j^(1/q) t_i:
+                        the same x for every T),  Q[i, k] = sum_j w_j E[i, j, k]
+    ln Pi(r_i) = N_g(r_i) <ln p0>_i
     g(t) = q t^(a-1) Pi(t^q)  (= K dr/dt),   A = 1 / (Integral_0^T g dt + tail),   P_i = A K(r_i)
     V(r_i) = A (Integral_{t_i}^T g dt + tail)
 
@@ -59,6 +60,8 @@ __all__ = [
     "layer_map",
     "level_map",
     "map_note",
+    "mean_log_p0_at_nodes",
+    "mean_log_p0_jacobian",
     "node_band_radii",
     "node_interpolant",
     "node_rates",
@@ -72,6 +75,8 @@ __all__ = [
 MAP_WIDTH = 0.1
 #: The node count at which :func:`layer_map` scores its candidate maps.
 SCORE_NODES = 129
+#: A level's interpolant scores maps only at SCORE_NODES nodes or more, or below this estimate.
+MAP_TRUST = 1e-6
 #: The narrowest feature width a map is built for (a jump between local roots is narrower).
 MIN_WIDTH = 1e-9
 #: Samples of the profile on which :func:`layer_map` looks for a front, and the least change of
@@ -85,8 +90,13 @@ FRONT_ZOOMS = 4
 OUTPUT_CACHE_POINTS = 16
 #: Newton steps of :func:`node_band_radii` before Brent's method takes over.
 NEWTON_RADII = 50
-#: Bisection steps of the front sampler's local root: 0.1 / 2^40 ~ 1e-13 (it locates fronts only).
-LOCAL_BISECTIONS = 40
+#: Interpolation points per block of rows when :func:`_kernel_average` forms Q.
+KERNEL_BLOCK = 4096
+#: The ratio of successive wall-term widths tried for smoothing > 0 (``_smoothed_wall_widths``).
+WALL_LADDER = 3.0
+#: Bisection steps of the front sampler's local root (delta_phi / 2^24 ~ 6e-10 for 0.01), before
+#: one secant step inside the last bracket (to round-off where the root is simple).
+LOCAL_BISECTIONS = 24
 
 
 @dataclass(frozen=True, eq=False)
@@ -94,11 +104,11 @@ class CoupledGrid:
     """The T-independent operators of one discretisation (n radial nodes, m kernel nodes).
 
     ``x``: nodes on [-1, 1]; ``xi`` = 1 + x, computed without round-off near the wall (t = T xi / 2);
-    ``node_map``: the map of the nodes (:mod:`._map`); ``interp``: (n, m, n) interpolation to the kernel
-    points; ``s``, ``w``: the kernel rule (:func:`coupled_kernel_rule`); ``cum``: tail-integration
-    matrix on [-1, 1]; ``d1``, ``d2``: first and second derivative on [-1, 1]; ``r_pow``:
-    xi^(q (D - 2)) with its wall value replaced by 1 (the wall limit is applied separately,
-    see :func:`node_rates`).
+    ``node_map``: the map of the nodes (:mod:`._map`); ``average``: the (n, n) kernel average Q
+    (module docstring; the identity for the flat kernel); ``s``, ``w``: the kernel rule
+    (:func:`coupled_kernel_rule`); ``cum``: tail-integration matrix on [-1, 1]; ``d1``, ``d2``:
+    first and second derivative on [-1, 1]; ``r_pow``: xi^(q (D - 2)) with its wall value
+    replaced by 1 (the wall limit is applied separately, see :func:`node_rates`).
     """
 
     n: int
@@ -110,7 +120,7 @@ class CoupledGrid:
     x: np.ndarray
     xi: np.ndarray
     node_map: NodeMap
-    interp: np.ndarray
+    average: np.ndarray
     s: np.ndarray
     w: np.ndarray
     cum: np.ndarray
@@ -191,9 +201,7 @@ def coupled_grid(n: int, m: int, dimension: float, kernel: str, q: float,
     eta = 2.0 * np.sin(0.5 * np.pi * np.arange(n) / (n - 1)) ** 2
     xi = node_map.xi(eta)
     s, w = coupled_kernel_rule(kernel, dimension, m, q)
-    # y of the point s_j^(1/q) t_i (xi = u_j xi_i), independent of T.
-    ys = np.clip(node_map.eta(np.asarray(s)[None, :] ** (1.0 / q) * xi[:, None]) - 1.0, -1.0, 1.0)
-    interp = interpolation_matrix(n, ys).reshape(n, len(s), n)
+    average = _kernel_average(n, xi, node_map, s, w, q)
     cum, d1, d2 = tail_integration_matrix(n), differentiation_matrix(n, 1), differentiation_matrix(n, 2)
     if not node_map.identity:
         dh, d2h = node_map.dh(xi), node_map.dh(xi, 2)
@@ -205,12 +213,38 @@ def coupled_grid(n: int, m: int, dimension: float, kernel: str, q: float,
     r_pow = np.ones(n)
     r_pow[1:] = xi[1:] ** (q * (dimension - 2.0))
     x = xi - 1.0
-    for arr in (interp, r_pow, xi, x, cum, d1, d2):
+    for arr in (average, r_pow, xi, x, cum, d1, d2):
         arr.setflags(write=False)
     return CoupledGrid(
         n=n, m=len(s), dimension=dimension, kernel=kernel, q=q, a=float(a), x=x, xi=xi,
-        node_map=node_map, interp=interp, s=s, w=w, cum=cum, d1=d1, d2=d2, r_pow=r_pow,
+        node_map=node_map, average=average, s=s, w=w, cum=cum, d1=d1, d2=d2, r_pow=r_pow,
     )
+
+
+def _kernel_average(n: int, xi: np.ndarray, node_map: NodeMap, s: np.ndarray, w: np.ndarray,
+                    q: float) -> np.ndarray:
+    """Q[i, k] = sum_j w_j E[i, j, k]: the kernel average of the interpolant of node values.
+
+    E[i, j, :] interpolates (barycentrically, in the Chebyshev variable y) at the kernel point
+    t = s_j^(1/q) t_i. Averaging f = ln p0(phi) rather than ln p0 of the averaged-over phi is
+    the same kernel rule applied to the interpolant of f instead of phi: f is as analytic as
+    phi (ln p0 is analytic on the density's range), so both converge at the interpolant's
+    geometric rate, while Q contracts the (n, m, n) tensor once per grid: the residual and its
+    Jacobian cost n^2 instead of n^2 m (D = 1.5 hemisphere, 129 nodes, m = 65). Formed in
+    blocks of rows so the (n m, n) matrix never exists whole.
+    """
+    if len(s) == 1 and s[0] == 1.0:
+        return np.eye(n)  # the flat kernel: f at the node itself
+    out = np.empty((n, n))
+    u = np.asarray(s) ** (1.0 / q)
+    rows = max(1, KERNEL_BLOCK // len(s))
+    for start in range(0, n, rows):
+        block = slice(start, min(n, start + rows))
+        # y of the points u_j xi_i (xi = 2 t / T), independent of T.
+        ys = np.clip(node_map.eta(u[None, :] * xi[block, None]) - 1.0, -1.0, 1.0)
+        E = interpolation_matrix(n, ys).reshape(ys.shape[0], len(s), n)
+        out[block] = np.einsum("j,ijk->ik", w, E)
+    return out
 
 
 def truncation(model: Model) -> float:
@@ -287,14 +321,13 @@ def collocation_residual(phi: Any, mlp: Any, p0: Any, density: CoupledDensity, T
 
 
 def mean_log_p0_at_nodes(phi: Any, grid: CoupledGrid, p0: Any, xp: Any = np) -> Any:
-    """sum_j w_j ln p0(phi(s_j r_i)) at the nodes, phi interpolated from the node values."""
-    return p0.log_p0(interpolated(phi, grid, xp), xp) @ grid.w
+    """<ln p0>_i = sum_k Q[i, k] ln p0(phi_k): the kernel average at the nodes (module doc)."""
+    return grid.average @ p0.log_p0(phi, xp)
 
 
-def interpolated(phi: Any, grid: CoupledGrid, xp: Any = np) -> Any:
-    """phi at the kernel points s_j r_i, shape (n, m)."""
-    # A (n m, n) matrix product (BLAS) rather than an einsum, which numpy does not dispatch to BLAS.
-    return (grid.interp.reshape(grid.n * grid.m, grid.n) @ phi).reshape(grid.n, grid.m)
+def mean_log_p0_jacobian(dlog_p0: Any, grid: CoupledGrid) -> Any:
+    """d <ln p0>_i / d phi_k = Q[i, k] ln p0'(phi_k), given ``dlog_p0`` = ln p0'(phi) at the nodes."""
+    return grid.average * dlog_p0[None, :]
 
 
 def smoothing_weight(grid: CoupledGrid, T: Any) -> Any:
@@ -426,6 +459,12 @@ def layer_map(model: Model, T: float, A: float, phi_of_t) -> NodeMap | None:
     front = _front(phi_of_xi, 0.0, density.delta_phi)
     if front is not None:
         candidates.append(NodeMap((front,)))
+    if density.smoothing > 0.0:
+        for eps in _smoothed_wall_widths(density.smoothing, T, q):
+            wall = (0.0, eps)
+            candidates.append(NodeMap((wall,)))
+            if front is not None and front[0] > 10.0 * eps:
+                candidates.append(NodeMap((wall, front)))
     if len(candidates) == 1:
         return None
     eta = 2.0 * np.sin(0.5 * np.pi * np.arange(SCORE_NODES) / (SCORE_NODES - 1)) ** 2
@@ -436,6 +475,21 @@ def layer_map(model: Model, T: float, A: float, phi_of_t) -> NodeMap | None:
         scores.append(coefficient_tail(values) if np.all(np.isfinite(values)) else np.inf)
     best = candidates[int(np.argmin(scores))]
     return None if best.identity else best
+
+
+def _smoothed_wall_widths(smoothing: float, T: float, q: float) -> np.ndarray:
+    """The wall-term widths (in xi) :func:`layer_map` tries for smoothing > 0.
+
+    phi'(0) = 0 bends phi over about ``smoothing`` grains at the wall (xi ~ 2 smoothing / T),
+    while P, and with it phi_ss(P), falls over the band (xi ~ 2 / 40 of the domain, less when
+    the truncation bound is loose: T = 9800 grains for a 100-grain band at p0 = 0.99,
+    delta_phi = 0.05). No single width from these fits every cell (measured: the fewest nodes
+    between 3 and 100 times the smoothing width), so a ladder from the smoothing width up by
+    factors of ``WALL_LADDER`` to ``MAP_WIDTH`` / 2 goes to the score.
+    """
+    first = max(2.0 * smoothing ** (1.0 / q) / T, MIN_WIDTH)
+    count = int(np.floor(np.log(0.5 * MAP_WIDTH / first) / np.log(WALL_LADDER))) + 1
+    return first * WALL_LADDER ** np.arange(max(count, 0))
 
 
 def _front(phi_of_xi, start: float, delta_phi: float) -> tuple[float, float] | None:
@@ -475,30 +529,45 @@ def _front(phi_of_xi, start: float, delta_phi: float) -> tuple[float, float] | N
 
 
 def _local_root(model: Model, r: np.ndarray, A: float) -> np.ndarray:
-    """A root of phi = phi_ss(A r^(D-2) exp(r^(D-1) ln p0(phi))) at each r (flat kernel), by
-    ``LOCAL_BISECTIONS`` vectorised bisection steps on [phi_inf - delta_phi, phi_inf] (where the
-    left side is negative and the right positive). For locating fronts, where the Python
-    overhead of a general bracketed solver per call would dominate a solve; the wall node of
-    D != 2 takes its limit, as in :func:`node_rates`."""
+    """A root of G(phi) = phi - phi_ss(A r^(D-2) exp(r^(D-1) ln p0(phi))) = 0 at each r (flat
+    kernel), by ``LOCAL_BISECTIONS`` vectorised bisection steps on [phi_inf - delta_phi,
+    phi_inf] (where G <= 0 on the left and >= 0 on the right), then one secant step between
+    the last bracket's ends, kept inside it. For locating fronts and scoring maps, where the
+    Python overhead of a general bracketed solver per call would dominate a solve; the wall
+    node of D != 2 takes its limit, as in :func:`node_rates` (there G vanishes at an end)."""
     density = model.density
     assert isinstance(density, CoupledDensity)
     D = model.dimension
-    lo = np.full(np.shape(r), density.phi_inf - density.delta_phi)
-    hi = np.full(np.shape(r), density.phi_inf)
+    r = np.asarray(r, dtype=float)
+
+    def G(phi):
+        P = A * r ** (D - 2.0) * np.exp(r ** (D - 1.0) * model.p0.log_p0(phi))
+        return phi - density.phi_ss(P)
+
+    lo = np.full(r.shape, density.phi_inf - density.delta_phi)
+    hi = np.full(r.shape, density.phi_inf)
     with np.errstate(all="ignore"):
+        g_lo, g_hi = G(lo), G(hi)
         for _ in range(LOCAL_BISECTIONS):
             mid = 0.5 * (lo + hi)
-            P = A * r ** (D - 2.0) * np.exp(r ** (D - 1.0) * model.p0.log_p0(mid))
-            negative = mid - density.phi_ss(P) < 0.0
+            g_mid = G(mid)
+            negative = g_mid < 0.0
             lo, hi = np.where(negative, mid, lo), np.where(negative, hi, mid)
-    return 0.5 * (lo + hi)
+            g_lo, g_hi = np.where(negative, g_mid, g_lo), np.where(negative, g_hi, g_mid)
+        secant = lo - g_lo * (hi - lo) / (g_hi - g_lo)
+    return np.where(np.isfinite(secant), np.clip(secant, lo, hi), 0.5 * (lo + hi))
 
 
 def level_map(model: Model, T: float, level: Level) -> NodeMap | None:
     """:func:`layer_map` for a solved level: its A, and for its profile the local root at that A
     where the equation is local (flat kernel, smoothing = 0: :func:`_local_root`), else the
-    level's interpolant.
+    level's interpolant. None for an interpolant too coarse to score maps with (fewer than
+    ``SCORE_NODES`` nodes and an error estimate above ``MAP_TRUST``: measured, a 33-node level
+    of a smoothed front at p0 = 0.3 shows no front and its score picks a wall map that needs
+    257 nodes where the front map needs 97).
     """
+    from ._levels import tail_estimate
+
     q, _ = coupled_power(model)
     density = model.density
     assert isinstance(density, CoupledDensity)
@@ -506,6 +575,8 @@ def level_map(model: Model, T: float, level: Level) -> NodeMap | None:
         def phi_of_t(t):
             return _local_root(model, np.asarray(t) ** q, level.A)
     else:
+        if level.n < SCORE_NODES and tail_estimate(level)[0] > MAP_TRUST:
+            return None
         grid = coupled_grid(level.n, kernel_size(model.kernel, level.n), model.dimension,
                             model.kernel, q, level.node_map)
         phi_of_t = node_interpolant(grid, level.phi, T)

@@ -69,8 +69,6 @@ class _Operators:
     """V_i / (A Pi): Integral_{t_i}^T g dt + tail as a matrix acting on Pi."""
     K_scale: np.ndarray
     """K_i / Pi_i = r_i^(D-2) (the wall node's limit is applied separately)."""
-    interp: np.ndarray
-    """The (n m, n) interpolation to the kernel points."""
 
 
 @functools.lru_cache(maxsize=64)
@@ -89,8 +87,7 @@ def _operators(grid: CoupledGrid, T: float, smoothing: float) -> _Operators:
     else:
         L, row_weight = None, -np.ones(grid.n)
     out = _Operators(L=L, row_weight=row_weight, t_a=t**grid.a, dI=dI, tail=tail,
-                     K_scale=(0.5 * T) ** (grid.q * (grid.dimension - 2.0)) * grid.r_pow,
-                     interp=grid.interp.reshape(grid.n * grid.m, grid.n))
+                     K_scale=(0.5 * T) ** (grid.q * (grid.dimension - 2.0)) * grid.r_pow)
     for arr in (row_weight, out.t_a, dI, tail, out.K_scale) + (() if L is None else (L,)):
         arr.setflags(write=False)
     return out
@@ -137,7 +134,8 @@ def collocation_system(model: Model, grid: CoupledGrid, T: float,
                       at interior nodes, R_0 = d^q phi / dt^q (0) (phi'(0) = 0),
                       R_{n-1} = smoothing phi'(T) + phi(T) - phi_inf (decaying mode only).
     Jacobian, analytic along the chain rule (phi dimensionless, P in 1/tau0):
-      mlp_i = sum_j w_j ln p0(phi(s_j r_i)),  M = d mlp / d phi = sum_j w_j ln p0'(u_ij) E[i, j, :]
+      mlp_i = sum_k Q[i, k] ln p0(phi_k)  (``CoupledGrid.average``; Q = I for the flat kernel),
+      M = d mlp / d phi = Q diag(ln p0'(phi))  (n^2)
       ln Pi_i = t_i^a mlp_i,  P_i = A K_i,  A = 1 / I,  I = sum_i dI_i Pi_i
       dP / dphi = diag(P t^a) M - P (A (dI Pi t^a) M)^T   (a rank-one correction through A)
       dR / dphi = L + diag(row weight phi_ss'(P)) dP / dphi   (L the smoothing operator, or I)
@@ -145,7 +143,7 @@ def collocation_system(model: Model, grid: CoupledGrid, T: float,
     differences (``DIFF_PHI``). ``delta_phi`` replaces the density's (continuation).
     """
     density = _density(model, delta_phi)
-    p0, n, m, smoothed = model.p0, grid.n, grid.m, density.smoothing > 0.0
+    p0, n, smoothed = model.p0, grid.n, density.smoothing > 0.0
     ops = _operators(grid, float(T), float(density.smoothing) if smoothed else 0.0)
     D = grid.dimension
     # The wall row's target for D != 2 (P(0) = 0 or infinite), as in node_rates.
@@ -155,10 +153,9 @@ def collocation_system(model: Model, grid: CoupledGrid, T: float,
     flat, diagonal = grid.kernel == "flat", np.diag_indices(n)
 
     def residual(phi):
-        # Flat kernel: the one kernel point is the node itself (s = 1), phi(s r_i) = phi_i.
-        u = phi if flat else ops.interp @ phi
-        lp = p0.log_p0(u)
-        mlp = lp if flat else lp.reshape(n, m) @ grid.w
+        # Flat kernel: the one kernel point is the node itself (s = 1), Q = I.
+        lp = p0.log_p0(phi)
+        mlp = lp if flat else grid.average @ lp
         Pi = np.exp(ops.t_a * mlp)
         A = 1.0 / (ops.dI @ Pi)
         P = A * ops.K_scale * Pi
@@ -168,7 +165,7 @@ def collocation_system(model: Model, grid: CoupledGrid, T: float,
         if D != 2.0:
             target[0] = wall_phi
         R = ops.L @ phi + ops.row_weight * target + far if smoothed else phi - target
-        return (u, Pi, A, P, target), R
+        return (phi, Pi, A, P, target), R
 
     def jacobian(state):
         u, Pi, A, P, _ = state
@@ -181,7 +178,7 @@ def collocation_system(model: Model, grid: CoupledGrid, T: float,
             J = np.outer(rows, -A * (ops.dI * Pi * ops.t_a) * dlp)
             J[diagonal] += rows * ops.t_a * dlp
         else:
-            M = np.matmul((dlp.reshape(n, m) * grid.w)[:, None, :], grid.interp)[:, 0, :]
+            M = grid.average * dlp[None, :]
             J = (rows * ops.t_a)[:, None] * M - np.outer(rows, A * (ops.dI * Pi * ops.t_a) @ M)
         if ops.L is None:
             J[diagonal] += 1.0
@@ -206,7 +203,7 @@ def collocation_newton(model: Model, grid: CoupledGrid, T: float, phi0: np.ndarr
     residual, jacobian = collocation_system(model, grid, T, delta_phi)
     density = _density(model, delta_phi)
     smoothed = density.smoothing > 0.0
-    n, m = grid.n, grid.m
+    n = grid.n
     ops = _operators(grid, float(T), float(density.smoothing) if smoothed else 0.0)
     phi = np.array(phi0, dtype=float)
     k = jacobians = 0
@@ -246,5 +243,5 @@ def collocation_newton(model: Model, grid: CoupledGrid, T: float, phi0: np.ndarr
         floor = max(step if np.isfinite(step) else np.inf, float(np.max(np.abs(eq))))
     converged = converged and np.isfinite(res)
     return NewtonResult(phi=phi, converged=bool(converged), iterations=k, jacobians=jacobians,
-                        evaluations=(k + 1 + 2 * jacobians) * n * m, residual=res, floor=floor,
+                        evaluations=(k + 1 + 2 * jacobians) * n, residual=res, floor=floor,
                         A=float(A), V=V, P=P, target=target)

@@ -65,7 +65,10 @@ def band_radius(
         return float("nan")
     if f(0.0) <= 0.0:
         return 0.0
-    return float(brentq(f, 0.0, hi, xtol=1e-14 * hi, rtol=1e-15, maxiter=200))
+    try:
+        return float(brentq(f, 0.0, hi, xtol=1e-14 * hi, rtol=1e-15, maxiter=200))
+    except ValueError:  # Brent met a non-finite V inside the bracket
+        return float("nan")
 
 
 def finish(
@@ -104,7 +107,8 @@ def finish(
         phi_r = phi(r)
         V = velocity(r)
         P = rate(r)
-    if status is Status.success and not (np.isfinite(V).all() and np.isfinite(A)):
+    if status is Status.success and not (np.isfinite(V).all() and np.isfinite(A)
+                                         and np.isfinite(r_half)):
         status, message = Status.nonfinite, Status.nonfinite.value
     # Built directly: dataclasses.replace costs more than the rest of a fast solve's assembly.
     stats = Stats(evaluations=stats.evaluations, nodes=stats.nodes, iterations=stats.iterations,
