@@ -102,8 +102,9 @@ def test_continuation_rescues_newton():
     # Strong dilatancy near phi_max: plain Newton from the first guess fails at 33 nodes and the
     # continuation in delta_phi reaches the discrete solution, which picard (same nodes, same
     # equations, a different iteration) confirms.
-    c = case("dilatancy_coupled_2d", p0__phi_max=0.81, p0__p0_ref=0.05, density__delta_phi=0.08,
-             density__rate_scale=0.001)
+    # (Found by a scan: with the numpy Newton core the cases used before converge without it.)
+    c = case("dilatancy_coupled_2d", p0__phi_max=0.801, p0__p0_ref=0.05, density__delta_phi=0.15,
+             density__rate_scale=0.05)
     spec = METHODS["spectral"](rtol=1e-8, nodes=33).solve(c.model, GRID)
     assert "Newton needed continuation in delta_phi" in spec.message
     pic = METHODS["picard"](rtol=1e-12, nodes=33).solve(c.model, GRID)  # iterated to 1e-15
