@@ -163,15 +163,19 @@ def _done_count(store):
         return -1
 
 
+#: 96 points in batches of 2: long enough to be killed or interrupted halfway.
+SLOW_SWEEP = """
+    [axes]
+    "density.delta_phi" = { linspace = [0.002, 0.03, 12] }
+    "density.length" = { linspace = [0.5, 4.0, 8] }
+    [sweep]
+    r = { linspace = [0.0, 20.0, 11] }
+    batch_size = 2
+    """
+
+
 def test_sigkill_then_resume_is_complete_and_identical(write_sweep, tmp_path, subprocess_env):
-    path = write_sweep("""
-        [axes]
-        "density.delta_phi" = { linspace = [0.002, 0.03, 12] }
-        "density.length" = { linspace = [0.5, 4.0, 8] }
-        [sweep]
-        r = { linspace = [0.0, 20.0, 11] }
-        batch_size = 2
-        """, base="dilatancy_gaussian_2d_hemisphere.toml")
+    path = write_sweep(SLOW_SWEEP, base="dilatancy_gaussian_2d_hemisphere.toml")
     sweep = load_sweep(path)
     out = tmp_path / "killed.zarr"
     cmd = [sys.executable, "-m", "shearband", "sweep", str(path), "-o", str(out), "--no-progress"]
@@ -493,14 +497,7 @@ def test_interrupt_on_threads_stops_cleanly_and_resumes(write_sweep, tmp_path, m
 def test_cli_sigint_exits_130_and_resumes(write_sweep, tmp_path, subprocess_env):
     # The command on its default threads: SIGINT once batches are done exits 130 with no
     # traceback, the store keeps what was written, and --resume completes it.
-    path = write_sweep("""
-        [axes]
-        "density.delta_phi" = { linspace = [0.002, 0.03, 12] }
-        "density.length" = { linspace = [0.5, 4.0, 8] }
-        [sweep]
-        r = { linspace = [0.0, 20.0, 11] }
-        batch_size = 2
-        """, base="dilatancy_gaussian_2d_hemisphere.toml")
+    path = write_sweep(SLOW_SWEEP, base="dilatancy_gaussian_2d_hemisphere.toml")
     out = tmp_path / "o.zarr"
     cmd = [sys.executable, "-m", "shearband", "sweep", str(path), "-o", str(out), "--no-progress"]
     proc = subprocess.Popen(cmd, env=subprocess_env, stdout=subprocess.DEVNULL,
