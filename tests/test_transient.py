@@ -74,7 +74,10 @@ def test_late_time_state_equals_the_steady_coupled_solution_on_a_finer_grid(scen
 @pytest.mark.skipif("spectral" not in METHODS, reason="the spectral coupled solver is not merged")
 def test_late_time_state_equals_the_spectral_coupled_solution(scene):
     case, tr = scene
-    spectral = solve(case, "spectral", 1e-10)
+    # The steady reference needs an accuracy far below the 128-cell bound (~1e-6), not 1e-10:
+    # at 1e-10 spectral's estimate on this case sits at the tolerance (1.08e-10 at 129 nodes,
+    # then its round-off floor grows with n) and it ends max_refinements.
+    spectral = solve(case, "spectral", 1e-9)
     grid64 = RadialGrid(case.model, 64, domain_radius(case.model))
     phi64, _, _, _, _ = relax_to_steady(grid64, np.full(64, 0.6), 1e-12, 1e4, "BDF")
     bound_128 = np.max(np.abs(tr.V[-1][::2] - grid64.velocity_faces(phi64)[1]))
