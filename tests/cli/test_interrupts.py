@@ -1,5 +1,6 @@
 """SIGINT and SIGTERM: exit 130 / 143, no traceback, no segfault, no output, on the JAX path
-(spectral Newton, jitted) and on the numpy path (quadrature), for every command.
+(diffrax, jitted: spectral's Newton core is numpy now and solves the case in ~1 ms) and on the
+numpy path (quadrature), for every command.
 
 Before the fix, 14 SIGINTs to ``shearband solve dilatancy_coupled_smoothed_3d.toml`` at 0.8-3.5 s
 gave 5 clean exits, 5 swallowed interrupts (``Exception ignored in: _xla_gc_callback``, then exit 0
@@ -21,6 +22,8 @@ import pytest
 
 CASES = os.path.join(os.path.dirname(__file__), os.pardir, os.pardir, "cases")
 JAX_CASE = os.path.join(CASES, "dilatancy_coupled_smoothed_3d.toml")
+#: ``solve`` on a JAX path: diffrax compiles and integrates this case for ~30 s.
+JAX_SOLVE = ["solve", JAX_CASE, "--method", "diffrax"]
 
 
 def _src():
@@ -78,10 +81,10 @@ def delays(n, hi, seed):
 
 @pytest.mark.parametrize("path", ["jax", "numpy"])
 def test_sigint_short(tmp_path, numpy_case, path):
-    case = JAX_CASE if path == "jax" else numpy_case
+    args = JAX_SOLVE if path == "jax" else ["solve", numpy_case]
     for k, d in enumerate(delays(2, 2.5, 14)):
         out = tmp_path / f"out{k}"
-        assert_clean(*interrupt(["solve", case], d, out), out, d)
+        assert_clean(*interrupt(args, d, out), out, d)
 
 
 def test_sigterm_exits_143(tmp_path, numpy_case):
@@ -92,10 +95,10 @@ def test_sigterm_exits_143(tmp_path, numpy_case):
 @pytest.mark.slow
 @pytest.mark.parametrize("path", ["jax", "numpy"])
 def test_sigint_at_20_random_delays(tmp_path, numpy_case, path):
-    case = JAX_CASE if path == "jax" else numpy_case
+    args = JAX_SOLVE if path == "jax" else ["solve", numpy_case]
     for k, d in enumerate(delays(20, 3.0, 20261215)):
         out = tmp_path / f"out{k}"
-        assert_clean(*interrupt(["solve", case], d, out), out, d)
+        assert_clean(*interrupt(args, d, out), out, d)
 
 
 @pytest.mark.slow
