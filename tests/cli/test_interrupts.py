@@ -79,12 +79,17 @@ def delays(n, hi, seed):
     return [rng.uniform(lo, max(hi, lo + 1.0)) for _ in range(n)]
 
 
-@pytest.mark.parametrize("path", ["jax", "numpy"])
-def test_sigint_short(tmp_path, numpy_case, path):
+def sigint_solves(tmp_path, numpy_case, path, n, hi, seed):
+    """SIGINT ``shearband solve`` on the JAX or the numpy path at n seeded delays."""
     args = JAX_SOLVE if path == "jax" else ["solve", numpy_case]
-    for k, d in enumerate(delays(2, 2.5, 14)):
+    for k, d in enumerate(delays(n, hi, seed)):
         out = tmp_path / f"out{k}"
         assert_clean(*interrupt(args, d, out), out, d)
+
+
+@pytest.mark.parametrize("path", ["jax", "numpy"])
+def test_sigint_short(tmp_path, numpy_case, path):
+    sigint_solves(tmp_path, numpy_case, path, 2, 2.5, 14)
 
 
 def test_sigterm_exits_143(tmp_path, numpy_case):
@@ -95,10 +100,7 @@ def test_sigterm_exits_143(tmp_path, numpy_case):
 @pytest.mark.slow
 @pytest.mark.parametrize("path", ["jax", "numpy"])
 def test_sigint_at_20_random_delays(tmp_path, numpy_case, path):
-    args = JAX_SOLVE if path == "jax" else ["solve", numpy_case]
-    for k, d in enumerate(delays(20, 3.0, 20261215)):
-        out = tmp_path / f"out{k}"
-        assert_clean(*interrupt(args, d, out), out, d)
+    sigint_solves(tmp_path, numpy_case, path, 20, 3.0, 20261215)
 
 
 @pytest.mark.slow
