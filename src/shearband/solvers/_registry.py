@@ -10,6 +10,7 @@ recording every attempt on the solution. ``non_unique`` is an answer, not a fail
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import numbers
 import reprlib
@@ -162,17 +163,24 @@ def make_solver(name: str, options: dict[str, Any] | None = None) -> AbstractSol
             f"unknown method {name!r}; expected one of: {AUTO}, {', '.join(METHODS)}"
         ) from None
     options = dict(options or {})
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    hints = typing.get_type_hints(cls)
+    hints = _option_hints(cls)
     for key, value in options.items():
-        if key not in fields:
-            takes = [f for f in fields if f not in ("rtol", "atol")]
+        if key not in hints:
+            takes = [f for f in hints if f not in ("rtol", "atol")]
             raise TypeError(f"unknown option {key!r} for method {name!r}{did_you_mean(key, takes)}; "
                             f"it takes: {', '.join(takes) or 'no options'}")
         expected = _type_error(hints[key], value)
         if expected is not None:
             raise TypeError(f"{name}: {key} = {reprlib.repr(value)}: expected {expected}")
     return cls(**options)
+
+
+@functools.cache
+def _option_hints(cls: type) -> dict[str, Any]:
+    """The resolved annotation of each dataclass field of ``cls`` (``typing.get_type_hints``
+    evaluates the string annotations, ~0.5 ms a call: done once per method)."""
+    hints = typing.get_type_hints(cls)
+    return {f.name: hints[f.name] for f in dataclasses.fields(cls)}
 
 
 def _type_error(hint: Any, value: Any) -> str | None:
