@@ -48,14 +48,15 @@ def solve(
     if name == AUTO:
         transient = case.transient is not None
         try:
-            fallback_chain(case.model, transient=transient)
+            chain = fallback_chain(case.model, transient=transient)
         except ValueError as exc:
             raise CaseFileError(f"{case.source}: solver.method = 'auto': {exc}",
                                 key="solver.method") from None
         if opts:
             raise CaseFileError("options need an explicit method", key="solver.options")
-        solution = blas_limited(solve_auto, case.model, case.output, rtol=rtol, atol=atol,
-                                transient=transient)
+        # Each method of the chain runs with one BLAS thread if it uses BLAS (solve_auto).
+        solution = solve_auto(case.model, case.output, rtol=rtol, atol=atol,
+                              transient=transient, chain=chain)
         assert solution is not None  # the chain is not empty
     else:
         solution = _solve_with(name, case, rtol, atol, opts)
@@ -80,5 +81,6 @@ def _solve_with(name: str, case: Case, rtol: float, atol: float, opts: dict[str,
         solver = make_solver(name, {"rtol": rtol, "atol": atol, **opts})
     except (TypeError, ValueError) as exc:
         raise CaseFileError(f"{case.source}: solver.options: {exc}", key="solver.options") from None
-    return dataclasses.replace(blas_limited(solver.solve, case.model, case.output),
-                               method_reason="requested")
+    solution = (blas_limited(solver.solve, case.model, case.output) if solver.dense_linear_algebra
+                else solver.solve(case.model, case.output))
+    return dataclasses.replace(solution, method_reason="requested")

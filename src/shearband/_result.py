@@ -72,6 +72,11 @@ class Attempt:
 
 
 def _readonly(a: Any) -> np.ndarray:
+    """A read-only float64 copy of ``a``; an array that is one already (read-only, owning its
+    data, e.g. another result's, as in ``dataclasses.replace``) is shared, not copied."""
+    if (type(a) is np.ndarray and a.dtype == np.float64 and not a.flags.writeable
+            and a.flags.owndata):
+        return a
     a = np.array(a, dtype=float)
     a.setflags(write=False)
     return a

@@ -34,7 +34,11 @@ def test_environment_sets_or_lifts_the_limit(monkeypatch):
             blas_limited(_blas_threads)
 
 
-def test_solve_runs_with_one_blas_thread(cases_dir, monkeypatch):
+@pytest.mark.parametrize("method", ["auto", "analytic"])
+@pytest.mark.parametrize("dense", [True, False])
+def test_solve_limits_blas_for_methods_that_use_it(cases_dir, monkeypatch, method, dense):
+    """A method with dense linear algebra runs with one BLAS thread; one without (analytic,
+    quadrature) runs directly, since the limit costs ~20 us per call: the pools stay as set."""
     seen = []
     original = Analytic.solve
 
@@ -43,6 +47,8 @@ def test_solve_runs_with_one_blas_thread(cases_dir, monkeypatch):
         return original(self, model, grid)
 
     monkeypatch.setattr(Analytic, "solve", recording)
+    monkeypatch.setattr(Analytic, "dense_linear_algebra", dense)
     with threadpool_limits(limits=2, user_api="blas"):
-        sol = shearband.solve(shearband.load_case(os.path.join(cases_dir, "uniform_3d.toml")))
-    assert sol.success and seen[0] and all(n == 1 for n in seen[0])
+        sol = shearband.solve(shearband.load_case(os.path.join(cases_dir, "uniform_3d.toml")),
+                              method=method)
+    assert sol.success and seen[0] and all(n == (1 if dense else 2) for n in seen[0])

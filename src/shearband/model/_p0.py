@@ -72,14 +72,16 @@ class FreeVolumeP0(AbstractP0Law):
     phi_max: float
     name: ClassVar[str] = "free_volume"
 
-    @property
-    def b(self) -> float:
-        """The dimensionless free-volume coefficient b."""
+    @functools.cached_property
+    def b(self) -> Any:
+        """The dimensionless free-volume coefficient b (a number, or an array in a model stack);
+        computed once per law (ln p0 is evaluated several times per solve)."""
         return -np.log(self.p0_ref) * (self.phi_max - self.phi_ref) / self.phi_ref
 
     def log_p0(self, phi: Any, xp: Any = np) -> Any:
-        # b is recomputed with xp so that the parameters may be traced JAX arguments.
-        b = -xp.log(self.p0_ref) * (self.phi_max - self.phi_ref) / self.phi_ref
+        # With another xp, b is recomputed with it so that the parameters may be traced JAX
+        # arguments; with numpy it is the same expression, evaluated once (``b``).
+        b = self.b if xp is np else -xp.log(self.p0_ref) * (self.phi_max - self.phi_ref) / self.phi_ref
         return -b * phi / (self.phi_max - phi)
 
     def domain(self) -> tuple[float, float, bool]:

@@ -103,7 +103,7 @@ def envelope_plateau(env: np.ndarray, tol: float) -> np.ndarray:
     i1, i2 = _plateau_pairs(n)
     env = np.maximum(env / np.maximum(env[:, :1], 1e-300), 1e-300)
     e1 = env[:, i1]
-    return np.any(env[:, i2] > e1 * (3.0 - (3.0 / math.log(tol)) * np.log(e1)), axis=1)
+    return np.logical_or.reduce(env[:, i2] > e1 * (3.0 - (3.0 / math.log(tol)) * np.log(e1)), axis=1)
 
 
 @functools.lru_cache(maxsize=16)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -11,7 +12,7 @@ import numpy as np
 from .._interrupt import check as check_interrupt
 from .._result import Solution, Stats, Status
 
-__all__ = ["OutputGrid", "band_radius", "finish"]
+__all__ = ["OutputGrid", "assemble", "band_radius", "finish"]
 
 #: With no r_max given, the output grid ends where V falls to this value (wall speeds).
 AUTO_V_END = 1e-8
@@ -107,8 +108,37 @@ def finish(
         phi_r = phi(r)
         V = velocity(r)
         P = rate(r)
-    if status is Status.success and not (np.isfinite(V).all() and np.isfinite(A)
-                                         and np.isfinite(r_half)):
+    return assemble(method=method, r=r, V=V, P=P, phi=phi_r, p0=np.exp(log_p0(phi_r)), A=A,
+                    r_half=r_half, r_1e=r_1e, status=status, message=message,
+                    error_estimate=error_estimate, stats=stats, started=started,
+                    velocity=velocity, rate=rate)
+
+
+def assemble(
+    *,
+    method: str,
+    r: np.ndarray,
+    V: np.ndarray,
+    P: np.ndarray,
+    phi: np.ndarray,
+    p0: np.ndarray,
+    A: float,
+    r_half: float,
+    r_1e: float,
+    status: Status,
+    message: str,
+    error_estimate: float,
+    stats: Stats,
+    started: float,
+    velocity: Callable[[np.ndarray], np.ndarray],
+    rate: Callable[[np.ndarray], np.ndarray],
+) -> Solution:
+    """The :class:`Solution` of profiles already evaluated at the output points ``r`` (the part
+    of :func:`finish` after the evaluations, for a solver that evaluates them together): a
+    success with a non-finite V, A or r_half becomes ``nonfinite``; the wall time runs from
+    ``started`` to now."""
+    if status is Status.success and not (np.isfinite(V).all() and math.isfinite(A)
+                                         and math.isfinite(r_half)):
         status, message = Status.nonfinite, Status.nonfinite.value
     # Built directly: dataclasses.replace costs more than the rest of a fast solve's assembly.
     stats = Stats(evaluations=stats.evaluations, nodes=stats.nodes, iterations=stats.iterations,
@@ -117,8 +147,8 @@ def finish(
         r=r,
         V=V,
         P=P,
-        phi=phi_r,
-        p0=np.exp(log_p0(phi_r)),
+        phi=phi,
+        p0=p0,
         A=float(A),
         r_half=r_half,
         r_1e=r_1e,

@@ -110,10 +110,9 @@ def log_p0_falls(model: Model, scenes: int) -> np.ndarray | None:
     if not (isinstance(model.p0, FreeVolumeP0)
             and isinstance(model.density, ExponentialDensity | GaussianDensity)):
         return None
-    b = np.log(model.p0.p0_ref) * (model.p0.phi_ref - model.p0.phi_max)  # the sign of b
-    delta = model.density.delta_phi
+    b, delta = model.p0.b, model.density.delta_phi
     falls = ((b > 0.0) == (delta > 0.0)) & (b != 0.0) & (delta != 0.0)
-    return falls.reshape(scenes) if np.size(falls) == scenes else np.full(scenes, bool(falls))
+    return np.reshape(falls, -1) if np.ndim(falls) else np.full(scenes, bool(falls))
 
 
 def constant_log_p0(model: Model) -> bool:

@@ -35,6 +35,7 @@ class Analytic(AbstractSolver):
 
     name: ClassVar[str] = "analytic"
     order: ClassVar[str] = "exact"
+    dense_linear_algebra: ClassVar[bool] = False  # closed form: no matrices
 
     @classmethod
     def unsupported(cls, model: Model) -> str | None:

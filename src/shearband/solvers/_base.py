@@ -31,6 +31,10 @@ class AbstractSolver(abc.ABC):
     order: ClassVar[str]
     """Convergence order: ``"exact"``, ``"spectral"`` (geometric in the node count) or a number."""
 
+    dense_linear_algebra: ClassVar[bool] = True
+    """Whether the method factors or multiplies dense matrices through BLAS/LAPACK (then
+    :func:`shearband.solve` runs it with one BLAS thread, see ``numerics._threads``)."""
+
     rtol: float = 1e-10
     atol: float = 0.0
 

@@ -16,6 +16,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from .._interrupt import check as check_interrupt
 from .._result import Solution, Stats, Status
 from ..model import Model
 from ..numerics._batch import STATUSES, SolutionBatch, status_code
@@ -28,7 +29,7 @@ from ..numerics._chebyshev import (
     gauss_legendre,
     tail_integration_matrix,
 )
-from ..numerics._output import OutputGrid, finish
+from ..numerics._output import OutputGrid, assemble
 from ..numerics._radial import (
     TRUNCATION,
     band_too_wide,
@@ -90,6 +91,8 @@ class Quadrature(AbstractSolver):
 
     name: ClassVar[str] = "quadrature"
     order: ClassVar[str] = "spectral"
+    # Row-by-row dot products of at most max_nodes terms (np.vecdot), which BLAS never threads.
+    dense_linear_algebra: ClassVar[bool] = False
 
     nodes: int | None = None
     max_nodes: int = 1025
@@ -146,17 +149,19 @@ class Quadrature(AbstractSolver):
 
     def solve(self, model: Model, grid: OutputGrid) -> Solution:
         start = time.perf_counter()
-        if not model.density.prescribed:
+        density = model.density
+        if not density.prescribed:
             self.check(model)
         q, a = radial_power(model.dimension)  # the band's width is checked by _scan
-        ref = _refine(self, model, np.array([model.density.phi_range()]), q, a)
+        ref = _refine(self, model, np.array([density.phi_range()]), q, a)
         (n, (_, V, g)), = ref.groups.items()
         n_s = self._kernel_size(model.kernel, n)
         T, A = ref.T, ref.A
-        if np.isfinite(A[0]):
-            r_half, r_1e = _radii(T, A, V, g)[0] ** q
+        A0 = float(A[0])
+        if math.isfinite(A0):
+            r_half, r_1e = (_radii(T, A, V, g)[0] ** q).tolist()
         else:
-            r_half = r_1e = np.nan
+            r_half = r_1e = math.nan
         D = model.dimension
 
         def velocity(r: np.ndarray) -> np.ndarray:
@@ -165,31 +170,40 @@ class Quadrature(AbstractSolver):
 
         def rate(r: np.ndarray) -> np.ndarray:
             r = np.asarray(r, dtype=float)
-            # In logarithms: P(0) is infinite for D < 2, and far out r^(D-2) * 0 is 0, not NaN.
             with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
-                exponent = model.log_pi(r, n_s)
-                if D != 2.0:
-                    exponent = exponent + (D - 2.0) * np.log(r)
-                return A[0] * np.exp(exponent)
+                return _rate(A0, D, model.log_pi(r, n_s), r)
 
         code, err = int(ref.code[0]), float(ref.err[0])
-        return finish(
+        r_scale = float(T[0] ** q) / TRUNCATION ** (1.0 / (D - 1.0))
+        check_interrupt()
+        r = grid.points(velocity, r_scale)
+        # Far radii (r = 1e200) overflow intermediate powers such as r^2 to inf, whose limits
+        # (phi = phi_inf, V = P = 0) are the right values (see finish).
+        with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
+            phi = density.phi(r)
+            log_p0 = model.p0.log_p0(phi)
+            V_r = velocity(r)
+            # The flat kernel's <ln p0>(r) is ln p0(phi(r)) itself: P from the same numbers.
+            P = (_rate(A0, D, model.n_grains(r) * log_p0, r) if model.kernel == "flat"
+                 else rate(r))
+        return assemble(
             method=self.name,
-            grid=grid,
-            velocity=velocity,
-            rate=rate,
-            phi=model.density.phi,
-            log_p0=model.p0.log_p0,
-            A=A[0],
-            r_scale=T[0] ** q / TRUNCATION ** (1.0 / (D - 1.0)),
+            r=r,
+            V=V_r,
+            P=P,
+            phi=phi,
+            p0=np.exp(log_p0),
+            A=A0,
+            r_half=r_half,
+            r_1e=r_1e,
             status=STATUSES[code],
             message=self._message(code, err, bool(ref.happy[0]), n),
             error_estimate=err,
             stats=Stats(evaluations=int(ref.evaluations[0]), nodes=n,
                         iterations=int(ref.iterations[0])),
             started=start,
-            r_half=float(r_half),
-            r_1e=float(r_1e),
+            velocity=velocity,
+            rate=rate,
         )
 
     def solve_batch(self, models: Sequence[Model], r: np.ndarray) -> SolutionBatch:
@@ -344,7 +358,8 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
         g = integrand(log_pi, t, q, a)
         both = np.vecdot(_level_operators(n), g[:, None, :])  # vecdot: see rate_integral
         A, V = _integrate(both[:, :n], g, log_pi, half_T, a)
-        finite = np.isfinite(V).all(axis=1)  # V[:, 0] = A cum[0]: finite V means finite A
+        # V[:, 0] = A cum[0]: finite V means finite A.
+        finite = np.logical_and.reduce(np.isfinite(V), axis=1)
         if finite.all():
             err, happy = _estimate(both[:, n:], A, half_T, V, tol)
         else:
@@ -432,12 +447,20 @@ def _estimate(coeffs: np.ndarray, A: np.ndarray, half_T: np.ndarray, V: np.ndarr
     est = env[:, n - max(3, n // 8)] * (A * half_T[:, 0])
     if not happy.all():
         half = n // 2
-        rho = (env[:, -1] / np.maximum(env[:, half], 1e-300)) ** (1.0 / (n - 1 - half))
+        fall = env[:, -1] / np.maximum(env[:, half], 1e-300)
+        rho = fall ** (1.0 / (n - 1 - half))
         est = np.where(happy, est, est * 2.0 / (1.0 - np.minimum(rho, 0.99)))
+        # Still falling, geometrically and fast, over the upper half: the extrapolated tail is
+        # trusted (the caller still requires est <= tol and the feature-radius check).
+        happy = happy | (fall <= _STEEP_FALL)
     return np.maximum(np.maximum(est, V[:, -1]), _EPS * math.sqrt(n)), happy
 
 
 _EPS = float(np.finfo(float).eps)
+#: A coefficient envelope that falls by this factor over the upper half of the series (at
+#: least ~0.70 per degree at n = 65) converges geometrically: its tail beyond n, extrapolated
+#: at that rate, bounds what n misses, as standardChop's plateau does (see :func:`_estimate`).
+_STEEP_FALL = 1e-5
 
 
 def _scan(model: Model, q: float, a: float, n_kernel: int, phi_ranges: np.ndarray
@@ -450,7 +473,7 @@ def _scan(model: Model, q: float, a: float, n_kernel: int, phi_ranges: np.ndarra
     quadrature's ``unsupported``).
     """
     log_p0 = max_log_p0_stack(model, phi_ranges)
-    wide = band_too_wide(model.dimension, float(log_p0.max()))
+    wide = band_too_wide(model.dimension, float(np.maximum.reduce(log_p0)))
     if wide is not None:
         raise ValueError(f"quadrature: {wide}")
     bound = (TRUNCATION / -log_p0) ** (1.0 / a)
@@ -469,16 +492,16 @@ def _scan(model: Model, q: float, a: float, n_kernel: int, phi_ranges: np.ndarra
             # T1 = t0 ((TRUNCATION + 4) / -ln Pi(t0))^(1/a) has ln Pi(t) <= -(TRUNCATION + 4)
             # for every t >= T1 (ln Pi(t) <= t^a <ln p0>(t0^q)): one evaluation, no scan.
             far = model.p0.log_p0(model.density.phi_inf)  # a number, or (B, 1, 1) in a stack
-            far = far.reshape(B, 1) if np.size(far) == B and np.ndim(far) else np.full((B, 1), far)
-            t = (TRUNCATION / -far) ** (1.0 / a)  # on arrays, as in every stack
+            # On a (1, 1) or (B, 1) array, as in every stack (a power of a numpy scalar may
+            # round differently from the same power in an array's vectorised loop).
+            t = (TRUNCATION / -np.reshape(far, (-1, 1))) ** (1.0 / a)
         else:
             t = bound[:, None] * _scan_points()
-        r = t**q if q != 1.0 else t
-        if m:
-            r = np.concatenate([r, r_p if r_p.shape[0] == B else np.broadcast_to(r_p, (B, m))],
-                               axis=1)
-        log_pi = model.log_pi(r, n_kernel)
         k = t.shape[1]
+        r = np.empty((B, k + m))  # the scan's radii, then the feature radii: one evaluation
+        r[:, :k] = t**q if q != 1.0 else t
+        r[:, k:] = r_p
+        log_pi = model.log_pi(r, n_kernel)
         if falls is not None:
             # Where ln p0(phi(r)) rises instead, T_b is reached at infinity: T = T_b.
             T = np.where(falls, np.minimum(
@@ -526,7 +549,7 @@ def _unresolved(model: Model, q: float, log_pi: np.ndarray, half_T: np.ndarray, 
         exact, count = model.log_pi(r_p, n_kernel), m * n_kernel
     x = (r_p ** (1.0 / q) if q != 1.0 else r_p) / half_T - 1.0
     miss = np.abs(_interpolate(log_pi, np.minimum(x, 1.0)) - exact) * np.exp(np.minimum(exact, 0.0))
-    return np.where(x < 1.0, miss, 0.0).max(axis=1), count
+    return np.maximum.reduce(np.where(x < 1.0, miss, 0.0), axis=1), count
 
 
 def _log_pi(model: Model, t: Any, q: float, a: float, n_kernel: int, xp: Any = np) -> Any:
@@ -790,19 +813,22 @@ def _radii(T: np.ndarray, A: np.ndarray, V: np.ndarray, g: np.ndarray) -> np.nda
     nodes = cc_nodes(n)
     k = np.minimum(np.maximum((V[:, None, :] <= _LEVEL_COLUMN).argmax(axis=2), 1), n - 1)  # (b, 2)
     i = np.arange(b)[:, None]
-    lo, hi, v_lo, v_hi = nodes[k - 1], nodes[k], V[i, k - 1], V[i, k]
+    below = k - 1
+    lo, hi, v_lo, v_hi = nodes[below], nodes[k], V[i, below], V[i, k]
     lo, hi = np.nextafter(lo, hi), np.nextafter(hi, lo)
     x = np.minimum(np.maximum(lo + (v_lo - _LEVELS_ARRAY) * (hi - lo) / (v_lo - v_hi), lo), hi)
     values = np.empty((b, 2, 2, n))  # per root: V - level and -dV/dx at the nodes
     values[:, :, 0] = V[:, None, :] - _LEVEL_COLUMN
     values[:, :, 1] = (g * (0.5 * A * T)[:, None])[:, None, :]
     weights = barycentric_weights(n)
+    x4 = x[:, :, None, None]  # x per root, against the nodes and both value rows
     running = None
     for it in range(12):
-        p = np.vecdot((weights / (x[:, :, None] - nodes))[:, :, None, :], values)
+        p = np.vecdot(weights / (x4 - nodes), values)
         new = np.minimum(np.maximum(x + p[:, :, 0] / p[:, :, 1], lo), hi)
         if it < 2:
             x = new
+            x4 = x[:, :, None, None]
             continue
         # Quadratic convergence: after a step of 1e-9 the error is ~ 1e-18 / width, far below
         # round-off.
@@ -814,7 +840,16 @@ def _radii(T: np.ndarray, A: np.ndarray, V: np.ndarray, g: np.ndarray) -> np.nda
             running &= moved
         if not running.any():
             break
+        x4 = x[:, :, None, None]
     return 0.5 * T[:, None] * (1.0 + x)
+
+
+def _rate(A: float, D: float, log_pi: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """P(r) = A r^(D-2) Pi(r) (1/tau0 per grain diameter) from ln Pi at r, in logarithms: P(0)
+    is infinite for D < 2, and far out r^(D-2) * 0 is 0, not NaN (under the caller's errstate)."""
+    if D != 2.0:
+        log_pi = log_pi + (D - 2.0) * np.log(r)
+    return A * np.exp(log_pi)
 
 
 def truncation_radius(model: Model, q: float, a: float, n_kernel: int,

@@ -25,6 +25,7 @@ from .._result import Attempt, Solution, Status
 from ..errors import did_you_mean
 from ..model import Model
 from ..numerics._output import OutputGrid
+from ..numerics._threads import blas_limited
 from ._analytic import Analytic
 from ._base import AbstractSolver
 from ._diffrax import Diffrax
@@ -107,7 +108,8 @@ def select_method(model: Model, transient: bool = False) -> tuple[str, str]:
 
 def solve_auto(model: Model, grid: OutputGrid, *, rtol: float, atol: float,
                transient: bool = False, skip: int = 0,
-               prior: Sequence[Attempt] = ()) -> Solution | None:
+               prior: Sequence[Attempt] = (),
+               chain: Sequence[tuple[str, str]] | None = None) -> Solution | None:
     """Run :func:`fallback_chain` until a method ends in a status outside ``RETRY``.
 
     Each method runs with ``rtol`` and ``atol`` and its default options. The solution returned
@@ -115,13 +117,18 @@ def solve_auto(model: Model, grid: OutputGrid, *, rtol: float, atol: float,
     one with the smallest error estimate. Its ``attempts`` lists every method run (``prior``
     first: attempts made elsewhere, e.g. a sweep's batched first method) and its
     ``method_reason`` says why that method and what came before. ``skip``: methods of the chain
-    already run (``prior``). None when nothing is left to run.
+    already run (``prior``). None when nothing is left to run. ``chain``: the caller's
+    :func:`fallback_chain` of ``model`` (``transient``), when it has it already. A method with
+    ``dense_linear_algebra`` runs with one BLAS thread (:func:`blas_limited`); the others
+    directly (the limit costs ~20 us a call, a whole quadrature solve ~100 us).
     """
-    chain = fallback_chain(model, transient)[skip:]
+    chain = (fallback_chain(model, transient) if chain is None else chain)[skip:]
     attempts = list(prior)
     results: list[tuple[Solution, str]] = []
     for name, why in chain:
-        sol = make_solver(name, {"rtol": rtol, "atol": atol}).solve(model, grid)
+        solver = make_solver(name, {"rtol": rtol, "atol": atol})
+        sol = (blas_limited(solver.solve, model, grid) if solver.dense_linear_algebra
+               else solver.solve(model, grid))
         attempts.append(Attempt(name, sol.status, sol.stats.wall_time_s, sol.error_estimate))
         results.append((sol, why))
         if sol.status not in RETRY:
