@@ -453,3 +453,56 @@ def test_batch_with_both_trends_matches_single_solves():
             assert (batch.A[i], batch.r_half[i], batch.r_1e[i], batch.error_estimate[i]) == (
                 sol.A, sol.r_half, sol.r_1e, sol.error_estimate)
             assert np.array_equal(batch.V[i], sol.V) and batch.message[i] == sol.message
+
+
+def test_steep_coefficient_fall_is_trusted_without_a_plateau():
+    """_estimate on a series c_k = rho^k at 65 coefficients and tol = 1e-12: standardChop's
+    plateau test needs the envelope below tol by j = 48 (j2 = 1.25 j + 5 <= 65), which rho = 0.6
+    reaches only at k = 54, so it says not converged. Falling by 0.6^32 = 8e-8 over the upper
+    half, the series is accepted on its extrapolated tail, which bounds the true tail beyond n
+    (the geometric sum); rho = 0.75 (a fall of 1e-4) is not, and neither is a stalled series."""
+    from shearband.numerics._chebyshev import envelope_plateau
+    from shearband.solvers._quadrature import _estimate
+
+    n, tol, one = 65, 1e-12, np.ones(1)
+    V = np.zeros((1, n))
+    for rho, trusted in ((0.6, True), (0.75, False)):
+        c = rho ** np.arange(n)[None, :]
+        assert not envelope_plateau(np.maximum.accumulate(c[:, ::-1], axis=1)[:, ::-1], tol)[0]
+        est, happy = _estimate(c, one, np.full((1, 1), 1.0), V, tol)
+        assert bool(happy[0]) is trusted
+        assert est[0] >= rho**n / (1.0 - rho)   # the tail the 65 coefficients miss
+    stalled = np.concatenate([0.6 ** np.arange(33), np.full(32, 0.6**32)])[None, :]
+    assert not _estimate(stalled, one, np.full((1, 1), 1.0), V, tol)[1][0]
+
+
+def test_one_level_at_rtol_1e12_against_mpmath(scene):
+    """The 3-D scene's 65 nodes are accepted at rtol 1e-12 (they were refused for want of a
+    plateau, and 129 nodes taken, at an error of 4e-16): the error against mpmath stays below
+    the estimate and 1e-3 rtol. The 2-D scene's thin layer still needs 257 nodes."""
+    model, A_ref, V_ref = scene
+    sol = Quadrature(rtol=1e-12).solve(model, OutputGrid(r=RADII))
+    err = max(abs(sol.A / A_ref - 1), np.max(np.abs(sol.V - V_ref)))
+    assert sol.success and sol.stats.nodes == (65 if model.dimension == 3.0 else 257)
+    assert err <= max(sol.error_estimate, 5e-16) and err / 1e-12 <= 1e-3
+
+
+def test_free_volume_b_is_per_law():
+    """b is computed once per law (a cached property): laws that differ in one number, a copy
+    made by dataclasses.replace and a stacked law each have their own, equal to the formula."""
+    import dataclasses
+    import math
+
+    from shearband.numerics._stack import stack_models
+
+    laws = [FreeVolumeP0(p, 0.6, 0.64) for p in (0.99, 0.98)]
+    laws.append(dataclasses.replace(laws[0], p0_ref=0.97))
+    for law in laws:
+        law.log_p0(0.6)  # fills the cache
+        b = -math.log(law.p0_ref) * (0.64 - 0.6) / 0.6
+        assert abs(law.b / b - 1) <= 1e-15
+        assert abs(law.log_p0(0.62) / (-b * 0.62 / (0.64 - 0.62)) - 1) <= 1e-15
+    assert len({law.b for law in laws}) == 3
+    stacked = stack_models([Model(3.0, "flat", law, ExponentialDensity(0.6, 0.02, 3.0))
+                            for law in laws]).p0
+    assert np.array_equal(np.ravel(stacked.b), [law.b for law in laws])

@@ -186,13 +186,17 @@ class Quadrature(AbstractSolver):
             # The flat kernel's <ln p0>(r) is ln p0(phi(r)) itself: P from the same numbers.
             P = (_rate(A0, D, model.n_grains(r) * log_p0, r) if model.kernel == "flat"
                  else rate(r))
+        p0 = np.exp(log_p0)
+        for fresh in (P, phi, p0):  # this solve's own arrays: the Solution keeps them
+            if fresh.flags.owndata:
+                fresh.setflags(write=False)
         return assemble(
             method=self.name,
             r=r,
             V=V_r,
             P=P,
             phi=phi,
-            p0=np.exp(log_p0),
+            p0=p0,
             A=A0,
             r_half=r_half,
             r_1e=r_1e,
