@@ -72,7 +72,9 @@ class Quadrature(AbstractSolver):
     Integral_T^inf ~ g(T) T / (a |ln Pi(T)|). The kernel average uses a Gauss(-Jacobi) rule of
     (n + 1)/2 points. One level of n = 65 nodes is evaluated; the Chebyshev coefficients of its
     integrand decide whether it has converged (Chebfun's ``standardChop``: a plateau below
-    atol + rtol, see :func:`_estimate`), and n doubles (129, 257, ...) only when they say not.
+    atol + rtol, or a geometric fall by 1e-5 or more over the upper half of the series, whose
+    extrapolated tail is then the estimate, see :func:`_estimate`), and n doubles (129, 257,
+    ...) only when they say not.
     A level is accepted when, besides, the interpolation error of ln Pi at the density's feature
     radii (weighted by Pi there, see :func:`_unresolved`) is below atol + rtol; the estimate is
     the larger of the two. Convergence is geometric in n for analytic profiles.
@@ -439,7 +441,12 @@ def _estimate(coeffs: np.ndarray, A: np.ndarray, half_T: np.ndarray, V: np.ndarr
     plateau, or decay, below ``tol``); the estimate is then the tail's size, max |h_k| over the
     last n/8 (at least 3) coefficients. Otherwise the tail is still decaying and the estimate is
     that size times 2 / (1 - rho), rho the decay factor per degree of the envelope over the upper
-    half (the geometric series of what n misses). Added: V at T (the truncation's own bound)
+    half (the geometric series of what n misses); ``converged`` is then also true where the
+    envelope falls by ``_STEEP_FALL`` = 1e-5 or more over that half (rho <= 0.70 at n = 65).
+    That fall is geometric convergence, as a plateau is, seen before the series reaches tol at
+    the index standardChop tests up to (j2 = 1.25 j + 5 <= n): the 3-D exponential scene at rtol
+    1e-12 fell 1e-8 over the upper half at 65 nodes with an estimate of 1.2e-13 and an error of
+    4e-16 against mpmath, and was refused for 129 nodes. Added: V at T (the truncation's own bound)
     and the round-off of the n-term sums, eps sqrt(n) (measured: 3e-15 in A at 257 nodes on the
     2-D hemisphere scene, whose coefficients sit at 5e-16).
     """
