@@ -47,8 +47,11 @@ def best_time(fn, repeats: int = 30, warmup: int = 3) -> float:
     return time_call(fn, repeats=repeats, warmup=warmup - 1)[1].best
 
 
-def profile(model, grid) -> None:
-    """The stages of one warm solve, each timed alone (CPU time, minimum of repeats)."""
+def profile(case, grid) -> None:
+    """The stages of one warm solve, each timed alone (CPU time, minimum of repeats), the front
+    door ``shearband.solve`` around it, and the count of Python lines and C-function calls."""
+    import dataclasses
+
     from shearband import _result
     from shearband.solvers import _quadrature as Q
 
@@ -57,6 +60,7 @@ def profile(model, grid) -> None:
             fn()
         return min(timeit.repeat(fn, number=300, repeat=15, timer=time.process_time)) / 300
 
+    model = case.model
     solver = Quadrature(rtol=1e-10)
     q, a = radial_power(model.dimension)
     ranges = np.array([model.density.phi_range()])
@@ -71,10 +75,19 @@ def profile(model, grid) -> None:
         both = np.vecdot(Q._level_operators(65), g[:, None, :])
         return (log_pi, g, both, *Q._integrate(both[:, :65], g, log_pi, half_T, a))
 
+    def outputs():
+        phi = model.density.phi(r)
+        log_p0 = model.p0.log_p0(phi)
+        return Q._rate(1.0, model.dimension, model.n_grains(r) * log_p0, r), np.exp(log_p0)
+
     log_pi, g, both, A, V = level()
-    sol = solver.solve(model, grid)
+    frozen = np.array(r)
+    frozen.setflags(write=False)
+    front = dataclasses.replace(case, output=grid)
     stages = [
-        ("the whole solve", lambda: solver.solve(model, grid)),
+        ("the whole solve (`Quadrature.solve`)", lambda: solver.solve(model, grid)),
+        ("`shearband.solve(case)` (auto: method choice, fallback chain, result)",
+         lambda: sb.solve(front)),
         ("level loop (_refine), in all", lambda: Q._refine(solver, model, ranges, q, a)),
         ("  truncation T and ln Pi at the feature radii (_scan)",
          lambda: Q._scan(model, q, a, 1, ranges)),
@@ -85,11 +98,11 @@ def profile(model, grid) -> None:
          lambda: Q._unresolved(model, q, log_pi, half_T, 1, r_p, exact)),
         ("band radii r_half, r_1e: Newton (_radii)", lambda: Q._radii(T, A, V, g)),
         ("V at the output radii (_velocity)", lambda: Q._velocity(model, q, a, T, A, V, 1, r)),
-        ("P at the output radii", lambda: sol.rate(r)),
-        ("phi and p0 at the output radii", lambda: np.exp(model.p0.log_p0(model.density.phi(r)))),
-        ("the Solution (five read-only copies)", lambda: _result.Solution(
-            r=r, V=r, P=r, phi=r, p0=r, A=1.0, r_half=1.0, r_1e=1.0, method="quadrature",
-            status=_result.Status.success, message="", error_estimate=0.0, stats=_result.Stats())),
+        ("phi, P and p0 at the output radii (one ln p0 evaluation)", outputs),
+        ("the Solution (V copied; r, P, phi, p0 kept)", lambda: _result.Solution(
+            r=r, V=r, P=frozen, phi=frozen, p0=frozen, A=1.0, r_half=1.0, r_1e=1.0,
+            method="quadrature", status=_result.Status.success, message="", error_estimate=0.0,
+            stats=_result.Stats())),
         ("one numpy ufunc call on 65 floats (np.exp)", lambda: np.exp(g)),
         ("one numpy binary operation on 2 floats", lambda: A + A),
     ]
@@ -99,13 +112,41 @@ def profile(model, grid) -> None:
         t = cpu(fn)
         whole = whole or t
         print(f"| {name} | {t * 1e6:.1f} | {t / whole:.0%} |")
+    lines, calls = _count(lambda: solver.solve(model, grid))
+    print(f"\none warm solve executes {lines} Python lines (numpy's own Python wrappers included) "
+          f"and {calls} C-function calls (sys.settrace, sys.setprofile); numpy operators and "
+          "ufunc calls are neither, and come on top")
+
+
+def _count(fn) -> tuple[int, int]:
+    """(Python lines executed, C-function calls) of one call of ``fn``."""
+    counts = [0, 0]
+
+    def lines(frame, event, arg):
+        if event == "line":
+            counts[0] += 1
+        return lines
+
+    def calls(frame, event, arg):
+        if event == "c_call":
+            counts[1] += 1
+
+    fn()
+    sys.settrace(lines)
+    sys.setprofile(calls)
+    try:
+        fn()
+    finally:
+        sys.settrace(None)
+        sys.setprofile(None)
+    return counts[0], counts[1]
 
 
 def main() -> None:
     case = sb.load_case(ROOT / "cases" / "dilatancy_exponential_3d.toml")
     model = case.model
     if "--profile" in sys.argv[1:]:
-        profile(model, OutputGrid(r=RADII))
+        profile(case, OutputGrid(r=RADII))
         return
     A_ref, V_ref = flat_reference(
         3, lambda r: free_volume_log_p0(exponential_phi(r, 0.6, 0.02, 3.0), 0.99, 0.6, 0.64), RADII

@@ -622,7 +622,7 @@ def _barycentric_terms(n: int, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
     O(b m log n), rather than by comparing every x - x_k with zero.
     """
     nodes = cc_nodes(n)
-    k = np.minimum(np.searchsorted(nodes, x), n - 1)
+    k = np.minimum(nodes.searchsorted(x), n - 1)
     hit = nodes[k] == x
     d = x[:, :, None] - nodes
     if not hit.any():
@@ -649,7 +649,7 @@ def _interpolate(V: np.ndarray, x: np.ndarray, shared: bool = False) -> np.ndarr
         return np.concatenate([_interpolate(V[i:i + rows], x[i:i + rows])
                                for i in range(0, b, rows)])
     c, k, hit = _barycentric_terms(n, x)
-    p = np.vecdot(c, V[:, None, :]) / np.sum(c, axis=2)  # vecdot: see rate_integral
+    p = np.vecdot(c, V[:, None, :]) / np.add.reduce(c, axis=2)  # vecdot: see rate_integral
     if hit is not None:
         p[hit] = V[np.nonzero(hit)[0], k[hit]]
     return p
@@ -737,15 +737,15 @@ def _tail_velocity(model: Model, q: float, a: float, n_kernel: int, T: np.ndarra
     n = V.shape[1]
     edges = cc_nodes(n)[::max(1, (n - 1) // (_FIRST_NODES - 1))]
     m = len(edges) - 1  # panels
-    j = np.maximum(np.searchsorted(edges, x), 1)  # x in the panel j - 1 = [e_{j-1}, e_j]
+    j = np.maximum(edges.searchsorted(x), 1)  # x in the panel j - 1 = [e_{j-1}, e_j]
     interpolated = n_kernel > 1
     first = np.full(len(T), m)
     np.minimum.at(first, rows, j - 1 if interpolated else j)
     scenes = np.nonzero(first < m)[0]
     counts = m - first[scenes]
-    offsets = np.cumsum(counts) - counts
-    p_rows = np.repeat(scenes, counts)
-    p_cols = np.arange(counts.sum()) - np.repeat(offsets - first[scenes], counts)
+    offsets = counts.cumsum() - counts
+    p_rows = scenes.repeat(counts)
+    p_cols = np.arange(counts.sum()) - (offsets - first[scenes]).repeat(counts)
     lo, hi = edges[j - 1], edges[j]
     if interpolated:
         log_pi, pieces = _gauss(model, q, a, n_kernel, T, p_rows, edges[p_cols], edges[p_cols + 1])
@@ -763,7 +763,7 @@ def _tail_velocity(model: Model, q: float, a: float, n_kernel: int, T: np.ndarra
     # Sums from the far end inward (each scene's own panels only: its numbers do not depend on
     # its batch); column m holds the tail beyond T.
     panels[:, -1] = V[:, -1] / A
-    suffix = np.cumsum(panels[:, ::-1], axis=1)[:, ::-1]
+    suffix = panels[:, ::-1].cumsum(axis=1)[:, ::-1]
     return A[rows] * (tail + suffix[rows, j])
 
 
