@@ -99,7 +99,7 @@ def profile(case, grid) -> None:
         ("band radii r_half, r_1e: Newton (_radii)", lambda: Q._radii(T, A, V, g)),
         ("V at the output radii (_velocity)", lambda: Q._velocity(model, q, a, T, A, V, 1, r)),
         ("phi, P and p0 at the output radii (one ln p0 evaluation)", outputs),
-        ("the Solution (V copied; r, P, phi, p0 kept)", lambda: _result.Solution(
+        ("the Solution (r and V copied; P, phi, p0 kept)", lambda: _result.Solution(
             r=r, V=r, P=frozen, phi=frozen, p0=frozen, A=1.0, r_half=1.0, r_1e=1.0,
             method="quadrature", status=_result.Status.success, message="", error_estimate=0.0,
             stats=_result.Stats())),
