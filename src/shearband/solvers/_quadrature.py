@@ -824,22 +824,19 @@ def _radii(T: np.ndarray, A: np.ndarray, V: np.ndarray, g: np.ndarray) -> np.nda
     nodes = cc_nodes(n)
     k = np.minimum(np.maximum((V[:, None, :] <= _LEVEL_COLUMN).argmax(axis=2), 1), n - 1)  # (b, 2)
     i = np.arange(b)[:, None]
-    below = k - 1
-    lo, hi, v_lo, v_hi = nodes[below], nodes[k], V[i, below], V[i, k]
+    lo, hi, v_lo, v_hi = nodes[k - 1], nodes[k], V[i, k - 1], V[i, k]
     lo, hi = np.nextafter(lo, hi), np.nextafter(hi, lo)
     x = np.minimum(np.maximum(lo + (v_lo - _LEVELS_ARRAY) * (hi - lo) / (v_lo - v_hi), lo), hi)
     values = np.empty((b, 2, 2, n))  # per root: V - level and -dV/dx at the nodes
     values[:, :, 0] = V[:, None, :] - _LEVEL_COLUMN
     values[:, :, 1] = (g * (0.5 * A * T)[:, None])[:, None, :]
     weights = barycentric_weights(n)
-    x4 = x[:, :, None, None]  # x per root, against the nodes and both value rows
     running = None
     for it in range(12):
-        p = np.vecdot(weights / (x4 - nodes), values)
+        p = np.vecdot((weights / (x[:, :, None] - nodes))[:, :, None, :], values)
         new = np.minimum(np.maximum(x + p[:, :, 0] / p[:, :, 1], lo), hi)
         if it < 2:
             x = new
-            x4 = x[:, :, None, None]
             continue
         # Quadratic convergence: after a step of 1e-9 the error is ~ 1e-18 / width, far below
         # round-off.
@@ -851,7 +848,6 @@ def _radii(T: np.ndarray, A: np.ndarray, V: np.ndarray, g: np.ndarray) -> np.nda
             running &= moved
         if not running.any():
             break
-        x4 = x[:, :, None, None]
     return 0.5 * T[:, None] * (1.0 + x)
 
 
