@@ -16,6 +16,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from .._interrupt import check as check_interrupt
 from .._result import Solution, Stats, Status
 from ..model import Model
 from ..numerics._batch import STATUSES, SolutionBatch, status_code
@@ -28,7 +29,7 @@ from ..numerics._chebyshev import (
     gauss_legendre,
     tail_integration_matrix,
 )
-from ..numerics._output import OutputGrid, finish
+from ..numerics._output import OutputGrid, assemble
 from ..numerics._radial import (
     TRUNCATION,
     band_too_wide,
@@ -71,7 +72,9 @@ class Quadrature(AbstractSolver):
     Integral_T^inf ~ g(T) T / (a |ln Pi(T)|). The kernel average uses a Gauss(-Jacobi) rule of
     (n + 1)/2 points. One level of n = 65 nodes is evaluated; the Chebyshev coefficients of its
     integrand decide whether it has converged (Chebfun's ``standardChop``: a plateau below
-    atol + rtol, see :func:`_estimate`), and n doubles (129, 257, ...) only when they say not.
+    atol + rtol, or a geometric fall by 1e-5 or more over the upper half of the series, whose
+    extrapolated tail is then the estimate, see :func:`_estimate`), and n doubles (129, 257,
+    ...) only when they say not.
     A level is accepted when, besides, the interpolation error of ln Pi at the density's feature
     radii (weighted by Pi there, see :func:`_unresolved`) is below atol + rtol; the estimate is
     the larger of the two. Convergence is geometric in n for analytic profiles.
@@ -90,6 +93,8 @@ class Quadrature(AbstractSolver):
 
     name: ClassVar[str] = "quadrature"
     order: ClassVar[str] = "spectral"
+    # Row-by-row dot products of at most max_nodes terms (np.vecdot), which BLAS never threads.
+    dense_linear_algebra: ClassVar[bool] = False
 
     nodes: int | None = None
     max_nodes: int = 1025
@@ -146,17 +151,19 @@ class Quadrature(AbstractSolver):
 
     def solve(self, model: Model, grid: OutputGrid) -> Solution:
         start = time.perf_counter()
-        if not model.density.prescribed:
+        density = model.density
+        if not density.prescribed:
             self.check(model)
         q, a = radial_power(model.dimension)  # the band's width is checked by _scan
-        ref = _refine(self, model, np.array([model.density.phi_range()]), q, a)
+        ref = _refine(self, model, np.array([density.phi_range()]), q, a)
         (n, (_, V, g)), = ref.groups.items()
         n_s = self._kernel_size(model.kernel, n)
         T, A = ref.T, ref.A
-        if np.isfinite(A[0]):
-            r_half, r_1e = _radii(T, A, V, g)[0] ** q
+        A0 = float(A[0])
+        if math.isfinite(A0):
+            r_half, r_1e = (_radii(T, A, V, g)[0] ** q).tolist()
         else:
-            r_half = r_1e = np.nan
+            r_half = r_1e = math.nan
         D = model.dimension
 
         def velocity(r: np.ndarray) -> np.ndarray:
@@ -165,31 +172,44 @@ class Quadrature(AbstractSolver):
 
         def rate(r: np.ndarray) -> np.ndarray:
             r = np.asarray(r, dtype=float)
-            # In logarithms: P(0) is infinite for D < 2, and far out r^(D-2) * 0 is 0, not NaN.
             with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
-                exponent = model.log_pi(r, n_s)
-                if D != 2.0:
-                    exponent = exponent + (D - 2.0) * np.log(r)
-                return A[0] * np.exp(exponent)
+                return _rate(A0, D, model.log_pi(r, n_s), r)
 
         code, err = int(ref.code[0]), float(ref.err[0])
-        return finish(
+        r_scale = float(T[0] ** q) / TRUNCATION ** (1.0 / (D - 1.0))
+        check_interrupt()
+        r = grid.points(velocity, r_scale)
+        # Far radii (r = 1e200) overflow intermediate powers such as r^2 to inf, whose limits
+        # (phi = phi_inf, V = P = 0) are the right values (see finish).
+        with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
+            phi = density.phi(r)
+            log_p0 = model.p0.log_p0(phi)
+            V_r = velocity(r)
+            # The flat kernel's <ln p0>(r) is ln p0(phi(r)) itself: P from the same numbers.
+            P = (_rate(A0, D, model.n_grains(r) * log_p0, r) if model.kernel == "flat"
+                 else rate(r))
+        p0 = np.exp(log_p0)
+        for fresh in (P, phi, p0):  # this solve's own arrays: the Solution keeps them
+            if fresh.flags.owndata:
+                fresh.setflags(write=False)
+        return assemble(
             method=self.name,
-            grid=grid,
-            velocity=velocity,
-            rate=rate,
-            phi=model.density.phi,
-            log_p0=model.p0.log_p0,
-            A=A[0],
-            r_scale=T[0] ** q / TRUNCATION ** (1.0 / (D - 1.0)),
+            r=r,
+            V=V_r,
+            P=P,
+            phi=phi,
+            p0=p0,
+            A=A0,
+            r_half=r_half,
+            r_1e=r_1e,
             status=STATUSES[code],
             message=self._message(code, err, bool(ref.happy[0]), n),
             error_estimate=err,
             stats=Stats(evaluations=int(ref.evaluations[0]), nodes=n,
                         iterations=int(ref.iterations[0])),
             started=start,
-            r_half=float(r_half),
-            r_1e=float(r_1e),
+            velocity=velocity,
+            rate=rate,
         )
 
     def solve_batch(self, models: Sequence[Model], r: np.ndarray) -> SolutionBatch:
@@ -344,7 +364,8 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
         g = integrand(log_pi, t, q, a)
         both = np.vecdot(_level_operators(n), g[:, None, :])  # vecdot: see rate_integral
         A, V = _integrate(both[:, :n], g, log_pi, half_T, a)
-        finite = np.isfinite(V).all(axis=1)  # V[:, 0] = A cum[0]: finite V means finite A
+        # V[:, 0] = A cum[0]: finite V means finite A.
+        finite = np.logical_and.reduce(np.isfinite(V), axis=1)
         if finite.all():
             err, happy = _estimate(both[:, n:], A, half_T, V, tol)
         else:
@@ -420,7 +441,12 @@ def _estimate(coeffs: np.ndarray, A: np.ndarray, half_T: np.ndarray, V: np.ndarr
     plateau, or decay, below ``tol``); the estimate is then the tail's size, max |h_k| over the
     last n/8 (at least 3) coefficients. Otherwise the tail is still decaying and the estimate is
     that size times 2 / (1 - rho), rho the decay factor per degree of the envelope over the upper
-    half (the geometric series of what n misses). Added: V at T (the truncation's own bound)
+    half (the geometric series of what n misses); ``converged`` is then also true where the
+    envelope falls by ``_STEEP_FALL`` = 1e-5 or more over that half (rho <= 0.70 at n = 65).
+    That fall is geometric convergence, as a plateau is, seen before the series reaches tol at
+    the index standardChop tests up to (j2 = 1.25 j + 5 <= n): the 3-D exponential scene at rtol
+    1e-12 fell 1e-8 over the upper half at 65 nodes with an estimate of 1.2e-13 and an error of
+    4e-16 against mpmath, and was refused for 129 nodes. Added: V at T (the truncation's own bound)
     and the round-off of the n-term sums, eps sqrt(n) (measured: 3e-15 in A at 257 nodes on the
     2-D hemisphere scene, whose coefficients sit at 5e-16).
     """
@@ -432,12 +458,20 @@ def _estimate(coeffs: np.ndarray, A: np.ndarray, half_T: np.ndarray, V: np.ndarr
     est = env[:, n - max(3, n // 8)] * (A * half_T[:, 0])
     if not happy.all():
         half = n // 2
-        rho = (env[:, -1] / np.maximum(env[:, half], 1e-300)) ** (1.0 / (n - 1 - half))
+        fall = env[:, -1] / np.maximum(env[:, half], 1e-300)
+        rho = fall ** (1.0 / (n - 1 - half))
         est = np.where(happy, est, est * 2.0 / (1.0 - np.minimum(rho, 0.99)))
+        # Still falling, geometrically and fast, over the upper half: the extrapolated tail is
+        # trusted (the caller still requires est <= tol and the feature-radius check).
+        happy = happy | (fall <= _STEEP_FALL)
     return np.maximum(np.maximum(est, V[:, -1]), _EPS * math.sqrt(n)), happy
 
 
 _EPS = float(np.finfo(float).eps)
+#: A coefficient envelope that falls by this factor over the upper half of the series (at
+#: least ~0.70 per degree at n = 65) converges geometrically: its tail beyond n, extrapolated
+#: at that rate, bounds what n misses, as standardChop's plateau does (see :func:`_estimate`).
+_STEEP_FALL = 1e-5
 
 
 def _scan(model: Model, q: float, a: float, n_kernel: int, phi_ranges: np.ndarray
@@ -450,7 +484,7 @@ def _scan(model: Model, q: float, a: float, n_kernel: int, phi_ranges: np.ndarra
     quadrature's ``unsupported``).
     """
     log_p0 = max_log_p0_stack(model, phi_ranges)
-    wide = band_too_wide(model.dimension, float(log_p0.max()))
+    wide = band_too_wide(model.dimension, float(np.maximum.reduce(log_p0)))
     if wide is not None:
         raise ValueError(f"quadrature: {wide}")
     bound = (TRUNCATION / -log_p0) ** (1.0 / a)
@@ -469,16 +503,16 @@ def _scan(model: Model, q: float, a: float, n_kernel: int, phi_ranges: np.ndarra
             # T1 = t0 ((TRUNCATION + 4) / -ln Pi(t0))^(1/a) has ln Pi(t) <= -(TRUNCATION + 4)
             # for every t >= T1 (ln Pi(t) <= t^a <ln p0>(t0^q)): one evaluation, no scan.
             far = model.p0.log_p0(model.density.phi_inf)  # a number, or (B, 1, 1) in a stack
-            far = far.reshape(B, 1) if np.size(far) == B and np.ndim(far) else np.full((B, 1), far)
-            t = (TRUNCATION / -far) ** (1.0 / a)  # on arrays, as in every stack
+            # On a (1, 1) or (B, 1) array, as in every stack (a power of a numpy scalar may
+            # round differently from the same power in an array's vectorised loop).
+            t = (TRUNCATION / -np.reshape(far, (-1, 1))) ** (1.0 / a)
         else:
             t = bound[:, None] * _scan_points()
-        r = t**q if q != 1.0 else t
-        if m:
-            r = np.concatenate([r, r_p if r_p.shape[0] == B else np.broadcast_to(r_p, (B, m))],
-                               axis=1)
-        log_pi = model.log_pi(r, n_kernel)
         k = t.shape[1]
+        r = np.empty((B, k + m))  # the scan's radii, then the feature radii: one evaluation
+        r[:, :k] = t**q if q != 1.0 else t
+        r[:, k:] = r_p
+        log_pi = model.log_pi(r, n_kernel)
         if falls is not None:
             # Where ln p0(phi(r)) rises instead, T_b is reached at infinity: T = T_b.
             T = np.where(falls, np.minimum(
@@ -526,7 +560,7 @@ def _unresolved(model: Model, q: float, log_pi: np.ndarray, half_T: np.ndarray, 
         exact, count = model.log_pi(r_p, n_kernel), m * n_kernel
     x = (r_p ** (1.0 / q) if q != 1.0 else r_p) / half_T - 1.0
     miss = np.abs(_interpolate(log_pi, np.minimum(x, 1.0)) - exact) * np.exp(np.minimum(exact, 0.0))
-    return np.where(x < 1.0, miss, 0.0).max(axis=1), count
+    return np.maximum.reduce(np.where(x < 1.0, miss, 0.0), axis=1), count
 
 
 def _log_pi(model: Model, t: Any, q: float, a: float, n_kernel: int, xp: Any = np) -> Any:
@@ -588,7 +622,7 @@ def _barycentric_terms(n: int, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
     O(b m log n), rather than by comparing every x - x_k with zero.
     """
     nodes = cc_nodes(n)
-    k = np.minimum(np.searchsorted(nodes, x), n - 1)
+    k = np.minimum(nodes.searchsorted(x), n - 1)
     hit = nodes[k] == x
     d = x[:, :, None] - nodes
     if not hit.any():
@@ -615,7 +649,7 @@ def _interpolate(V: np.ndarray, x: np.ndarray, shared: bool = False) -> np.ndarr
         return np.concatenate([_interpolate(V[i:i + rows], x[i:i + rows])
                                for i in range(0, b, rows)])
     c, k, hit = _barycentric_terms(n, x)
-    p = np.vecdot(c, V[:, None, :]) / np.sum(c, axis=2)  # vecdot: see rate_integral
+    p = np.vecdot(c, V[:, None, :]) / np.add.reduce(c, axis=2)  # vecdot: see rate_integral
     if hit is not None:
         p[hit] = V[np.nonzero(hit)[0], k[hit]]
     return p
@@ -703,15 +737,15 @@ def _tail_velocity(model: Model, q: float, a: float, n_kernel: int, T: np.ndarra
     n = V.shape[1]
     edges = cc_nodes(n)[::max(1, (n - 1) // (_FIRST_NODES - 1))]
     m = len(edges) - 1  # panels
-    j = np.maximum(np.searchsorted(edges, x), 1)  # x in the panel j - 1 = [e_{j-1}, e_j]
+    j = np.maximum(edges.searchsorted(x), 1)  # x in the panel j - 1 = [e_{j-1}, e_j]
     interpolated = n_kernel > 1
     first = np.full(len(T), m)
     np.minimum.at(first, rows, j - 1 if interpolated else j)
     scenes = np.nonzero(first < m)[0]
     counts = m - first[scenes]
-    offsets = np.cumsum(counts) - counts
-    p_rows = np.repeat(scenes, counts)
-    p_cols = np.arange(counts.sum()) - np.repeat(offsets - first[scenes], counts)
+    offsets = counts.cumsum() - counts
+    p_rows = scenes.repeat(counts)
+    p_cols = np.arange(counts.sum()) - (offsets - first[scenes]).repeat(counts)
     lo, hi = edges[j - 1], edges[j]
     if interpolated:
         log_pi, pieces = _gauss(model, q, a, n_kernel, T, p_rows, edges[p_cols], edges[p_cols + 1])
@@ -729,7 +763,7 @@ def _tail_velocity(model: Model, q: float, a: float, n_kernel: int, T: np.ndarra
     # Sums from the far end inward (each scene's own panels only: its numbers do not depend on
     # its batch); column m holds the tail beyond T.
     panels[:, -1] = V[:, -1] / A
-    suffix = np.cumsum(panels[:, ::-1], axis=1)[:, ::-1]
+    suffix = panels[:, ::-1].cumsum(axis=1)[:, ::-1]
     return A[rows] * (tail + suffix[rows, j])
 
 
@@ -815,6 +849,14 @@ def _radii(T: np.ndarray, A: np.ndarray, V: np.ndarray, g: np.ndarray) -> np.nda
         if not running.any():
             break
     return 0.5 * T[:, None] * (1.0 + x)
+
+
+def _rate(A: float, D: float, log_pi: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """P(r) = A r^(D-2) Pi(r) (1/tau0 per grain diameter) from ln Pi at r, in logarithms: P(0)
+    is infinite for D < 2, and far out r^(D-2) * 0 is 0, not NaN (under the caller's errstate)."""
+    if D != 2.0:
+        log_pi = log_pi + (D - 2.0) * np.log(r)
+    return A * np.exp(log_pi)
 
 
 def truncation_radius(model: Model, q: float, a: float, n_kernel: int,
