@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -69,6 +70,8 @@ class _Operators:
     """V_i / (A Pi): Integral_{t_i}^T g dt + tail as a matrix acting on Pi."""
     K_scale: np.ndarray
     """K_i / Pi_i = r_i^(D-2) (the wall node's limit is applied separately)."""
+    QT: np.ndarray | None
+    """diag(t^a) Q, the kernel average's part of d ln Pi / d ln p0 (None for the flat kernel)."""
 
 
 @functools.lru_cache(maxsize=64)
@@ -86,9 +89,11 @@ def _operators(grid: CoupledGrid, T: float, smoothing: float) -> _Operators:
         row_weight[1:-1] = smoothing_weight(grid, T)[1:-1]
     else:
         L, row_weight = None, -np.ones(grid.n)
-    out = _Operators(L=L, row_weight=row_weight, t_a=t**grid.a, dI=dI, tail=tail,
-                     K_scale=(0.5 * T) ** (grid.q * (grid.dimension - 2.0)) * grid.r_pow)
-    for arr in (row_weight, out.t_a, dI, tail, out.K_scale) + (() if L is None else (L,)):
+    t_a = t**grid.a
+    QT = None if grid.kernel == "flat" else t_a[:, None] * grid.average
+    out = _Operators(L=L, row_weight=row_weight, t_a=t_a, dI=dI, tail=tail,
+                     K_scale=(0.5 * T) ** (grid.q * (grid.dimension - 2.0)) * grid.r_pow, QT=QT)
+    for arr in (row_weight, t_a, dI, tail, out.K_scale) + tuple(a for a in (L, QT) if a is not None):
         arr.setflags(write=False)
     return out
 
@@ -139,7 +144,9 @@ def collocation_system(model: Model, grid: CoupledGrid, T: float,
       ln Pi_i = t_i^a mlp_i,  P_i = A K_i,  A = 1 / I,  I = sum_i dI_i Pi_i
       dP / dphi = diag(P t^a) M - P (A (dI Pi t^a) M)^T   (a rank-one correction through A)
       dR / dphi = L + diag(row weight phi_ss'(P)) dP / dphi   (L the smoothing operator, or I)
-    with the wall row's target held (D != 2: P(0) = 0 or infinite); ln p0' by central
+    assembled as diag(b) (diag(t^a) Q - 1 c^T) diag(ln p0'), b = row weight phi_ss'(P) P,
+    c = Q^T (A dI Pi t^a), with diag(t^a) Q cached per level (three passes over an n x n array
+    and one product), with the wall row's target held (D != 2: P(0) = 0 or infinite); ln p0' by central
     differences (``DIFF_PHI``). ``delta_phi`` replaces the density's (continuation).
     """
     density = _density(model, delta_phi)
@@ -174,12 +181,14 @@ def collocation_system(model: Model, grid: CoupledGrid, T: float,
         rows = ops.row_weight * dss * P
         if D != 2.0:
             rows[0] = 0.0  # the wall target is held
+        weight = A * ops.dI * Pi * ops.t_a
         if flat:  # M = diag(ln p0'(phi)): O(n^2) only for the rank-one term and L
-            J = np.outer(rows, -A * (ops.dI * Pi * ops.t_a) * dlp)
+            J = np.multiply.outer(rows, -weight * dlp)
             J[diagonal] += rows * ops.t_a * dlp
         else:
-            M = grid.average * dlp[None, :]
-            J = (rows * ops.t_a)[:, None] * M - np.outer(rows, A * (ops.dI * Pi * ops.t_a) @ M)
+            J = ops.QT * dlp
+            J -= (weight @ grid.average) * dlp
+            J *= rows[:, None]
         if ops.L is None:
             J[diagonal] += 1.0
         else:
@@ -218,8 +227,8 @@ def collocation_newton(model: Model, grid: CoupledGrid, T: float, phi0: np.ndarr
                 jacobians += 1
                 fresh = True
             delta = dgetrs(lu[0], lu[1], R)[0]
-            step, last = float(np.max(np.abs(delta))), step
-            if not np.isfinite(step):
+            step, last = float(np.abs(delta).max()), step
+            if not math.isfinite(step):
                 break
             phi = phi - delta
             k += 1
@@ -230,7 +239,7 @@ def collocation_newton(model: Model, grid: CoupledGrid, T: float, phi0: np.ndarr
             fresh = False
             if step > REFRESH * last:
                 lu = None
-        res = float(np.max(np.abs(R)))
+        res = float(np.abs(R).max())
         _, Pi, A, P, target = state
         if grid.dimension < 2.0:
             P = P.copy()
@@ -240,8 +249,8 @@ def collocation_newton(model: Model, grid: CoupledGrid, T: float, phi0: np.ndarr
         # the residual of the unweighted equation, which bounds the phi error, as
         # |(smoothing^2 d^2/dr^2 - 1)^-1| <= 1; for smoothing = 0 the residual itself.
         eq = R[1:-1] / ops.row_weight[1:-1] if smoothed else R
-        floor = max(step if np.isfinite(step) else np.inf, float(np.max(np.abs(eq))))
-    converged = converged and np.isfinite(res)
+        floor = max(step if math.isfinite(step) else math.inf, float(np.abs(eq).max()))
+    converged = converged and math.isfinite(res)
     return NewtonResult(phi=phi, converged=bool(converged), iterations=k, jacobians=jacobians,
                         evaluations=(k + 1 + 2 * jacobians) * n, residual=res, floor=floor,
                         A=float(A), V=V, P=P, target=target)

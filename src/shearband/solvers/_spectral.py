@@ -27,6 +27,7 @@ from ..numerics._coupled import (
 )
 from ..numerics._levels import Level, check_nodes, run_levels
 from ..numerics._map import NodeMap
+from ..numerics._newton import collocation_newton
 from ..numerics._output import OutputGrid
 from ..numerics._radial import TRUNCATION
 from ._base import AbstractSolver
@@ -141,8 +142,6 @@ def _pointwise(model: Model) -> bool:
 def _newton_level(model: Model, T: float, n: int, previous: Level | None,
                   node_map: NodeMap) -> Level:
     """One collocation Newton solve at n nodes (continuation in delta_phi if plain Newton fails)."""
-    from ..numerics._newton import collocation_newton
-
     density = model.density
     assert isinstance(density, CoupledDensity)
     q, _ = coupled_power(model)
