@@ -25,6 +25,8 @@ __all__ = ["LOG_RATE_SPAN", "LOG_RATE_STEP", "local_phi", "local_root_count", "l
 LOG_RATE_SPAN = 40.0
 #: ... at this spacing: the features of G have the width ~1 of the logistic phi_ss(e^x).
 LOG_RATE_STEP = 0.05
+#: Rows of G per block of its product term (about 50 kB of temporary at the full window).
+ROW_BLOCK = 32
 
 
 def _rate(model: Model, r: np.ndarray, A: float, phi: np.ndarray) -> np.ndarray:
@@ -134,17 +136,27 @@ def local_root_count(model: Model, r: np.ndarray, A: float, margin: float) -> np
     cols = np.nonzero(2.0 * float(np.max(ng)) * slope >= 1.0)[0]
     window = slice(max(int(cols[0]) - 1, 0), min(int(cols[-1]) + 2, x.size))
     x, L = x[window], L[window]
-    G = x[None, :] - shift[:, None] - ng[:, None] * L[None, :]
+    # G = x - shift - ng L, with the product formed a block of rows at a time: a second array
+    # of G's size costs more in page faults than the arithmetic.
+    G = np.empty((rows.size, x.size))
+    G[:] = x
+    G -= shift[:, None]
+    for start in range(0, rows.size, ROW_BLOCK):
+        block = slice(start, start + ROW_BLOCK)
+        G[block] -= ng[block, None] * L
     # Discrete extrema: a minimum above -margin or a maximum below +margin could hide a pair of
     # roots between samples. The sampled extremum is within |G''| h^2 / 8 of the true one
     # (twice that bound used); those that close are refined to the true extremum value.
     inner = G[:, 1:-1]
     curv = float(np.max(np.abs(np.diff(L, 2)))) / LOG_RATE_STEP**2
     near = margin + 0.25 * ng[:, None] * curv * LOG_RATE_STEP**2
-    low = (inner <= G[:, :-2]) & (inner <= G[:, 2:]) & (inner > -margin) & (inner < near)
-    high = (inner >= G[:, :-2]) & (inner >= G[:, 2:]) & (inner < margin) & (inner > -near)
+    # Every such extremum lies within ``near`` (>= margin) of zero: the tests run on those few.
+    ci, cj = np.nonzero((inner < near) & (inner > -near))
+    at, left, right, near_c = G[ci, cj + 1], G[ci, cj], G[ci, cj + 2], near[ci, 0]
+    low = (at <= left) & (at <= right) & (at > -margin) & (at < near_c)
+    high = (at >= left) & (at >= right) & (at < margin) & (at > -near_c)
     for mask, sign in ((low, 1.0), (high, -1.0)):
-        i, j = np.nonzero(mask)
+        i, j = ci[mask], cj[mask]
         if i.size == 0:
             continue
 
@@ -157,11 +169,18 @@ def local_root_count(model: Model, r: np.ndarray, A: float, margin: float) -> np
     # Round-off of G: 64 eps times its largest term on the row.
     tiny = margin + 64.0 * np.finfo(float).eps * (
         np.abs(shift) + ng * float(np.max(np.abs(L))) + float(np.max(np.abs(x))))[:, None]
-    signs = np.where(G > tiny, 1, np.where(G < -tiny, -1, 0))
-    signs = np.concatenate([-np.ones((rows.size, 1), int), signs, np.ones((rows.size, 1), int)],
-                           axis=1)
-    # Carry the last nonzero sign over the zeros (within the margin), then count the changes.
-    idx = np.where(signs != 0, np.arange(signs.shape[1])[None, :], 0)
-    filled = np.take_along_axis(signs, np.maximum.accumulate(idx, axis=1), axis=1)
-    counts[rows] = np.count_nonzero(filled[:, 1:] != filled[:, :-1], axis=1)
+    signs = np.empty((rows.size, x.size + 2), dtype=np.int8)
+    signs[:, 0], signs[:, -1] = -1, 1
+    np.subtract(G > tiny, G < -tiny, out=signs[:, 1:-1], dtype=np.int8)
+    # The changes between consecutive nonzero signs of each row (a zero, within the margin,
+    # carries the last sign), summed per row over the nonzero signs of all rows in sequence:
+    # each row's segment also holds the change from its last sign (+1) to the next row's
+    # first (-1), the last row's excepted.
+    nonzero = signs != 0
+    flat = signs[nonzero]
+    lengths = np.count_nonzero(nonzero, axis=1)
+    changes = np.add.reduceat((flat[1:] != flat[:-1]).view(np.int8), np.cumsum(lengths) - lengths,
+                              dtype=np.intp)
+    changes[:-1] -= 1
+    counts[rows] = changes
     return counts

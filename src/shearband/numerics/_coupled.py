@@ -43,7 +43,7 @@ from ._chebyshev import (
 from ._levels import Level, LevelRun
 from ._map import IDENTITY, NodeMap
 from ._output import OutputGrid, finish
-from ._radial import TRUNCATION, radial_power
+from ._radial import TRUNCATION, max_log_p0, radial_power
 from ._uniqueness import check_unique
 
 __all__ = [
@@ -90,6 +90,8 @@ FRONT_ZOOMS = 4
 OUTPUT_CACHE_POINTS = 16
 #: Newton steps of :func:`node_band_radii` before Brent's method takes over.
 NEWTON_RADII = 50
+#: The V levels of the band radii r_half and r_1e.
+BAND_LEVELS = (0.5, math.exp(-1.0))
 #: Interpolation points per block of rows when :func:`_kernel_average` forms Q.
 KERNEL_BLOCK = 4096
 #: The ratio of successive wall-term widths tried for smoothing > 0 (``_smoothed_wall_widths``).
@@ -250,14 +252,11 @@ def _kernel_average(n: int, xi: np.ndarray, node_map: NodeMap, s: np.ndarray, w:
 def truncation(model: Model) -> float:
     """T in t = r^(1/q): ln Pi(T) <= -TRUNCATION for every phi the coupled density can reach.
 
-    Uses the least negative ln p0 over [phi_inf - delta_phi, phi_inf] (a bound: ln p0 is monotone
-    for every law here and phi stays in that range), exactly as the quadrature solver does.
+    Uses the least negative ln p0 over [phi_inf - delta_phi, phi_inf] (``max_log_p0``: a bound,
+    since phi stays in that range), exactly as the quadrature solver does.
     """
-    lo, hi = model.density.phi_range()
-    phi = np.linspace(lo, hi, 65)
-    worst = float(np.max(model.p0.log_p0(phi)))
     _, a = coupled_power(model)
-    return (TRUNCATION / -worst) ** (1.0 / a)
+    return (TRUNCATION / -max_log_p0(model)) ** (1.0 / a)
 
 
 @dataclass(frozen=True)
@@ -391,7 +390,9 @@ class _Evaluation:
 
 def _node_y(node_map: NodeMap, T: float, t: np.ndarray) -> np.ndarray:
     """The Chebyshev variable y in [-1, 1] of the points t in [0, T]."""
-    return np.clip(node_map.eta(2.0 * t / T) - 1.0, -1.0, 1.0)
+    xi = 2.0 * t / T
+    y = (xi if node_map.identity else node_map.eta(xi)) - 1.0
+    return y.clip(-1.0, 1.0)
 
 
 @functools.lru_cache(maxsize=16)
@@ -539,21 +540,23 @@ def _local_root(model: Model, r: np.ndarray, A: float) -> np.ndarray:
     assert isinstance(density, CoupledDensity)
     D = model.dimension
     r = np.asarray(r, dtype=float)
+    with np.errstate(all="ignore"):
+        # The powers of r once, not at every step (r^(D-2) is infinite at the wall for D < 2).
+        scale, size = A * r ** (D - 2.0), r ** (D - 1.0)
 
     def G(phi):
-        P = A * r ** (D - 2.0) * np.exp(r ** (D - 1.0) * model.p0.log_p0(phi))
-        return phi - density.phi_ss(P)
+        return phi - density.phi_ss(scale * np.exp(size * model.p0.log_p0(phi)))
 
+    # Every bracket has the same width at a given step, so the left end moves by that half
+    # width where G(mid) < 0 and the right end is the left end plus the width.
     lo = np.full(r.shape, density.phi_inf - density.delta_phi)
-    hi = np.full(r.shape, density.phi_inf)
+    half = 0.5 * density.delta_phi
     with np.errstate(all="ignore"):
-        g_lo, g_hi = G(lo), G(hi)
         for _ in range(LOCAL_BISECTIONS):
-            mid = 0.5 * (lo + hi)
-            g_mid = G(mid)
-            negative = g_mid < 0.0
-            lo, hi = np.where(negative, mid, lo), np.where(negative, hi, mid)
-            g_lo, g_hi = np.where(negative, g_mid, g_lo), np.where(negative, g_hi, g_mid)
+            np.add(lo, half, out=lo, where=G(lo + half) < 0.0)
+            half *= 0.5
+        hi = lo + 2.0 * half
+        g_lo, g_hi = G(lo), G(hi)
         secant = lo - g_lo * (hi - lo) / (g_hi - g_lo)
     return np.where(np.isfinite(secant), np.clip(secant, lo, hi), 0.5 * (lo + hi))
 
@@ -598,56 +601,85 @@ def dense_profiles(model: Model, grid: CoupledGrid, T: float, phi: np.ndarray, A
     interpolants in the grid's Chebyshev variable y (:func:`node_interpolant`) for D >= 2 (P is
     as smooth as phi); for D < 2 P(0) is infinite and P is recomputed from the interpolated phi
     by the kernel rule instead. Beyond T phi = phi_inf, V follows the asymptote
-    A g(t) t / (a |ln Pi(t)|) and P = A K (both below ~1e-17).
+    A g(t) t / (a |ln Pi(t)|) and P = A K (both below ~1e-17). (:class:`_DenseProfiles`.)
     """
-    evaluation = _Evaluation(grid, T)
-    V_interp = node_interpolant(grid, V, T, evaluation)
-    phi_interp = node_interpolant(grid, phi, T, evaluation)
-    s, w = grid.s, grid.w
-    phi_inf = model.density.phi_far
-    q, a = grid.q, grid.a
+    dense = _DenseProfiles(model, grid, T, phi, A, V, P)
+    return dense.velocity, dense.rate, dense.phi
 
-    def phi_at(r: np.ndarray) -> np.ndarray:
-        tr = np.asarray(r, dtype=float) ** (1.0 / q)
-        return np.where(tr <= T, phi_interp(np.minimum(tr, T)), phi_inf)
 
-    def log_pi(r: np.ndarray) -> np.ndarray:
-        return r ** (a / q) * (model.p0.log_p0(phi_at(r[..., None] * s)) @ w)
+class _DenseProfiles:
+    """The dense V(r), P(r), phi(r) of :func:`dense_profiles` (r in grain diameters).
 
-    def piecewise(r, interp, beyond):
-        """interp(t) inside [0, T], beyond(r, t) outside."""
-        r = np.asarray(r, dtype=float)
-        tr = r ** (1.0 / q)
-        inside = tr <= T
-        out = np.empty_like(tr)
-        out[inside] = interp(tr[inside])
-        if not np.all(inside):
-            out[~inside] = beyond(r[~inside], tr[~inside])
-        return out
+    The interpolants share one interpolation matrix and one product with the (n, 3) node
+    values, kept for the last radii asked for: the output assembly asks for phi, V and P at the
+    same radii, and the band radii's Newton steps for V and P at once (:meth:`both`).
+    """
 
-    def V_beyond(r, tr):
-        with np.errstate(over="ignore", divide="ignore"):  # in logarithms: r = 1e200 gives 0
-            lp = log_pi(r)
-            return np.exp(lp + np.log(A * q / a) + a * np.log(tr) - np.log(-lp))
+    def __init__(self, model: Model, grid: CoupledGrid, T: float, phi: np.ndarray, A: float,
+                 V: np.ndarray, P: np.ndarray) -> None:
+        self.model, self.grid, self.T, self.A = model, grid, T, A
+        self.phi_inf = model.density.phi_far
+        # For D < 2 P(0) is infinite: P is not interpolated (and inf * 0 must not enter a product).
+        self.interpolated_rate = model.dimension >= 2.0
+        columns = (V, phi, P) if self.interpolated_rate else (V, phi)
+        self.nodes = np.stack([np.asarray(c, dtype=float) for c in columns], axis=1)
+        self.evaluation = _Evaluation(grid, T)
+        self.last: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
 
-    def velocity(r: np.ndarray) -> np.ndarray:
-        return piecewise(r, V_interp, V_beyond)
+    def _split(self, r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(r, t = r^(1/q), t <= T, the interpolants' columns at those of the points inside)."""
+        last = self.last
+        if last is not None and last[0].shape == r.shape and np.array_equal(last[0], r):
+            return last
+        tr = r ** (1.0 / self.grid.q)
+        inside = tr <= self.T
+        t_in = tr.ravel() if inside.all() else tr[inside]
+        values = (self.evaluation.matrix(t_in) @ self.nodes).T
+        self.last = (r.copy(), tr, inside, values)
+        return self.last
 
-    def rate_kernel(r: np.ndarray) -> np.ndarray:
-        r = np.asarray(r, dtype=float)
+    def _log_pi(self, r: np.ndarray) -> np.ndarray:
+        grid = self.grid
+        return r ** (grid.a / grid.q) * (self.model.p0.log_p0(self.phi(r[..., None] * grid.s)) @ grid.w)
+
+    def _rate_kernel(self, r: np.ndarray) -> np.ndarray:
         # P(0) is infinite for D < 2; far out ln Pi = -inf, and there P = 0, not inf * 0.
         with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
-            lp = log_pi(r)
-            return np.where(lp > -np.inf, A * r ** (model.dimension - 2.0) * np.exp(lp), 0.0)
+            lp = self._log_pi(r)
+            return np.where(lp > -np.inf, self.A * r ** (self.model.dimension - 2.0) * np.exp(lp), 0.0)
 
-    if model.dimension < 2.0:
-        return velocity, rate_kernel, phi_at
-    P_interp = node_interpolant(grid, P, T, evaluation)
+    def _V_beyond(self, r: np.ndarray, tr: np.ndarray) -> np.ndarray:
+        a, q = self.grid.a, self.grid.q
+        with np.errstate(over="ignore", divide="ignore"):  # in logarithms: r = 1e200 gives 0
+            lp = self._log_pi(r)
+            return np.exp(lp + np.log(self.A * q / a) + a * np.log(tr) - np.log(-lp))
 
-    def rate(r: np.ndarray) -> np.ndarray:
-        return piecewise(r, P_interp, lambda r_out, _: rate_kernel(r_out))
+    def _piecewise(self, r, column: int, beyond) -> np.ndarray:
+        """The interpolant ``column`` inside [0, T], ``beyond(r, t)`` outside."""
+        r, tr, inside, values = self._split(np.asarray(r, dtype=float))
+        if values.shape[1] == tr.size:
+            return values[column].reshape(r.shape)
+        out = np.empty(r.shape)
+        out[inside] = values[column]
+        outside = ~inside
+        out[outside] = beyond(r[outside], tr[outside])
+        return out
 
-    return velocity, rate, phi_at
+    def velocity(self, r: np.ndarray) -> np.ndarray:
+        return self._piecewise(r, 0, self._V_beyond)
+
+    def phi(self, r: np.ndarray) -> np.ndarray:
+        return self._piecewise(r, 1, lambda r_out, _: np.full(r_out.shape, self.phi_inf))
+
+    def rate(self, r: np.ndarray) -> np.ndarray:
+        if not self.interpolated_rate:
+            return self._rate_kernel(np.asarray(r, dtype=float))
+        return self._piecewise(r, 2, lambda r_out, _: self._rate_kernel(r_out))
+
+    def both(self, r: np.ndarray) -> np.ndarray:
+        """(V(r), P(r)) for radii inside [0, T], D >= 2 (the band radii's Newton steps)."""
+        values = self._split(np.asarray(r, dtype=float))[3]
+        return values[::2]
 
 
 def node_band_radii(velocity, rate, r_nodes: np.ndarray, V_nodes: np.ndarray,
@@ -664,21 +696,19 @@ def node_band_radii(velocity, rate, r_nodes: np.ndarray, V_nodes: np.ndarray,
     does not settle. ``both`` (optional): r -> (V(r), P(r)) in one evaluation, for the steps.
     NaN where V never falls to the level on the nodes (or is not finite).
     """
-    from scipy.optimize import brentq
-
-    out = [float("nan")] * len(levels)
-    if not np.all(np.isfinite(V_nodes)):
+    out = [math.nan] * len(levels)
+    if not np.isfinite(V_nodes).all():
         return out
     todo, lo, hi, x0 = [], [], [], []
     for k, level in enumerate(levels):
-        below = np.nonzero(V_nodes <= level)[0]
-        if len(below) == 0:
+        below = V_nodes <= level
+        i = int(below.argmax())
+        if not below[i]:
             continue
-        i = int(below[0])
         if i == 0:
             out[k] = 0.0
             continue
-        a, b, Va, Vb = (float(v) for v in (r_nodes[i - 1], r_nodes[i], V_nodes[i - 1], V_nodes[i]))
+        a, b, Va, Vb = r_nodes[i - 1 : i + 1].tolist() + V_nodes[i - 1 : i + 1].tolist()
         todo.append(k)
         lo.append(a)
         hi.append(b)
@@ -689,28 +719,30 @@ def node_band_radii(velocity, rate, r_nodes: np.ndarray, V_nodes: np.ndarray,
     if not todo:
         return out
     lv = np.array([levels[k] for k in todo])
-    lo_a, hi_a, x = np.array(lo), np.array(hi), np.array(x0)
-    tol = 1e-14 * float(np.max(hi_a))
+    x = np.array(x0)
+    tol = 1e-14 * max(hi)
     converged, last = False, None
     with np.errstate(all="ignore"):  # a step out of the band shows up as non-finite: Brent
         for _ in range(NEWTON_RADII):
             V, P = both(x) if both is not None else (velocity(x), rate(x))
             dx = (V - lv) / P
             x = x + dx
-            if not np.all(np.isfinite(x)):
+            if not np.isfinite(x).all():
                 break
             size = np.abs(dx)
-            if np.all(size <= tol) or (last is not None and np.all(size <= 0.01 * last)
-                                       and np.all(size**3 <= tol * last**2)):
+            if (size <= tol).all() or (last is not None and (size <= 0.01 * last).all()
+                                       and (size**3 <= tol * last**2).all()):
                 converged = True
                 break
             last = size
     for j, k in enumerate(todo):
-        if converged and lo_a[j] <= x[j] <= hi_a[j]:
+        if converged and lo[j] <= x[j] <= hi[j]:
             out[k] = float(x[j])
         else:
+            from scipy.optimize import brentq
+
             out[k] = float(brentq(lambda r, v=levels[k]: float(velocity(np.asarray([r]))[0]) - v,
-                                  lo_a[j], hi_a[j], xtol=1e-14 * hi_a[j], rtol=1e-15))
+                                  lo[j], hi[j], xtol=1e-14 * hi[j], rtol=1e-15))
     return out
 
 
@@ -763,7 +795,7 @@ def first_guess(model: Model, grid: CoupledGrid, T: float) -> np.ndarray:
     """phi_ss of the uniform-p0 (phi = phi_inf) rate: the first Newton iterate."""
     density = model.density
     assert isinstance(density, CoupledDensity)
-    rates = node_rates(np.full(grid.n, density.phi_inf), grid, model.p0, density, T)
+    rates = node_rates(np.full(grid.n, density.phi_inf), grid, model.p0, density, T, profile=False)
     return np.asarray(rates.phi_target)
 
 
@@ -779,21 +811,16 @@ def finish_coupled(method: str, model: Model, grid: OutputGrid, T: float, run: L
     note = f"; {level.note}" if level.note else ""
     message = f"{tol_text}{run.status.value}{note} (route: {route}, {level.n} nodes)"
     P_nodes = level.P if level.P is not None else np.full(level.n, np.nan)
-    velocity, rate, phi_at = dense_profiles(model, cgrid, T, level.phi, level.A, level.V, P_nodes)
+    dense = _DenseProfiles(model, cgrid, T, level.phi, level.A, level.V, P_nodes)
+    velocity, rate, phi_at = dense.velocity, dense.rate, dense.phi
     r_nodes = (0.5 * T * cgrid.xi) ** q
-    both = None
-    if model.dimension >= 2.0:
-        # Every band radius is bracketed by nodes, inside [0, T], where V and P are the node
-        # interpolants (for D < 2 P(0) is infinite: P from the kernel rule, dense_profiles):
-        # each Newton step evaluates both with one interpolation matrix.
-        VP = np.stack([level.V, P_nodes], axis=1)
-
-        def both(r):
-            E = interpolation_matrix(level.n, _node_y(cgrid.node_map, T, r ** (1.0 / q)))
-            return (E @ VP).T
-
-    r_half, r_1e = node_band_radii(velocity, rate, r_nodes, level.V, (0.5, float(np.exp(-1.0))),
-                                   both, P_nodes if both is not None else None)
+    # Every band radius is bracketed by nodes, inside [0, T], where V and P are the node
+    # interpolants (for D < 2 P(0) is infinite: P from the kernel rule, dense_profiles): each
+    # Newton step evaluates both with one interpolation matrix.
+    interpolated = dense.interpolated_rate
+    r_half, r_1e = node_band_radii(velocity, rate, r_nodes, level.V, BAND_LEVELS,
+                                   dense.both if interpolated else None,
+                                   P_nodes if interpolated else None)
     solution = finish(
         method=method, grid=grid, velocity=velocity, rate=rate, phi=phi_at,
         log_p0=model.p0.log_p0, A=level.A, r_scale=r_nodes[-1] / 40.0 ** (

@@ -93,8 +93,9 @@ def _operators(grid: CoupledGrid, T: float, smoothing: float) -> _Operators:
     QT = None if grid.kernel == "flat" else t_a[:, None] * grid.average
     out = _Operators(L=L, row_weight=row_weight, t_a=t_a, dI=dI, tail=tail,
                      K_scale=(0.5 * T) ** (grid.q * (grid.dimension - 2.0)) * grid.r_pow, QT=QT)
-    for arr in (row_weight, t_a, dI, tail, out.K_scale) + tuple(a for a in (L, QT) if a is not None):
-        arr.setflags(write=False)
+    for arr in (row_weight, t_a, dI, tail, out.K_scale, L, QT):
+        if arr is not None:
+            arr.setflags(write=False)
     return out
 
 
