@@ -320,8 +320,12 @@ def collocation_residual(phi: Any, mlp: Any, p0: Any, density: CoupledDensity, T
 
 
 def mean_log_p0_at_nodes(phi: Any, grid: CoupledGrid, p0: Any, xp: Any = np) -> Any:
-    """<ln p0>_i = sum_k Q[i, k] ln p0(phi_k): the kernel average at the nodes (module doc)."""
-    return grid.average @ p0.log_p0(phi, xp)
+    """<ln p0>_i = sum_k Q[i, k] ln p0(phi_k): the kernel average at the nodes (module doc).
+
+    The flat kernel's Q is the identity: ln p0 at the nodes itself (no n x n product).
+    """
+    log_p0 = p0.log_p0(phi, xp)
+    return log_p0 if grid.kernel == "flat" else grid.average @ log_p0
 
 
 def mean_log_p0_jacobian(dlog_p0: Any, grid: CoupledGrid) -> Any:

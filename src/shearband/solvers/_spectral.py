@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from typing import ClassVar
@@ -205,9 +206,10 @@ def _pointwise_level(model: Model, T: float, n: int, previous: Level | None,
     return level
 
 
-def _local_derivatives(model: Model, r: np.ndarray, phi: np.ndarray,
+def _local_derivatives(model: Model, size: np.ndarray, phi: np.ndarray,
                        P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(S, l) at the nodes: S = d phi_ss / d ln P at P, l = r^(D-1) d ln p0 / d phi at phi.
+    """(S, l) at the nodes: S = d phi_ss / d ln P at P, l = r^(D-1) d ln p0 / d phi at phi
+    (``size`` = r^(D-1)).
 
     Central differences (steps DIFF_LOG_RATE in ln P, DIFF_PHI in phi; the laws and phi_ss are
     smooth, and the relative errors of ~1e-10 only slow Newton's last step, not its answer).
@@ -215,9 +217,9 @@ def _local_derivatives(model: Model, r: np.ndarray, phi: np.ndarray,
     density = model.density
     assert isinstance(density, CoupledDensity)
     h = DIFF_LOG_RATE
-    S = (density.phi_ss(P * np.exp(h)) - density.phi_ss(P * np.exp(-h))) / (2.0 * h)
+    S = (density.phi_ss(P * math.exp(h)) - density.phi_ss(P * math.exp(-h))) / (2.0 * h)
     dlp = (model.p0.log_p0(phi + DIFF_PHI) - model.p0.log_p0(phi - DIFF_PHI)) / (2.0 * DIFF_PHI)
-    return S, r ** (model.dimension - 1.0) * dlp
+    return S, size * dlp
 
 
 def _pointwise_newton(model: Model, grid: CoupledGrid, T: float,
@@ -256,12 +258,13 @@ def _pointwise_newton(model: Model, grid: CoupledGrid, T: float,
     phi = (first_guess(model, grid, T) if previous is None
            else resample(previous.phi, n, previous.node_map, grid.node_map))
     phi[free] = np.clip(phi[free], lo, hi)
-    step = last = np.inf
-    for k in range(1, POINT_MAX_NEWTON + 1):
-        with np.errstate(all="ignore"):  # a wild iterate shows up as a non-finite step below
+    size = r ** (D - 1.0)
+    step = last = math.inf
+    with np.errstate(all="ignore"):  # a wild iterate shows up as a non-finite step below
+        for k in range(1, POINT_MAX_NEWTON + 1):
             rates = node_rates(phi, grid, model.p0, density, T, profile=False)
             P = rates.P[free]
-            S, ell = _local_derivatives(model, r, phi[free], P)
+            S, ell = _local_derivatives(model, size, phi[free], P)
             v = W * P * ell
             R = (phi - rates.phi_target)[free]
             d = 1.0 - S * ell
@@ -269,15 +272,15 @@ def _pointwise_newton(model: Model, grid: CoupledGrid, T: float,
             delta = DR - DS * (v @ DR) / (1.0 + v @ DS)
             new = phi.copy()
             new[free] = np.clip(phi[free] - delta, lo, hi)
-            step, last = float(np.max(np.abs(new - phi))), step
-        if not np.isfinite(step):
-            return None, k, f"pointwise Newton met a non-finite value at step {k} on {n} nodes"
-        phi = new
-        if step <= POINT_STEP_TOL or (step < STALL_TOL and step > 0.1 * last):
-            break
-    else:
-        return None, k, (f"pointwise Newton did not converge in {POINT_MAX_NEWTON} steps on {n} "
-                         f"nodes (last step {step:.3g})")
+            step, last = float(np.abs(new - phi).max()), step
+            if not math.isfinite(step):
+                return None, k, f"pointwise Newton met a non-finite value at step {k} on {n} nodes"
+            phi = new
+            if step <= POINT_STEP_TOL or (step < STALL_TOL and step > 0.1 * last):
+                break
+        else:
+            return None, k, (f"pointwise Newton did not converge in {POINT_MAX_NEWTON} steps on "
+                             f"{n} nodes (last step {step:.3g})")
     slope = float(np.max(S * ell))
     if not slope < 1.0:
         return None, k, f"pointwise Newton reached a root where {BISTABLE} has slope {slope:.3g} >= 1"
