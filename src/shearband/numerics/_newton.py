@@ -156,8 +156,6 @@ def collocation_system(model: Model, grid: CoupledGrid, T: float,
     D = grid.dimension
     # The wall row's target for D != 2 (P(0) = 0 or infinite), as in node_rates.
     wall_phi = density.phi_inf if D > 2.0 else density.phi_inf - density.delta_phi
-    far = np.zeros(n)
-    far[-1] = -density.phi_inf
     flat, diagonal = grid.kernel == "flat", np.diag_indices(n)
 
     def residual(phi):
@@ -172,7 +170,12 @@ def collocation_system(model: Model, grid: CoupledGrid, T: float,
         target = density.phi_ss(P)
         if D != 2.0:
             target[0] = wall_phi
-        R = ops.L @ phi + ops.row_weight * target + far if smoothed else phi - target
+        if smoothed:
+            R = ops.L @ phi
+            R += ops.row_weight * target
+            R[-1] -= density.phi_inf  # the far row's right-hand side
+        else:
+            R = phi - target
         return (phi, Pi, A, P, target), R
 
     def jacobian(state):

@@ -45,8 +45,7 @@ POINT_MAX_NEWTON = 30
 POINT_STEP_TOL = 1e-15
 #: A step below this that shrinks by less than 10x marks the round-off floor (converged).
 STALL_TOL = 1e-9
-#: Central-difference steps of the pointwise Jacobian: in ln P, and in phi (an O(1) fraction).
-DIFF_LOG_RATE = 1e-5
+#: Central-difference step of the pointwise Jacobian in phi (an O(1) fraction).
 DIFF_PHI = 1e-6
 #: How a non-unique local root is reported (both pointwise routes).
 BISTABLE = "the local equation phi = phi_ss(P(phi))"
@@ -211,13 +210,14 @@ def _local_derivatives(model: Model, size: np.ndarray, phi: np.ndarray,
     """(S, l) at the nodes: S = d phi_ss / d ln P at P, l = r^(D-1) d ln p0 / d phi at phi
     (``size`` = r^(D-1)).
 
-    Central differences (steps DIFF_LOG_RATE in ln P, DIFF_PHI in phi; the laws and phi_ss are
-    smooth, and the relative errors of ~1e-10 only slow Newton's last step, not its answer).
+    S = -delta_phi rate_scale P / (P + rate_scale)^2 (phi_ss is the logistic of ln P, as in the
+    collocation Jacobian, ``_newton``); d ln p0 / d phi by central differences (step DIFF_PHI:
+    the laws are smooth, and the relative error of ~1e-10 only slows Newton's last step, not
+    its answer).
     """
     density = model.density
     assert isinstance(density, CoupledDensity)
-    h = DIFF_LOG_RATE
-    S = (density.phi_ss(P * math.exp(h)) - density.phi_ss(P * math.exp(-h))) / (2.0 * h)
+    S = -density.delta_phi * density.rate_scale * P / (P + density.rate_scale) ** 2
     dlp = (model.p0.log_p0(phi + DIFF_PHI) - model.p0.log_p0(phi - DIFF_PHI)) / (2.0 * DIFF_PHI)
     return S, size * dlp
 
