@@ -96,9 +96,9 @@ BAND_LEVELS = (0.5, math.exp(-1.0))
 KERNEL_BLOCK = 4096
 #: The ratio of successive wall-term widths tried for smoothing > 0 (``_smoothed_wall_widths``).
 WALL_LADDER = 3.0
-#: Bisection steps of the front sampler's local root (delta_phi / 2^24 ~ 6e-10 for 0.01), before
-#: one secant step inside the last bracket (to round-off where the root is simple).
-LOCAL_BISECTIONS = 24
+#: Bisection steps of the front sampler's local root (delta_phi / 2^16 ~ 1.5e-7 for 0.01), before
+#: two secant steps inside the last bracket (to round-off where the root is simple).
+LOCAL_BISECTIONS = 16
 
 
 @dataclass(frozen=True, eq=False)
@@ -536,10 +536,11 @@ def _front(phi_of_xi, start: float, delta_phi: float) -> tuple[float, float] | N
 def _local_root(model: Model, r: np.ndarray, A: float) -> np.ndarray:
     """A root of G(phi) = phi - phi_ss(A r^(D-2) exp(r^(D-1) ln p0(phi))) = 0 at each r (flat
     kernel), by ``LOCAL_BISECTIONS`` vectorised bisection steps on [phi_inf - delta_phi,
-    phi_inf] (where G <= 0 on the left and >= 0 on the right), then one secant step between
-    the last bracket's ends, kept inside it. For locating fronts and scoring maps, where the
-    Python overhead of a general bracketed solver per call would dominate a solve; the wall
-    node of D != 2 takes its limit, as in :func:`node_rates` (there G vanishes at an end)."""
+    phi_inf] (where G <= 0 on the left and >= 0 on the right), then two secant steps, each
+    between the ends of the current bracket and kept inside it. For locating fronts and
+    scoring maps, where the Python overhead of a general bracketed solver per call would
+    dominate a solve; the wall node of D != 2 takes its limit, as in :func:`node_rates` (for
+    D > 2 G vanishes at the right end, for D < 2 the limit phi_inf - delta_phi is set)."""
     density = model.density
     assert isinstance(density, CoupledDensity)
     D = model.dimension
@@ -561,8 +562,21 @@ def _local_root(model: Model, r: np.ndarray, A: float) -> np.ndarray:
             half *= 0.5
         hi = lo + 2.0 * half
         g_lo, g_hi = G(lo), G(hi)
-        secant = lo - g_lo * (hi - lo) / (g_hi - g_lo)
-    return np.where(np.isfinite(secant), np.clip(secant, lo, hi), 0.5 * (lo + hi))
+
+        def secant():  # inside the bracket (its midpoint where the step is not finite)
+            x = lo - g_lo * (hi - lo) / (g_hi - g_lo)
+            return np.where(np.isfinite(x), np.clip(x, lo, hi), 0.5 * (lo + hi))
+
+        # Each secant step takes the error e to ~|G''/2G'| e_lo e_hi.
+        x = secant()
+        g = G(x)
+        left = g < 0.0
+        lo, g_lo = np.where(left, x, lo), np.where(left, g, g_lo)
+        hi, g_hi = np.where(left, hi, x), np.where(left, g_hi, g)
+        root = secant()
+    if D < 2.0:  # P(0) is infinite (G is not finite there): the limit phi_inf - delta_phi
+        root[r == 0.0] = density.phi_inf - density.delta_phi
+    return root
 
 
 def level_map(model: Model, T: float, level: Level) -> NodeMap | None:
