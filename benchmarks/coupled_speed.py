@@ -1,6 +1,6 @@
 """Warm time and accuracy of spectral, picard, scipy_bvp and a hand-written solve_bvp, coupled.
 
-    PYTHONPATH=src python benchmarks/coupled_speed.py [--rounds 30]
+    PYTHONPATH=src python benchmarks/coupled_speed.py [--rounds 30] [--profile]
 
 Cases (issue 11, item 4): ``cases/dilatancy_coupled_smoothed_2d.toml`` (2-D, flat kernel,
 smoothing 1, rate_scale 0.1, delta_phi 0.02) and ``cases/dilatancy_coupled_smoothed_3d.toml``
@@ -27,15 +27,23 @@ at tol = 1e-12 (~4,500 mesh nodes: an independent method at a much tighter toler
 itself at 385 nodes is 1e-10 off, the round-off floor of its phi'' rows), checked against the
 same at tol = 1e-13 (40,000-50,000 nodes, where its mesh may run out). Ratios are warm minima
 from this run, over spectral's.
+
+``--profile`` prints instead where one warm ``spectral(rtol=1e-10)`` solve of each scene spends
+its time: each piece run alone on the solve's own intermediates (its levels, the last level's
+node values), CPU time of the thread, minimum of repeats, and the Python-level function calls
+per solve (cProfile).
 """
 
 from __future__ import annotations
 
 import argparse
+import cProfile
 import dataclasses
 import itertools
+import pstats
 import statistics
 import time
+import timeit
 from pathlib import Path
 
 import numpy as np
@@ -117,10 +125,82 @@ def scene(label: str, file: str, rounds: int) -> None:
               f"{best / spectral_min:9.1f}")
 
 
+def cpu(fn) -> float:
+    """The CPU time of the thread for one call of ``fn``: minimum over repeats, after warm-up."""
+    for _ in range(20):
+        fn()
+    return min(timeit.repeat(fn, number=50, repeat=9, timer=time.thread_time)) / 50
+
+
+def profile(label: str, file: str) -> None:
+    """The pieces of one warm spectral(rtol=1e-10) solve of a smoothed scene, each timed alone."""
+    from shearband.numerics import _coupled as C
+    from shearband.numerics import _levels as L
+    from shearband.solvers import _spectral as S
+
+    model = load_case(CASES / file).model
+    grid = OutputGrid(r_max=30.0, n_points=301)
+    solver = METHODS["spectral"](rtol=1e-10)
+    T = C.truncation(model)
+    solved = []
+
+    def newton_level(n, previous, node_map):
+        return S._newton_level(model, T, n, previous, node_map)
+
+    def record(n, previous, node_map):
+        level = newton_level(n, previous, node_map)
+        solved.append((n, previous, node_map, level))
+        return level
+
+    def levels(solve_level=newton_level):
+        return L.run_levels(solve_level, solver.atol + solver.rtol, None, solver.max_nodes,
+                            remap=lambda level: C.level_map(model, T, level))
+
+    run = blas_limited(levels, record)
+    last = run.level
+    q, _ = C.coupled_power(model)
+    cgrid = C.coupled_grid(last.n, C.kernel_size(model.kernel, last.n), model.dimension,
+                           model.kernel, q, last.node_map)
+    r_nodes = (0.5 * T * cgrid.xi) ** q
+
+    def radii():
+        dense = C._DenseProfiles(model, cgrid, T, last.phi, last.A, last.V, last.P)
+        return C.node_band_radii(dense.velocity, dense.rate, r_nodes, last.V, C.BAND_LEVELS,
+                                 dense.both, last.P)
+
+    rows = [("the whole solve", lambda: solver.solve(model, grid)),
+            ("truncation T", lambda: C.truncation(model))]
+    for n, previous, node_map, level in solved:
+        start = "the first guess" if previous is None else f"the {previous.n}-node solution"
+        rows.append((f"Newton at {n} nodes from {start} ({level.iterations} steps)",
+                     lambda a=(n, previous, node_map): newton_level(*a)))
+        rows.append((f"coefficient-tail estimate at {n} nodes", lambda lv=level: L.tail_estimate(lv)))
+    rows += [("level loop, all of the above but T", levels),
+             ("output: band radii r_half, r_1e", radii),
+             ("output in all: band radii, V, P, phi, p0 at 301 radii, the Solution",
+              lambda: C.finish_coupled("spectral", model, grid, T, run, "", 0.0))]
+    print(f"\n## {label}: cases/{file}, {last.n} nodes at the end")
+    for name, fn in rows:
+        print(f"{name:72s} {blas_limited(cpu, fn) * 1e6:8.0f} us")
+    profiler = cProfile.Profile()
+    profiler.enable()
+    for _ in range(20):
+        blas_limited(solver.solve, model, grid)
+    profiler.disable()
+    calls = pstats.Stats(profiler).total_calls / 20  # type: ignore[attr-defined]
+    print(f"{'Python-level function calls per solve (cProfile)':72s} {calls:8.0f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=30)
+    parser.add_argument("--profile", action="store_true", help=profile.__doc__)
     args = parser.parse_args()
+    if args.profile:
+        for label, file in SCENES.items():
+            profile(label, file)
+        print("\nCPU time of the thread on this machine (2 cores, shared); one BLAS thread.")
+        return
     for label, file in SCENES.items():
         scene(label, file, args.rounds)
     print("\nwall clock on this machine (2 cores, shared); one BLAS thread for every row; "

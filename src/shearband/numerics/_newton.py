@@ -227,10 +227,12 @@ def collocation_newton(model: Model, grid: CoupledGrid, T: float, phi0: np.ndarr
         state, R = residual(phi)
         while k < MAX_NEWTON:
             if lu is None:
-                lu = dgetrf(jacobian(state), overwrite_a=True)
+                # J^T is J's C-ordered memory read in Fortran order: factored in place (no
+                # copy), and trans=1 below solves with J itself.
+                lu = dgetrf(jacobian(state).T, overwrite_a=True)
                 jacobians += 1
                 fresh = True
-            delta = dgetrs(lu[0], lu[1], R)[0]
+            delta = dgetrs(lu[0], lu[1], R, trans=1)[0]
             step, last = float(np.abs(delta).max()), step
             if not math.isfinite(step):
                 break
