@@ -12,13 +12,16 @@ Families (flat kernel and no smoothing unless said; free-volume law, phi_max = 0
   rate_scale = 0.01 (the hardest point of issue 10's 16 x 8 sweep with a unique local root: a
   front of ~0.01 grains at r ~ 11, loop gain 0.9).
 
-Each method at rtol = 1e-10 (atol = 0): its first call and a warm-up, then ``--repeats`` rounds
+Each method at rtol = 1e-10 (atol = 0), with one BLAS thread as ``shearband.solve`` runs it
+(``blas_limited``; the CPU time of the thread then holds all of the call's work): its first
+call and a warm-up, then ``--repeats`` rounds
 that time each method once in turn (interleaved, so that a load change on the shared machine
 touches both), and the min and median over the rounds.
 Accuracy against spectral at rtol = 1e-13 (up to 385 nodes), itself checked against scipy_bvp
 at rtol = 1e-12 where scipy_bvp runs (it refuses D < 2: P is singular at the wall).
 Accuracy = max(|A - A_ref| / A_ref, max_r |V - V_ref|) on 400 radii through the band.
-The ratio is scipy_bvp's warm min over spectral's, in this run.
+The ratio is scipy_bvp's warm min over spectral's, in this run; ``cpu min`` and its ratio are
+the same in CPU time of the thread (time.thread_time), which a loaded machine inflates less.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ import numpy as np
 
 from shearband.bench._timing import Timing
 from shearband.model import CoupledDensity, FreeVolumeP0, Model
+from shearband.numerics._threads import blas_limited
 from shearband.solvers import METHODS, OutputGrid
 
 GRID = OutputGrid(r=(0.0,))
@@ -64,8 +68,9 @@ def accuracy(sol, ref, r) -> float:
 
 
 def interleaved(calls: dict, repeats: int) -> dict:
-    """{name: (first result, Timing)}: each call once cold and once warm, then ``repeats``
-    rounds timing every call once per round."""
+    """{name: (first result, Timing, CPU min)}: each call once cold and once warm, then
+    ``repeats`` rounds timing every call once per round (wall clock, and CPU time of the
+    thread, which leaves out the waits for a core on a loaded machine)."""
     first, results = {}, {}
     for name, fn in calls.items():
         t0 = time.perf_counter()
@@ -73,13 +78,16 @@ def interleaved(calls: dict, repeats: int) -> dict:
         first[name] = time.perf_counter() - t0
         fn()
     times: dict = {name: [] for name in calls}
+    cpu: dict = {name: [] for name in calls}
     for _ in range(repeats):
         for name, fn in calls.items():
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             fn()
-            times[name].append(time.perf_counter() - t0)
+            c1, t1 = time.thread_time(), time.perf_counter()
+            times[name].append(t1 - t0)
+            cpu[name].append(c1 - c0)
     return {name: (results[name], Timing(first=first[name], best=min(t), repeats=len(t),
-                                         median=statistics.median(t)))
+                                         median=statistics.median(t)), min(cpu[name]))
             for name, t in times.items()}
 
 
@@ -88,7 +96,8 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=10)
     args = parser.parse_args()
     head = (f"{'cell':18s} {'method':10s} {'status':15s} {'nodes':>5s} {'accuracy':>9s} "
-            f"{'estimate':>9s} {'first':>9s} {'warm min':>9s} {'warm med':>9s} {'bvp/spectral':>12s}")
+            f"{'estimate':>9s} {'first':>9s} {'warm min':>9s} {'warm med':>9s} {'bvp/spectral':>12s} "
+            f"{'cpu min':>9s} {'cpu ratio':>9s}")
     print(head)
     print("-" * len(head))
     for label, model in CELLS.items():
@@ -103,19 +112,22 @@ def main() -> None:
                 reasons[name] = reason
             else:
                 solver = METHODS[name](rtol=1e-10, atol=0.0)
-                calls[name] = lambda s=solver, m=model: s.solve(m, GRID)
+                calls[name] = lambda s=solver, m=model: blas_limited(s.solve, m, GRID)
         timed = interleaved(calls, args.repeats)
         rows = [(name, timed.get(name), reasons.get(name, "")) for name in ("spectral", "scipy_bvp")]
         spec_best = rows[0][1][1].best if rows[0][1] else float("nan")
+        spec_cpu = rows[0][1][2] if rows[0][1] else float("nan")
         for name, run, reason in rows:
             if run is None:
                 print(f"{label:18s} {name:10s} cannot run: {reason}")
                 continue
-            sol, t = run
+            sol, t, cpu = run
             ratio = t.best / spec_best if name == "scipy_bvp" else 1.0
+            cpu_ratio = cpu / spec_cpu if name == "scipy_bvp" else 1.0
             print(f"{label:18s} {name:10s} {sol.status.name:15s} {sol.stats.nodes:5d} "
                   f"{accuracy(sol, ref, r):9.1e} {sol.error_estimate:9.1e} {t.first * 1e3:7.0f}ms "
-                  f"{t.best * 1e3:7.1f}ms {t.median * 1e3:7.1f}ms {ratio:12.1f}")
+                  f"{t.best * 1e3:7.1f}ms {t.median * 1e3:7.1f}ms {ratio:12.1f} "
+                  f"{cpu * 1e3:7.1f}ms {cpu_ratio:9.1f}")
         if METHODS["scipy_bvp"].unsupported(model) is None and model.dimension >= 2.0:
             check = METHODS["scipy_bvp"](rtol=1e-12).solve(model, GRID)
             print(f"{'':18s} reference: spectral(rtol=1e-13) {ref.status.name}, {ref.stats.nodes} nodes; "

@@ -26,7 +26,9 @@ max(|A - A_ref| / A_ref, max_r |V - V_ref|) on 0 <= r <= 40 against the hand-wri
 at tol = 1e-12 (~4,500 mesh nodes: an independent method at a much tighter tolerance; spectral
 itself at 385 nodes is 1e-10 off, the round-off floor of its phi'' rows), checked against the
 same at tol = 1e-13 (40,000-50,000 nodes, where its mesh may run out). Ratios are warm minima
-from this run, over spectral's.
+from this run, over spectral's; ``cpu min`` is the same minimum in CPU time of the thread
+(time.thread_time: the time the process ran, which a loaded machine inflates less than the
+wall clock, since waiting for a core is not in it), with its ratio.
 
 ``--profile`` prints instead where one warm ``spectral(rtol=1e-10)`` solve of each scene spends
 its time: each piece run alone on the solve's own intermediates (its levels, the last level's
@@ -66,20 +68,24 @@ def accuracy(sol, ref) -> float:
                float(np.max(np.abs(sol.velocity(R_CHECK) - ref.velocity(R_CHECK)))))
 
 
-def measure(calls: dict[str, object], rounds: int) -> dict[str, tuple[object, float, list[float]]]:
-    """First call of each, then ``rounds`` interleaved rounds: (result, first, warm times)."""
+def measure(calls: dict[str, object], rounds: int
+            ) -> dict[str, tuple[object, float, list[float], list[float]]]:
+    """First call of each, then ``rounds`` interleaved rounds: (result, first, warm wall-clock
+    times, warm CPU times of the thread)."""
     out = {}
     for name, fn in calls.items():
         t0 = time.perf_counter()
         result = blas_limited(fn)
-        out[name] = (result, time.perf_counter() - t0, [])
+        out[name] = (result, time.perf_counter() - t0, [], [])
     for k in range(rounds):
         for name, fn in calls.items():
             if k >= max(3, rounds // 5) and name.startswith(("scipy_bvp", "solve_bvp")):
                 continue  # the slow rows: fewer rounds
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             blas_limited(fn)
-            out[name][2].append(time.perf_counter() - t0)
+            c1, t1 = time.thread_time(), time.perf_counter()
+            out[name][2].append(t1 - t0)
+            out[name][3].append(c1 - c0)
     return out
 
 
@@ -113,16 +119,18 @@ def scene(label: str, file: str, rounds: int) -> None:
             lambda tol=tol: HandWrittenBVP(rtol=tol).solve(model, grid))
     runs = measure(calls, rounds)
     spectral_min = min(runs["spectral(rtol=1e-10)"][2])
+    spectral_cpu = min(runs["spectral(rtol=1e-10)"][3])
     head = (f"{'method':30s} {'status':8s} {'nodes':>6s} {'accuracy':>9s} {'first':>9s} "
-            f"{'first-min':>9s} {'warm min':>10s} {'warm med':>10s} {'/spectral':>9s}")
+            f"{'first-min':>9s} {'warm min':>10s} {'warm med':>10s} {'/spectral':>9s} "
+            f"{'cpu min':>10s} {'/spectral':>9s}")
     print(head)
     print("-" * len(head))
-    for name, (sol, first, times) in runs.items():
+    for name, (sol, first, times, cpu_times) in runs.items():
         status, nodes = sol.status.name[:8], sol.stats.nodes
-        best, med = min(times), statistics.median(times)
+        best, med, cpu_best = min(times), statistics.median(times), min(cpu_times)
         print(f"{name:30s} {status:8s} {nodes:6d} {accuracy(sol, ref):9.1e} {first * 1e3:7.2f}ms "
               f"{(first - best) * 1e3:7.2f}ms {best * 1e3:8.3f}ms {med * 1e3:8.3f}ms "
-              f"{best / spectral_min:9.1f}")
+              f"{best / spectral_min:9.1f} {cpu_best * 1e3:8.3f}ms {cpu_best / spectral_cpu:9.1f}")
 
 
 def cpu(fn) -> float:
@@ -203,8 +211,8 @@ def main() -> None:
         return
     for label, file in SCENES.items():
         scene(label, file, args.rounds)
-    print("\nwall clock on this machine (2 cores, shared); one BLAS thread for every row; "
-          "ratios from this run.")
+    print("\nwall clock and CPU time of the thread on this machine (2 cores, shared); one BLAS "
+          "thread for every row; ratios from this run.")
 
 
 if __name__ == "__main__":
