@@ -714,14 +714,15 @@ def _tail_velocity(model: Model, q: float, a: float, n_kernel: int, T: np.ndarra
     p_cols = np.arange(counts.sum()) - np.repeat(offsets - first[scenes], counts)
     lo, hi = edges[j - 1], edges[j]
     if interpolated:
-        log_pi, pieces = _gauss(model, q, a, n_kernel, T, p_rows, edges[p_cols], edges[p_cols + 1])
+        log_pi, pieces = _gauss_blocks(model, q, a, n_kernel, T, p_rows, edges[p_cols],
+                                       edges[p_cols + 1])
         own = np.zeros(len(T), dtype=np.intp)
         own[scenes] = offsets
         tail = _interpolated_piece(log_pi[own[rows] + (j - 1) - first[rows]], q, a, T[rows],
                                    lo, hi, x)
     else:
         # One Gauss-Legendre evaluation for the panels and the pieces from each x.
-        _, pieces = _gauss(model, q, a, n_kernel, T, np.concatenate([p_rows, rows]),
+        _, pieces = _gauss_blocks(model, q, a, n_kernel, T, np.concatenate([p_rows, rows]),
                            np.concatenate([edges[p_cols], x]), np.concatenate([edges[p_cols + 1], hi]))
         pieces, tail = pieces[:len(p_rows)], pieces[len(p_rows):]
     panels = np.zeros((len(T), m + 1))
@@ -756,6 +757,25 @@ def _lagrange_weights(m: int) -> np.ndarray:
     diff = x[:, None] - x[None, :]
     np.fill_diagonal(diff, 1.0)
     return _frozen(1.0 / diff.prod(axis=1))
+
+
+#: Panels per block of :func:`_gauss_blocks`: 8 points each, so a block's temporaries (16k
+#: values, 128 kB) stay in the L2 cache. A batch of 1024 scenes has ~36,000 panels: in one
+#: piece its (P, 8) temporaries (2.3 MB each) fell out of the cache and the panels cost 17.5 us
+#: per scene instead of 10.3 (measured, 3-D exponential scene, 31 output radii).
+_GAUSS_BLOCK = 2048
+
+
+def _gauss_blocks(model: Model, q: float, a: float, n_kernel: int, T: np.ndarray,
+                  rows: np.ndarray, lo: np.ndarray, hi: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_gauss` on the panels in blocks of :data:`_GAUSS_BLOCK` (the same numbers: every
+    panel is computed on its own, elementwise and by its own dot product)."""
+    if len(rows) <= _GAUSS_BLOCK:
+        return _gauss(model, q, a, n_kernel, T, rows, lo, hi)
+    parts = [_gauss(model, q, a, n_kernel, T, rows[i:i + _GAUSS_BLOCK], lo[i:i + _GAUSS_BLOCK],
+                    hi[i:i + _GAUSS_BLOCK]) for i in range(0, len(rows), _GAUSS_BLOCK)]
+    return (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]))
 
 
 def _gauss(model: Model, q: float, a: float, n_kernel: int, T: np.ndarray, rows: np.ndarray,

@@ -344,9 +344,8 @@ def run_sweep(
     already = int(done.sum())
     jobs = plan_jobs(sweep, done)
     computed = failed = non_unique = 0
-    writer = RegionWriter(out)
 
-    def run(results: Iterator[tuple[Job, dict[str, Any]]]) -> None:
+    def run(writer: RegionWriter, results: Iterator[tuple[Job, dict[str, Any]]]) -> None:
         nonlocal computed, failed, non_unique
         with tqdm(total=sweep.size, initial=already, unit="pt", file=sys.stderr,
                   disable=not progress, desc=Path(sweep.source).stem,
@@ -362,13 +361,15 @@ def run_sweep(
                 if on_batch is not None:
                     on_batch(job.size)
 
-    if client is not None:
-        run(_on_dask(jobs, client))
-    else:
-        n = min(threads or available_cores(), max(len(jobs), 1))
-        # One BLAS thread (small dense linear algebra) for the whole run, set once: the limit
-        # is process-wide, so limits set and restored per batch on several threads would race.
-        blas_limited(run, _in_threads(jobs, n))
+    with RegionWriter(out) as writer:
+        if client is not None:
+            run(writer, _on_dask(jobs, client))
+        else:
+            n = min(threads or available_cores(), max(len(jobs), 1))
+            # One BLAS thread (small dense linear algebra) for the whole run, set once: the
+            # limit is process-wide, so limits set and restored per batch on several threads
+            # would race.
+            blas_limited(run, writer, _in_threads(jobs, n))
     consolidate(out)
     if netcdf is not None:
         export_netcdf(out, Path(netcdf))

@@ -7,7 +7,7 @@
     "p0.p0_ref" = { logspace = [-3, -1, 3] }               # numpy.logspace: 10^a ... 10^b
     [sweep]                                     # optional: how the sweep is stored and run
     r = { linspace = [0.0, 30.0, 61] }          # the fixed r grid of V and phi (or a list)
-    batch_size = 2048                           # points per batch (and per Zarr chunk)
+    batch_size = 8192                           # points per batch (and per Zarr chunk)
     max_points = 1000000                        # the largest sweep it accepts (a size check)
 
 Every point is validated when the sweep is loaded, before anything is solved or written: the
@@ -43,7 +43,11 @@ __all__ = ["Sweep", "load_sweep", "parse_sweep"]
 
 TOP_KEYS = ("base", "axes", "sweep")
 SWEEP_KEYS = ("r", "batch_size", "max_points")
-DEFAULT_BATCH = 2048
+#: Points per batch (one Zarr chunk of every variable) unless ``[sweep] batch_size`` says: zarr
+#: costs about 1 ms of CPU per chunk written, 10 chunks per batch, so 2048 points paid 3.4 us per
+#: point for the store and 8192 pay 1.5 (the solver is 25 us). The solver works on pieces of at
+#: most ``SOLVE_BATCH`` points whatever the batch (``_engine``).
+DEFAULT_BATCH = 8192
 #: The largest sweep accepted unless ``[sweep] max_points`` says more: 10^6 points is about
 #: 10 s of quadrature at 10^5 solves/s, and a store of 2.6 GB with V and phi at 161 radii.
 DEFAULT_MAX_POINTS = 1_000_000

@@ -179,27 +179,58 @@ def open_store(path: Path, sweep: Sweep) -> np.ndarray | None:
 
 
 class RegionWriter:
-    """Writes finished batches into their regions through zarr, the values first and ``done``
-    last (so a killed process never leaves unfinished work marked done)."""
+    """Writes finished batches into their regions through zarr's asynchronous API, the values
+    first and ``done`` last (so a killed process never leaves unfinished work marked done).
+
+    The nine value arrays of a batch are written by one ``asyncio.gather`` of their
+    ``AsyncArray.setitem`` calls, on an event loop of this writer's own (``asyncio.Runner``),
+    then ``done``. zarr costs about 1 ms of CPU per chunk through its synchronous API, which
+    hands each write to its event-loop thread and back; gathered, the writes share those
+    hand-offs and overlap their encoding and file I/O: 3.4 instead of 6.1 us of CPU per point at
+    2048 points per batch, 1.5 instead of 2.2 at 8192 (measured, V and phi at 31 radii). Use it
+    as a context manager (the loop is closed at the end), from the thread that made it.
+    """
 
     def __init__(self, path: Path):
-        import zarr
+        import asyncio
 
-        group = zarr.open_group(path, mode="r+", zarr_format=2)
+        self._runner = asyncio.Runner()
+        try:
+            self.arrays, self.method_code = self._runner.run(self._open(path))
+        except BaseException:
+            self._runner.close()
+            raise
+
+    @staticmethod
+    async def _open(path: Path) -> tuple[dict[str, Any], dict[str, int]]:
+        import zarr.api.asynchronous as zarr_async
+
+        group = await zarr_async.open_group(str(path), mode="r+", zarr_format=2)
+        arrays = {name: await group.getitem(name)
+                  for name in (*FLOAT_VARS, *PROFILE_VARS, *CODE_VARS, "done")}
         # The store's own method legend: a store made by another version may order them
         # differently from METHODS.
-        self.method_code = {name: i for i, name in enumerate(group["method"].attrs.get(
-            "flag_meanings", "").split()[1:])}
-        self.arrays = {name: group[name] for name in
-                       (*FLOAT_VARS, *PROFILE_VARS, *CODE_VARS, "done")}
+        legend = arrays["method"].attrs.get("flag_meanings", "").split()[1:]
+        return arrays, {name: i for i, name in enumerate(legend)}
+
+    def __enter__(self) -> RegionWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._runner.close()
 
     def write(self, region: tuple[slice, ...], values: dict[str, Any]) -> None:
         """Write the arrays of one batch (:func:`~shearband.study._engine.run_job`)."""
         codes = np.array([self.method_code[m] for m in values["method_names"]], dtype=np.int8)
         values = {**values, "method": codes[values["method_index"]]}
-        for name in (*FLOAT_VARS, *PROFILE_VARS, *CODE_VARS):
-            self.arrays[name][region] = values[name]
-        self.arrays["done"][region] = np.ones(values["A"].shape, dtype=bool)
+        self._runner.run(self._write(region, values))
+
+    async def _write(self, region: tuple[slice, ...], values: dict[str, Any]) -> None:
+        import asyncio
+
+        await asyncio.gather(*(self.arrays[name].setitem(region, values[name])
+                               for name in (*FLOAT_VARS, *PROFILE_VARS, *CODE_VARS)))
+        await self.arrays["done"].setitem(region, np.ones(values["A"].shape, dtype=bool))
 
 
 def check_netcdf_target(target: Path, sweep: Sweep) -> None:
