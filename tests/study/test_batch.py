@@ -65,3 +65,33 @@ def test_model_stack_rebuilds_the_models_it_holds(cases_dir):
     assert len(stack) == 64 and list(stack) == models
     assert len(pickle.dumps(stack)) < len(pickle.dumps(models)) / 2
     assert np.array_equal(stack.phi_ranges, [m.density.phi_range() for m in models])
+
+
+def test_tail_panels_in_blocks_give_the_same_numbers(cases_dir, monkeypatch):
+    """The tail's Gauss panels are evaluated in blocks (``_gauss_blocks``, to stay in cache): a
+    stack whose panels are split into many blocks gives the numbers of one block, which are
+    those of the single solves, for the flat kernel (pieces from the model) and a nonlocal one
+    (pieces interpolated from their panel)."""
+    from shearband.solvers import _quadrature
+
+    r = np.linspace(0.0, 60.0, 31)
+    for name in ("dilatancy_exponential_3d.toml", "dilatancy_gaussian_2d_hemisphere.toml"):
+        case = _case(cases_dir, name)
+        models = [case.with_values({"density.delta_phi": d, "density.length": L}).model
+                  for d in (0.005, 0.02) for L in (0.7, 3.0, 9.0)]
+        whole = _check(Quadrature(rtol=1e-10), models, r)
+        assert np.any(whole.V < 1e-6)  # the tail is used
+        blocks = []
+        gauss = _quadrature._gauss
+
+        def counted(*args, gauss=gauss):
+            blocks.append(len(args[5]))
+            return gauss(*args)
+
+        monkeypatch.setattr(_quadrature, "_GAUSS_BLOCK", 7)
+        monkeypatch.setattr(_quadrature, "_gauss", counted)
+        split = Quadrature(rtol=1e-10).solve_batch(models, r)
+        monkeypatch.undo()
+        assert len(blocks) > 10 and max(blocks) == 7
+        for var in ("V", "A", "r_half", "r_1e", "error_estimate", "status", "nodes"):
+            assert np.array_equal(getattr(split, var), getattr(whole, var)), var
