@@ -68,10 +68,10 @@ def test_model_stack_rebuilds_the_models_it_holds(cases_dir):
 
 
 def test_tail_panels_in_blocks_give_the_same_numbers(cases_dir, monkeypatch):
-    """The tail's Gauss panels are evaluated in blocks (``_gauss_blocks``, to stay in cache): a
-    stack whose panels are split into many blocks gives the numbers of one block, which are
-    those of the single solves, for the flat kernel (pieces from the model) and a nonlocal one
-    (pieces interpolated from their panel)."""
+    """The tail's Gauss panels and the band radii's Newton iterations are computed in blocks
+    (``_gauss_blocks``, ``_radii_blocks``, to stay in cache): a stack split into many blocks
+    gives the numbers of one block, which are those of the single solves, for the flat kernel
+    (pieces from the model) and a nonlocal one (pieces interpolated from their panel)."""
     from shearband.solvers import _quadrature
 
     r = np.linspace(0.0, 60.0, 31)
@@ -84,11 +84,12 @@ def test_tail_panels_in_blocks_give_the_same_numbers(cases_dir, monkeypatch):
         blocks = []
         gauss = _quadrature._gauss
 
-        def counted(*args, gauss=gauss):
+        def counted(*args, gauss=gauss, blocks=blocks):
             blocks.append(len(args[5]))
             return gauss(*args)
 
         monkeypatch.setattr(_quadrature, "_GAUSS_BLOCK", 7)
+        monkeypatch.setattr(_quadrature, "_RADII_BLOCK", 4)
         monkeypatch.setattr(_quadrature, "_gauss", counted)
         split = Quadrature(rtol=1e-10).solve_batch(models, r)
         monkeypatch.undo()

@@ -222,9 +222,9 @@ class Quadrature(AbstractSolver):
             V_out[rows] = _velocity(sub, q, a, T, A, V, n_s, r)
             ok = np.isfinite(A)
             if np.all(ok):
-                radii[rows] = _radii(T, A, V, g) ** q
+                radii[rows] = _radii_blocks(T, A, V, g) ** q
             elif np.any(ok):
-                radii[rows[ok]] = _radii(T[ok], A[ok], V[ok], g[ok]) ** q
+                radii[rows[ok]] = _radii_blocks(T[ok], A[ok], V[ok], g[ok]) ** q
         code = ref.code.copy()
         finite = np.all(np.isfinite(V_out), axis=1) & np.isfinite(ref.A)
         code[(code == _SUCCESS) & ~finite] = _NONFINITE
@@ -723,7 +723,8 @@ def _tail_velocity(model: Model, q: float, a: float, n_kernel: int, T: np.ndarra
     else:
         # One Gauss-Legendre evaluation for the panels and the pieces from each x.
         _, pieces = _gauss_blocks(model, q, a, n_kernel, T, np.concatenate([p_rows, rows]),
-                           np.concatenate([edges[p_cols], x]), np.concatenate([edges[p_cols + 1], hi]))
+                                  np.concatenate([edges[p_cols], x]),
+                                  np.concatenate([edges[p_cols + 1], hi]), keep_log_pi=False)
         pieces, tail = pieces[:len(p_rows)], pieces[len(p_rows):]
     panels = np.zeros((len(T), m + 1))
     panels[p_rows, p_cols] = pieces
@@ -767,15 +768,18 @@ _GAUSS_BLOCK = 2048
 
 
 def _gauss_blocks(model: Model, q: float, a: float, n_kernel: int, T: np.ndarray,
-                  rows: np.ndarray, lo: np.ndarray, hi: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray]:
+                  rows: np.ndarray, lo: np.ndarray, hi: np.ndarray, keep_log_pi: bool = True
+                  ) -> tuple[np.ndarray | None, np.ndarray]:
     """:func:`_gauss` on the panels in blocks of :data:`_GAUSS_BLOCK` (the same numbers: every
-    panel is computed on its own, elementwise and by its own dot product)."""
+    panel is computed on its own, elementwise and by its own dot product). ln Pi at the rule's
+    points is gathered only when ``keep_log_pi`` (else None)."""
     if len(rows) <= _GAUSS_BLOCK:
-        return _gauss(model, q, a, n_kernel, T, rows, lo, hi)
+        log_pi, pieces = _gauss(model, q, a, n_kernel, T, rows, lo, hi)
+        return (log_pi if keep_log_pi else None), pieces
     parts = [_gauss(model, q, a, n_kernel, T, rows[i:i + _GAUSS_BLOCK], lo[i:i + _GAUSS_BLOCK],
                     hi[i:i + _GAUSS_BLOCK]) for i in range(0, len(rows), _GAUSS_BLOCK)]
-    return (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]))
+    log_pi = np.concatenate([p[0] for p in parts]) if keep_log_pi else None
+    return log_pi, np.concatenate([p[1] for p in parts])
 
 
 def _gauss(model: Model, q: float, a: float, n_kernel: int, T: np.ndarray, rows: np.ndarray,
@@ -835,6 +839,23 @@ def _radii(T: np.ndarray, A: np.ndarray, V: np.ndarray, g: np.ndarray) -> np.nda
         if not running.any():
             break
     return 0.5 * T[:, None] * (1.0 + x)
+
+
+#: Scenes per block of :func:`_radii_blocks`: its (b, 2, 2, n) node values and (b, 2, n)
+#: Newton terms stay in the L2 cache (measured on 1024 scenes at 65 nodes: 1.67 us per scene in
+#: one block, 1.18 in blocks of 256).
+_RADII_BLOCK = 256
+
+
+def _radii_blocks(T: np.ndarray, A: np.ndarray, V: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """:func:`_radii` of a stack in blocks of :data:`_RADII_BLOCK` scenes: the same numbers,
+    since each root's Newton iteration is its own (a root that stops keeps its value while others
+    go on)."""
+    if len(T) <= _RADII_BLOCK:
+        return _radii(T, A, V, g)
+    return np.concatenate([_radii(T[i:i + _RADII_BLOCK], A[i:i + _RADII_BLOCK],
+                                  V[i:i + _RADII_BLOCK], g[i:i + _RADII_BLOCK])
+                           for i in range(0, len(T), _RADII_BLOCK)])
 
 
 def truncation_radius(model: Model, q: float, a: float, n_kernel: int,
