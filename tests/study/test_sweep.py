@@ -423,6 +423,31 @@ def test_threads_give_the_one_thread_store_bit_for_bit(write_sweep, tmp_path, mo
     _assert_equal_single_solves(sweep, _load(tmp_path / "pieces.zarr"))
 
 
+def test_sweep_runs_inside_a_running_event_loop(write_sweep, tmp_path):
+    # The store is written through zarr's asynchronous API on the writer's own loop and
+    # thread, so a caller that is itself inside an event loop (a notebook cell) can run a sweep;
+    # the store equals one solve per point.
+    import asyncio
+
+    sweep = load_sweep(write_sweep("""
+        [axes]
+        "density.delta_phi" = [0.01, 0.03]
+        "density.length" = [0.5, 2.0, 8.0]
+        [sweep]
+        r = { linspace = [0.0, 30.0, 7] }
+        batch_size = 4
+        """))
+
+    async def cell():
+        return run_sweep(sweep, tmp_path / "o.zarr", progress=False)
+
+    report = asyncio.run(cell())
+    assert (report.computed, report.batches, report.failed) == (6, 2, 0)
+    ds = _load(tmp_path / "o.zarr")
+    assert bool(ds.done.all())
+    _assert_equal_single_solves(sweep, ds)
+
+
 @pytest.mark.parametrize("threads", [0, -1, 1.5, True])
 def test_bad_thread_count_is_refused_before_any_work(write_sweep, tmp_path, threads):
     with pytest.raises(ValueError, match=rf"threads = {threads!r}: expected an integer >= 1"):

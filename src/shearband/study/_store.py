@@ -183,23 +183,28 @@ class RegionWriter:
     first and ``done`` last (so a killed process never leaves unfinished work marked done).
 
     The nine value arrays of a batch are written by one ``asyncio.gather`` of their
-    ``AsyncArray.setitem`` calls, on an event loop of this writer's own (``asyncio.Runner``),
-    then ``done``. zarr costs about 1 ms of CPU per chunk through its synchronous API, which
-    hands each write to its event-loop thread and back; gathered, the writes share those
-    hand-offs and overlap their encoding and file I/O: 3.4 instead of 6.1 us of CPU per point at
-    2048 points per batch, 1.5 instead of 2.2 at 8192 (measured, V and phi at 31 radii). Use it
-    as a context manager (the loop is closed at the end), from the thread that made it.
+    ``AsyncArray.setitem`` calls, then ``done``. zarr costs about 1 ms of CPU per chunk through
+    its synchronous API, which hands each write to its event-loop thread and back; gathered, the
+    writes share those hand-offs and overlap their encoding and file I/O: 3.4 instead of 6.1 us
+    of CPU per point at 2048 points per batch, 1.3 instead of 2.2 at 8192 (measured, V and phi
+    at 31 radii). The event loop is this writer's own, on a thread of its own (so that a caller
+    inside a running loop, a notebook, can use it too). Use it as a context manager.
     """
 
     def __init__(self, path: Path):
         import asyncio
+        from concurrent.futures import ThreadPoolExecutor
 
+        self._thread = ThreadPoolExecutor(1, thread_name_prefix="sweep-write")
         self._runner = asyncio.Runner()
         try:
-            self.arrays, self.method_code = self._runner.run(self._open(path))
+            self.arrays, self.method_code = self._run(self._open(path))
         except BaseException:
-            self._runner.close()
+            self.close()
             raise
+
+    def _run(self, coro: Any) -> Any:
+        return self._thread.submit(self._runner.run, coro).result()
 
     @staticmethod
     async def _open(path: Path) -> tuple[dict[str, Any], dict[str, int]]:
@@ -213,17 +218,21 @@ class RegionWriter:
         legend = arrays["method"].attrs.get("flag_meanings", "").split()[1:]
         return arrays, {name: i for i, name in enumerate(legend)}
 
+    def close(self) -> None:
+        """Close the event loop and its thread."""
+        self._thread.submit(self._runner.close).result()
+        self._thread.shutdown()
+
     def __enter__(self) -> RegionWriter:
         return self
 
     def __exit__(self, *exc: object) -> None:
-        self._runner.close()
+        self.close()
 
     def write(self, region: tuple[slice, ...], values: dict[str, Any]) -> None:
         """Write the arrays of one batch (:func:`~shearband.study._engine.run_job`)."""
         codes = np.array([self.method_code[m] for m in values["method_names"]], dtype=np.int8)
-        values = {**values, "method": codes[values["method_index"]]}
-        self._runner.run(self._write(region, values))
+        self._run(self._write(region, {**values, "method": codes[values["method_index"]]}))
 
     async def _write(self, region: tuple[slice, ...], values: dict[str, Any]) -> None:
         import asyncio
