@@ -14,9 +14,13 @@ on a fixed grid of R radii. Rows:
 - validation (``load_sweep``: every point checked) and store creation, per point, apart.
 - ``--batches``: the per-point cost of ``solve_batch`` on whole batches (no pieces) and of the
   engine on every core (pieces of at most ``SOLVE_BATCH``), against the batch size.
-- ``shearband sweep`` of ``--cli-points`` points (100 x 100 x 10 for 10^5), timed as a command
-  on every core and with ``--threads 1``, and a one-point sweep for the start-up (imports,
-  validation, store creation); the rate beyond start-up is points / (difference).
+- ``shearband sweep cases/sweeps/prescribed_3d_1e5.toml`` (``--cli-sweep``: 100 x 100 x 10 =
+  10^5 points, the default batch of 8192), timed as a command on every core and with
+  ``--threads 1``, and a one-point sweep of the same base, grid and batch for the start-up
+  (imports, validation, store creation); the rate beyond start-up is points / (difference).
+  Beside it, the rate the command's CPU time allows on every core (cores / CPU per point
+  beyond start-up): on a machine shared with other jobs, the wall-clock rate is what the others
+  leave, the CPU time is the command's own.
 - ``--stages``: where the time of one in-process sweep of ``--cli-points`` points goes: each
   stage's wall time and CPU time (summed over threads), on 1 thread and on every core, and the
   top of a cProfile of the 1-thread run.
@@ -52,6 +56,7 @@ from shearband.solvers import OutputGrid, Quadrature
 
 ROOT = Path(__file__).resolve().parents[1]
 CASE = ROOT / "cases" / "dilatancy_exponential_3d.toml"
+CLI_SWEEP = ROOT / "cases" / "sweeps" / "prescribed_3d_1e5.toml"
 
 
 SWEEP = """
@@ -68,6 +73,22 @@ batch_size = {batch}
 
 def write_sweep(path: Path, a: int, b: int, c: int, radii: int, batch: int) -> Path:
     path.write_text(SWEEP.format(case=CASE, a=a, b=b, c=c, radii=radii, batch=batch))
+    return path
+
+
+def one_point(sweep_file: Path, path: Path) -> Path:
+    """A one-point sweep with the base, r grid and batch size of ``sweep_file`` (its first
+    point): the start-up of the command on that sweep."""
+    import tomllib
+
+    from shearband.study import load_sweep
+    from shearband.study._toml import dumps_toml
+
+    doc = tomllib.loads(sweep_file.read_text())
+    if isinstance(doc["base"], str):
+        doc["base"] = str((sweep_file.parent / doc["base"]).resolve())
+    doc["axes"] = {key: [values[0]] for key, values in load_sweep(sweep_file).axes.items()}
+    path.write_text(dumps_toml(doc))
     return path
 
 
@@ -227,9 +248,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--points", type=int, default=32768)
     ap.add_argument("--radii", type=int, default=31)
-    ap.add_argument("--batch", type=int, default=2048)
+    ap.add_argument("--batch", type=int, default=8192)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--cli-points", type=int, default=100_000)
+    ap.add_argument("--cli-points", type=int, default=100_000,
+                    help="points of the --stages sweep (100 x 100 x 10 for 10^5)")
+    ap.add_argument("--cli-sweep", type=Path, default=CLI_SWEEP,
+                    help="the sweep file the command is timed on")
     ap.add_argument("--batches", default="512,1024,2048,4096,8192",
                     help="batch sizes of the per-point cost table ('' for none)")
     ap.add_argument("--stages", action="store_true",
@@ -297,10 +321,9 @@ def main() -> None:
                       "engine": lambda s=sized: engine(s)}, args.repeats)
         by_size.append((size, ts["whole"], ts["engine"]))
 
-    a, b, c = cli_side(args.cli_points)
-    big = write_sweep(tmp / "big.toml", a, b, c, args.radii, args.batch)
-    one = write_sweep(tmp / "one.toml", 1, 1, 1, args.radii, args.batch)
-    n_cli = a * b * c
+    big = args.cli_sweep.resolve()
+    one = one_point(big, tmp / "one.toml")
+    n_cli = load_sweep(big).size
     cli = measure({"one": lambda: time_cli(one, tmp / "one.zarr"),
                    "big": lambda: time_cli(big, tmp / "big.zarr"),
                    "big1": lambda: time_cli(big, tmp / "big.zarr", "--threads", "1")},
@@ -339,11 +362,12 @@ def main() -> None:
             print(f"{size:>10}{w1 / n * 1e6:>22.2f}{c1 / n * 1e6:>10.2f}"
                   f"{w2 / n * 1e6:>26.2f}{c2 / n * 1e6:>10.2f}")
     t_one, t_big, t_big1 = cli["one"][0], cli["big"][0], cli["big1"][0]
-    print(f"shearband sweep of {n_cli} points: {t_big:.2f} s ({cores} threads), {t_big1:.2f} s "
-          f"(--threads 1); of 1 point (start-up): {t_one:.2f} s; beyond start-up "
+    cpu_big, cpu_big1 = ((cli[k][1] - cli["one"][1]) / n_cli for k in ("big", "big1"))
+    print(f"shearband sweep {big.name} ({n_cli} points): {t_big:.2f} s ({cores} threads), "
+          f"{t_big1:.2f} s (--threads 1); of 1 point (start-up): {t_one:.2f} s; beyond start-up "
           f"{n_cli / (t_big - t_one):.0f} solves/s ({n_cli / (t_big1 - t_one):.0f} on 1 thread); "
-          f"CPU beyond start-up {(cli['big'][1] - cli['one'][1]) / n_cli * 1e6:.2f} us/point "
-          f"({(cli['big1'][1] - cli['one'][1]) / n_cli * 1e6:.2f} on 1 thread)")
+          f"CPU beyond start-up {cpu_big * 1e6:.2f} us/point ({cpu_big1 * 1e6:.2f} on 1 "
+          f"thread): {cores / cpu_big:.0f} solves/s on {cores} free cores")
     print(f"batched vs single solves: max |dV|, |dA/A| = {agree:.1e}")
     if args.stages:
         stages(tmp, args)

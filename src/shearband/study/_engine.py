@@ -7,7 +7,8 @@ vectorized numpy for ``quadrature``, whatever each method provides otherwise (th
 over ``solve``). The engine does not care which method solves a point. Batches are computed
 in-process on one thread per core (numpy releases the GIL in the large array operations a
 batch is made of), or on a Dask cluster; either way the main process writes them, one at a
-time, so there is a single writer. The batches and their pieces depend only on the sweep file,
+time, through one writer (:class:`~shearband.study._store.RegionWriter`: zarr's asynchronous
+API on a loop and thread of its own), while the next batches are solved. The batches and their pieces depend only on the sweep file,
 so every path gives the same numbers, bit for bit.
 """
 
