@@ -11,7 +11,8 @@ on a fixed grid of R radii. Rows:
   thread and on one thread per core (the default); ``--workers 2``: on a local Dask cluster of
   2 processes. "beyond start-up" subtracts the store creation; the engine's own overhead is
   the 1-thread engine beyond start-up minus ``solve_batch``.
-- validation (``load_sweep``: every point checked) and store creation, per point, apart.
+- validation (``load_sweep``: every point checked), store creation and the chunk writes of a few
+  batches solved beforehand (their CPU time includes the writer's threads), per point, apart.
 - ``--batches``: the per-point cost of ``solve_batch`` on whole batches (no pieces) and of the
   engine on every core (pieces of at most ``SOLVE_BATCH``), against the batch size.
 - ``shearband sweep cases/sweeps/prescribed_3d_1e5.toml`` (``--cli-sweep``: 100 x 100 x 10 =
@@ -110,7 +111,7 @@ def cli_side(n_points: int) -> tuple[int, int, int]:
 
 #: The stages of :class:`Stages` (the engine function wrapped -> its label).
 STAGES = {"create_store": "store creation", "plan_jobs": "planning (stacks per batch)",
-          "_solve_group": "solve_batch", "write": "chunk writes (main thread)",
+          "_solve_group": "solve_batch", "write": "chunk writes (waited for by the main thread)",
           "consolidate": "consolidation"}
 
 
@@ -263,8 +264,8 @@ def main() -> None:
     from distributed import Client, LocalCluster
 
     from shearband.study import available_cores, load_sweep, run_sweep
-    from shearband.study._engine import _pieces, _solve_group, plan_jobs
-    from shearband.study._store import create_store
+    from shearband.study._engine import _pieces, _solve_group, plan_jobs, run_job
+    from shearband.study._store import RegionWriter, create_store
 
     cores = available_cores()
     load_before = os.getloadavg()[0]
@@ -292,6 +293,15 @@ def main() -> None:
         shutil.rmtree(tmp / "c.zarr", ignore_errors=True)
         create_store(tmp / "c.zarr", sweep)
 
+    written = jobs[:4]  # the writer alone, on batches solved beforehand, into the created store
+    values = [run_job(job) for job in written]
+    n_written = sum(job.size for job in written)
+
+    def writes():
+        with RegionWriter(tmp / "c.zarr") as writer:
+            for job, v in zip(written, values, strict=True):
+                writer.write(job.region, v)
+
     def engine(sweep=sweep, **kw):
         shutil.rmtree(tmp / "o.zarr", ignore_errors=True)
         return run_sweep(sweep, tmp / "o.zarr", progress=False, **kw)
@@ -300,10 +310,11 @@ def main() -> None:
                       dashboard_address=None) as cluster, Client(cluster) as client:
         t = measure({"load": lambda: load_sweep(sweep_file),
                      "single": lambda: [solver.solve(m, grid) for m in sub],
-                     "pieces": pieces, "create": create,
+                     "pieces": pieces, "create": create, "writes": writes,
                      "engine1": lambda: engine(threads=1), "engine": engine,
                      "dask": lambda: engine(client=client)}, args.repeats)
     t["single"] = tuple(x * n / len(sub) for x in t["single"])
+    t["writes"] = tuple(x * n / n_written for x in t["writes"])
     per = {k: (w / n, c / n) for k, (w, c) in t.items()}
 
     first = jobs[0].groups[0][1]
@@ -354,7 +365,9 @@ def main() -> None:
           f"{overhead[1] * 1e6:.2f} us CPU ({overhead[1] / per['pieces'][1]:+.0%} of the solver's "
           f"CPU); {cores} threads vs 1 thread: {per['engine1'][0] / per['engine'][0]:.2f}x wall")
     print(f"start-up, per point: validation (load_sweep) {per['load'][0] * 1e6:.2f} us, "
-          f"store creation {per['create'][0] * 1e6:.2f} us")
+          f"store creation {per['create'][0] * 1e6:.2f} us; the chunk writes alone (the "
+          f"writer's threads included) {per['writes'][0] * 1e6:.2f} us wall, "
+          f"{per['writes'][1] * 1e6:.2f} us CPU per point")
     if by_size:
         print(f"{'batch size':>10}{'solve_batch, whole: us/pt, CPU':>32}"
               f"{f'engine, {cores} threads: us/pt, CPU':>36}")
