@@ -8,8 +8,8 @@ over ``solve``). The engine does not care which method solves a point. Batches a
 in-process on one thread per core (numpy releases the GIL in the large array operations a
 batch is made of), or on a Dask cluster; either way the main process writes them, one at a
 time, through one writer (:class:`~shearband.study._store.RegionWriter`: zarr's asynchronous
-API on a loop and thread of its own), while the next batches are solved. The batches and their pieces depend only on the sweep file,
-so every path gives the same numbers, bit for bit.
+API on a loop and thread of its own), while the next batches are solved. The batches and their
+pieces depend only on the sweep file, so every path gives the same numbers, bit for bit.
 """
 
 from __future__ import annotations
