@@ -146,11 +146,12 @@ def _solve_one(solver: Any, model: Model, r: np.ndarray) -> Solution:
 
 
 #: The most points one ``solve_batch`` call gets: a batch (a Zarr chunk, ``batch_size`` points)
-#: is solved in even pieces of at most this many. The quadrature's CPU time per point, measured
-#: on the development machine (31 output radii, 1 thread), is 23.3-23.5 us at 512-1024 points
-#: per call, 25.8 us at 2048 and 36 us at 8192: larger stacks fall out of the L2 cache, smaller
-#: ones pay more Python per point (and hold the GIL longer: 30 % of the time at 512).
-SOLVE_BATCH = 1024
+#: is solved in even pieces of at most this many. The quadrature's large temporaries are
+#: computed in cache-sized blocks whatever the piece (``_gauss_blocks``, ``_radii_blocks``), so
+#: a larger piece only saves Python per point: measured at 31 output radii, 1 thread, 30.6 us of
+#: CPU per point at 1024 and 29.4 at 2048 (31.2 at 4096), and the GIL held 33 % of the time at
+#: 1024 against 21 % at 2048 (py-spy ``--gil``), which is what the solver threads contend for.
+SOLVE_BATCH = 2048
 
 
 def _pieces(models: Sequence[Model], pos: np.ndarray
