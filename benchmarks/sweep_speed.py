@@ -225,24 +225,28 @@ def stages(tmp: Path, args) -> None:
     print("\n".join(line for line in text.getvalue().splitlines() if line.strip())[:4000])
 
 
-def measure(calls: dict[str, Any], repeats: int) -> dict[str, tuple[float, float]]:
+def measure(calls: dict[str, Any], repeats: int, children: bool = False
+            ) -> dict[str, tuple[float, float]]:
     """(min wall, min CPU) seconds of each call, after one untimed call each, the calls taken
     round-robin so that a change of the machine's load hits every row alike. CPU is this
-    process's (all its threads) plus its finished children's (the ``shearband`` commands)."""
+    process's (all its threads), or with ``children`` its finished children's only (the
+    ``shearband`` commands, which this process only waits for)."""
     for fn in calls.values():
         fn()
     times: dict[str, list[tuple[float, float]]] = {name: [] for name in calls}
     for _ in range(repeats):
         for name, fn in calls.items():
-            c0, t0 = cpu_seconds(), time.perf_counter()
+            c0, t0 = cpu_seconds(children), time.perf_counter()
             fn()
-            times[name].append((time.perf_counter() - t0, cpu_seconds() - c0))
+            times[name].append((time.perf_counter() - t0, cpu_seconds(children) - c0))
     return {name: (min(w for w, _ in t), min(c for _, c in t)) for name, t in times.items()}
 
 
-def cpu_seconds() -> float:
-    children = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return time.process_time() + children.ru_utime + children.ru_stime
+def cpu_seconds(children: bool) -> float:
+    if not children:
+        return time.process_time()
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
 
 
 def main() -> None:
@@ -338,7 +342,7 @@ def main() -> None:
     cli = measure({"one": lambda: time_cli(one, tmp / "one.zarr"),
                    "big": lambda: time_cli(big, tmp / "big.zarr"),
                    "big1": lambda: time_cli(big, tmp / "big.zarr", "--threads", "1")},
-                  max(2, args.repeats - 1))
+                  max(2, args.repeats - 1), children=True)
 
     print(f"{n} prescribed-profile points ({CASE.name}, rtol 1e-10), V and phi at {args.radii} "
           f"radii, batch {args.batch}, {cores} cores; load average {load_before:.1f} before, "
