@@ -11,12 +11,17 @@ on a fixed grid of R radii. Rows:
   thread and on one thread per core (the default); ``--workers 2``: on a local Dask cluster of
   2 processes. "beyond start-up" subtracts the store creation; the engine's own overhead is
   the 1-thread engine beyond start-up minus ``solve_batch``.
-- validation (``load_sweep``: every point checked) and store creation, per point, apart.
+- validation (``load_sweep``: every point checked), store creation and the chunk writes of a few
+  batches solved beforehand (their CPU time includes the writer's threads), per point, apart.
 - ``--batches``: the per-point cost of ``solve_batch`` on whole batches (no pieces) and of the
   engine on every core (pieces of at most ``SOLVE_BATCH``), against the batch size.
-- ``shearband sweep`` of ``--cli-points`` points (100 x 100 x 10 for 10^5), timed as a command
-  on every core and with ``--threads 1``, and a one-point sweep for the start-up (imports,
-  validation, store creation); the rate beyond start-up is points / (difference).
+- ``shearband sweep cases/sweeps/prescribed_3d_1e5.toml`` (``--cli-sweep``: 100 x 100 x 10 =
+  10^5 points, the default batch of 8192), timed as a command on every core and with
+  ``--threads 1``, and a one-point sweep of the same base, grid and batch for the start-up
+  (imports, validation, store creation); the rate beyond start-up is points / (difference).
+  Beside it, the rate the command's CPU time allows on every core (cores / CPU per point
+  beyond start-up): on a machine shared with other jobs, the wall-clock rate is what the others
+  leave, the CPU time is the command's own.
 - ``--stages``: where the time of one in-process sweep of ``--cli-points`` points goes: each
   stage's wall time and CPU time (summed over threads), on 1 thread and on every core, and the
   top of a cProfile of the 1-thread run.
@@ -52,6 +57,7 @@ from shearband.solvers import OutputGrid, Quadrature
 
 ROOT = Path(__file__).resolve().parents[1]
 CASE = ROOT / "cases" / "dilatancy_exponential_3d.toml"
+CLI_SWEEP = ROOT / "cases" / "sweeps" / "prescribed_3d_1e5.toml"
 
 
 SWEEP = """
@@ -68,6 +74,22 @@ batch_size = {batch}
 
 def write_sweep(path: Path, a: int, b: int, c: int, radii: int, batch: int) -> Path:
     path.write_text(SWEEP.format(case=CASE, a=a, b=b, c=c, radii=radii, batch=batch))
+    return path
+
+
+def one_point(sweep_file: Path, path: Path) -> Path:
+    """A one-point sweep with the base, r grid and batch size of ``sweep_file`` (its first
+    point): the start-up of the command on that sweep."""
+    import tomllib
+
+    from shearband.study import load_sweep
+    from shearband.study._toml import dumps_toml
+
+    doc = tomllib.loads(sweep_file.read_text())
+    if isinstance(doc["base"], str):
+        doc["base"] = str((sweep_file.parent / doc["base"]).resolve())
+    doc["axes"] = {key: [values[0]] for key, values in load_sweep(sweep_file).axes.items()}
+    path.write_text(dumps_toml(doc))
     return path
 
 
@@ -89,7 +111,7 @@ def cli_side(n_points: int) -> tuple[int, int, int]:
 
 #: The stages of :class:`Stages` (the engine function wrapped -> its label).
 STAGES = {"create_store": "store creation", "plan_jobs": "planning (stacks per batch)",
-          "_solve_group": "solve_batch", "write": "chunk writes (main thread)",
+          "_solve_group": "solve_batch", "write": "chunk writes (waited for by the main thread)",
           "consolidate": "consolidation"}
 
 
@@ -203,33 +225,40 @@ def stages(tmp: Path, args) -> None:
     print("\n".join(line for line in text.getvalue().splitlines() if line.strip())[:4000])
 
 
-def measure(calls: dict[str, Any], repeats: int) -> dict[str, tuple[float, float]]:
+def measure(calls: dict[str, Any], repeats: int, children: bool = False
+            ) -> dict[str, tuple[float, float]]:
     """(min wall, min CPU) seconds of each call, after one untimed call each, the calls taken
     round-robin so that a change of the machine's load hits every row alike. CPU is this
-    process's (all its threads) plus its finished children's (the ``shearband`` commands)."""
+    process's (all its threads), or with ``children`` its finished children's only (the
+    ``shearband`` commands, which this process only waits for)."""
     for fn in calls.values():
         fn()
     times: dict[str, list[tuple[float, float]]] = {name: [] for name in calls}
     for _ in range(repeats):
         for name, fn in calls.items():
-            c0, t0 = cpu_seconds(), time.perf_counter()
+            c0, t0 = cpu_seconds(children), time.perf_counter()
             fn()
-            times[name].append((time.perf_counter() - t0, cpu_seconds() - c0))
+            times[name].append((time.perf_counter() - t0, cpu_seconds(children) - c0))
     return {name: (min(w for w, _ in t), min(c for _, c in t)) for name, t in times.items()}
 
 
-def cpu_seconds() -> float:
-    children = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return time.process_time() + children.ru_utime + children.ru_stime
+def cpu_seconds(children: bool) -> float:
+    if not children:
+        return time.process_time()
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--points", type=int, default=32768)
     ap.add_argument("--radii", type=int, default=31)
-    ap.add_argument("--batch", type=int, default=2048)
+    ap.add_argument("--batch", type=int, default=8192)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--cli-points", type=int, default=100_000)
+    ap.add_argument("--cli-points", type=int, default=100_000,
+                    help="points of the --stages sweep (100 x 100 x 10 for 10^5)")
+    ap.add_argument("--cli-sweep", type=Path, default=CLI_SWEEP,
+                    help="the sweep file the command is timed on")
     ap.add_argument("--batches", default="512,1024,2048,4096,8192",
                     help="batch sizes of the per-point cost table ('' for none)")
     ap.add_argument("--stages", action="store_true",
@@ -239,8 +268,8 @@ def main() -> None:
     from distributed import Client, LocalCluster
 
     from shearband.study import available_cores, load_sweep, run_sweep
-    from shearband.study._engine import _pieces, _solve_group, plan_jobs
-    from shearband.study._store import create_store
+    from shearband.study._engine import _pieces, _solve_group, plan_jobs, run_job
+    from shearband.study._store import RegionWriter, create_store
 
     cores = available_cores()
     load_before = os.getloadavg()[0]
@@ -268,6 +297,15 @@ def main() -> None:
         shutil.rmtree(tmp / "c.zarr", ignore_errors=True)
         create_store(tmp / "c.zarr", sweep)
 
+    written = jobs[:4]  # the writer alone, on batches solved beforehand, into the created store
+    values = [run_job(job) for job in written]
+    n_written = sum(job.size for job in written)
+
+    def writes():
+        with RegionWriter(tmp / "c.zarr") as writer:
+            for job, v in zip(written, values, strict=True):
+                writer.write(job.region, v)
+
     def engine(sweep=sweep, **kw):
         shutil.rmtree(tmp / "o.zarr", ignore_errors=True)
         return run_sweep(sweep, tmp / "o.zarr", progress=False, **kw)
@@ -276,10 +314,11 @@ def main() -> None:
                       dashboard_address=None) as cluster, Client(cluster) as client:
         t = measure({"load": lambda: load_sweep(sweep_file),
                      "single": lambda: [solver.solve(m, grid) for m in sub],
-                     "pieces": pieces, "create": create,
+                     "pieces": pieces, "create": create, "writes": writes,
                      "engine1": lambda: engine(threads=1), "engine": engine,
                      "dask": lambda: engine(client=client)}, args.repeats)
     t["single"] = tuple(x * n / len(sub) for x in t["single"])
+    t["writes"] = tuple(x * n / n_written for x in t["writes"])
     per = {k: (w / n, c / n) for k, (w, c) in t.items()}
 
     first = jobs[0].groups[0][1]
@@ -297,14 +336,13 @@ def main() -> None:
                       "engine": lambda s=sized: engine(s)}, args.repeats)
         by_size.append((size, ts["whole"], ts["engine"]))
 
-    a, b, c = cli_side(args.cli_points)
-    big = write_sweep(tmp / "big.toml", a, b, c, args.radii, args.batch)
-    one = write_sweep(tmp / "one.toml", 1, 1, 1, args.radii, args.batch)
-    n_cli = a * b * c
+    big = args.cli_sweep.resolve()
+    one = one_point(big, tmp / "one.toml")
+    n_cli = load_sweep(big).size
     cli = measure({"one": lambda: time_cli(one, tmp / "one.zarr"),
                    "big": lambda: time_cli(big, tmp / "big.zarr"),
                    "big1": lambda: time_cli(big, tmp / "big.zarr", "--threads", "1")},
-                  max(2, args.repeats - 1))
+                  max(2, args.repeats - 1), children=True)
 
     print(f"{n} prescribed-profile points ({CASE.name}, rtol 1e-10), V and phi at {args.radii} "
           f"radii, batch {args.batch}, {cores} cores; load average {load_before:.1f} before, "
@@ -331,7 +369,9 @@ def main() -> None:
           f"{overhead[1] * 1e6:.2f} us CPU ({overhead[1] / per['pieces'][1]:+.0%} of the solver's "
           f"CPU); {cores} threads vs 1 thread: {per['engine1'][0] / per['engine'][0]:.2f}x wall")
     print(f"start-up, per point: validation (load_sweep) {per['load'][0] * 1e6:.2f} us, "
-          f"store creation {per['create'][0] * 1e6:.2f} us")
+          f"store creation {per['create'][0] * 1e6:.2f} us; the chunk writes alone (the "
+          f"writer's threads included) {per['writes'][0] * 1e6:.2f} us wall, "
+          f"{per['writes'][1] * 1e6:.2f} us CPU per point")
     if by_size:
         print(f"{'batch size':>10}{'solve_batch, whole: us/pt, CPU':>32}"
               f"{f'engine, {cores} threads: us/pt, CPU':>36}")
@@ -339,11 +379,12 @@ def main() -> None:
             print(f"{size:>10}{w1 / n * 1e6:>22.2f}{c1 / n * 1e6:>10.2f}"
                   f"{w2 / n * 1e6:>26.2f}{c2 / n * 1e6:>10.2f}")
     t_one, t_big, t_big1 = cli["one"][0], cli["big"][0], cli["big1"][0]
-    print(f"shearband sweep of {n_cli} points: {t_big:.2f} s ({cores} threads), {t_big1:.2f} s "
-          f"(--threads 1); of 1 point (start-up): {t_one:.2f} s; beyond start-up "
+    cpu_big, cpu_big1 = ((cli[k][1] - cli["one"][1]) / n_cli for k in ("big", "big1"))
+    print(f"shearband sweep {big.name} ({n_cli} points): {t_big:.2f} s ({cores} threads), "
+          f"{t_big1:.2f} s (--threads 1); of 1 point (start-up): {t_one:.2f} s; beyond start-up "
           f"{n_cli / (t_big - t_one):.0f} solves/s ({n_cli / (t_big1 - t_one):.0f} on 1 thread); "
-          f"CPU beyond start-up {(cli['big'][1] - cli['one'][1]) / n_cli * 1e6:.2f} us/point "
-          f"({(cli['big1'][1] - cli['one'][1]) / n_cli * 1e6:.2f} on 1 thread)")
+          f"CPU beyond start-up {cpu_big * 1e6:.2f} us/point ({cpu_big1 * 1e6:.2f} on 1 "
+          f"thread): {cores / cpu_big:.0f} solves/s on {cores} free cores")
     print(f"batched vs single solves: max |dV|, |dA/A| = {agree:.1e}")
     if args.stages:
         stages(tmp, args)

@@ -7,8 +7,9 @@ vectorized numpy for ``quadrature``, whatever each method provides otherwise (th
 over ``solve``). The engine does not care which method solves a point. Batches are computed
 in-process on one thread per core (numpy releases the GIL in the large array operations a
 batch is made of), or on a Dask cluster; either way the main process writes them, one at a
-time, so there is a single writer. The batches and their pieces depend only on the sweep file,
-so every path gives the same numbers, bit for bit.
+time, through one writer (:class:`~shearband.study._store.RegionWriter`: zarr's asynchronous
+API on a loop and thread of its own), while the next batches are solved. The batches and their
+pieces depend only on the sweep file, so every path gives the same numbers, bit for bit.
 """
 
 from __future__ import annotations
@@ -145,11 +146,12 @@ def _solve_one(solver: Any, model: Model, r: np.ndarray) -> Solution:
 
 
 #: The most points one ``solve_batch`` call gets: a batch (a Zarr chunk, ``batch_size`` points)
-#: is solved in even pieces of at most this many. The quadrature's CPU time per point, measured
-#: on the development machine (31 output radii, 1 thread), is 23.3-23.5 us at 512-1024 points
-#: per call, 25.8 us at 2048 and 36 us at 8192: larger stacks fall out of the L2 cache, smaller
-#: ones pay more Python per point (and hold the GIL longer: 30 % of the time at 512).
-SOLVE_BATCH = 1024
+#: is solved in even pieces of at most this many. The quadrature's large temporaries are
+#: computed in cache-sized blocks whatever the piece (``_gauss_blocks``, ``_radii_blocks``), so
+#: a larger piece only saves Python per point: measured at 31 output radii, 1 thread, 30.6 us of
+#: CPU per point at 1024 and 29.4 at 2048 (31.2 at 4096), and the GIL held 33 % of the time at
+#: 1024 against 21 % at 2048 (py-spy ``--gil``), which is what the solver threads contend for.
+SOLVE_BATCH = 2048
 
 
 def _pieces(models: Sequence[Model], pos: np.ndarray
@@ -344,9 +346,8 @@ def run_sweep(
     already = int(done.sum())
     jobs = plan_jobs(sweep, done)
     computed = failed = non_unique = 0
-    writer = RegionWriter(out)
 
-    def run(results: Iterator[tuple[Job, dict[str, Any]]]) -> None:
+    def run(writer: RegionWriter, results: Iterator[tuple[Job, dict[str, Any]]]) -> None:
         nonlocal computed, failed, non_unique
         with tqdm(total=sweep.size, initial=already, unit="pt", file=sys.stderr,
                   disable=not progress, desc=Path(sweep.source).stem,
@@ -362,13 +363,15 @@ def run_sweep(
                 if on_batch is not None:
                     on_batch(job.size)
 
-    if client is not None:
-        run(_on_dask(jobs, client))
-    else:
-        n = min(threads or available_cores(), max(len(jobs), 1))
-        # One BLAS thread (small dense linear algebra) for the whole run, set once: the limit
-        # is process-wide, so limits set and restored per batch on several threads would race.
-        blas_limited(run, _in_threads(jobs, n))
+    with RegionWriter(out) as writer:
+        if client is not None:
+            run(writer, _on_dask(jobs, client))
+        else:
+            n = min(threads or available_cores(), max(len(jobs), 1))
+            # One BLAS thread (small dense linear algebra) for the whole run, set once: the
+            # limit is process-wide, so limits set and restored per batch on several threads
+            # would race.
+            blas_limited(run, writer, _in_threads(jobs, n))
     consolidate(out)
     if netcdf is not None:
         export_netcdf(out, Path(netcdf))
