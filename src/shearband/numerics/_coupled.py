@@ -314,10 +314,12 @@ def collocation_residual(phi: Any, mlp: Any, p0: Any, density: CoupledDensity, T
     rates = node_rates(phi, grid, p0, density, T, xp, mean_log_p0=mlp, profile=False)
     if not smoothed:
         return phi - rates.phi_target
+    # In deviations from phi_inf (L phi_inf = -w phi_inf, w = 0 on the boundary rows), so that
+    # the round-off of L's O(n^4) rows scales with phi - phi_inf, not with phi (see _newton).
     weight = smoothing_weight(grid, T)[1:-1]
-    rhs = xp.concatenate([xp.zeros(1), weight * rates.phi_target[1:-1],
-                          -xp.reshape(density.phi_inf, (1,))])
-    return smoothing_operator(grid, density.smoothing, T, xp) @ phi + rhs
+    zero = xp.zeros(1)
+    rhs = xp.concatenate([zero, weight * (rates.phi_target[1:-1] - density.phi_inf), zero])
+    return smoothing_operator(grid, density.smoothing, T, xp) @ (phi - density.phi_inf) + rhs
 
 
 def mean_log_p0_at_nodes(phi: Any, grid: CoupledGrid, p0: Any, xp: Any = np) -> Any:
