@@ -94,6 +94,9 @@ NEWTON_RADII = 50
 KERNEL_BLOCK = 4096
 #: The ratio of successive wall-term widths tried for smoothing > 0 (``_smoothed_wall_widths``).
 WALL_LADDER = 3.0
+#: Random-sign samples of :func:`smoothing_roundoff`, and their fixed seed (reproducible).
+ROUNDOFF_SAMPLES = 2
+ROUNDOFF_SEED = 20261215
 #: Bisection steps of the front sampler's local root (delta_phi / 2^24 ~ 6e-10 for 0.01), before
 #: one secant step inside the last bracket (to round-off where the root is simple).
 LOCAL_BISECTIONS = 24
@@ -368,6 +371,29 @@ def smoothing_operator(grid: CoupledGrid, smoothing: Any, T: Any, xp: Any = np) 
     return xp.concatenate([wall, inner, far], axis=0)
 
 
+def smoothing_roundoff(grid: CoupledGrid, smoothing: float, T: float,
+                       deviation: np.ndarray) -> float:
+    """The round-off of phi in the smoothed collocation solve (a sample, not a bound).
+
+    The solves work in deviations u = phi - phi_inf at the nodes. Applying the rows of L
+    (:func:`smoothing_operator`, entries O(n^4), larger on a clustered map) to u rounds row i by
+    about eps (|L| |u|)_i with an unknown sign, and the solution moves by L^-1 of that. The
+    estimate is the larger of ``ROUNDOFF_SAMPLES`` such images with fixed pseudo-random signs:
+    Skeel's worst case eps || |L^-1| |L| |u| || was 2x-9x above them and 1.3x-15x above the
+    errors of A on four smoothed 3-D cells (measured against scipy_bvp at rtol 1e-12), the
+    samples 0.1x-2x. Neither Newton's last step nor Picard's increment sees this: the rounding
+    is nearly the same at every iterate (D = 3, smoothing 2, p0 0.3, delta_phi 0.08,
+    rate_scale 0.01 on a wall map: picard's increments 1e-13, A off by 2.8e-10, the sample 3e-11).
+    """
+    from scipy.linalg import lu_factor, lu_solve
+
+    L = smoothing_operator(grid, smoothing, T)
+    spread = np.abs(L) @ np.abs(deviation)
+    signs = np.random.default_rng(ROUNDOFF_SEED).choice([-1.0, 1.0], (grid.n, ROUNDOFF_SAMPLES))
+    images = lu_solve(lu_factor(L), spread[:, None] * signs)
+    return float(np.finfo(float).eps * np.max(np.abs(images)))
+
+
 class _Evaluation:
     """The interpolation matrix from a grid's nodes to the last points asked for (t in [0, T]).
 
@@ -422,16 +448,20 @@ def node_interpolant(grid: CoupledGrid, values: np.ndarray, T: float,
     return interpolant
 
 
-def layer_map(model: Model, T: float, A: float, phi_of_t) -> NodeMap | None:
+def layer_map(model: Model, T: float, A: float, phi_of_t, forcing_of_t=None) -> NodeMap | None:
     """A node map clustered at the wall layer and/or the steepest internal front (or None).
 
     Candidates:
 
-    - wall layer (D != 2, smoothing = 0): near the wall P ~ A r^(D-2), and phi_ss(P) has its
+    - wall layer (D != 2): near the wall P ~ A r^(D-2), and phi_ss(P) has its
       pole where P = -rate_scale, at |t| = l = (A / rate_scale)^(1 / (q (2 - D))) on the
-      imaginary axis of the collocation variable: the feature (xi = 0, eps = 2 l / T);
+      imaginary axis of the collocation variable: the feature (xi = 0, eps = 2 l / T). With
+      smoothing > 0 the forcing phi_ss(P) of phi'' = (phi - phi_ss(P)) / smoothing^2 has the
+      same pole, and phi inherits it; the ladder of :func:`_smoothed_wall_widths` is tried
+      alone and beside it;
     - front: phi_of_t (the level's profile, or for the pointwise route the exact local root at
-      A) sampled on [0, 2], or beyond 10 eps of the wall layer; at the largest |dphi/dxi| the
+      A), and ``forcing_of_t`` where given, sampled on [0, 2], or beyond 10 eps of the wall
+      layer (the forcing's front: where P falls through rate_scale in the band's tail); at the largest |dphi/dxi| the
       feature (xi_f, eps_f), eps_f half the half-width at half maximum of |dphi/dxi| (measured:
       twice or half that needs more nodes for the same error), when eps_f < ``MAP_WIDTH`` / 2,
       the peak is inside the sampled range and phi changes across it by more than
@@ -439,42 +469,55 @@ def layer_map(model: Model, T: float, A: float, phi_of_t) -> NodeMap | None:
     - the wall layer and the front beyond it together.
 
     Each candidate and the plain nodes are scored by the Chebyshev coefficient tail of phi_of_t
-    at ``SCORE_NODES`` of their nodes (the error estimate's measure); the best wins, None when
-    it is the plain nodes. The score settles what the estimates of eps cannot: a wall layer
-    whose flank looks like a front, or a layer too wide to need the map.
+    at ``SCORE_NODES`` of their nodes (the error estimate's measure), plus that of
+    ``forcing_of_t`` (phi_ss(P) of the profile, smoothing > 0: the smoothed phi hides the
+    forcing's layer, measured at D = 3, rate_scale 1e-3: phi's tail 8e-14 at 257 plain nodes,
+    the forcing's 4.6e-6); the best wins, None when it is the plain nodes. The score settles
+    what the estimates of eps cannot: a wall layer whose flank looks like a front, or a layer
+    too wide to need the map.
     """
     from ._levels import coefficient_tail
 
     density = model.density
     assert isinstance(density, CoupledDensity)
     q, _ = coupled_power(model)
-    phi_of_xi = lambda xi: phi_of_t(0.5 * T * xi)  # noqa: E731
-    candidates = [IDENTITY]
-    if model.dimension != 2.0 and density.smoothing == 0.0 and np.isfinite(A) and A > 0.0:
+    # The profiles whose fronts get a feature: phi, and the forcing where it is given (its
+    # transition where P falls through rate_scale far out is sharper than the smoothed phi's).
+    profiles = [lambda xi: phi_of_t(0.5 * T * xi)]
+    if forcing_of_t is not None:
+        profiles.append(lambda xi: forcing_of_t(0.5 * T * xi))
+    candidates, wall = [IDENTITY], None
+    if model.dimension != 2.0 and np.isfinite(A) and A > 0.0:
         eps = 2.0 * (A / density.rate_scale) ** (1.0 / (q * (2.0 - model.dimension))) / T
         if eps < 1.0:
             wall = (0.0, max(eps, MIN_WIDTH))
             candidates.append(NodeMap((wall,)))
-            beyond = _front(phi_of_xi, 10.0 * eps, density.delta_phi) if eps < 0.1 else None
-            if beyond is not None:
-                candidates.append(NodeMap((wall, beyond)))
-    front = _front(phi_of_xi, 0.0, density.delta_phi)
-    if front is not None:
-        candidates.append(NodeMap((front,)))
+            for profile in profiles if eps < 0.1 else ():
+                beyond = _front(profile, 10.0 * eps, density.delta_phi)
+                if beyond is not None:
+                    candidates.append(NodeMap((wall, beyond)))
+    fronts = [f for f in (_front(profile, 0.0, density.delta_phi) for profile in profiles)
+              if f is not None]
+    candidates.extend(NodeMap((front,)) for front in fronts)
     if density.smoothing > 0.0:
         for eps in _smoothed_wall_widths(density.smoothing, T, q):
-            wall = (0.0, eps)
-            candidates.append(NodeMap((wall,)))
-            if front is not None and front[0] > 10.0 * eps:
-                candidates.append(NodeMap((wall, front)))
+            bend = (0.0, eps)
+            candidates.append(NodeMap((bend,)))
+            candidates.extend(NodeMap((bend, front)) for front in fronts if front[0] > 10.0 * eps)
+            if wall is not None and eps > 10.0 * wall[1]:
+                candidates.append(NodeMap((wall, bend)))
     if len(candidates) == 1:
         return None
     eta = 2.0 * np.sin(0.5 * np.pi * np.arange(SCORE_NODES) / (SCORE_NODES - 1)) ** 2
     scores = []
     for candidate in candidates:
+        t = 0.5 * T * candidate.xi(eta)
         with np.errstate(all="ignore"):
-            values = np.asarray(phi_of_xi(candidate.xi(eta)), dtype=float)
-        scores.append(coefficient_tail(values) if np.all(np.isfinite(values)) else np.inf)
+            values = [np.asarray(phi_of_t(t), dtype=float)]
+            if forcing_of_t is not None:
+                values.append(np.asarray(forcing_of_t(t), dtype=float))
+        finite = all(np.all(np.isfinite(v)) for v in values)
+        scores.append(sum(coefficient_tail(v) for v in values) if finite else np.inf)
     best = candidates[int(np.argmin(scores))]
     return None if best.identity else best
 
@@ -573,6 +616,7 @@ def level_map(model: Model, T: float, level: Level) -> NodeMap | None:
     q, _ = coupled_power(model)
     density = model.density
     assert isinstance(density, CoupledDensity)
+    forcing_of_t = None
     if model.kernel == "flat" and density.smoothing == 0.0:
         def phi_of_t(t):
             return _local_root(model, np.asarray(t) ** q, level.A)
@@ -582,7 +626,27 @@ def level_map(model: Model, T: float, level: Level) -> NodeMap | None:
         grid = coupled_grid(level.n, kernel_size(model.kernel, level.n), model.dimension,
                             model.kernel, q, level.node_map)
         phi_of_t = node_interpolant(grid, level.phi, T)
-    return layer_map(model, T, level.A, phi_of_t)
+        if density.smoothing > 0.0:
+            forcing_of_t = _forcing(model, grid, level.A, phi_of_t)
+    return layer_map(model, T, level.A, phi_of_t, forcing_of_t)
+
+
+def _forcing(model: Model, grid: CoupledGrid, A: float, phi_of_t):
+    """t -> phi_ss(P(t)) with P = A r^(D-2) exp(r^(D-1) sum_j w_j ln p0(phi(u_j t))), r = t^q,
+    u_j = s_j^(1/q) (the grid's kernel rule): the forcing of the smoothed equation from the
+    profile ``phi_of_t``, evaluated anywhere (the interpolant of smooth phi is accurate where
+    that of phi_ss(P) is not)."""
+    density = model.density
+    assert isinstance(density, CoupledDensity)
+    u = grid.s ** (1.0 / grid.q)
+
+    def forcing(t):
+        t = np.asarray(t, dtype=float)
+        r = t**grid.q
+        mean = model.p0.log_p0(phi_of_t(t[..., None] * u)) @ grid.w
+        return density.phi_ss(A * r ** (model.dimension - 2.0) * np.exp(r ** (model.dimension - 1.0) * mean))
+
+    return forcing
 
 
 def map_note(level: Level) -> str:
@@ -776,10 +840,21 @@ def finish_coupled(method: str, model: Model, grid: OutputGrid, T: float, run: L
     q, _ = coupled_power(model)
     cgrid = coupled_grid(level.n, kernel_size(model.kernel, level.n), model.dimension,
                          model.kernel, q, level.node_map)
-    if run.status is Status.max_refinements:
-        tol_text = f"error estimate {run.estimate:.3g} at {level.n} nodes. "
+    density = model.density
+    assert isinstance(density, CoupledDensity)
+    status, estimate = run.status, run.estimate
+    if density.smoothing > 0.0 and level.ok:
+        # The round-off of the smoothed solve, with the factor 10 of the estimate's phi terms.
+        roundoff = smoothing_roundoff(cgrid, density.smoothing, T, level.phi - density.phi_inf)
+        estimate += 10.0 * roundoff
+        if status is Status.success and estimate > run.tolerance:
+            status = Status.max_refinements
+            tol_text = (f"error estimate {estimate:.3g} at {level.n} nodes, the round-off of "
+                        f"the smoothing operator ({roundoff:.3g} in phi) included. ")
+    if status is Status.max_refinements and not tol_text:
+        tol_text = f"error estimate {estimate:.3g} at {level.n} nodes. "
     note = f"; {level.note}" if level.note else ""
-    message = f"{tol_text}{run.status.value}{note} (route: {route}, {level.n} nodes)"
+    message = f"{tol_text}{status.value}{note} (route: {route}, {level.n} nodes)"
     P_nodes = level.P if level.P is not None else np.full(level.n, np.nan)
     velocity, rate, phi_at = dense_profiles(model, cgrid, T, level.phi, level.A, level.V, P_nodes)
     r_nodes = (0.5 * T * cgrid.xi) ** q
@@ -800,7 +875,7 @@ def finish_coupled(method: str, model: Model, grid: OutputGrid, T: float, run: L
         method=method, grid=grid, velocity=velocity, rate=rate, phi=phi_at,
         log_p0=model.p0.log_p0, A=level.A, r_scale=r_nodes[-1] / 40.0 ** (
             1.0 / (model.dimension - 1.0)),
-        status=run.status, message=message, error_estimate=run.estimate,
+        status=status, message=message, error_estimate=estimate,
         stats=Stats(evaluations=run.evaluations, nodes=level.n, iterations=run.iterations,
                     residual=level.residual),
         started=started,

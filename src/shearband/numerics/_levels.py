@@ -116,6 +116,8 @@ class LevelRun:
     levels: int
     iterations: int
     evaluations: int
+    tolerance: float = 0.0
+    """The tolerance (atol + rtol) the run was asked for."""
 
 
 def _need(n: int, est: float, decay: float, tol: float) -> int:
@@ -161,7 +163,7 @@ def run_levels(solve_level: Callable[[int, Level | None, NodeMap], Level], tol: 
             level, node_map, remaps, before_map = before_map, before_map.node_map, MAX_REMAPS, None
             n = level.n
         elif not level.ok:
-            return LevelRun(level, np.inf, level.status, count, iterations, evaluations)
+            return LevelRun(level, np.inf, level.status, count, iterations, evaluations, tol)
         est, decay = tail_estimate(level)
         declined = False
         if est > tol and nodes is None and remaps < MAX_REMAPS and (
@@ -174,9 +176,10 @@ def run_levels(solve_level: Callable[[int, Level | None, NodeMap], Level], tol: 
                 node_map, n = found, min(FIRST, max_nodes)
                 continue
         if est <= tol:
-            return LevelRun(level, est, Status.success, count, iterations, evaluations)
+            return LevelRun(level, est, Status.success, count, iterations, evaluations, tol)
         if nodes is not None or n >= max_nodes:
-            return LevelRun(level, est, Status.max_refinements, count, iterations, evaluations)
+            return LevelRun(level, est, Status.max_refinements, count, iterations, evaluations,
+                            tol)
         need = _need(n, est, decay, tol)
         if declined and n < REMAP_NEED:
             # No map from this level (its profile may be too coarse to show a front): look
