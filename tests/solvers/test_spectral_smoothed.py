@@ -1,0 +1,81 @@
+"""spectral and picard on smoothed 3-D flat-kernel coupled cells of the extended stability grid.
+
+Free-volume law (phi_ref = phi_inf = 0.60, phi_max = 0.64), flat kernel, D = 3. With smoothing > 0
+the forcing phi_ss(P) of smoothing^2 phi'' = phi - phi_ss(P) has a wall layer of ~rate_scale / A
+grains (P ~ A r) and a front where P falls through rate_scale in the band's tail; the smoothed
+phi hides both. References: scipy_bvp at rtol 1e-12 (its own adaptive mesh, no Chebyshev nodes),
+and the closed form at delta_phi = 0.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from shearband import Status
+from shearband.model import CoupledDensity, FreeVolumeP0, Model
+from shearband.numerics._coupled import coupled_grid, node_interpolant, smoothing_roundoff, truncation
+from shearband.numerics._map import IDENTITY
+from shearband.solvers import METHODS, OutputGrid
+from shearband.solvers import _spectral as spectral
+
+R = np.linspace(0.0, 6.0, 61)
+GRID = OutputGrid(r=tuple(R))
+TOL = 1e-10
+
+
+def _cell(p0: float, delta_phi: float, rate_scale: float, smoothing: float) -> Model:
+    law = FreeVolumeP0(p0_ref=p0, phi_ref=0.60, phi_max=0.64)
+    return Model(3.0, "flat", law, CoupledDensity(0.60, delta_phi, rate_scale, smoothing))
+
+
+@pytest.mark.parametrize("cell", [
+    (0.3, 0.01, 0.1, 2.0),    # main: max_refinements, estimate 4.9e-7 at 257 nodes, error 1e-9
+    (0.3, 0.05, 0.01, 0.5),   # main: max_refinements, estimate 2.1e-8 (the forcing's tail front)
+    (0.99, 0.05, 0.001, 2.0),  # main: max_refinements, estimate 6.2e-9 (the wall layer)
+])
+def test_smoothed_3d_cells_against_scipy_bvp(cell):
+    model = _cell(*cell)
+    grid = OutputGrid(r=tuple(np.linspace(0.0, 6.0 if cell[0] < 0.5 else 60.0, 61)))
+    ref = METHODS["scipy_bvp"](rtol=1e-12, atol=0.0).solve(model, grid)
+    assert ref.status is Status.success, ref.message
+    for name in ("spectral", "picard"):
+        sol = METHODS[name](rtol=TOL, atol=0.0).solve(model, grid)
+        assert sol.status is Status.success, (name, sol.message)
+        e_A = abs(sol.A / ref.A - 1.0) / TOL
+        e_V = float(np.max(np.abs(sol.V - ref.V))) / TOL
+        assert e_A <= 1.0 and e_V <= 1.0, (name, e_A, e_V, sol.stats.nodes)
+
+
+def test_smoothed_uniform_limit_is_the_closed_form_to_round_off():
+    # delta_phi = 0: phi = phi_inf exactly, V = p0^(r^2), A = -2 ln p0. On main spectral ended
+    # max_refinements (estimate 5.2e-7, A off by 1.3e-9 at 257 nodes) and picard at a fixed 385
+    # nodes was off by 2e-8 under an estimate of 1e-13: the smoothing rows acted on phi ~ 0.6.
+    model = _cell(0.3, 0.0, 0.1, 2.0)
+    A_exact = -2.0 * math.log(0.3)
+    V_exact = 0.3 ** (R**2)
+    runs = [METHODS["spectral"](rtol=TOL, atol=0.0)] + [
+        METHODS[name](nodes=385) for name in ("spectral", "picard")]
+    for solver in runs:
+        sol = solver.solve(model, GRID)
+        assert sol.status is Status.success, sol.message
+        assert abs(sol.A / A_exact - 1.0) <= 1e-13, (solver.name, sol.A)
+        assert float(np.max(np.abs(sol.V - V_exact))) <= 1e-13, solver.name
+    assert runs[0].solve(model, GRID).stats.nodes <= 65
+
+
+def test_roundoff_sample_against_the_measured_round_off():
+    # The phi of a plain 257-node level against the 193-node one (whose own discretisation error
+    # is below 1e-13 here) is round-off; the sample is of its size (measured 0.3x; 0.1x at 385
+    # nodes), and vanishes with the deviation from phi_inf.
+    model = _cell(0.3, 0.01, 0.1, 2.0)
+    T = truncation(model)
+    coarse = spectral._newton_level(model, T, 193, None, IDENTITY)
+    fine = spectral._newton_level(model, T, 257, None, IDENTITY)
+    grid = coupled_grid(257, 1, 3.0, "flat", 1.0)
+    phi_193 = node_interpolant(coupled_grid(193, 1, 3.0, "flat", 1.0), coarse.phi, T)
+    measured = float(np.max(np.abs(fine.phi - phi_193(0.5 * T * grid.xi))))
+    sample = smoothing_roundoff(grid, 2.0, T, fine.phi - 0.60)
+    assert 1e-14 < measured < 1e-11, measured
+    assert 0.1 <= sample / measured <= 10.0, (sample, measured)
+    assert smoothing_roundoff(grid, 2.0, T, np.zeros(257)) == 0.0
