@@ -94,6 +94,10 @@ NEWTON_RADII = 50
 KERNEL_BLOCK = 4096
 #: The ratio of successive wall-term widths tried for smoothing > 0 (``_smoothed_wall_widths``).
 WALL_LADDER = 3.0
+#: Smoothing > 0: the wall-layer widths tried, rate_scale / A times WALL_LADDER^k, k below this
+#: (a map at the layer width itself rounds off most: D = 3, p0 0.3, rate_scale 1e-3, 257 nodes,
+#: A off by 7.6e-10 at 1x, 3.1e-11 at 30x the layer width).
+WALL_WIDENINGS = 4
 #: Random-sign samples of :func:`smoothing_roundoff`, and their fixed seed (reproducible).
 ROUNDOFF_SAMPLES = 2
 ROUNDOFF_SEED = 20261215
@@ -491,11 +495,22 @@ def layer_map(model: Model, T: float, A: float, phi_of_t, forcing_of_t=None) -> 
         eps = 2.0 * (A / density.rate_scale) ** (1.0 / (q * (2.0 - model.dimension))) / T
         if eps < 1.0:
             wall = (0.0, max(eps, MIN_WIDTH))
-            candidates.append(NodeMap((wall,)))
-            for profile in profiles if eps < 0.1 else ():
-                beyond = _front(profile, 10.0 * eps, density.delta_phi)
-                if beyond is not None:
-                    candidates.append(NodeMap((wall, beyond)))
+            # Smoothed: wider wall maps too, and the forcing's front searched beyond its most
+            # dilated point (the layer's algebraic flank, slope ~ 1/r^2, hides it otherwise).
+            smoothed = density.smoothing > 0.0
+            widths = wall[1] * WALL_LADDER ** np.arange(WALL_WIDENINGS if smoothed else 1)
+            starts = [10.0 * eps] * len(profiles)
+            if smoothed and forcing_of_t is not None:
+                starts[-1] = max(starts[-1], _most_dilated(profiles[-1]))
+            beyond = [] if eps >= 0.1 else [
+                f for f in (_front(profile, start, density.delta_phi)
+                            for profile, start in zip(profiles, starts, strict=True))
+                if f is not None]
+            for width in widths[widths < 0.5 * MAP_WIDTH] if smoothed else widths:
+                layer = (0.0, float(width))
+                candidates.append(NodeMap((layer,)))
+                candidates.extend(NodeMap((layer, front)) for front in beyond
+                                  if front[0] > 10.0 * width)
     fronts = [f for f in (_front(profile, 0.0, density.delta_phi) for profile in profiles)
               if f is not None]
     candidates.extend(NodeMap((front,)) for front in fronts)
@@ -535,6 +550,14 @@ def _smoothed_wall_widths(smoothing: float, T: float, q: float) -> np.ndarray:
     first = max(2.0 * smoothing ** (1.0 / q) / T, MIN_WIDTH)
     count = int(np.floor(np.log(0.5 * MAP_WIDTH / first) / np.log(WALL_LADDER))) + 1
     return first * WALL_LADDER ** np.arange(max(count, 0))
+
+
+def _most_dilated(profile_of_xi) -> float:
+    """The xi in [0, 2] where the sampled profile is lowest (phi_ss(P) <= phi_inf: most dilated)."""
+    xi = np.linspace(0.0, 2.0, FRONT_SAMPLES)
+    with np.errstate(all="ignore"):
+        values = np.asarray(profile_of_xi(xi), dtype=float)
+    return float(xi[int(np.nanargmin(values))]) if np.any(np.isfinite(values)) else 0.0
 
 
 def _front(phi_of_xi, start: float, delta_phi: float) -> tuple[float, float] | None:
