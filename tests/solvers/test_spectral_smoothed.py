@@ -14,8 +14,8 @@ import pytest
 
 from shearband import Status
 from shearband.model import CoupledDensity, FreeVolumeP0, Model
-from shearband.numerics._coupled import coupled_grid, node_interpolant, smoothing_roundoff, truncation
-from shearband.numerics._map import IDENTITY
+from shearband.numerics._coupled import coupled_grid, smoothing_roundoff, truncation
+from shearband.numerics._map import NodeMap
 from shearband.solvers import METHODS, OutputGrid
 from shearband.solvers import _spectral as spectral
 
@@ -64,18 +64,21 @@ def test_smoothed_uniform_limit_is_the_closed_form_to_round_off():
     assert runs[0].solve(model, GRID).stats.nodes <= 65
 
 
-def test_roundoff_sample_against_the_measured_round_off():
-    # The phi of a plain 257-node level against the 193-node one (whose own discretisation error
-    # is below 1e-13 here) is round-off; the sample is of its size (measured 0.3x; 0.1x at 385
-    # nodes), and vanishes with the deviation from phi_inf.
-    model = _cell(0.3, 0.01, 0.1, 2.0)
+@pytest.mark.parametrize("widening", [1.0, 9.0])
+def test_roundoff_sample_against_the_measured_round_off(widening):
+    # D = 3, smoothing 2, p0 0.3, delta_phi 0.01, rate_scale 1e-3 at 257 nodes on a wall map of
+    # (widening x) the layer width 2 rate_scale / (A T): discretised to below 1e-12, so phi's
+    # error against scipy_bvp (rtol 1e-11: its 1e-12 runs out of mesh) is round-off, which the
+    # sample must be of the size of (measured: error 1.9e-10, 1.4e-11; samples 1.0e-10, 1.4e-11).
+    model = _cell(0.3, 0.01, 0.001, 2.0)
     T = truncation(model)
-    coarse = spectral._newton_level(model, T, 193, None, IDENTITY)
-    fine = spectral._newton_level(model, T, 257, None, IDENTITY)
-    grid = coupled_grid(257, 1, 3.0, "flat", 1.0)
-    phi_193 = node_interpolant(coupled_grid(193, 1, 3.0, "flat", 1.0), coarse.phi, T)
-    measured = float(np.max(np.abs(fine.phi - phi_193(0.5 * T * grid.xi))))
-    sample = smoothing_roundoff(grid, 2.0, T, fine.phi - 0.60)
-    assert 1e-14 < measured < 1e-11, measured
-    assert 0.1 <= sample / measured <= 10.0, (sample, measured)
+    node_map = NodeMap(((0.0, widening * 2.0 * 0.001 / 2.031 / T),))
+    grid = coupled_grid(257, 1, 3.0, "flat", 1.0, node_map)
+    ref = METHODS["scipy_bvp"](rtol=1e-11, atol=0.0).solve(model, OutputGrid(r=tuple(0.5 * T * grid.xi)))
+    assert ref.status is Status.success, ref.message
+    level = spectral._newton_level(model, T, 257, None, node_map)
+    picard = METHODS["picard"]()._level(model, T, 257, None, TOL, node_map)
+    measured = max(float(np.max(np.abs(phi - ref.phi))) for phi in (level.phi, picard.phi))
+    sample = smoothing_roundoff(grid, 2.0, T, level.phi - 0.60)
+    assert 0.2 <= sample / measured <= 5.0, (sample, measured)
     assert smoothing_roundoff(grid, 2.0, T, np.zeros(257)) == 0.0

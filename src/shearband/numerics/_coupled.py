@@ -25,6 +25,7 @@ the same equations.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -36,11 +37,10 @@ from .._result import Solution, Stats, Status
 from ..model import KERNELS, CoupledDensity, Model
 from ._chebyshev import (
     cc_nodes,
-    differentiation_matrix,
     interpolation_matrix,
     tail_integration_matrix,
 )
-from ._levels import Level, LevelRun
+from ._levels import Level, LevelRun, tail_estimate
 from ._map import IDENTITY, NodeMap
 from ._output import OutputGrid, finish
 from ._radial import TRUNCATION, radial_power
@@ -209,7 +209,7 @@ def coupled_grid(n: int, m: int, dimension: float, kernel: str, q: float,
     xi = node_map.xi(eta)
     s, w = coupled_kernel_rule(kernel, dimension, m, q)
     average = _kernel_average(n, xi, node_map, s, w, q)
-    cum, d1, d2 = tail_integration_matrix(n), differentiation_matrix(n, 1), differentiation_matrix(n, 2)
+    cum, (d1, d2) = tail_integration_matrix(n), _differentiation(n)
     if not node_map.identity:
         dh, d2h = node_map.dh(xi), node_map.dh(xi, 2)
         dxi = 1.0 / dh  # xi'(eta)
@@ -226,6 +226,34 @@ def coupled_grid(n: int, m: int, dimension: float, kernel: str, q: float,
         n=n, m=len(s), dimension=dimension, kernel=kernel, q=q, a=float(a), x=x, xi=xi,
         node_map=node_map, average=average, s=s, w=w, cum=cum, d1=d1, d2=d2, r_pow=r_pow,
     )
+
+
+@functools.lru_cache(maxsize=32)
+def _differentiation(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(D1, D2): first and second derivative at the n Chebyshev extreme points x_k = -cos(theta_k),
+    theta_k = pi k / (n - 1), of their interpolant, in the form that rounds least (Weideman &
+    Reddy, ACM TOMS 26, 2000): x_i - x_j = 2 sin((theta_i + theta_j) / 2) sin((theta_i - theta_j)
+    / 2) without cancellation, D1_ij = (c_i / c_j) / (x_i - x_j) (c = (2, 1, ..., 1, 2) (-1)^k),
+    D2_ij = 2 D1_ij (D1_ii - 1 / (x_i - x_j)), and every diagonal the negative sum of its row
+    (D 1 = 0 exactly). The same operators as ``_chebyshev.differentiation_matrix`` (from the
+    coefficients, whose entries round to ~n^2 eps of their size), which cost the smoothed
+    solves digits: a manufactured solution of smoothing^2 u'' - u = -f at 385 nodes solved to
+    5.8e-12 with those, 4e-14 with these (4.1e-10 and 7.4e-12 on a wall map of width 1.5e-3).
+    """
+    k = np.arange(n)
+    theta = np.pi * k / (n - 1)
+    dx = 2.0 * np.sin(0.5 * (theta[:, None] + theta[None, :])) * np.sin(0.5 * (theta[:, None] - theta[None, :]))
+    np.fill_diagonal(dx, 1.0)
+    c = np.where((k == 0) | (k == n - 1), 2.0, 1.0) * (-1.0) ** k
+    d1 = (c[:, None] / c[None, :]) / dx
+    np.fill_diagonal(d1, 0.0)
+    np.fill_diagonal(d1, -d1.sum(axis=1))
+    d2 = 2.0 * d1 * (np.diag(d1)[:, None] - 1.0 / dx)
+    np.fill_diagonal(d2, 0.0)
+    np.fill_diagonal(d2, -d2.sum(axis=1))
+    for arr in (d1, d2):
+        arr.setflags(write=False)
+    return d1, d2
 
 
 def _kernel_average(n: int, xi: np.ndarray, node_map: NodeMap, s: np.ndarray, w: np.ndarray,
@@ -382,12 +410,13 @@ def smoothing_roundoff(grid: CoupledGrid, smoothing: float, T: float,
     The solves work in deviations u = phi - phi_inf at the nodes. Applying the rows of L
     (:func:`smoothing_operator`, entries O(n^4), larger on a clustered map) to u rounds row i by
     about eps (|L| |u|)_i with an unknown sign, and the solution moves by L^-1 of that. The
-    estimate is the larger of ``ROUNDOFF_SAMPLES`` such images with fixed pseudo-random signs:
-    Skeel's worst case eps || |L^-1| |L| |u| || was 2x-9x above them and 1.3x-15x above the
-    errors of A on four smoothed 3-D cells (measured against scipy_bvp at rtol 1e-12), the
-    samples 0.1x-2x. Neither Newton's last step nor Picard's increment sees this: the rounding
-    is nearly the same at every iterate (D = 3, smoothing 2, p0 0.3, delta_phi 0.08,
-    rate_scale 0.01 on a wall map: picard's increments 1e-13, A off by 2.8e-10, the sample 3e-11).
+    estimate is the larger of ``ROUNDOFF_SAMPLES`` such images with fixed pseudo-random signs
+    (Skeel's worst case eps || |L^-1| |L| |u| || was 2x-9x above them). Picard's increment does
+    not see this rounding, which is nearly the same at every sweep: on a wall map (D = 3,
+    smoothing 2, p0 0.3, delta_phi 0.08, rate_scale 0.01) picard ended success with increments
+    of 1e-13 and A off by 2.8e-10. Measured against scipy_bvp (D = 3, smoothing 2, p0 0.3,
+    delta_phi 0.01, rate_scale 1e-3, 257 nodes on wall maps of 1x and 9x the layer width): phi's
+    errors 1.9e-10 and 1.4e-11, the samples 1.0e-10 and 1.4e-11.
     """
     from scipy.linalg import lu_factor, lu_solve
 
@@ -634,7 +663,6 @@ def level_map(model: Model, T: float, level: Level) -> NodeMap | None:
     of a smoothed front at p0 = 0.3 shows no front and its score picks a wall map that needs
     257 nodes where the front map needs 97).
     """
-    from ._levels import tail_estimate
 
     q, _ = coupled_power(model)
     density = model.density
@@ -867,9 +895,11 @@ def finish_coupled(method: str, model: Model, grid: OutputGrid, T: float, run: L
     assert isinstance(density, CoupledDensity)
     status, estimate = run.status, run.estimate
     if density.smoothing > 0.0 and level.ok:
-        # The round-off of the smoothed solve, with the factor 10 of the estimate's phi terms.
+        # The noise floor of phi is the larger of the solver's own (Newton's last step, which
+        # shows the same rounding where Newton stalls on it; Picard's increment, which does
+        # not) and the sampled round-off of the smoothed solve.
         roundoff = smoothing_roundoff(cgrid, density.smoothing, T, level.phi - density.phi_inf)
-        estimate += 10.0 * roundoff
+        estimate = tail_estimate(dataclasses.replace(level, floor=max(level.floor, roundoff)))[0]
         if status is Status.success and estimate > run.tolerance:
             status = Status.max_refinements
             tol_text = (f"error estimate {estimate:.3g} at {level.n} nodes, the round-off of "
