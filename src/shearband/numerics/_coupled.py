@@ -25,7 +25,6 @@ the same equations.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -418,13 +417,21 @@ def smoothing_roundoff(grid: CoupledGrid, smoothing: float, T: float,
     delta_phi 0.01, rate_scale 1e-3, 257 nodes on wall maps of 1x and 9x the layer width): phi's
     errors 1.9e-10 and 1.4e-11, the samples 1.0e-10 and 1.4e-11.
     """
-    from scipy.linalg import lu_factor, lu_solve
+    from scipy.linalg.lapack import dgetrf, dgetrs
 
     L = smoothing_operator(grid, smoothing, T)
     spread = np.abs(L) @ np.abs(deviation)
-    signs = np.random.default_rng(ROUNDOFF_SEED).choice([-1.0, 1.0], (grid.n, ROUNDOFF_SAMPLES))
-    images = lu_solve(lu_factor(L), spread[:, None] * signs)
+    lu, piv, _ = dgetrf(L)
+    images, _ = dgetrs(lu, piv, spread[:, None] * _roundoff_signs(grid.n))
     return float(np.finfo(float).eps * np.max(np.abs(images)))
+
+
+@functools.lru_cache(maxsize=16)
+def _roundoff_signs(n: int) -> np.ndarray:
+    """The fixed pseudo-random signs of :func:`smoothing_roundoff` at n nodes."""
+    signs = np.random.default_rng(ROUNDOFF_SEED).choice([-1.0, 1.0], (n, ROUNDOFF_SAMPLES))
+    signs.setflags(write=False)
+    return signs
 
 
 class _Evaluation:
@@ -899,7 +906,8 @@ def finish_coupled(method: str, model: Model, grid: OutputGrid, T: float, run: L
         # shows the same rounding where Newton stalls on it; Picard's increment, which does
         # not) and the sampled round-off of the smoothed solve.
         roundoff = smoothing_roundoff(cgrid, density.smoothing, T, level.phi - density.phi_inf)
-        estimate = tail_estimate(dataclasses.replace(level, floor=max(level.floor, roundoff)))[0]
+        # The estimate is 10 (tails + floor) (_levels.tail_estimate): the floor replaced.
+        estimate += 10.0 * max(roundoff - level.floor, 0.0)
         if status is Status.success and estimate > run.tolerance:
             status = Status.max_refinements
             tol_text = (f"error estimate {estimate:.3g} at {level.n} nodes, the round-off of "
