@@ -202,3 +202,28 @@ def test_run_levels_looks_again_after_a_declined_map():
     assert calls[:2] == [33, 129]
     assert looks[:2] == [33, 129]
     assert run.status is Status.max_refinements
+
+
+@pytest.mark.parametrize("failing_calls, status, expected", [
+    ((1,), Status.solver_failed, Status.success),  # retried once, at the next size
+    ((1, 2), Status.solver_failed, Status.solver_failed),  # one retry only
+    ((1,), Status.diverged, Status.diverged),  # not a matter of resolution: no retry
+])
+def test_run_levels_retries_a_failed_solve_once_at_the_next_size(failing_calls, status, expected):
+    from shearband.numerics._levels import SIZES
+
+    calls = []
+
+    def solve_level(n, previous, node_map):
+        ok = len(calls) not in failing_calls
+        calls.append((n, None if previous is None else previous.n))
+        level = _fake_level(n, node_map, ok=ok, tail=1e-2 if len(calls) == 1 else 1e-14)
+        level.status = status
+        return level
+
+    run = run_levels(solve_level, 1e-10, None, 257)
+    assert run.status is expected
+    assert len(calls) == 1 + len(failing_calls) + (expected is Status.success)
+    if len(calls) > 2:
+        # The retry: the next size up, from the same (first) level.
+        assert calls[2] == (SIZES[SIZES.index(calls[1][0]) + 1], 33), calls

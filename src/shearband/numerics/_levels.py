@@ -144,14 +144,16 @@ def run_levels(solve_level: Callable[[int, Level | None, NodeMap], Level], tol: 
     ``FIRST`` nodes on it, seeded with the level. At most ``MAX_REMAPS`` looks that return a map:
     the second sees the front where the first mapped level, with its better A, puts it. When a
     solve on an adopted map fails, the map is dropped and the run goes on from the level before
-    it (on its map) without further maps. With ``nodes`` fixed the nodes are the plain Chebyshev
-    points.
+    it (on its map) without further maps. A solve that fails (``solver_failed``) off a map is
+    retried once at the next size, from the same previous level. With ``nodes`` fixed the nodes
+    are the plain Chebyshev points.
     """
     n = nodes if nodes is not None else min(FIRST, max_nodes)
     previous, count, iterations, evaluations = None, 0, 0, 0
     node_map, remaps = IDENTITY, 0 if remap is not None else MAX_REMAPS
     # The last level before the current map was adopted, to go back to if the map fails.
     before_map: Level | None = None
+    retried = False
     while True:
         check_interrupt()
         level = solve_level(n, previous, node_map)
@@ -162,6 +164,15 @@ def run_levels(solve_level: Callable[[int, Level | None, NodeMap], Level], tol: 
             # A solve on the adopted map failed: drop the map, go on from the level before it.
             level, node_map, remaps, before_map = before_map, before_map.node_map, MAX_REMAPS, None
             n = level.n
+        elif (not level.ok and not retried and previous is not None and nodes is None
+              and level.status is Status.solver_failed and n < max_nodes):
+            # One retry at the next size from the same coarse level: a level too coarse to show
+            # a smoothed front can seed a solve that fails at n and converges at the next size
+            # (D = 2, p0 0.3, delta_phi 0.08, rate_scale 1e-3, smoothing 0.5: fails at 129
+            # nodes from 33, converges at 193).
+            retried = True
+            n = next(s for s in SIZES if s > n)
+            continue
         elif not level.ok:
             return LevelRun(level, np.inf, level.status, count, iterations, evaluations, tol)
         est, decay = tail_estimate(level)
