@@ -497,13 +497,14 @@ def layer_map(model: Model, T: float, A: float, phi_of_t, forcing_of_t=None) -> 
       pole where P = -rate_scale, at |t| = l = (A / rate_scale)^(1 / (q (2 - D))) on the
       imaginary axis of the collocation variable: the feature (xi = 0, eps = 2 l / T). With
       smoothing > 0 the forcing phi_ss(P) of phi'' = (phi - phi_ss(P)) / smoothing^2 has the
-      same pole, and phi inherits it; the ladder of :func:`_smoothed_wall_widths` is tried
-      alone and beside it;
+      same pole, and phi inherits it: widths eps WALL_LADDER^k (k < ``WALL_WIDENINGS``) are
+      tried, and the ladder of :func:`_smoothed_wall_widths` alone and beside the layer;
     - front: phi_of_t (the level's profile, or for the pointwise route the exact local root at
       A), and ``forcing_of_t`` where given, sampled on [0, 2], or beyond 10 eps of the wall
-      layer (the forcing's front: where P falls through rate_scale in the band's tail); at the largest |dphi/dxi| the
-      feature (xi_f, eps_f), eps_f half the half-width at half maximum of |dphi/dxi| (measured:
-      twice or half that needs more nodes for the same error), when eps_f < ``MAP_WIDTH`` / 2,
+      layer (the forcing's front, where P falls through rate_scale in the band's tail, beyond
+      the forcing's most dilated point too); at the largest |dphi/dxi| the feature
+      (xi_f, eps_f), eps_f half the half-width at half maximum of |dphi/dxi| (measured: twice
+      or half that needs more nodes for the same error), when eps_f < ``MAP_WIDTH`` / 2,
       the peak is inside the sampled range and phi changes across it by more than
       ``FRONT_CHANGE`` delta_phi;
     - the wall layer and the front beyond it together.
