@@ -36,11 +36,10 @@ from .._result import Solution, Stats, Status
 from ..model import KERNELS, CoupledDensity, Model
 from ._chebyshev import (
     cc_nodes,
-    differentiation_matrix,
     interpolation_matrix,
     tail_integration_matrix,
 )
-from ._levels import Level, LevelRun
+from ._levels import Level, LevelRun, tail_estimate
 from ._map import IDENTITY, NodeMap
 from ._output import OutputGrid, finish
 from ._radial import TRUNCATION, max_log_p0, radial_power
@@ -96,6 +95,13 @@ BAND_LEVELS = (0.5, math.exp(-1.0))
 KERNEL_BLOCK = 4096
 #: The ratio of successive wall-term widths tried for smoothing > 0 (``_smoothed_wall_widths``).
 WALL_LADDER = 3.0
+#: Smoothing > 0: the wall-layer widths tried, rate_scale / A times WALL_LADDER^k, k below this
+#: (a map at the layer width itself rounds off most: D = 3, p0 0.3, rate_scale 1e-3, 257 nodes,
+#: A off by 7.6e-10 at 1x, 3.1e-11 at 30x the layer width).
+WALL_WIDENINGS = 4
+#: Random-sign samples of :func:`smoothing_roundoff`, and their fixed seed (reproducible).
+ROUNDOFF_SAMPLES = 2
+ROUNDOFF_SEED = 20261215
 #: Bisection steps of the front sampler's local root (delta_phi / 2^16 ~ 1.5e-7 for 0.01), before
 #: two secant steps inside the last bracket (to round-off where the root is simple).
 LOCAL_BISECTIONS = 16
@@ -204,7 +210,7 @@ def coupled_grid(n: int, m: int, dimension: float, kernel: str, q: float,
     xi = node_map.xi(eta)
     s, w = coupled_kernel_rule(kernel, dimension, m, q)
     average = _kernel_average(n, xi, node_map, s, w, q)
-    cum, d1, d2 = tail_integration_matrix(n), differentiation_matrix(n, 1), differentiation_matrix(n, 2)
+    cum, (d1, d2) = tail_integration_matrix(n), _differentiation(n)
     if not node_map.identity:
         dh, d2h = node_map.dh(xi), node_map.dh(xi, 2)
         dxi = 1.0 / dh  # xi'(eta)
@@ -221,6 +227,34 @@ def coupled_grid(n: int, m: int, dimension: float, kernel: str, q: float,
         n=n, m=len(s), dimension=dimension, kernel=kernel, q=q, a=float(a), x=x, xi=xi,
         node_map=node_map, average=average, s=s, w=w, cum=cum, d1=d1, d2=d2, r_pow=r_pow,
     )
+
+
+@functools.lru_cache(maxsize=32)
+def _differentiation(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(D1, D2): first and second derivative at the n Chebyshev extreme points x_k = -cos(theta_k),
+    theta_k = pi k / (n - 1), of their interpolant, in the form that rounds least (Weideman &
+    Reddy, ACM TOMS 26, 2000): x_i - x_j = 2 sin((theta_i + theta_j) / 2) sin((theta_i - theta_j)
+    / 2) without cancellation, D1_ij = (c_i / c_j) / (x_i - x_j) (c = (2, 1, ..., 1, 2) (-1)^k),
+    D2_ij = 2 D1_ij (D1_ii - 1 / (x_i - x_j)), and every diagonal the negative sum of its row
+    (D 1 = 0 exactly). The same operators as ``_chebyshev.differentiation_matrix`` (from the
+    coefficients, whose entries round to ~n^2 eps of their size), which cost the smoothed
+    solves digits: a manufactured solution of smoothing^2 u'' - u = -f at 385 nodes solved to
+    5.8e-12 with those, 4e-14 with these (4.1e-10 and 7.4e-12 on a wall map of width 1.5e-3).
+    """
+    k = np.arange(n)
+    theta = np.pi * k / (n - 1)
+    dx = 2.0 * np.sin(0.5 * (theta[:, None] + theta[None, :])) * np.sin(0.5 * (theta[:, None] - theta[None, :]))
+    np.fill_diagonal(dx, 1.0)
+    c = np.where((k == 0) | (k == n - 1), 2.0, 1.0) * (-1.0) ** k
+    d1 = (c[:, None] / c[None, :]) / dx
+    np.fill_diagonal(d1, 0.0)
+    np.fill_diagonal(d1, -d1.sum(axis=1))
+    d2 = 2.0 * d1 * (np.diag(d1)[:, None] - 1.0 / dx)
+    np.fill_diagonal(d2, 0.0)
+    np.fill_diagonal(d2, -d2.sum(axis=1))
+    for arr in (d1, d2):
+        arr.setflags(write=False)
+    return d1, d2
 
 
 def _kernel_average(n: int, xi: np.ndarray, node_map: NodeMap, s: np.ndarray, w: np.ndarray,
@@ -313,10 +347,12 @@ def collocation_residual(phi: Any, mlp: Any, p0: Any, density: CoupledDensity, T
     rates = node_rates(phi, grid, p0, density, T, xp, mean_log_p0=mlp, profile=False)
     if not smoothed:
         return phi - rates.phi_target
+    # In deviations from phi_inf (L phi_inf = -w phi_inf, w = 0 on the boundary rows), so that
+    # the round-off of L's O(n^4) rows scales with phi - phi_inf, not with phi (see _newton).
     weight = smoothing_weight(grid, T)[1:-1]
-    rhs = xp.concatenate([xp.zeros(1), weight * rates.phi_target[1:-1],
-                          -xp.reshape(density.phi_inf, (1,))])
-    return smoothing_operator(grid, density.smoothing, T, xp) @ phi + rhs
+    zero = xp.zeros(1)
+    rhs = xp.concatenate([zero, weight * (rates.phi_target[1:-1] - density.phi_inf), zero])
+    return smoothing_operator(grid, density.smoothing, T, xp) @ (phi - density.phi_inf) + rhs
 
 
 def mean_log_p0_at_nodes(phi: Any, grid: CoupledGrid, p0: Any, xp: Any = np) -> Any:
@@ -367,6 +403,38 @@ def smoothing_operator(grid: CoupledGrid, smoothing: Any, T: Any, xp: Any = np) 
     # exp(-T / smoothing) (6e-7 for smoothing = 8 grains in the 3-D cases).
     far = smoothing * d1[-1:] / (q * T ** (q - 1.0)) + xp.eye(grid.n)[-1:]
     return xp.concatenate([wall, inner, far], axis=0)
+
+
+def smoothing_roundoff(grid: CoupledGrid, smoothing: float, T: float,
+                       deviation: np.ndarray) -> float:
+    """The round-off of phi in the smoothed collocation solve (a sample, not a bound).
+
+    The solves work in deviations u = phi - phi_inf at the nodes. Applying the rows of L
+    (:func:`smoothing_operator`, entries O(n^4), larger on a clustered map) to u rounds row i by
+    about eps (|L| |u|)_i with an unknown sign, and the solution moves by L^-1 of that. The
+    estimate is the larger of ``ROUNDOFF_SAMPLES`` such images with fixed pseudo-random signs
+    (Skeel's worst case eps || |L^-1| |L| |u| || was 2x-9x above them). Picard's increment does
+    not see this rounding, which is nearly the same at every sweep: on a wall map (D = 3,
+    smoothing 2, p0 0.3, delta_phi 0.08, rate_scale 0.01) picard ended success with increments
+    of 1e-13 and A off by 2.8e-10. Measured against scipy_bvp (D = 3, smoothing 2, p0 0.3,
+    delta_phi 0.01, rate_scale 1e-3, 257 nodes on wall maps of 1x and 9x the layer width): phi's
+    errors 1.9e-10 and 1.4e-11, the samples 1.0e-10 and 1.4e-11.
+    """
+    from scipy.linalg.lapack import dgetrf, dgetrs
+
+    L = smoothing_operator(grid, smoothing, T)
+    spread = np.abs(L) @ np.abs(deviation)
+    lu, piv, _ = dgetrf(L)
+    images, _ = dgetrs(lu, piv, spread[:, None] * _roundoff_signs(grid.n))
+    return float(np.finfo(float).eps * np.max(np.abs(images)))
+
+
+@functools.lru_cache(maxsize=16)
+def _roundoff_signs(n: int) -> np.ndarray:
+    """The fixed pseudo-random signs of :func:`smoothing_roundoff` at n nodes."""
+    signs = np.random.default_rng(ROUNDOFF_SEED).choice([-1.0, 1.0], (n, ROUNDOFF_SAMPLES))
+    signs.setflags(write=False)
+    return signs
 
 
 class _Evaluation:
@@ -425,59 +493,88 @@ def node_interpolant(grid: CoupledGrid, values: np.ndarray, T: float,
     return interpolant
 
 
-def layer_map(model: Model, T: float, A: float, phi_of_t) -> NodeMap | None:
+def layer_map(model: Model, T: float, A: float, phi_of_t, forcing_of_t=None) -> NodeMap | None:
     """A node map clustered at the wall layer and/or the steepest internal front (or None).
 
     Candidates:
 
-    - wall layer (D != 2, smoothing = 0): near the wall P ~ A r^(D-2), and phi_ss(P) has its
+    - wall layer (D != 2): near the wall P ~ A r^(D-2), and phi_ss(P) has its
       pole where P = -rate_scale, at |t| = l = (A / rate_scale)^(1 / (q (2 - D))) on the
-      imaginary axis of the collocation variable: the feature (xi = 0, eps = 2 l / T);
+      imaginary axis of the collocation variable: the feature (xi = 0, eps = 2 l / T). With
+      smoothing > 0 the forcing phi_ss(P) of phi'' = (phi - phi_ss(P)) / smoothing^2 has the
+      same pole, and phi inherits it: widths eps WALL_LADDER^k (k < ``WALL_WIDENINGS``) are
+      tried, and the ladder of :func:`_smoothed_wall_widths` alone and beside the layer;
     - front: phi_of_t (the level's profile, or for the pointwise route the exact local root at
-      A) sampled on [0, 2], or beyond 10 eps of the wall layer; at the largest |dphi/dxi| the
-      feature (xi_f, eps_f), eps_f half the half-width at half maximum of |dphi/dxi| (measured:
-      twice or half that needs more nodes for the same error), when eps_f < ``MAP_WIDTH`` / 2,
+      A), and ``forcing_of_t`` where given, sampled on [0, 2], or beyond 10 eps of the wall
+      layer (the forcing's front, where P falls through rate_scale in the band's tail, beyond
+      the forcing's most dilated point too); at the largest |dphi/dxi| the feature
+      (xi_f, eps_f), eps_f half the half-width at half maximum of |dphi/dxi| (measured: twice
+      or half that needs more nodes for the same error), when eps_f < ``MAP_WIDTH`` / 2,
       the peak is inside the sampled range and phi changes across it by more than
       ``FRONT_CHANGE`` delta_phi;
     - the wall layer and the front beyond it together.
 
     Each candidate and the plain nodes are scored by the Chebyshev coefficient tail of phi_of_t
-    at ``SCORE_NODES`` of their nodes (the error estimate's measure); the best wins, None when
-    it is the plain nodes. The score settles what the estimates of eps cannot: a wall layer
-    whose flank looks like a front, or a layer too wide to need the map.
+    at ``SCORE_NODES`` of their nodes (the error estimate's measure), plus that of
+    ``forcing_of_t`` (phi_ss(P) of the profile, smoothing > 0: the smoothed phi hides the
+    forcing's layer, measured at D = 3, rate_scale 1e-3: phi's tail 8e-14 at 257 plain nodes,
+    the forcing's 4.6e-6); the best wins, None when it is the plain nodes. The score settles
+    what the estimates of eps cannot: a wall layer whose flank looks like a front, or a layer
+    too wide to need the map.
     """
     from ._levels import coefficient_tail
 
     density = model.density
     assert isinstance(density, CoupledDensity)
     q, _ = coupled_power(model)
-    phi_of_xi = lambda xi: phi_of_t(0.5 * T * xi)  # noqa: E731
-    candidates = [IDENTITY]
-    if model.dimension != 2.0 and density.smoothing == 0.0 and np.isfinite(A) and A > 0.0:
+    # The profiles whose fronts get a feature: phi, and the forcing where it is given (its
+    # transition where P falls through rate_scale far out is sharper than the smoothed phi's).
+    profiles = [lambda xi: phi_of_t(0.5 * T * xi)]
+    if forcing_of_t is not None:
+        profiles.append(lambda xi: forcing_of_t(0.5 * T * xi))
+    candidates, wall = [IDENTITY], None
+    if model.dimension != 2.0 and np.isfinite(A) and A > 0.0:
         eps = 2.0 * (A / density.rate_scale) ** (1.0 / (q * (2.0 - model.dimension))) / T
         if eps < 1.0:
             wall = (0.0, max(eps, MIN_WIDTH))
-            candidates.append(NodeMap((wall,)))
-            beyond = _front(phi_of_xi, 10.0 * eps, density.delta_phi) if eps < 0.1 else None
-            if beyond is not None:
-                candidates.append(NodeMap((wall, beyond)))
-    front = _front(phi_of_xi, 0.0, density.delta_phi)
-    if front is not None:
-        candidates.append(NodeMap((front,)))
+            # Smoothed: wider wall maps too, and the forcing's front searched beyond its most
+            # dilated point (the layer's algebraic flank, slope ~ 1/r^2, hides it otherwise).
+            smoothed = density.smoothing > 0.0
+            widths = wall[1] * WALL_LADDER ** np.arange(WALL_WIDENINGS if smoothed else 1)
+            starts = [10.0 * eps] * len(profiles)
+            if smoothed and forcing_of_t is not None:
+                starts[-1] = max(starts[-1], _most_dilated(profiles[-1]))
+            beyond = [] if eps >= 0.1 else [
+                f for f in (_front(profile, start, density.delta_phi)
+                            for profile, start in zip(profiles, starts, strict=True))
+                if f is not None]
+            for width in widths[widths < 0.5 * MAP_WIDTH] if smoothed else widths:
+                layer = (0.0, float(width))
+                candidates.append(NodeMap((layer,)))
+                candidates.extend(NodeMap((layer, front)) for front in beyond
+                                  if front[0] > 10.0 * width)
+    fronts = [f for f in (_front(profile, 0.0, density.delta_phi) for profile in profiles)
+              if f is not None]
+    candidates.extend(NodeMap((front,)) for front in fronts)
     if density.smoothing > 0.0:
         for eps in _smoothed_wall_widths(density.smoothing, T, q):
-            wall = (0.0, eps)
-            candidates.append(NodeMap((wall,)))
-            if front is not None and front[0] > 10.0 * eps:
-                candidates.append(NodeMap((wall, front)))
+            bend = (0.0, eps)
+            candidates.append(NodeMap((bend,)))
+            candidates.extend(NodeMap((bend, front)) for front in fronts if front[0] > 10.0 * eps)
+            if wall is not None and eps > 10.0 * wall[1]:
+                candidates.append(NodeMap((wall, bend)))
     if len(candidates) == 1:
         return None
     eta = 2.0 * np.sin(0.5 * np.pi * np.arange(SCORE_NODES) / (SCORE_NODES - 1)) ** 2
     scores = []
     for candidate in candidates:
+        t = 0.5 * T * candidate.xi(eta)
         with np.errstate(all="ignore"):
-            values = np.asarray(phi_of_xi(candidate.xi(eta)), dtype=float)
-        scores.append(coefficient_tail(values) if np.all(np.isfinite(values)) else np.inf)
+            values = [np.asarray(phi_of_t(t), dtype=float)]
+            if forcing_of_t is not None:
+                values.append(np.asarray(forcing_of_t(t), dtype=float))
+        finite = all(np.all(np.isfinite(v)) for v in values)
+        scores.append(sum(coefficient_tail(v) for v in values) if finite else np.inf)
     best = candidates[int(np.argmin(scores))]
     return None if best.identity else best
 
@@ -495,6 +592,14 @@ def _smoothed_wall_widths(smoothing: float, T: float, q: float) -> np.ndarray:
     first = max(2.0 * smoothing ** (1.0 / q) / T, MIN_WIDTH)
     count = int(np.floor(np.log(0.5 * MAP_WIDTH / first) / np.log(WALL_LADDER))) + 1
     return first * WALL_LADDER ** np.arange(max(count, 0))
+
+
+def _most_dilated(profile_of_xi) -> float:
+    """The xi in [0, 2] where the sampled profile is lowest (phi_ss(P) <= phi_inf: most dilated)."""
+    xi = np.linspace(0.0, 2.0, FRONT_SAMPLES)
+    with np.errstate(all="ignore"):
+        values = np.asarray(profile_of_xi(xi), dtype=float)
+    return float(xi[int(np.nanargmin(values))]) if np.any(np.isfinite(values)) else 0.0
 
 
 def _front(phi_of_xi, start: float, delta_phi: float) -> tuple[float, float] | None:
@@ -587,11 +692,11 @@ def level_map(model: Model, T: float, level: Level) -> NodeMap | None:
     of a smoothed front at p0 = 0.3 shows no front and its score picks a wall map that needs
     257 nodes where the front map needs 97).
     """
-    from ._levels import tail_estimate
 
     q, _ = coupled_power(model)
     density = model.density
     assert isinstance(density, CoupledDensity)
+    forcing_of_t = None
     if model.kernel == "flat" and density.smoothing == 0.0:
         def phi_of_t(t):
             return _local_root(model, np.asarray(t) ** q, level.A)
@@ -601,7 +706,27 @@ def level_map(model: Model, T: float, level: Level) -> NodeMap | None:
         grid = coupled_grid(level.n, kernel_size(model.kernel, level.n), model.dimension,
                             model.kernel, q, level.node_map)
         phi_of_t = node_interpolant(grid, level.phi, T)
-    return layer_map(model, T, level.A, phi_of_t)
+        if density.smoothing > 0.0:
+            forcing_of_t = _forcing(model, grid, level.A, phi_of_t)
+    return layer_map(model, T, level.A, phi_of_t, forcing_of_t)
+
+
+def _forcing(model: Model, grid: CoupledGrid, A: float, phi_of_t):
+    """t -> phi_ss(P(t)) with P = A r^(D-2) exp(r^(D-1) sum_j w_j ln p0(phi(u_j t))), r = t^q,
+    u_j = s_j^(1/q) (the grid's kernel rule): the forcing of the smoothed equation from the
+    profile ``phi_of_t``, evaluated anywhere (the interpolant of smooth phi is accurate where
+    that of phi_ss(P) is not)."""
+    density = model.density
+    assert isinstance(density, CoupledDensity)
+    u = grid.s ** (1.0 / grid.q)
+
+    def forcing(t):
+        t = np.asarray(t, dtype=float)
+        r = t**grid.q
+        mean = model.p0.log_p0(phi_of_t(t[..., None] * u)) @ grid.w
+        return density.phi_ss(A * r ** (model.dimension - 2.0) * np.exp(r ** (model.dimension - 1.0) * mean))
+
+    return forcing
 
 
 def map_note(level: Level) -> str:
@@ -824,10 +949,24 @@ def finish_coupled(method: str, model: Model, grid: OutputGrid, T: float, run: L
     q, _ = coupled_power(model)
     cgrid = coupled_grid(level.n, kernel_size(model.kernel, level.n), model.dimension,
                          model.kernel, q, level.node_map)
-    if run.status is Status.max_refinements:
-        tol_text = f"error estimate {run.estimate:.3g} at {level.n} nodes. "
+    density = model.density
+    assert isinstance(density, CoupledDensity)
+    status, estimate = run.status, run.estimate
+    if density.smoothing > 0.0 and level.ok:
+        # The noise floor of phi is the larger of the solver's own (Newton's last step, which
+        # shows the same rounding where Newton stalls on it; Picard's increment, which does
+        # not) and the sampled round-off of the smoothed solve.
+        roundoff = smoothing_roundoff(cgrid, density.smoothing, T, level.phi - density.phi_inf)
+        # The estimate is 10 (tails + floor) (_levels.tail_estimate): the floor replaced.
+        estimate += 10.0 * max(roundoff - level.floor, 0.0)
+        if status is Status.success and estimate > run.tolerance:
+            status = Status.max_refinements
+            tol_text = (f"error estimate {estimate:.3g} at {level.n} nodes, the round-off of "
+                        f"the smoothing operator ({roundoff:.3g} in phi) included. ")
+    if status is Status.max_refinements and not tol_text:
+        tol_text = f"error estimate {estimate:.3g} at {level.n} nodes. "
     note = f"; {level.note}" if level.note else ""
-    message = f"{tol_text}{run.status.value}{note} (route: {route}, {level.n} nodes)"
+    message = f"{tol_text}{status.value}{note} (route: {route}, {level.n} nodes)"
     P_nodes = level.P if level.P is not None else np.full(level.n, np.nan)
     dense = _DenseProfiles(model, cgrid, T, level.phi, level.A, level.V, P_nodes)
     velocity, rate, phi_at = dense.velocity, dense.rate, dense.phi
@@ -843,7 +982,7 @@ def finish_coupled(method: str, model: Model, grid: OutputGrid, T: float, run: L
         method=method, grid=grid, velocity=velocity, rate=rate, phi=phi_at,
         log_p0=model.p0.log_p0, A=level.A, r_scale=r_nodes[-1] / 40.0 ** (
             1.0 / (model.dimension - 1.0)),
-        status=run.status, message=message, error_estimate=run.estimate,
+        status=status, message=message, error_estimate=estimate,
         stats=Stats(evaluations=run.evaluations, nodes=level.n, iterations=run.iterations,
                     residual=level.residual),
         started=started,
