@@ -37,10 +37,17 @@ class ScipyBVP(AbstractSolver):
                         with phi the root of the local equation at each r (``local_phi``).
 
     P = A r^(D-2) exp(r^(D-1) sum_j w_j ln p0(phi(s_j r))). The flat kernel is local (phi(r) is
-    the state). A nonlocal kernel needs phi at s r < r, which a BVP right-hand side cannot see,
-    so the kernel average uses the previous outer iterate's phi (a spline of the last
-    ``solve_bvp`` solution) and the outer loop repeats until phi changes by less than
-    1e-3 (atol + rtol): a Picard iteration whose inner step is the BVP solve.
+    the state). A kernel with w = 1 (``uniform``, and ``hemisphere`` at D = 3) is local too once
+    its integral is a state: ln Pi = r^(D-1) (1/r) Integral_0^r ln p0(phi(u)) du = r^(D-2) L(r),
+
+        L' = ln p0(phi),  L(0) = 0,  P = A r^(D-2) exp(r^(D-2) L)   (L dimensionless x d_g)
+
+    so those kernels are one BVP solve with L beside V (and phi, psi), no kernel rule and no
+    outer loop. Any other nonlocal kernel (the D = 2 hemisphere) needs phi at s r < r, which a
+    BVP right-hand side cannot see, so the kernel average uses the previous outer iterate's phi
+    (a spline of the last ``solve_bvp`` solution; the average is computed once per mesh and
+    profile and reused by solve_bvp's repeated calls) and the outer loop repeats until phi
+    changes by less than 1e-3 (atol + rtol): a Picard iteration whose inner step is the BVP solve.
 
     Truncation: R = 40^(1/(D-1)) (-1/ln p0_max)^(1/(D-1)), the widest band scale the density
     allows ((-1/ln p0)^(1/(D-1)), ln p0_max the least negative ln p0 over
@@ -59,7 +66,7 @@ class ScipyBVP(AbstractSolver):
     at tight tolerances (thousands of mesh nodes) and limited to D >= 2 (P is singular at the
     wall for D < 2).
 
-    Kernel rule (nonlocal kernels): a Gauss rule of 65 nodes in s, doubled after the halving, on
+    Kernel rule (nonlocal kernels other than w = 1): a Gauss rule of 65 nodes in s, doubled after the halving, on
     the last mesh, until A (relative) and V change by at most atol + rtol; the estimate is the
     sum of that change and the halving's. (65 nodes miss the rate_scale layer at the wall by
     7.6e-9 in A at D = 3, p0 = 0.3, rate_scale = 0.01, which no mesh refinement sees.) A rule
@@ -99,7 +106,10 @@ class ScipyBVP(AbstractSolver):
         D, tol = model.dimension, self.atol + self.rtol
         R = truncation_radius(model)
         smoothed, local = density.smoothing > 0.0, model.kernel == "flat"
-        n_kernel = kernel_size(model.kernel, 129)
+        # w = 1: the kernel average is the state L / r (see the docstring), no outer loop.
+        integral = model.kernel == "uniform" or (model.kernel == "hemisphere" and D == 3.0)
+        outer_loop = not (local or integral)
+        n_kernel = kernel_size(model.kernel, 129) if outer_loop else 1
         log_p0 = model.p0.log_p0
 
         # A profile jumping between the branches of a non-unique local root is discontinuous,
@@ -113,31 +123,57 @@ class ScipyBVP(AbstractSolver):
         mesh = R * np.linspace(0.0, 1.0, 201) ** 1.5
         V0 = np.exp(-A0 / (D - 1.0) * mesh ** (D - 1.0))
         phi0 = density.phi_ss(A0 * mesh ** (D - 2.0) * V0)
+        L0 = mesh * float(log_p0(np.float64(density.phi_inf)))
 
         def rate(r, mean_log, A):
             return A * r ** (D - 2.0) * np.exp(r ** (D - 1.0) * mean_log)
 
+        def rate_L(r, L, A):
+            """P from the state L = Integral_0^r ln p0(phi): ln Pi = r^(D-2) L (w = 1)."""
+            return A * r ** (D - 2.0) * np.exp(r ** (D - 2.0) * L)
+
         phi_prev = _Profile(mesh, phi0, density.phi_inf)
-        state = {"phi_prev": phi_prev, "kernel": kernel_nodes(model.kernel, D, n_kernel)}
+        state = {"phi_prev": phi_prev, "kernel": kernel_nodes(model.kernel, D, n_kernel),
+                 "means": {}}
 
         def mean_log_p0(r, phi_here):
             if local:
                 return log_p0(phi_here)
-            s, w = state["kernel"]
-            return log_p0(state["phi_prev"](r[:, None] * s)) @ w
+            # solve_bvp evaluates fun on the same mesh and midpoints at every Newton step: the
+            # average over (mesh x kernel rule) points is computed once per profile and rule.
+            means, key = state["means"], r.tobytes()
+            if key not in means:
+                if len(means) >= 8:
+                    means.clear()
+                s, w = state["kernel"]
+                means[key] = log_p0(state["phi_prev"](r[:, None] * s)) @ w
+            return means[key]
 
         if smoothed:
             ell2 = density.smoothing**2
 
             def fun(r, y, p):
+                if integral:
+                    P = rate_L(r, y[3], p[0])
+                    return np.vstack([-P, y[2], (y[1] - density.phi_ss(P)) / ell2, log_p0(y[1])])
                 P = rate(r, mean_log_p0(r, y[1]), p[0])
                 return np.vstack([-P, y[2], (y[1] - density.phi_ss(P)) / ell2])
 
             def bc(ya, yb, p):
-                return np.array([ya[0] - 1.0, yb[0], ya[2],
-                                 density.smoothing * yb[2] + yb[1] - density.phi_inf])
+                ends = [ya[0] - 1.0, yb[0], ya[2], density.smoothing * yb[2] + yb[1] - density.phi_inf]
+                return np.array([*ends, ya[3]] if integral else ends)
 
-            y0 = np.vstack([V0, phi0, np.gradient(phi0, mesh)])
+            y0 = np.vstack([V0, phi0, np.gradient(phi0, mesh), *([L0] if integral else [])])
+            fun_jac = None
+        elif integral:
+            def fun(r, y, p):
+                P = rate_L(r, y[1], p[0])
+                return np.vstack([-P, log_p0(density.phi_ss(P))])
+
+            def bc(ya, yb, p):
+                return np.array([ya[0] - 1.0, yb[0], ya[1]])
+
+            y0 = np.vstack([V0, L0])
             fun_jac = None
         else:
             def phi_of(r, A):
@@ -170,14 +206,14 @@ class ScipyBVP(AbstractSolver):
                 if sol.status != 0:
                     return sol, outer, _STATUS.get(sol.status, Status.solver_failed), (
                         f"solve_bvp status {sol.status} at tol {bvp_tol:.3g}: {sol.message}")
-                if local:
+                if not outer_loop:
                     return sol, outer, Status.success, ""
                 # Outer iteration on the phi profile seen by the nonlocal kernel average.
                 P_new = rate(sol.x, mean_log_p0(sol.x, None), sol.p[0])
                 phi_new = sol.y[1] if smoothed else density.phi_ss(P_new)
                 change = float(np.max(np.abs(phi_new - state["phi_prev"](sol.x))))
                 changes.append(change)
-                state["phi_prev"] = _Profile(sol.x, phi_new, density.phi_inf)
+                state["phi_prev"], state["means"] = _Profile(sol.x, phi_new, density.phi_inf), {}
                 mesh, y0, A0 = sol.x, sol.y, sol.p[0]
                 if change <= 1e-3 * tol:
                     return sol, outer, Status.success, ""
@@ -223,7 +259,7 @@ class ScipyBVP(AbstractSolver):
         # its first node exceeds the layer's width. So a nonlocal kernel's rule is doubled, on the
         # last mesh (warm-started), until A and V change by at most atol + rtol.
         mesh_est, change = est, np.inf
-        while status is Status.success and not local:
+        while status is Status.success and outer_loop:
             n_kernel = state["kernel"][0].size
             if 2 * n_kernel > self.max_kernel_nodes:
                 what = (f"changes V by {change:.3g} > atol + rtol = {tol:.3g}" if np.isfinite(change)
@@ -233,7 +269,7 @@ class ScipyBVP(AbstractSolver):
                     f"(max_kernel_nodes = {self.max_kernel_nodes})")
                 break
             coarse = (sol.p[0], sol.sol(check)[0])
-            state["kernel"] = kernel_nodes(model.kernel, D, 2 * n_kernel)
+            state["kernel"], state["means"] = kernel_nodes(model.kernel, D, 2 * n_kernel), {}
             sol, outer, status, note = level(bvp_tol, sol.x, sol.y, sol.p[0])
             outer_total += outer
             if status is not Status.success:
@@ -267,10 +303,17 @@ class ScipyBVP(AbstractSolver):
                 return local_phi(model, np.minimum(r, R), A)
             return density.phi_ss(rate_at(r))
 
+        L_end = float(sol.y[-1, -1])
+
         def rate_at(r):
             r = np.asarray(r, dtype=float)
             if local:
                 m = log_p0(local_phi(model, r, A) if not smoothed else final_phi(r))
+            elif integral:
+                # Beyond R, phi = phi_inf to within e^-40 delta_phi: L grows at ln p0(phi_inf).
+                L = np.where(r <= R, sol.sol(np.minimum(r, R))[-1],
+                             L_end + (r - R) * float(log_p0(np.float64(density.phi_inf))))
+                return rate_L(r, L, A)
             else:
                 m = log_p0(phi_frozen(r[..., None] * s)) @ w
             return rate(r, m, A)
