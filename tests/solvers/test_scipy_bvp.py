@@ -1,7 +1,10 @@
 """scipy_bvp: closed form, agreement with spectral and picard, solve_bvp failure statuses."""
 
+import dataclasses
+
 import numpy as np
 import pytest
+from scipy.integrate import quad
 
 from shearband import Status
 from shearband.model import CoupledDensity, FreeVolumeP0, Model
@@ -47,23 +50,30 @@ def _layer_model(kernel: str) -> Model:
                  CoupledDensity(0.6, 0.05, 0.01, 0.0))
 
 
-@pytest.mark.parametrize("kernel", ["uniform", "hemisphere"])
-def test_kernel_rule_sees_the_rate_scale_layer(kernel):
-    # The 65-node kernel rule alone missed the layer by 1.3e-7 in A, under an estimate of 9e-9
-    # that mesh halving cannot raise; the rule is now refined until A and V stop changing.
-    model = _layer_model(kernel)
+@pytest.mark.parametrize("rtol", [1e-8, 1e-10])
+@pytest.mark.parametrize(("kernel", "rate_scale"), [("uniform", 0.01), ("hemisphere", 0.01),
+                                                    ("hemisphere", 0.001)])
+def test_w_one_kernels_resolve_the_rate_scale_layer(kernel, rate_scale, rtol):
+    # w = 1 kernels carry L = Integral_0^r ln p0(phi) as a state: the mesh refinement sees the
+    # layer of phi_ss(P) at r ~ rate_scale / A. (A 65-node kernel rule missed it by 1.3e-7 in A
+    # under an estimate of 9e-9; the refined rule then took 56-770 s a cell at rate_scale 1e-3.)
+    model = dataclasses.replace(_layer_model(kernel), density=CoupledDensity(0.6, 0.05, rate_scale, 0.0))
     A_ref, R, V_ref = local_3d_reference(model)
-    rtol = 1e-8
     sol = METHODS["scipy_bvp"](rtol=rtol).solve(model, GRID)
     assert sol.status is Status.success, sol.message
     r = np.linspace(0.0, R, 401)
     err = max(abs(sol.A / A_ref - 1.0), float(np.max(np.abs(sol.velocity(r) - V_ref(r)))))
     assert err / rtol <= 1.0
     assert err <= sol.error_estimate
+    # The dense rate (from L on the mesh) is the density of the fracture positions.
+    mass = quad(sol.rate, 0.0, R, limit=400, epsabs=0.0, epsrel=1e-13)[0]
+    assert abs(mass - 1.0) / rtol <= 1.0
 
 
 def test_kernel_rule_limit_is_reported():
-    sol = METHODS["scipy_bvp"](rtol=1e-8, max_kernel_nodes=100).solve(_layer_model("uniform"), GRID)
+    # The D = 2 hemisphere (w singular at s = 1) keeps the Gauss rule and its doubling.
+    model = dataclasses.replace(_layer_model("hemisphere"), dimension=2.0)
+    sol = METHODS["scipy_bvp"](rtol=1e-8, max_kernel_nodes=100).solve(model, GRID)
     assert sol.status is Status.max_refinements
     assert "max_kernel_nodes = 100" in sol.message and "unchecked" in sol.message
     with pytest.raises(ValueError, match="max_kernel_nodes = 0"):

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from shearband import Status
+from shearband.model import CoupledDensity, FreeVolumeP0, Model
 from shearband.numerics._shooting import shooting_unsupported, solve_coupled_shooting
 from shearband.solvers import METHODS
 
@@ -52,3 +53,32 @@ def test_unsupported_without_smoothing_or_with_a_weighted_kernel():
     assert "no ODE for phi" in shooting_unsupported(case("dilatancy_coupled_3d").model)
     two_d = case("dilatancy_coupled_2d", density__smoothing=2.0)
     assert "kernel" in shooting_unsupported(two_d.model)
+
+
+def test_hopeless_growth_is_refused_before_integrating():
+    # smoothing = 0.5 over R ~ 60 (p0 = 0.99 at 3-D): exp(R / smoothing) ~ e^118 carries round-off
+    # of phi(0) far past any tolerance; the run ended nonfinite or unstable after 4-45 s.
+    c = case("dilatancy_coupled_smoothed_3d", density__smoothing=0.5)
+    sol = solve_coupled_shooting(c.model, GRID, rtol=1e-10)
+    assert sol.status is Status.unstable and not sol.success
+    assert "refused before integrating" in sol.message and "exp(R/smoothing)" in sol.message
+    assert sol.stats.iterations == 0 and np.all(np.isnan(sol.V)) and np.isnan(sol.A)
+
+
+@pytest.mark.slow  # compiles the flat-kernel shooter
+@pytest.mark.parametrize(("p0", "delta_phi", "rate_scale", "smoothing", "rtol"),
+                         [(0.3, 0.01, 1.0, 0.5, 1e-10), (0.99, 0.0, 0.1, 2.0, 1e-6)])
+def test_measured_gain_is_the_growing_mode_the_refusal_assumes(p0, delta_phi, rate_scale, smoothing,
+                                                               rtol):
+    # Below the refusal threshold the shooting runs and measures its gain G (the Jacobian of the
+    # far-end conditions in phi(0)); the refusal assumes G ~ exp(R / smoothing). Measured:
+    # 4.33e4 against e^10.8 = 4.9e4, 1.98e9 against e^21.4 = 1.97e9.
+    import re
+
+    model = Model(3.0, "flat", FreeVolumeP0(p0_ref=p0, phi_ref=0.6, phi_max=0.64),
+                  CoupledDensity(0.6, delta_phi, rate_scale, smoothing))
+    sol = solve_coupled_shooting(model, GRID, rtol=rtol)
+    assert sol.status is Status.unstable, sol.message
+    growth = float(re.search(r"exp\(R/smoothing\) = exp\(([-\d.e+]+)\)", sol.message).group(1))
+    gain = float(re.search(r"move by ([-\d.e+]+)", sol.message).group(1))
+    assert 0.5 * np.exp(growth) <= gain <= 2.0 * np.exp(growth)

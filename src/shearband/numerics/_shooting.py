@@ -7,6 +7,7 @@ Not a registered method by itself: the ``diffrax`` solver dispatches coupled mod
 from __future__ import annotations
 
 import functools
+import math
 import time
 from typing import Any
 
@@ -26,6 +27,9 @@ SHOOTING_SOLVERS = ("Tsit5", "Dopri8")
 SAFETY = 100.0
 #: The tightest step-control tolerance the shooting uses.
 ODE_RTOL_FLOOR = 1e-14
+#: Refused before integrating when exp(R / smoothing) eps phi_inf (round-off of phi(0) carried to
+#: R by the growing mode, a floor of the error) exceeds the tolerance by this factor (see below).
+REFUSE_FACTOR = 1e3
 
 
 def shooting_unsupported(model: Model) -> str | None:
@@ -87,8 +91,13 @@ def solve_coupled_shooting(model: Model, grid: OutputGrid, rtol: float = 1e-10,
     of phi_0 (G from the shooting Jacobian): when G * eps * phi_0 (round-off of phi_0 carried to
     R) exceeds the tolerance, when the root find stops above tol / 100 or when the integration
     blows up, the result is ``Status.unstable`` (or ``nonfinite``) with a message, and arrays of
-    NaN. The growing mode amplifies the integration error the same way, so the step-control
-    tolerance is tightened (to at most 1e-14) until G * ode_rtol * phi_0 <= (rtol + atol) / 10.
+    NaN. Beyond the band phi'' = (phi - phi_inf) / smoothing^2, so G >= ~exp(R / smoothing)
+    (measured on the stability grid: G = 0.88-1.0 x exp(R / smoothing) for R / smoothing from 10.8
+    to 41); where exp(R / smoothing) eps phi_inf > ``REFUSE_FACTOR`` (atol + rtol), no step
+    control can succeed, and the run is refused as ``unstable`` before any integration (it took
+    4-45 s of JIT compile and integration to end ``nonfinite`` or ``unstable``). The growing
+    mode amplifies the integration error the same way, so the step-control tolerance is
+    tightened (to at most 1e-14) until G * ode_rtol * phi_0 <= (rtol + atol) / 10.
     Order: that of the Runge-Kutta pair (5 or 8) under step control. Error estimate:
     (rtol + atol) / 100 + G (eps + ode_rtol) phi_0.
 
@@ -100,11 +109,15 @@ def solve_coupled_shooting(model: Model, grid: OutputGrid, rtol: float = 1e-10,
         raise ValueError(f"{method}: {reason}")
     if solver not in SHOOTING_SOLVERS:
         raise ValueError(f"{method}: solver = {solver!r}: expected one of {SHOOTING_SOLVERS}")
-    jax, jnp = jax_modules()
     density = model.density
     assert isinstance(density, CoupledDensity)
     tol = rtol + atol
     R = _domain(model, tol)
+    growth = R / density.smoothing
+    floor = math.exp(min(growth, 700.0)) * np.finfo(float).eps * density.phi_inf
+    if floor > REFUSE_FACTOR * tol:
+        return _refused(model, grid, method, solver, R, growth, floor, tol, start)
+    jax, jnp = jax_modules()
     params = model_params(model, truncation(model))
     shoot = _shooter(model.dimension, _local_kernel(model), type(model.p0), solver, max_steps)
     D = model.dimension
@@ -131,7 +144,6 @@ def solve_coupled_shooting(model: Model, grid: OutputGrid, rtol: float = 1e-10,
         x0 = jnp.asarray(x)
     eps_growth = gain * (np.finfo(float).eps + ode_rtol) * abs(x[0])
     est = tol / SAFETY + eps_growth
-    growth = R / density.smoothing
     if not np.all(np.isfinite(x)) or not np.isfinite(residual):
         status = Status.nonfinite
         why = (f"the integration failed or blew up (the growing mode exp(R/smoothing) = "
@@ -191,6 +203,23 @@ def solve_coupled_shooting(model: Model, grid: OutputGrid, rtol: float = 1e-10,
         stats=Stats(iterations=steps, residual=residual),
         started=start,
     )
+
+
+def _refused(model: Model, grid: OutputGrid, method: str, solver: str, R: float, growth: float,
+             floor: float, tol: float, started: float) -> Solution:
+    """The ``unstable`` result of a shooting refused before integrating (arrays of NaN)."""
+    message = (f"{Status.unstable.value} the growing mode exp(R/smoothing) = exp({growth:.3g}) over "
+               f"R = {R:.4g} carries the round-off of phi(0) alone to {floor:.3g} > "
+               f"{REFUSE_FACTOR:g} x (atol + rtol) = {REFUSE_FACTOR * tol:.3g}: refused before "
+               f"integrating; use spectral or scipy_bvp ({solver} shooting, R = {R:.4g})")
+
+    def nan(r: np.ndarray) -> np.ndarray:
+        return np.full(np.shape(r), np.nan)
+
+    return finish(method=method, grid=grid, velocity=nan, rate=nan, phi=nan,
+                  log_p0=model.p0.log_p0, A=np.nan, r_scale=R / 10.0, status=Status.unstable,
+                  message=message, error_estimate=np.inf, stats=Stats(iterations=0),
+                  started=started)
 
 
 def _domain(model: Model, tol: float) -> float:
