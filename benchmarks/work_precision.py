@@ -19,7 +19,11 @@ finished cell is appended to ``--results`` (default out/stability/cells.jsonl), 
 the methods and a hash of src/shearband, so running the same command again after an interrupt
 solves only the cells left, and an edit of the source invalidates every stored cell. Per-cell
 progress (each method's status, error, estimate and time) goes to ``--progress`` (default
-out/stability/progress.log).
+out/stability/progress.log). ``--only key=value,...`` (repeatable: a cell runs when it matches any)
+restricts the grid to some cells, e.g. ``--only family=prescribed --only
+family=coupled,kernel=flat,smoothing=0``; such a partial run leaves docs/ alone and writes its
+counts, coverage and failing cells to stability.md, stability.csv and the charts beside the
+results file (``only/``).
 """
 
 from __future__ import annotations
@@ -36,9 +40,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
 from shearband.bench import SCENES, run_bench  # noqa: E402
-from shearband.bench._stability import FULL, cell_id  # noqa: E402
+from shearband.bench._stability import FULL, cell_id, cell_models  # noqa: E402
 from shearband.bench._stability_io import write_stability  # noqa: E402
-from shearband.bench._stability_run import cell_costs, run_grid, source_hash  # noqa: E402
+from shearband.bench._stability_run import cell_costs, parse_only, run_grid, source_hash  # noqa: E402
 from shearband.io import write_text  # noqa: E402
 
 BLOCK = re.compile(r"(<!-- generated:start -->\n).*?(<!-- generated:end -->)", re.S)
@@ -66,9 +70,25 @@ def main() -> None:
                     help="the stability grid's per-cell results file, reused where the source is unchanged")
     ap.add_argument("--progress", type=Path, default=ROOT / "out" / "stability" / "progress.log",
                     help="the stability grid's per-cell progress log (appended)")
+    ap.add_argument("--only", action="append", default=None, metavar="KEY=VALUE,...",
+                    help="with --docs --stability-only: run only the cells matching any of these specs "
+                    "(keys: family, kernel, dimension, p0, delta_phi, rate_scale, smoothing); docs/ is "
+                    "left alone, the summary goes beside --results")
     args = ap.parse_args()
     if args.jobs < 1:
         ap.error(f"--jobs {args.jobs}: expected an integer >= 1")
+    only = None
+    if args.only is not None:
+        if not (args.docs and args.stability_only):
+            ap.error("--only: expected with --docs --stability-only")
+        try:
+            only = parse_only(args.only)
+            every = [coords for coords, _ in cell_models(FULL)]
+            for spec in args.only:
+                if not any(map(parse_only([spec]), every)):
+                    raise ValueError(f"--only {spec!r}: matches no cell of the grid")
+        except ValueError as exc:
+            ap.error(str(exc))
     os.chdir(ROOT)  # paths in the generated text are relative to the repository root
     scenes = args.scenes or list(SCENES)
     if args.docs:
@@ -82,7 +102,13 @@ def main() -> None:
     t0 = time.perf_counter()
     args.results.parent.mkdir(parents=True, exist_ok=True)
     args.progress.parent.mkdir(parents=True, exist_ok=True)
-    cells = run_grid(FULL, jobs=args.jobs, results=args.results, progress=args.progress)
+    cells = run_grid(FULL, jobs=args.jobs, results=args.results, progress=args.progress, only=only)
+    if only is not None:
+        summary = write_stability(cells, FULL, args.results.parent / "only")
+        print(summary)
+        print(f"{len(cells)} rows of {len({cell_id(c) for c in cells})} cells in "
+              f"{time.perf_counter() - t0:.0f} s; written to {args.results.parent / 'only'}")
+        return
     stab_dir = ROOT / "docs" / "figures" / "stability"
     summary = write_stability(cells, FULL, stab_dir)
     (stab_dir / "stability.md").unlink()

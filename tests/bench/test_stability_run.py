@@ -91,3 +91,23 @@ def test_the_source_hash_sees_every_module(tmp_path, monkeypatch):
     (pkg / "sub" / "b.py").rename(pkg / "b.py")
     assert len({first, second, _stability_run.tree_hash(pkg)}) == 3
     assert len(first) == 16
+
+
+def test_only_runs_the_cells_its_specs_match():
+    import math
+
+    import pytest
+
+    from shearband.bench._stability_run import parse_only
+
+    keep = parse_only(["family=prescribed,dimension=3", "family=coupled,p0=0.99,delta_phi=0.05"])
+    rows = run_grid(GRID, METHODS, jobs=1, log=lambda _: None, only=keep)
+    cells = {(c.family, c.dimension, c.p0, c.delta_phi) for c in rows}
+    # 4 prescribed D = 3 cells; the coupled p0 = 0.99, delta_phi = 0.05 ones no method here runs.
+    assert cells == {("prescribed", 3.0, p0, d) for p0 in (0.3, 0.99) for d in (0.0, 0.05)}
+    assert all(math.isnan(c.rate_scale) for c in rows)
+    assert not parse_only(["smoothing=0"])({"family": "prescribed", "smoothing": math.nan})
+    with pytest.raises(ValueError, match="'dimenson=3' is not key=value"):
+        parse_only(["dimenson=3"])
+    with pytest.raises(ValueError, match="p0 = 'x': expected a number"):
+        parse_only(["p0=x"])

@@ -88,3 +88,17 @@ def test_a_failed_run_with_a_nan_profile_is_a_status():
              density__rate_scale=0.001)
     sol = METHODS["scipy_bvp"]().solve(c.model, GRID)
     assert not sol.success and sol.status is not Status.success
+
+
+@pytest.mark.parametrize(("kernel", "dimension", "status", "what"), [
+    ("hemisphere", 2.0, Status.max_iterations, "the outer iteration on phi"),
+    ("uniform", 3.0, Status.max_refinements, "mesh nodes"),
+])
+def test_wall_time_budget_is_reported(kernel, dimension, status, what):
+    # A budget far below one solve_bvp call: the run stops at the first check, with the reason.
+    model = dataclasses.replace(_layer_model(kernel), dimension=dimension)
+    sol = METHODS["scipy_bvp"](rtol=1e-10, max_seconds=1e-6).solve(model, GRID)
+    assert sol.status is status and not sol.success
+    assert "max_seconds = 1e-06" in sol.message and what in sol.message
+    with pytest.raises(ValueError, match="max_seconds = 0"):
+        METHODS["scipy_bvp"](max_seconds=0.0)

@@ -145,20 +145,24 @@ def prescribed_reference(model: Model) -> Reference:
         mean = model.p0.log_p0(model.density.phi(r[..., None] * s_k)) @ w_k
         return np.exp(u * mean)
 
-    def integrate(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, int]:
-        res = tanhsinh(f, a, b, rtol=1e-15, maxlevel=12)
+    def integrate(a: np.ndarray, b: np.ndarray, atol: float = 0.0) -> tuple[np.ndarray, int]:
+        res = tanhsinh(f, a, b, rtol=1e-15, atol=atol, maxlevel=12)
         return res.integral, int(np.count_nonzero(res.status != 0))
 
     total, bad = integrate(np.zeros(1), np.full(1, u_max))
-    # The end of the band: the first of a geometric ladder of u where V <= V_END.
+    # The end of the band: the first of a geometric ladder of u where V <= V_END. The tails are
+    # only compared with V_END: an absolute tolerance of 1e-3 V_END total is ample (at rtol
+    # 1e-15 alone the tiny far tails ran tanh-sinh to its last level: 27 of 34 s at D = 1.5).
     u_c = (-math.log(V_END) / -m_min) * np.geomspace(0.05, 40.0, 64)
     u_c = u_c[u_c < u_max]
-    tails, _ = integrate(u_c, np.full_like(u_c, u_max))
+    tails, _ = integrate(u_c, np.full_like(u_c, u_max), 1e-3 * V_END * float(total[0]))
     below = np.nonzero(tails / total[0] <= V_END)[0]
     u_end = float(u_c[below[0]] if below.size else u_c[-1])
     r = np.linspace(0.0, u_end ** (1.0 / dm1), N_POINTS)
     u = r**dm1
-    pieces, bad_pieces = integrate(u, np.append(u[1:], u_max))
+    # V is checked in absolute terms: each of the N_POINTS pieces to 1e-17 of the total keeps
+    # V's error below 1e-15.
+    pieces, bad_pieces = integrate(u, np.append(u[1:], u_max), 1e-17 * float(total[0]))
     V_unnorm = np.cumsum(pieces[::-1])[::-1]
     total_all = V_unnorm[0]
     note = "" if bad + bad_pieces == 0 else f"; {bad + bad_pieces} segments short of rtol 1e-15"

@@ -27,7 +27,12 @@ from pathlib import Path
 from ..solvers import METHODS
 from ._stability import Cell, Grid, cell_models, solve_cell, where
 
-__all__ = ["cell_costs", "cell_key", "load_results", "run_grid", "source_hash", "tree_hash"]
+__all__ = ["CELL_KEYS", "cell_costs", "cell_key", "load_results", "parse_only", "run_grid",
+           "source_hash", "tree_hash"]
+
+#: The coordinates a ``--only`` filter may name (:func:`parse_only`), and their types.
+CELL_KEYS = {"family": str, "kernel": str, "dimension": float, "p0": float, "delta_phi": float,
+             "rate_scale": float, "smoothing": float}
 
 
 @functools.cache
@@ -85,6 +90,32 @@ def cell_costs(path: Path, grid: Grid, methods: Sequence[str] | None = None) -> 
     return wall, cpu
 
 
+def parse_only(specs: Sequence[str]) -> Callable[[Mapping], bool]:
+    """The cell filter of ``--only`` specs: a cell is kept when it matches any spec, and it
+    matches a spec ``key=value,key=value,...`` when every named coordinate equals its value
+    (keys: :data:`CELL_KEYS`; the prescribed cells have no rate_scale or smoothing, so a spec
+    naming either matches coupled cells only). Raises ValueError naming the bad spec."""
+    filters = []
+    for spec in specs:
+        wanted = {}
+        for part in spec.split(","):
+            key, sep, value = part.partition("=")
+            key, value = key.strip(), value.strip()
+            if not sep or key not in CELL_KEYS or not value:
+                raise ValueError(f"--only {spec!r}: {part!r} is not key=value with a key of "
+                                 f"{', '.join(CELL_KEYS)}")
+            try:
+                wanted[key] = CELL_KEYS[key](value)
+            except ValueError:
+                raise ValueError(f"--only {spec!r}: {key} = {value!r}: expected a number") from None
+        filters.append(wanted)
+
+    def keep(coords: Mapping) -> bool:
+        return any(all(coords[k] == v for k, v in wanted.items()) for wanted in filters)
+
+    return keep
+
+
 def _cost_rank(coords: Mapping) -> int:
     """0 for the costliest cells (smoothed coupled), 1 for nonlocal coupled, 2 for the rest."""
     if coords["family"] != "coupled":
@@ -126,13 +157,15 @@ def progress_lines(rows: Sequence[Cell], seconds: float, cpu: float, done: int, 
 
 def run_grid(grid: Grid, methods: Sequence[str] | None = None, jobs: int = 2,
              results: Path | None = None, progress: Path | None = None,
-             log: Callable[[str], None] = print) -> list[Cell]:
+             log: Callable[[str], None] = print,
+             only: Callable[[Mapping], bool] | None = None) -> list[Cell]:
     """Every cell of ``grid`` (see :func:`~shearband.bench._stability.run_stability`), ``jobs``
     cells at a time in spawned processes, reusing the finished cells of ``results`` (a JSON-lines
-    file, appended per cell) and appending per-cell lines to ``progress``."""
+    file, appended per cell) and appending per-cell lines to ``progress``; with ``only`` (a
+    :func:`parse_only` filter), the cells it keeps."""
     names = list(METHODS) if methods is None else list(methods)
     cells = [(i, coords) for i, (coords, model) in enumerate(_models(grid))
-             if any(METHODS[m].unsupported(model) is None for m in names)]
+             if (only is None or only(coords)) and any(METHODS[m].unsupported(model) is None for m in names)]
     done = load_results(results) if results is not None else {}
     keys = {i: cell_key(coords, names) for i, coords in cells}
     by_index = {i: done[keys[i]] for i, _ in cells if keys[i] in done}

@@ -73,7 +73,11 @@ class ScipyBVP(AbstractSolver):
     that would exceed ``max_kernel_nodes`` ends in ``max_refinements``.
 
     Options: ``max_mesh`` (solve_bvp's max_nodes), ``max_outer`` outer iterations,
-    ``max_kernel_nodes`` the largest kernel rule.
+    ``max_kernel_nodes`` the largest kernel rule, ``max_seconds`` a wall-time budget (default
+    60 s; None: none), checked after each solve_bvp call: a run over it stops with
+    ``max_iterations`` (in the outer loop) or ``max_refinements`` (before a finer mesh or rule),
+    its message saying so, and ``auto`` goes on to the next method. (Before the w = 1 state L,
+    3-D nonlocal cells took 56-770 s here; none of the stability grid's rows needs the budget now.)
     """
 
     name: ClassVar[str] = "scipy_bvp"
@@ -82,12 +86,15 @@ class ScipyBVP(AbstractSolver):
     max_mesh: int = 100_000
     max_outer: int = 200
     max_kernel_nodes: int = 1040
+    max_seconds: float | None = 60.0
 
     def __post_init__(self) -> None:
         for key, least in (("max_mesh", 2), ("max_outer", 1), ("max_kernel_nodes", 1)):
             value = getattr(self, key)
             if value < least:
                 raise ValueError(f"scipy_bvp: {key} = {value}: expected >= {least}")
+        if self.max_seconds is not None and not self.max_seconds > 0.0:
+            raise ValueError(f"scipy_bvp: max_seconds = {self.max_seconds}: expected > 0 or None")
 
     @classmethod
     def unsupported(cls, model: Model) -> str | None:
@@ -195,6 +202,13 @@ class ScipyBVP(AbstractSolver):
 
             y0 = V0[None, :]
 
+        def over_budget(what):
+            """The note of a run past max_seconds, or "" within it."""
+            spent = time.perf_counter() - start
+            if self.max_seconds is None or spent <= self.max_seconds:
+                return ""
+            return f"{what}: stopped after {spent:.3g} s (max_seconds = {self.max_seconds:g})"
+
         def level(bvp_tol, mesh, y0, A0):
             """One solve_bvp solve at tolerance bvp_tol, inside the outer loop on phi."""
             outer, changes = 0, []
@@ -225,6 +239,10 @@ class ScipyBVP(AbstractSolver):
                     return sol, outer, Status.max_iterations, (
                         f"the outer iteration on phi did not settle in {outer} iterations "
                         f"(last change {change:.3g})")
+                late = over_budget(f"the outer iteration on phi (change {change:.3g} after "
+                                   f"{outer} iterations)")
+                if late:
+                    return sol, outer, Status.max_iterations, late
 
         # solve_bvp's tol bounds a relative residual, not the error of V, and a tighter tol from a
         # warm start may leave the mesh as it is. So the error is measured by halving the mesh:
@@ -250,6 +268,11 @@ class ScipyBVP(AbstractSolver):
                     f"error estimate {est:.3g} > atol + rtol = {tol:.3g} with {sol.x.size} mesh "
                     f"nodes (max_mesh = {self.max_mesh})")
                 break
+            late = over_budget(f"error estimate {est:.3g} > atol + rtol = {tol:.3g} with "
+                               f"{sol.x.size} mesh nodes")
+            if late:
+                status, note = Status.max_refinements, late
+                break
             previous = (sol.p[0], V_now)
             mesh = np.sort(np.concatenate([sol.x, 0.5 * (sol.x[1:] + sol.x[:-1])]))
             y0, A0 = sol.sol(mesh), sol.p[0]
@@ -267,6 +290,10 @@ class ScipyBVP(AbstractSolver):
                 status, note = Status.max_refinements, (
                     f"the kernel rule with {n_kernel} nodes {what} "
                     f"(max_kernel_nodes = {self.max_kernel_nodes})")
+                break
+            late = over_budget(f"the kernel rule with {n_kernel} nodes is unchecked")
+            if late:
+                status, note = Status.max_refinements, late
                 break
             coarse = (sol.p[0], sol.sol(check)[0])
             state["kernel"], state["means"] = kernel_nodes(model.kernel, D, 2 * n_kernel), {}
