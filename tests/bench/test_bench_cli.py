@@ -133,6 +133,21 @@ def test_method_reference_never_uses_the_measured_method():
     assert other is None or other.method not in ("quadrature", "analytic")
 
 
+def test_scipy_bvp_is_the_last_reference_where_spectral_and_picard_stop_short():
+    # D = 3 uniform, p0 = 0.999, delta_phi = 0.08, rate_scale = 1e-3: spectral and picard stop at
+    # estimates ~2e-11 (257 nodes) at rtol 1e-12, so the stability grid's cell had no reference.
+    from shearband.bench._reference import method_reference
+    from shearband.model import CoupledDensity
+    from solvers._coupled_cases import local_3d_reference
+
+    model = Model(3.0, "uniform", FreeVolumeP0(0.999, 0.6, 0.64), CoupledDensity(0.6, 0.08, 0.001, 0.0))
+    ref = method_reference(model, exclude=("spectral",))
+    assert ref is not None and ref.method == "scipy_bvp" and ref.tolerance == 1e-13
+    A_ref, _, V_ref = local_3d_reference(model)
+    assert abs(ref.A / A_ref - 1.0) <= 1e-12
+    assert float(np.max(np.abs(ref.V - V_ref(ref.r)))) <= 1e-12
+
+
 @pytest.mark.parametrize("D", [1.5, 2.0, 2.5, 3.0])
 def test_graded_kernel_rule_exact_moments_and_thin_layers(D):
     from scipy.special import beta

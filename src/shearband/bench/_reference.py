@@ -39,11 +39,14 @@ N_POINTS = 100
 V_END = 1e-10
 #: Registered methods tried as references where there is no closed form, most trusted first.
 #: Only methods that reach 1e-12 are candidates: a reference must be at least two orders
-#: tighter than the tightest benchmarked point it checks (pypde, second order, cannot be one;
-#: scipy_bvp takes minutes at 1e-14 by halving its mesh).
-REFERENCE_ORDER = ("quadrature", "spectral", "picard", "diffrax")
+#: tighter than the tightest benchmarked point it checks (pypde, second order, cannot be one).
+#: scipy_bvp comes last: on the 3-D cells where spectral and picard stop at estimates ~2e-11
+#: (257 nodes) it reaches 1e-13 in 1-2 s, which left those cells with no reference before.
+REFERENCE_ORDER = ("quadrature", "spectral", "picard", "diffrax", "scipy_bvp")
 #: Tolerances tried for a method reference, tightest first.
 REFERENCE_TOLERANCES = (1e-14, 1e-13, 1e-12)
+#: Per-method overrides: scipy_bvp at 1e-14 exhausted 60,790 mesh nodes in 26 s (4th order).
+METHOD_TOLERANCES = {"scipy_bvp": (1e-13, 1e-12)}
 #: The graded kernel rule: Gauss-Legendre panels [s/4, s] from S_MIN up to 1/2, PANEL_NODES each,
 #: and a panel [1/2, 1] of END_NODES in which 1 - s = v^k absorbs the hemisphere's (1 - s)^((D-3)/2).
 #: (Not Gauss-Jacobi: scipy's roots_jacobi is off by ~1e-13 in the moments for D = 1.5, and by
@@ -184,7 +187,7 @@ def method_reference(model: Model, exclude: Iterable[str] = (), skip: Iterable[s
     for name in names:
         if name in excluded or METHODS[name].unsupported(model) is not None:
             continue
-        for rtol in REFERENCE_TOLERANCES:
+        for rtol in METHOD_TOLERANCES.get(name, REFERENCE_TOLERANCES):
             sol = _attempt(model, name, rtol)
             if sol is None:  # a reference candidate that breaks is simply not used
                 break
