@@ -47,6 +47,12 @@ REFERENCE_ORDER = ("quadrature", "spectral", "picard", "diffrax", "scipy_bvp")
 REFERENCE_TOLERANCES = (1e-14, 1e-13, 1e-12)
 #: Per-method overrides: scipy_bvp at 1e-14 exhausted 60,790 mesh nodes in 26 s (4th order).
 METHOD_TOLERANCES = {"scipy_bvp": (1e-13, 1e-12)}
+#: ... its mesh cap as a reference (the unsmoothed references it gives need a few thousand nodes),
+#: and unsmoothed models only: on the smoothed 3-D cells at p0 = 0.3 it failed at 1e-13 and 1e-12
+#: after 67,000-89,000 nodes and 65-75 s each (28-37 s each with 20,000 nodes, load ~11), on
+#: cells that would then still have no reference for its own row.
+METHOD_OPTIONS = {"scipy_bvp": {"max_mesh": 20_000}}
+METHOD_APPLIES = {"scipy_bvp": lambda model: getattr(model.density, "smoothing", 0.0) == 0.0}
 #: The graded kernel rule: Gauss-Legendre panels [s/4, s] from S_MIN up to 1/2, PANEL_NODES each,
 #: and a panel [1/2, 1] of END_NODES in which 1 - s = v^k absorbs the hemisphere's (1 - s)^((D-3)/2).
 #: (Not Gauss-Jacobi: scipy's roots_jacobi is off by ~1e-13 in the moments for D = 1.5, and by
@@ -187,6 +193,8 @@ def method_reference(model: Model, exclude: Iterable[str] = (), skip: Iterable[s
     for name in names:
         if name in excluded or METHODS[name].unsupported(model) is not None:
             continue
+        if not METHOD_APPLIES.get(name, lambda _: True)(model):
+            continue
         for rtol in METHOD_TOLERANCES.get(name, REFERENCE_TOLERANCES):
             sol = _attempt(model, name, rtol)
             if sol is None:  # a reference candidate that breaks is simply not used
@@ -210,7 +218,8 @@ def _attempt(model: Model, name: str, rtol: float) -> Solution | None:
     """One candidate solve (None if it raised), kept: a cell's shared reference and the
     reference of the method it came from try the same candidates on the same model."""
     try:
-        return make_solver(name, {"rtol": rtol, "atol": 1e-3 * rtol}).solve(model, OutputGrid(r=(0.0,)))
+        options = {"rtol": rtol, "atol": 1e-3 * rtol, **METHOD_OPTIONS.get(name, {})}
+        return make_solver(name, options).solve(model, OutputGrid(r=(0.0,)))
     except Exception:
         return None
 
