@@ -90,15 +90,16 @@ def test_a_failed_run_with_a_nan_profile_is_a_status():
     assert not sol.success and sol.status is not Status.success
 
 
-@pytest.mark.parametrize(("kernel", "dimension", "status", "what"), [
-    ("hemisphere", 2.0, Status.max_iterations, "the outer iteration on phi"),
-    ("uniform", 3.0, Status.max_refinements, "mesh nodes"),
-])
-def test_wall_time_budget_is_reported(kernel, dimension, status, what):
-    # A budget far below one solve_bvp call: the run stops at the first check, with the reason.
-    model = dataclasses.replace(_layer_model(kernel), dimension=dimension)
+@pytest.mark.parametrize(("kernel", "dimension", "rate_scale"),
+                         [("hemisphere", 2.0, 0.01), ("uniform", 3.0, 0.01), ("flat", 2.0, 1.0)])
+def test_wall_time_budget_is_reported(kernel, dimension, rate_scale):
+    # A budget far below one solve_bvp call: the run stops inside the first call (the callbacks
+    # check the clock), with the reason. (One call refined its mesh for 599 s on a D = 2 flat cell.)
+    model = dataclasses.replace(_layer_model(kernel), dimension=dimension,
+                                density=CoupledDensity(0.6, 0.05, rate_scale, 0.0))
     sol = METHODS["scipy_bvp"](rtol=1e-10, max_seconds=1e-6).solve(model, GRID)
-    assert sol.status is status and not sol.success
-    assert "max_seconds = 1e-06" in sol.message and what in sol.message
+    assert sol.status is Status.max_refinements and not sol.success
+    assert "max_seconds = 1e-06" in sol.message and "solve_bvp at tol 1e-08" in sol.message
+    assert np.isnan(sol.A) and np.all(np.isnan(sol.V))
     with pytest.raises(ValueError, match="max_seconds = 0"):
         METHODS["scipy_bvp"](max_seconds=0.0)

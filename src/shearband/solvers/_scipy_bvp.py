@@ -74,9 +74,11 @@ class ScipyBVP(AbstractSolver):
 
     Options: ``max_mesh`` (solve_bvp's max_nodes), ``max_outer`` outer iterations,
     ``max_kernel_nodes`` the largest kernel rule, ``max_seconds`` a wall-time budget (default
-    60 s; None: none), checked after each solve_bvp call: a run over it stops with
-    ``max_iterations`` (in the outer loop) or ``max_refinements`` (before a finer mesh or rule),
-    its message saying so, and ``auto`` goes on to the next method. (Before the w = 1 state L,
+    60 s; None: none), checked in solve_bvp's callbacks and between its calls: a run over it
+    stops with ``max_refinements`` (inside a call or before a finer mesh or rule; the last
+    finished solve is kept, or NaN without one) or ``max_iterations`` (in the outer loop), its
+    message saying so, and ``auto`` goes on to the next method. (One call refined its mesh for
+    599 s to 100,000 nodes on a D = 2 flat cell whose local equation has several roots.) (Before the w = 1 state L,
     3-D nonlocal cells took 56-770 s here; none of the stability grid's rows needs the budget now.)
     """
 
@@ -209,14 +211,32 @@ class ScipyBVP(AbstractSolver):
                 return ""
             return f"{what}: stopped after {spent:.3g} s (max_seconds = {self.max_seconds:g})"
 
+        def timed(f):
+            """f, raising _OverBudget once the run is past max_seconds: one solve_bvp call may
+            refine its mesh for minutes (599 s on a D = 2 flat cell at 100,000 nodes)."""
+            if f is None or self.max_seconds is None:
+                return f
+
+            def g(*args):
+                if time.perf_counter() - start > self.max_seconds:
+                    raise _OverBudget
+                return f(*args)
+
+            return g
+
         def level(bvp_tol, mesh, y0, A0):
-            """One solve_bvp solve at tolerance bvp_tol, inside the outer loop on phi."""
+            """One solve_bvp solve at tolerance bvp_tol, inside the outer loop on phi; sol None
+            when the wall-time budget ran out inside solve_bvp."""
             outer, changes = 0, []
             while True:
                 outer += 1
-                with np.errstate(all="ignore"):  # trial Newton iterates may leave the domain
-                    sol = solve_bvp(fun, bc, mesh, y0, p=[A0], fun_jac=fun_jac, tol=bvp_tol,
-                                    max_nodes=self.max_mesh)
+                try:
+                    with np.errstate(all="ignore"):  # trial Newton iterates may leave the domain
+                        sol = solve_bvp(timed(fun), bc, mesh, y0, p=[A0], fun_jac=timed(fun_jac),
+                                        tol=bvp_tol, max_nodes=self.max_mesh)
+                except _OverBudget:
+                    return None, outer, Status.max_refinements, over_budget(
+                        f"solve_bvp at tol {bvp_tol:.3g} from {mesh.size} mesh nodes")
                 if sol.status != 0:
                     return sol, outer, _STATUS.get(sol.status, Status.solver_failed), (
                         f"solve_bvp status {sol.status} at tol {bvp_tol:.3g}: {sol.message}")
@@ -251,10 +271,13 @@ class ScipyBVP(AbstractSolver):
         # one's is ~16x smaller) and is the reported estimate.
         check = np.linspace(0.0, R, 2001)
         bvp_tol = float(np.clip(100.0 * tol, BVP_TOL_FLOOR, 1e-3))
-        outer_total, previous, est = 0, None, np.inf
+        outer_total, previous, est, sol = 0, None, np.inf, None
         while True:
-            sol, outer, status, note = level(bvp_tol, mesh, y0, A0)
+            new, outer, status, note = level(bvp_tol, mesh, y0, A0)
             outer_total += outer
+            if new is None and sol is None:
+                return self._stopped(model, grid, note, outer_total, R, start)
+            sol = sol if new is None else new  # out of time: the last finished solve
             if status is not Status.success:
                 break
             V_now = sol.sol(check)[0]
@@ -297,8 +320,9 @@ class ScipyBVP(AbstractSolver):
                 break
             coarse = (sol.p[0], sol.sol(check)[0])
             state["kernel"], state["means"] = kernel_nodes(model.kernel, D, 2 * n_kernel), {}
-            sol, outer, status, note = level(bvp_tol, sol.x, sol.y, sol.p[0])
+            new, outer, status, note = level(bvp_tol, sol.x, sol.y, sol.p[0])
             outer_total += outer
+            sol = sol if new is None else new
             if status is not Status.success:
                 break
             change = max(abs(sol.p[0] - coarse[0]) / abs(sol.p[0]),
@@ -357,6 +381,23 @@ class ScipyBVP(AbstractSolver):
                         iterations=outer, residual=float(np.max(sol.rms_residuals))),
             started=start,
         ), model, x)
+
+    def _stopped(self, model: Model, grid: OutputGrid, note: str, outer: int, R: float,
+                 start: float) -> Solution:
+        """The result of a run out of time inside its first solve_bvp call (arrays of NaN)."""
+        def nan(r: np.ndarray) -> np.ndarray:
+            return np.full(np.shape(r), np.nan)
+
+        D = model.dimension
+        return finish(
+            method=self.name, grid=grid, velocity=nan, rate=nan, phi=nan, log_p0=model.p0.log_p0,
+            A=np.nan, r_scale=R / 40.0 ** (1.0 / (D - 1.0)), status=Status.max_refinements,
+            message=f"{Status.max_refinements.value} {note}", error_estimate=np.inf,
+            stats=Stats(iterations=outer), started=start)
+
+
+class _OverBudget(Exception):
+    """Raised inside solve_bvp's callbacks once a run is past ``max_seconds``."""
 
 
 def truncation_radius(model: Model) -> float:
