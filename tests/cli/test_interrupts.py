@@ -22,8 +22,10 @@ import pytest
 
 CASES = os.path.join(os.path.dirname(__file__), os.pardir, os.pardir, "cases")
 JAX_CASE = os.path.join(CASES, "dilatancy_coupled_smoothed_3d.toml")
-#: ``solve`` on a JAX path: diffrax compiles and integrates this case for ~30 s.
-JAX_SOLVE = ["solve", JAX_CASE, "--method", "diffrax"]
+#: ``solve`` on a JAX path: diffrax compiles and integrates this case for ~15 s. (At the default
+#: rtol the shooting now refuses it at once: exp(R/smoothing) = e^21.8 amplifies round-off of
+#: phi(0) past 1e3 x the tolerance.)
+JAX_SOLVE = ["solve", JAX_CASE, "--method", "diffrax", "--rtol", "1e-4"]
 
 
 def _src():

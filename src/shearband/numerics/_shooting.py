@@ -94,8 +94,8 @@ def solve_coupled_shooting(model: Model, grid: OutputGrid, rtol: float = 1e-10,
     NaN. Beyond the band phi'' = (phi - phi_inf) / smoothing^2, so G >= ~exp(R / smoothing)
     (measured on the stability grid: G = 0.88-1.0 x exp(R / smoothing) for R / smoothing from 10.8
     to 41); where exp(R / smoothing) eps phi_inf > ``REFUSE_FACTOR`` (atol + rtol), no step
-    control can succeed, and the run is refused as ``unstable`` before any integration (it took
-    4-45 s of JIT compile and integration to end ``nonfinite`` or ``unstable``). The growing
+    control can succeed, and the run is refused as ``unstable`` before any compile or integration
+    (it took 4-45 s of JIT compile and integration to end ``nonfinite`` or ``unstable``). The growing
     mode amplifies the integration error the same way, so the step-control tolerance is
     tightened (to at most 1e-14) until G * ode_rtol * phi_0 <= (rtol + atol) / 10.
     Order: that of the Runge-Kutta pair (5 or 8) under step control. Error estimate:
@@ -109,6 +109,7 @@ def solve_coupled_shooting(model: Model, grid: OutputGrid, rtol: float = 1e-10,
         raise ValueError(f"{method}: {reason}")
     if solver not in SHOOTING_SOLVERS:
         raise ValueError(f"{method}: solver = {solver!r}: expected one of {SHOOTING_SOLVERS}")
+    jax, jnp = jax_modules()  # first: a missing JAX is said as such, whatever the case
     density = model.density
     assert isinstance(density, CoupledDensity)
     tol = rtol + atol
@@ -117,7 +118,6 @@ def solve_coupled_shooting(model: Model, grid: OutputGrid, rtol: float = 1e-10,
     floor = math.exp(min(growth, 700.0)) * np.finfo(float).eps * density.phi_inf
     if floor > REFUSE_FACTOR * tol:
         return _refused(model, grid, method, solver, R, growth, floor, tol, start)
-    jax, jnp = jax_modules()
     params = model_params(model, truncation(model))
     shoot = _shooter(model.dimension, _local_kernel(model), type(model.p0), solver, max_steps)
     D = model.dimension
