@@ -39,11 +39,20 @@ N_POINTS = 100
 V_END = 1e-10
 #: Registered methods tried as references where there is no closed form, most trusted first.
 #: Only methods that reach 1e-12 are candidates: a reference must be at least two orders
-#: tighter than the tightest benchmarked point it checks (pypde, second order, cannot be one;
-#: scipy_bvp takes minutes at 1e-14 by halving its mesh).
-REFERENCE_ORDER = ("quadrature", "spectral", "picard", "diffrax")
+#: tighter than the tightest benchmarked point it checks (pypde, second order, cannot be one).
+#: scipy_bvp comes last: on the 3-D cells where spectral and picard stop at estimates ~2e-11
+#: (257 nodes) it reaches 1e-13 in 1-2 s, which left those cells with no reference before.
+REFERENCE_ORDER = ("quadrature", "spectral", "picard", "diffrax", "scipy_bvp")
 #: Tolerances tried for a method reference, tightest first.
 REFERENCE_TOLERANCES = (1e-14, 1e-13, 1e-12)
+#: Per-method overrides: scipy_bvp at 1e-14 exhausted 60,790 mesh nodes in 26 s (4th order).
+METHOD_TOLERANCES = {"scipy_bvp": (1e-13, 1e-12)}
+#: ... its mesh cap as a reference (the unsmoothed references it gives need a few thousand nodes),
+#: and unsmoothed models only: on the smoothed 3-D cells at p0 = 0.3 it failed at 1e-13 and 1e-12
+#: after 67,000-89,000 nodes and 65-75 s each (28-37 s each with 20,000 nodes, load ~11), on
+#: cells that would then still have no reference for its own row.
+METHOD_OPTIONS = {"scipy_bvp": {"max_mesh": 20_000}}
+METHOD_APPLIES = {"scipy_bvp": lambda model: getattr(model.density, "smoothing", 0.0) == 0.0}
 #: The graded kernel rule: Gauss-Legendre panels [s/4, s] from S_MIN up to 1/2, PANEL_NODES each,
 #: and a panel [1/2, 1] of END_NODES in which 1 - s = v^k absorbs the hemisphere's (1 - s)^((D-3)/2).
 #: (Not Gauss-Jacobi: scipy's roots_jacobi is off by ~1e-13 in the moments for D = 1.5, and by
@@ -145,20 +154,24 @@ def prescribed_reference(model: Model) -> Reference:
         mean = model.p0.log_p0(model.density.phi(r[..., None] * s_k)) @ w_k
         return np.exp(u * mean)
 
-    def integrate(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, int]:
-        res = tanhsinh(f, a, b, rtol=1e-15, maxlevel=12)
+    def integrate(a: np.ndarray, b: np.ndarray, atol: float = 0.0) -> tuple[np.ndarray, int]:
+        res = tanhsinh(f, a, b, rtol=1e-15, atol=atol, maxlevel=12)
         return res.integral, int(np.count_nonzero(res.status != 0))
 
     total, bad = integrate(np.zeros(1), np.full(1, u_max))
-    # The end of the band: the first of a geometric ladder of u where V <= V_END.
+    # The end of the band: the first of a geometric ladder of u where V <= V_END. The tails are
+    # only compared with V_END: an absolute tolerance of 1e-3 V_END total is ample (at rtol
+    # 1e-15 alone the tiny far tails ran tanh-sinh to its last level: 27 of 34 s at D = 1.5).
     u_c = (-math.log(V_END) / -m_min) * np.geomspace(0.05, 40.0, 64)
     u_c = u_c[u_c < u_max]
-    tails, _ = integrate(u_c, np.full_like(u_c, u_max))
+    tails, _ = integrate(u_c, np.full_like(u_c, u_max), 1e-3 * V_END * float(total[0]))
     below = np.nonzero(tails / total[0] <= V_END)[0]
     u_end = float(u_c[below[0]] if below.size else u_c[-1])
     r = np.linspace(0.0, u_end ** (1.0 / dm1), N_POINTS)
     u = r**dm1
-    pieces, bad_pieces = integrate(u, np.append(u[1:], u_max))
+    # V is checked in absolute terms: each of the N_POINTS pieces to 1e-17 of the total keeps
+    # V's error below 1e-15.
+    pieces, bad_pieces = integrate(u, np.append(u[1:], u_max), 1e-17 * float(total[0]))
     V_unnorm = np.cumsum(pieces[::-1])[::-1]
     total_all = V_unnorm[0]
     note = "" if bad + bad_pieces == 0 else f"; {bad + bad_pieces} segments short of rtol 1e-15"
@@ -180,7 +193,9 @@ def method_reference(model: Model, exclude: Iterable[str] = (), skip: Iterable[s
     for name in names:
         if name in excluded or METHODS[name].unsupported(model) is not None:
             continue
-        for rtol in REFERENCE_TOLERANCES:
+        if not METHOD_APPLIES.get(name, lambda _: True)(model):
+            continue
+        for rtol in METHOD_TOLERANCES.get(name, REFERENCE_TOLERANCES):
             sol = _attempt(model, name, rtol)
             if sol is None:  # a reference candidate that breaks is simply not used
                 break
@@ -203,7 +218,8 @@ def _attempt(model: Model, name: str, rtol: float) -> Solution | None:
     """One candidate solve (None if it raised), kept: a cell's shared reference and the
     reference of the method it came from try the same candidates on the same model."""
     try:
-        return make_solver(name, {"rtol": rtol, "atol": 1e-3 * rtol}).solve(model, OutputGrid(r=(0.0,)))
+        options = {"rtol": rtol, "atol": 1e-3 * rtol, **METHOD_OPTIONS.get(name, {})}
+        return make_solver(name, options).solve(model, OutputGrid(r=(0.0,)))
     except Exception:
         return None
 

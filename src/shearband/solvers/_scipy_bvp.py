@@ -37,10 +37,17 @@ class ScipyBVP(AbstractSolver):
                         with phi the root of the local equation at each r (``local_phi``).
 
     P = A r^(D-2) exp(r^(D-1) sum_j w_j ln p0(phi(s_j r))). The flat kernel is local (phi(r) is
-    the state). A nonlocal kernel needs phi at s r < r, which a BVP right-hand side cannot see,
-    so the kernel average uses the previous outer iterate's phi (a spline of the last
-    ``solve_bvp`` solution) and the outer loop repeats until phi changes by less than
-    1e-3 (atol + rtol): a Picard iteration whose inner step is the BVP solve.
+    the state). A kernel with w = 1 (``uniform``, and ``hemisphere`` at D = 3) is local too once
+    its integral is a state: ln Pi = r^(D-1) (1/r) Integral_0^r ln p0(phi(u)) du = r^(D-2) L(r),
+
+        L' = ln p0(phi),  L(0) = 0,  P = A r^(D-2) exp(r^(D-2) L)   (L dimensionless x d_g)
+
+    so those kernels are one BVP solve with L beside V (and phi, psi), no kernel rule and no
+    outer loop. Any other nonlocal kernel (the D = 2 hemisphere) needs phi at s r < r, which a
+    BVP right-hand side cannot see, so the kernel average uses the previous outer iterate's phi
+    (a spline of the last ``solve_bvp`` solution; the average is computed once per mesh and
+    profile and reused by solve_bvp's repeated calls) and the outer loop repeats until phi
+    changes by less than 1e-3 (atol + rtol): a Picard iteration whose inner step is the BVP solve.
 
     Truncation: R = 40^(1/(D-1)) (-1/ln p0_max)^(1/(D-1)), the widest band scale the density
     allows ((-1/ln p0)^(1/(D-1)), ln p0_max the least negative ln p0 over
@@ -59,14 +66,20 @@ class ScipyBVP(AbstractSolver):
     at tight tolerances (thousands of mesh nodes) and limited to D >= 2 (P is singular at the
     wall for D < 2).
 
-    Kernel rule (nonlocal kernels): a Gauss rule of 65 nodes in s, doubled after the halving, on
+    Kernel rule (nonlocal kernels other than w = 1): a Gauss rule of 65 nodes in s, doubled after the halving, on
     the last mesh, until A (relative) and V change by at most atol + rtol; the estimate is the
     sum of that change and the halving's. (65 nodes miss the rate_scale layer at the wall by
     7.6e-9 in A at D = 3, p0 = 0.3, rate_scale = 0.01, which no mesh refinement sees.) A rule
     that would exceed ``max_kernel_nodes`` ends in ``max_refinements``.
 
     Options: ``max_mesh`` (solve_bvp's max_nodes), ``max_outer`` outer iterations,
-    ``max_kernel_nodes`` the largest kernel rule.
+    ``max_kernel_nodes`` the largest kernel rule, ``max_seconds`` a wall-time budget (default
+    60 s; None: none), checked in solve_bvp's callbacks and between its calls: a run over it
+    stops with ``max_refinements`` (inside a call or before a finer mesh or rule; the last
+    finished solve is kept, or NaN without one) or ``max_iterations`` (in the outer loop), its
+    message saying so, and ``auto`` goes on to the next method. (One call refined its mesh for
+    599 s to 100,000 nodes on a D = 2 flat cell whose local equation has several roots.) (Before the w = 1 state L,
+    3-D nonlocal cells took 56-770 s here; none of the stability grid's rows needs the budget now.)
     """
 
     name: ClassVar[str] = "scipy_bvp"
@@ -75,12 +88,15 @@ class ScipyBVP(AbstractSolver):
     max_mesh: int = 100_000
     max_outer: int = 200
     max_kernel_nodes: int = 1040
+    max_seconds: float | None = 60.0
 
     def __post_init__(self) -> None:
         for key, least in (("max_mesh", 2), ("max_outer", 1), ("max_kernel_nodes", 1)):
             value = getattr(self, key)
             if value < least:
                 raise ValueError(f"scipy_bvp: {key} = {value}: expected >= {least}")
+        if self.max_seconds is not None and not self.max_seconds > 0.0:
+            raise ValueError(f"scipy_bvp: max_seconds = {self.max_seconds}: expected > 0 or None")
 
     @classmethod
     def unsupported(cls, model: Model) -> str | None:
@@ -99,7 +115,10 @@ class ScipyBVP(AbstractSolver):
         D, tol = model.dimension, self.atol + self.rtol
         R = truncation_radius(model)
         smoothed, local = density.smoothing > 0.0, model.kernel == "flat"
-        n_kernel = kernel_size(model.kernel, 129)
+        # w = 1: the kernel average is the state L / r (see the docstring), no outer loop.
+        integral = model.kernel == "uniform" or (model.kernel == "hemisphere" and D == 3.0)
+        outer_loop = not (local or integral)
+        n_kernel = kernel_size(model.kernel, 129) if outer_loop else 1
         log_p0 = model.p0.log_p0
 
         # A profile jumping between the branches of a non-unique local root is discontinuous,
@@ -113,31 +132,57 @@ class ScipyBVP(AbstractSolver):
         mesh = R * np.linspace(0.0, 1.0, 201) ** 1.5
         V0 = np.exp(-A0 / (D - 1.0) * mesh ** (D - 1.0))
         phi0 = density.phi_ss(A0 * mesh ** (D - 2.0) * V0)
+        L0 = mesh * float(log_p0(np.float64(density.phi_inf)))
 
         def rate(r, mean_log, A):
             return A * r ** (D - 2.0) * np.exp(r ** (D - 1.0) * mean_log)
 
+        def rate_L(r, L, A):
+            """P from the state L = Integral_0^r ln p0(phi): ln Pi = r^(D-2) L (w = 1)."""
+            return A * r ** (D - 2.0) * np.exp(r ** (D - 2.0) * L)
+
         phi_prev = _Profile(mesh, phi0, density.phi_inf)
-        state = {"phi_prev": phi_prev, "kernel": kernel_nodes(model.kernel, D, n_kernel)}
+        state = {"phi_prev": phi_prev, "kernel": kernel_nodes(model.kernel, D, n_kernel),
+                 "means": {}}
 
         def mean_log_p0(r, phi_here):
             if local:
                 return log_p0(phi_here)
-            s, w = state["kernel"]
-            return log_p0(state["phi_prev"](r[:, None] * s)) @ w
+            # solve_bvp evaluates fun on the same mesh and midpoints at every Newton step: the
+            # average over (mesh x kernel rule) points is computed once per profile and rule.
+            means, key = state["means"], r.tobytes()
+            if key not in means:
+                if len(means) >= 8:
+                    means.clear()
+                s, w = state["kernel"]
+                means[key] = log_p0(state["phi_prev"](r[:, None] * s)) @ w
+            return means[key]
 
         if smoothed:
             ell2 = density.smoothing**2
 
             def fun(r, y, p):
+                if integral:
+                    P = rate_L(r, y[3], p[0])
+                    return np.vstack([-P, y[2], (y[1] - density.phi_ss(P)) / ell2, log_p0(y[1])])
                 P = rate(r, mean_log_p0(r, y[1]), p[0])
                 return np.vstack([-P, y[2], (y[1] - density.phi_ss(P)) / ell2])
 
             def bc(ya, yb, p):
-                return np.array([ya[0] - 1.0, yb[0], ya[2],
-                                 density.smoothing * yb[2] + yb[1] - density.phi_inf])
+                ends = [ya[0] - 1.0, yb[0], ya[2], density.smoothing * yb[2] + yb[1] - density.phi_inf]
+                return np.array([*ends, ya[3]] if integral else ends)
 
-            y0 = np.vstack([V0, phi0, np.gradient(phi0, mesh)])
+            y0 = np.vstack([V0, phi0, np.gradient(phi0, mesh), *([L0] if integral else [])])
+            fun_jac = None
+        elif integral:
+            def fun(r, y, p):
+                P = rate_L(r, y[1], p[0])
+                return np.vstack([-P, log_p0(density.phi_ss(P))])
+
+            def bc(ya, yb, p):
+                return np.array([ya[0] - 1.0, yb[0], ya[1]])
+
+            y0 = np.vstack([V0, L0])
             fun_jac = None
         else:
             def phi_of(r, A):
@@ -159,25 +204,50 @@ class ScipyBVP(AbstractSolver):
 
             y0 = V0[None, :]
 
+        def over_budget(what):
+            """The note of a run past max_seconds, or "" within it."""
+            spent = time.perf_counter() - start
+            if self.max_seconds is None or spent <= self.max_seconds:
+                return ""
+            return f"{what}: stopped after {spent:.3g} s (max_seconds = {self.max_seconds:g})"
+
+        def timed(f):
+            """f, raising _OverBudget once the run is past max_seconds: one solve_bvp call may
+            refine its mesh for minutes (599 s on a D = 2 flat cell at 100,000 nodes)."""
+            if f is None or self.max_seconds is None:
+                return f
+
+            def g(*args):
+                if time.perf_counter() - start > self.max_seconds:
+                    raise _OverBudget
+                return f(*args)
+
+            return g
+
         def level(bvp_tol, mesh, y0, A0):
-            """One solve_bvp solve at tolerance bvp_tol, inside the outer loop on phi."""
+            """One solve_bvp solve at tolerance bvp_tol, inside the outer loop on phi; sol None
+            when the wall-time budget ran out inside solve_bvp."""
             outer, changes = 0, []
             while True:
                 outer += 1
-                with np.errstate(all="ignore"):  # trial Newton iterates may leave the domain
-                    sol = solve_bvp(fun, bc, mesh, y0, p=[A0], fun_jac=fun_jac, tol=bvp_tol,
-                                    max_nodes=self.max_mesh)
+                try:
+                    with np.errstate(all="ignore"):  # trial Newton iterates may leave the domain
+                        sol = solve_bvp(timed(fun), bc, mesh, y0, p=[A0], fun_jac=timed(fun_jac),
+                                        tol=bvp_tol, max_nodes=self.max_mesh)
+                except _OverBudget:
+                    return None, outer, Status.max_refinements, over_budget(
+                        f"solve_bvp at tol {bvp_tol:.3g} from {mesh.size} mesh nodes")
                 if sol.status != 0:
                     return sol, outer, _STATUS.get(sol.status, Status.solver_failed), (
                         f"solve_bvp status {sol.status} at tol {bvp_tol:.3g}: {sol.message}")
-                if local:
+                if not outer_loop:
                     return sol, outer, Status.success, ""
                 # Outer iteration on the phi profile seen by the nonlocal kernel average.
                 P_new = rate(sol.x, mean_log_p0(sol.x, None), sol.p[0])
                 phi_new = sol.y[1] if smoothed else density.phi_ss(P_new)
                 change = float(np.max(np.abs(phi_new - state["phi_prev"](sol.x))))
                 changes.append(change)
-                state["phi_prev"] = _Profile(sol.x, phi_new, density.phi_inf)
+                state["phi_prev"], state["means"] = _Profile(sol.x, phi_new, density.phi_inf), {}
                 mesh, y0, A0 = sol.x, sol.y, sol.p[0]
                 if change <= 1e-3 * tol:
                     return sol, outer, Status.success, ""
@@ -189,6 +259,10 @@ class ScipyBVP(AbstractSolver):
                     return sol, outer, Status.max_iterations, (
                         f"the outer iteration on phi did not settle in {outer} iterations "
                         f"(last change {change:.3g})")
+                late = over_budget(f"the outer iteration on phi (change {change:.3g} after "
+                                   f"{outer} iterations)")
+                if late:
+                    return sol, outer, Status.max_iterations, late
 
         # solve_bvp's tol bounds a relative residual, not the error of V, and a tighter tol from a
         # warm start may leave the mesh as it is. So the error is measured by halving the mesh:
@@ -197,10 +271,13 @@ class ScipyBVP(AbstractSolver):
         # one's is ~16x smaller) and is the reported estimate.
         check = np.linspace(0.0, R, 2001)
         bvp_tol = float(np.clip(100.0 * tol, BVP_TOL_FLOOR, 1e-3))
-        outer_total, previous, est = 0, None, np.inf
+        outer_total, previous, est, sol = 0, None, np.inf, None
         while True:
-            sol, outer, status, note = level(bvp_tol, mesh, y0, A0)
+            new, outer, status, note = level(bvp_tol, mesh, y0, A0)
             outer_total += outer
+            if new is None and sol is None:
+                return self._stopped(model, grid, note, outer_total, R, start)
+            sol = sol if new is None else new  # out of time: the last finished solve
             if status is not Status.success:
                 break
             V_now = sol.sol(check)[0]
@@ -214,6 +291,11 @@ class ScipyBVP(AbstractSolver):
                     f"error estimate {est:.3g} > atol + rtol = {tol:.3g} with {sol.x.size} mesh "
                     f"nodes (max_mesh = {self.max_mesh})")
                 break
+            late = over_budget(f"error estimate {est:.3g} > atol + rtol = {tol:.3g} with "
+                               f"{sol.x.size} mesh nodes")
+            if late:
+                status, note = Status.max_refinements, late
+                break
             previous = (sol.p[0], V_now)
             mesh = np.sort(np.concatenate([sol.x, 0.5 * (sol.x[1:] + sol.x[:-1])]))
             y0, A0 = sol.sol(mesh), sol.p[0]
@@ -223,7 +305,7 @@ class ScipyBVP(AbstractSolver):
         # its first node exceeds the layer's width. So a nonlocal kernel's rule is doubled, on the
         # last mesh (warm-started), until A and V change by at most atol + rtol.
         mesh_est, change = est, np.inf
-        while status is Status.success and not local:
+        while status is Status.success and outer_loop:
             n_kernel = state["kernel"][0].size
             if 2 * n_kernel > self.max_kernel_nodes:
                 what = (f"changes V by {change:.3g} > atol + rtol = {tol:.3g}" if np.isfinite(change)
@@ -232,10 +314,15 @@ class ScipyBVP(AbstractSolver):
                     f"the kernel rule with {n_kernel} nodes {what} "
                     f"(max_kernel_nodes = {self.max_kernel_nodes})")
                 break
+            late = over_budget(f"the kernel rule with {n_kernel} nodes is unchecked")
+            if late:
+                status, note = Status.max_refinements, late
+                break
             coarse = (sol.p[0], sol.sol(check)[0])
-            state["kernel"] = kernel_nodes(model.kernel, D, 2 * n_kernel)
-            sol, outer, status, note = level(bvp_tol, sol.x, sol.y, sol.p[0])
+            state["kernel"], state["means"] = kernel_nodes(model.kernel, D, 2 * n_kernel), {}
+            new, outer, status, note = level(bvp_tol, sol.x, sol.y, sol.p[0])
             outer_total += outer
+            sol = sol if new is None else new
             if status is not Status.success:
                 break
             change = max(abs(sol.p[0] - coarse[0]) / abs(sol.p[0]),
@@ -267,10 +354,17 @@ class ScipyBVP(AbstractSolver):
                 return local_phi(model, np.minimum(r, R), A)
             return density.phi_ss(rate_at(r))
 
+        L_end = float(sol.y[-1, -1])
+
         def rate_at(r):
             r = np.asarray(r, dtype=float)
             if local:
                 m = log_p0(local_phi(model, r, A) if not smoothed else final_phi(r))
+            elif integral:
+                # Beyond R, phi = phi_inf to within e^-40 delta_phi: L grows at ln p0(phi_inf).
+                L = np.where(r <= R, sol.sol(np.minimum(r, R))[-1],
+                             L_end + (r - R) * float(log_p0(np.float64(density.phi_inf))))
+                return rate_L(r, L, A)
             else:
                 m = log_p0(phi_frozen(r[..., None] * s)) @ w
             return rate(r, m, A)
@@ -287,6 +381,23 @@ class ScipyBVP(AbstractSolver):
                         iterations=outer, residual=float(np.max(sol.rms_residuals))),
             started=start,
         ), model, x)
+
+    def _stopped(self, model: Model, grid: OutputGrid, note: str, outer: int, R: float,
+                 start: float) -> Solution:
+        """The result of a run out of time inside its first solve_bvp call (arrays of NaN)."""
+        def nan(r: np.ndarray) -> np.ndarray:
+            return np.full(np.shape(r), np.nan)
+
+        D = model.dimension
+        return finish(
+            method=self.name, grid=grid, velocity=nan, rate=nan, phi=nan, log_p0=model.p0.log_p0,
+            A=np.nan, r_scale=R / 40.0 ** (1.0 / (D - 1.0)), status=Status.max_refinements,
+            message=f"{Status.max_refinements.value} {note}", error_estimate=np.inf,
+            stats=Stats(iterations=outer), started=start)
+
+
+class _OverBudget(Exception):
+    """Raised inside solve_bvp's callbacks once a run is past ``max_seconds``."""
 
 
 def truncation_radius(model: Model) -> float:
