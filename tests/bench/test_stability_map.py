@@ -15,6 +15,8 @@ from shearband.bench._stability import (
     AUTO_ROW,
     REDUCED,
     Grid,
+    cell_is_unique,
+    cell_models,
     classify,
     coverage,
     coverage_markdown,
@@ -137,6 +139,17 @@ def test_a_non_unique_cell_is_classified_as_such():
     assert classify(False, math.nan, math.inf, 1e-10, "max_refinements", unique=False) == (
         "reported failure")
     assert classify(False, math.nan, math.inf, 1e-10, "non_unique", unique=True) == "reported failure"
+
+
+def test_a_narrow_window_of_several_roots_is_seen_by_the_map():
+    """D = 2, flat, p0 = 0.7, delta_phi = 0.08, rate_scale = 0.01: three local roots only for r
+    in a window ~0.06 grains wide near r = 16.3, between two of the methods' 257 check radii.
+    The methods see it at their own nodes and answer non_unique; the map, with no reference
+    there, counted roots at the pilot's A on the methods' radii and called the cell unique."""
+    [model] = [m for c, m in cell_models(Grid(p0=(0.7,), delta_phi=(0.08,), rate_scale=(0.01,),
+                                              dimension=(2.0,), kernel=("flat",)))
+               if c["family"] == "coupled"]
+    assert not cell_is_unique(model, None)
 
 
 def test_coverage_counts_auto_and_spectral_on_unique_cells():

@@ -37,8 +37,11 @@ import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
+import numpy as np
+
 from .._result import Solution, Status
 from ..model import KERNELS, CoupledDensity, ExponentialDensity, FreeVolumeP0, Model
+from ..numerics._radial import TRUNCATION, max_log_p0
 from ..numerics._threads import blas_limited
 from ..numerics._uniqueness import applies, non_unique_note, pilot_solution
 from ..solvers import METHODS, RETRY, OutputGrid, fallback_chain, make_solver
@@ -133,14 +136,26 @@ def _smoothed_cell(grid: Grid, p0: float, kernel: str) -> bool:
     return p0_ok and (grid.smoothed_kernels is None or kernel in grid.smoothed_kernels)
 
 
+#: Radii r = R u^2 (u uniform, R the root count's truncation bound) on which the map counts
+#: local roots, besides the methods' own check radii: 32x denser than theirs, since the map
+#: judges the methods' answers. Measured: the window of three roots on D = 2, flat, p0 = 0.7,
+#: delta_phi = 0.08, rate_scale = 0.01 is 0.06 grains wide at r = 16.3, between two of the 257
+#: check radii (0.33 grains apart there); 8192 radii find it, ~20 ms a cell.
+MAP_ROOT_RADII = 8192
+
+
 def cell_is_unique(model: Model, ref: Reference | None) -> bool:
-    """False where the local equation has several roots (see the module docstring)."""
+    """False where the local equation has several roots (see the module docstring), counted
+    at the reference's A, or the pilot's, on :data:`MAP_ROOT_RADII` extra radii."""
     if not applies(model):
         return True
+    R = (TRUNCATION / -max_log_p0(model)) ** (1.0 / (model.dimension - 1.0))
+    dense = R * np.linspace(0.0, 1.0, MAP_ROOT_RADII + 1)[1:] ** 2
     if ref is not None:
-        return non_unique_note(model, ref.A, max(ref.tolerance, 1e-15)) is None
+        return non_unique_note(model, ref.A, max(ref.tolerance, 1e-15), dense) is None
     pilot = pilot_solution(model)
-    return pilot is None or non_unique_note(model, pilot.A, 0.0, pilot.r) is None
+    return pilot is None or non_unique_note(model, pilot.A, 0.0,
+                                            np.concatenate([pilot.r, dense])) is None
 
 
 def classify(success: bool, error: float, estimate: float, tolerance: float,
