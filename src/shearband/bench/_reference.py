@@ -47,12 +47,14 @@ REFERENCE_ORDER = ("quadrature", "spectral", "picard", "diffrax", "scipy_bvp")
 REFERENCE_TOLERANCES = (1e-14, 1e-13, 1e-12)
 #: Per-method overrides: scipy_bvp at 1e-14 exhausted 60,790 mesh nodes in 26 s (4th order).
 METHOD_TOLERANCES = {"scipy_bvp": (1e-13, 1e-12)}
-#: ... its mesh cap as a reference (the unsmoothed references it gives need a few thousand nodes),
-#: and unsmoothed models only: on the smoothed 3-D cells at p0 = 0.3 it failed at 1e-13 and 1e-12
-#: after 67,000-89,000 nodes and 65-75 s each (28-37 s each with 20,000 nodes, load ~11), on
-#: cells that would then still have no reference for its own row.
+#: ... its mesh cap as a reference (the unsmoothed references it gives need a few thousand nodes).
 METHOD_OPTIONS = {"scipy_bvp": {"max_mesh": 20_000}}
-METHOD_APPLIES = {"scipy_bvp": lambda model: getattr(model.density, "smoothing", 0.0) == 0.0}
+#: Smoothed models: scipy_bvp at 1e-12 only. On the smoothed 3-D cells at p0 = 0.3 it failed at
+#: 1e-13 and 1e-12 after 28-37 s each with 20,000 nodes (load ~11); one attempt is kept. Since
+#: spectral solves the smoothed equations in deviations from phi_inf, spectral and picard reach
+#: 1e-12 on most smoothed cells, and scipy_bvp at 1e-12 gives the reference on all but 3 of the
+#: other 20 of the 128 smoothed flat cells (s4-sm's run of the map's pipeline on them).
+SMOOTHED_TOLERANCES = {"scipy_bvp": (1e-12,)}
 #: The graded kernel rule: Gauss-Legendre panels [s/4, s] from S_MIN up to 1/2, PANEL_NODES each,
 #: and a panel [1/2, 1] of END_NODES in which 1 - s = v^k absorbs the hemisphere's (1 - s)^((D-3)/2).
 #: (Not Gauss-Jacobi: scipy's roots_jacobi is off by ~1e-13 in the moments for D = 1.5, and by
@@ -193,9 +195,10 @@ def method_reference(model: Model, exclude: Iterable[str] = (), skip: Iterable[s
     for name in names:
         if name in excluded or METHODS[name].unsupported(model) is not None:
             continue
-        if not METHOD_APPLIES.get(name, lambda _: True)(model):
-            continue
-        for rtol in METHOD_TOLERANCES.get(name, REFERENCE_TOLERANCES):
+        tolerances = METHOD_TOLERANCES.get(name, REFERENCE_TOLERANCES)
+        if getattr(model.density, "smoothing", 0.0) > 0.0:
+            tolerances = SMOOTHED_TOLERANCES.get(name, tolerances)
+        for rtol in tolerances:
             sol = _attempt(model, name, rtol)
             if sol is None:  # a reference candidate that breaks is simply not used
                 break
