@@ -58,6 +58,21 @@ def test_coupled_estimate_is_honest():
     assert sol.r_half > solve(coupled_case(3.0, delta_phi=0.0), "pypde", 1e-3).r_half
 
 
+@pytest.mark.parametrize("delta_phi", [0.01, 0.08])
+def test_smoothed_tail_beyond_the_domain_against_spectral(delta_phi):
+    """A narrow band (D = 3, p0 = 0.3: R ~ 4 grains at rtol 1e-4) under a long smoothing (2
+    grains): phi - phi_inf decays as exp(-r / smoothing) beyond R, which the far condition
+    smoothing phi' + phi = phi_inf keeps. With phi(R) = phi_inf every grid was off by 2e-3 to
+    1e-2 while consecutive grids agreed to 5e-5. Reference: spectral at rtol 1e-12."""
+    case = coupled_case(3.0, delta_phi=delta_phi, smoothing=2.0, p0_ref=0.3, rate_scale=1.0)
+    ref = solve(case, "spectral", 1e-12)
+    sol = solve(case, "pypde", 1e-4)
+    assert ref.success and sol.success
+    error = max(abs(sol.A / ref.A - 1.0), float(np.max(np.abs(sol.V - ref.velocity(sol.r)))))
+    assert error <= sol.error_estimate <= 1e-4
+    assert np.max(np.abs(sol.phi - ref.phi)) <= 10.0 * sol.error_estimate
+
+
 def test_not_steady_by_max_time_is_max_iterations():
     case = coupled_case(3.0, delta_phi=0.03, smoothing=2.0)
     sol = solve(case, "pypde", 1e-3, options={"max_time": 0.5}, throw=False)

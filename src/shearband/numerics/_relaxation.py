@@ -1,13 +1,13 @@
 """The transient dilatancy equation on a py-pde grid: the machinery of ``pypde`` and ``relax``.
 
     relaxation_time d(phi)/dt = smoothing^2 phi'' - (phi - phi_ss(P[phi](r))),
-    phi'(0) = 0,   phi(R) = phi_inf                                          (MODEL.md)
+    phi'(0) = 0,   smoothing phi'(R) + phi(R) = phi_inf                      (MODEL.md)
 
 Grid: a py-pde ``CartesianGrid`` of N cells on [0, R], phi at the cell centres x_i = (i + 1/2) h.
 R is the quadrature solver's truncation bound, (40 / |ln p0|_min)^(1/(D-1)) with the least
 negative ln p0 the density can reach: beyond it ln Pi <= -40 for any phi, so P and V are below
 e^-40 and phi = phi_inf there to the same accuracy. phi'' is py-pde's 3-point Laplacian with the
-Neumann and Dirichlet conditions as ghost cells (second order), built once as a sparse matrix by
+Neumann and mixed (Dirichlet without smoothing) conditions as ghost cells (second order), built once as a sparse matrix by
 py-pde's ``scipy`` backend (no numba compile).
 
 The nonlocal rate P[phi] is recomputed at every evaluation of the evolution rate:
@@ -77,11 +77,35 @@ class RadialGrid:
         """Cell faces r_k = k h, k = 0..N (grain diameters)."""
         return np.arange(self.cells + 1) * self.h
 
+    @property
+    def far_weight(self) -> float:
+        """a in phi(R) = a phi_{N-1} + (1 - a) phi_inf, the far condition on the last centre.
+
+        smoothing > 0: beyond R, P < e^-L and phi_ss(P) = phi_inf, so phi - phi_inf is the
+        decaying mode exp(-r / smoothing): smoothing phi'(R) + phi(R) = phi_inf, the condition
+        spectral imposes at T. With the ghost cell of py-pde's mixed condition, phi(R) =
+        (phi_{N-1} + phi_inf h / (2 smoothing)) / (1 + h / (2 smoothing)). A Dirichlet
+        phi(R) = phi_inf instead cut the decaying tail off at R: on D = 3, flat, p0 = 0.3,
+        smoothing 2 (R ~ 4 grains at rtol 1e-4) A was off by 1e-2 on every grid, which the
+        grid-refinement estimate (7e-5) cannot see. smoothing = 0: phi(R) = phi_inf (a = 0).
+        """
+        smoothing = self.density.smoothing
+        return 1.0 / (1.0 + 0.5 * self.h / smoothing) if smoothing > 0.0 else 0.0
+
     def phi_at(self, phi: np.ndarray, r: np.ndarray) -> np.ndarray:
-        """phi anywhere: linear between centres, phi_0 at the wall, phi_inf from R on."""
+        """phi anywhere: linear between centres, phi_0 at the wall, phi(R) by the far condition
+        (:attr:`far_weight`) and phi_inf + (phi(R) - phi_inf) exp(-(r - R) / smoothing) beyond."""
+        density = self.density
+        far = self.far_weight * phi[-1] + (1.0 - self.far_weight) * density.phi_inf
+        r = np.asarray(r, dtype=float)
         xp = np.concatenate([[0.0], self.x, [self.R]])
-        fp = np.concatenate([[phi[0]], phi, [self.density.phi_inf]])
-        return np.interp(r, xp, fp, right=self.density.phi_inf)
+        fp = np.concatenate([[phi[0]], phi, [far]])
+        inside = np.interp(r, xp, fp)
+        if density.smoothing == 0.0:
+            return np.where(r <= self.R, inside, density.phi_inf)
+        beyond = density.phi_inf + (far - density.phi_inf) * np.exp(
+            -np.maximum(r - self.R, 0.0) / density.smoothing)
+        return np.where(r <= self.R, inside, beyond)
 
     def log_pi(self, phi: np.ndarray, r: np.ndarray) -> np.ndarray:
         """ln Pi(r) = r^(D-1) sum_j w_j ln p0(phi(s_j r)) for the grid profile ``phi``."""
@@ -96,7 +120,8 @@ class RadialGrid:
         """phi at r_ij = s_j x_i as (1 - theta) phi[lo] + theta phi[hi] (+ the far value).
 
         Returns flat (row i, lo cell, hi cell, theta) with the cell -1 standing for the fixed
-        value phi_inf beyond the last centre: the linear map behind :meth:`phi_at`.
+        value at r = R beyond the last centre (:attr:`far_weight`): the linear map behind
+        :meth:`phi_at`.
         """
         x = self.x
         r = (x[:, None] * self._s).ravel()
@@ -105,7 +130,7 @@ class RadialGrid:
         m = np.clip(np.searchsorted(nodes, r, side="right") - 1, 0, self.cells)
         theta = (r - nodes[m]) / (nodes[m + 1] - nodes[m])
         lo = np.maximum(m - 1, 0)                       # node 0 (the wall) copies cell 0
-        hi = np.where(m + 1 <= self.cells, m, -1)       # node N + 1 (r = R) is phi_inf
+        hi = np.where(m + 1 <= self.cells, m, -1)       # node N + 1 (r = R): the far value
         return rows, lo, hi, theta
 
     def kernel_rate(self, phi: np.ndarray) -> tuple[float, np.ndarray]:
@@ -141,6 +166,8 @@ class RadialGrid:
             np.add.at(dmean, rows * n + lo, g * (1.0 - theta))
             inside = hi >= 0
             np.add.at(dmean, rows[inside] * n + hi[inside], (g * theta)[inside])
+            # phi(R) = a phi_{N-1} + (1 - a) phi_inf
+            np.add.at(dmean, rows[~inside] * n + n - 1, (g * theta)[~inside] * self.far_weight)
             dmean = dmean.reshape(n, n)
         dK = (K * self.model.n_grains(self.x))[:, None] * dmean
         return A * dK - (A * K)[:, None] * (A * self.h * dK.sum(axis=0))[None, :]
@@ -187,7 +214,11 @@ def make_pde(grid: RadialGrid, relaxation_time: float) -> tuple[Any, Any]:
 
     density = grid.density
     cart = pde.CartesianGrid([[0.0, grid.R]], grid.cells, periodic=False)
-    bc = {"x-": {"derivative": 0.0}, "x+": {"value": density.phi_inf}}
+    # Far end: the decaying mode, smoothing phi' + phi = phi_inf (RadialGrid.far_weight).
+    far = ({"type": "mixed", "value": 1.0 / density.smoothing,
+            "const": density.phi_inf / density.smoothing}
+           if density.smoothing > 0.0 else {"value": density.phi_inf})
+    bc = {"x-": {"derivative": 0.0}, "x+": far}
     smoothing2 = density.smoothing**2
     # The Laplacian is only needed with smoothing; py-pde's scipy backend makes it a sparse
     # matrix product (no numba compilation).
