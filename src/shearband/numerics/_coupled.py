@@ -420,13 +420,27 @@ def smoothing_roundoff(grid: CoupledGrid, smoothing: float, T: float,
     delta_phi 0.01, rate_scale 1e-3, 257 nodes on wall maps of 1x and 9x the layer width): phi's
     errors 1.9e-10 and 1.4e-11, the samples 1.0e-10 and 1.4e-11.
     """
-    from scipy.linalg.lapack import dgetrf, dgetrs
+    from scipy.linalg.lapack import dgetrs
 
-    L = smoothing_operator(grid, smoothing, T)
-    spread = np.abs(L) @ np.abs(deviation)
-    lu, piv, _ = dgetrf(L)
+    abs_L, lu, piv = _roundoff_operator(grid, smoothing, T)
+    spread = abs_L @ np.abs(deviation)
     images, _ = dgetrs(lu, piv, spread[:, None] * _roundoff_signs(grid.n))
     return float(np.finfo(float).eps * np.max(np.abs(images)))
+
+
+@functools.lru_cache(maxsize=16)
+def _roundoff_operator(grid: CoupledGrid, smoothing: float, T: float
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """|L| and the LU factors of L for :func:`smoothing_roundoff`, once per (grid, smoothing, T),
+    as the Newton operators are (the factorisation was a quarter of a warm 97-node solve)."""
+    from scipy.linalg.lapack import dgetrf
+
+    L = smoothing_operator(grid, smoothing, T)
+    lu, piv, _ = dgetrf(L)
+    abs_L = np.abs(L)
+    for array in (abs_L, lu, piv):
+        array.setflags(write=False)
+    return abs_L, lu, piv
 
 
 @functools.lru_cache(maxsize=16)
