@@ -7,8 +7,8 @@ Grid: a py-pde ``CartesianGrid`` of N cells on [0, R], phi at the cell centres x
 R is the quadrature solver's truncation bound, (40 / |ln p0|_min)^(1/(D-1)) with the least
 negative ln p0 the density can reach: beyond it ln Pi <= -40 for any phi, so P and V are below
 e^-40 and phi = phi_inf there to the same accuracy. phi'' is py-pde's 3-point Laplacian with the
-Neumann and mixed (Dirichlet without smoothing) conditions as ghost cells (second order), built once as a sparse matrix by
-py-pde's ``scipy`` backend (no numba compile).
+Neumann and mixed conditions as ghost cells (second order; Dirichlet without smoothing), built
+once as a sparse matrix by py-pde's ``scipy`` backend (no numba compile).
 
 The nonlocal rate P[phi] is recomputed at every evaluation of the evolution rate:
 ln Pi(x_i) = x_i^(D-1) sum_j w_j ln p0(phi(s_j x_i)) with the kernel's Gauss(-Jacobi) rule and phi
