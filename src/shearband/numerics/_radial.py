@@ -38,6 +38,12 @@ TRUNCATION = 40.0
 #: Without a rational D - 1 = a/q, q is the least integer with a = q (D - 1) >= this.
 _MIN_POWER = 5.0
 
+#: The laws and densities whose properties are known by their type (exact types, compared
+#: with ``type(x) is``: an ABC's isinstance costs ~0.4 us, a tenth of a fast solve's checks; a
+#: subclass would take the general path, which is always valid).
+_MONOTONE_LAWS = (ConstantP0, FreeVolumeP0)
+_LAYER_DENSITIES = (ExponentialDensity, GaussianDensity)
+
 #: The largest band the float range holds: ln of the radius (grain diameters) where ln Pi = -40.
 _LOG_MAX_RADIUS = float(np.log(1e300))
 
@@ -88,8 +94,8 @@ def max_log_p0(model: Model) -> float:
 def max_log_p0_stack(model: Model, phi_ranges: np.ndarray) -> np.ndarray:
     """:func:`max_log_p0` of each scene of a stack (``phi_ranges`` (B, 2)): at the ends of the
     range for the monotone laws (constant, free volume), else on 65 points."""
-    if isinstance(model.p0, ConstantP0 | FreeVolumeP0):
-        return model.p0.log_p0(phi_ranges[:, :, None]).max(axis=(1, 2))
+    if type(model.p0) in _MONOTONE_LAWS:
+        return np.maximum.reduce(model.p0.log_p0(phi_ranges[:, :, None]), axis=(1, 2))
     lo, hi = phi_ranges[:, :1, None], phi_ranges[:, 1:, None]
     phi = lo + (hi - lo) * _unit(65)[:, None]
     return np.max(model.p0.log_p0(phi), axis=(1, 2))
@@ -107,10 +113,13 @@ def log_p0_falls(model: Model, scenes: int) -> np.ndarray | None:
     """
     if constant_log_p0(model):
         return np.zeros(scenes, dtype=bool)
-    if not (isinstance(model.p0, FreeVolumeP0)
-            and isinstance(model.density, ExponentialDensity | GaussianDensity)):
+    if type(model.p0) is not FreeVolumeP0 or type(model.density) not in _LAYER_DENSITIES:
         return None
     b, delta = model.p0.b, model.density.delta_phi
+    if not isinstance(b, np.ndarray) and not isinstance(delta, np.ndarray):
+        # One scene's numbers (or numbers every scene shares): compared as Python floats.
+        b, delta = float(b), float(delta)
+        return np.full(scenes, (b > 0.0) == (delta > 0.0) and b != 0.0 and delta != 0.0)
     falls = ((b > 0.0) == (delta > 0.0)) & (b != 0.0) & (delta != 0.0)
     return np.reshape(falls, -1) if np.ndim(falls) else np.full(scenes, bool(falls))
 
@@ -118,7 +127,7 @@ def log_p0_falls(model: Model, scenes: int) -> np.ndarray | None:
 def constant_log_p0(model: Model) -> bool:
     """Whether ln p0 is the same at every r by the types alone (a constant law or a uniform
     density), whatever the numbers of a stack."""
-    return isinstance(model.p0, ConstantP0) or isinstance(model.density, UniformDensity)
+    return type(model.p0) is ConstantP0 or type(model.density) is UniformDensity
 
 
 @functools.lru_cache(maxsize=8)

@@ -184,21 +184,17 @@ class Quadrature(AbstractSolver):
         with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
             phi = density.phi(r)
             log_p0 = model.p0.log_p0(phi)
-            V_r = velocity(r)
+            V_r = _velocity(model, q, a, T, A, V, n_s, r.reshape(-1)).reshape(r.shape)
             # The flat kernel's <ln p0>(r) is ln p0(phi(r)) itself: P from the same numbers.
             P = (_rate(A0, D, model.n_grains(r) * log_p0, r) if model.kernel == "flat"
                  else rate(r))
-        p0 = np.exp(log_p0)
-        for fresh in (P, phi, p0):  # this solve's own arrays: the Solution keeps them
-            if fresh.flags.owndata:
-                fresh.setflags(write=False)
         return assemble(
             method=self.name,
             r=r,
             V=V_r,
             P=P,
             phi=phi,
-            p0=p0,
+            p0=np.exp(log_p0),
             A=A0,
             r_half=r_half,
             r_1e=r_1e,
@@ -210,6 +206,7 @@ class Quadrature(AbstractSolver):
             started=start,
             velocity=velocity,
             rate=rate,
+            owned=True,
         )
 
     def solve_batch(self, models: Sequence[Model], r: np.ndarray) -> SolutionBatch:
@@ -614,21 +611,17 @@ def _integrate(tail: Any, g: Any, log_pi: Any, half_T: Any, a: float, xp: Any = 
     return A, A[:, None] * cum
 
 
-def _barycentric_terms(n: int, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """w_k / (x - x_k) for x (b, m), exact node hits masked: (terms, node index, hit), hit
-    None when no x is a node.
-
-    A hit (x equal to a node, e.g. r = 0) is found by a binary search of x among the nodes,
-    O(b m log n), rather than by comparing every x - x_k with zero.
-    """
-    nodes = cc_nodes(n)
-    k = np.minimum(nodes.searchsorted(x), n - 1)
-    hit = nodes[k] == x
-    d = x[:, :, None] - nodes
-    if not hit.any():
-        return barycentric_weights(n) / d, k, None
-    d[hit, k[hit]] = 1.0
-    return barycentric_weights(n) / d, k, hit
+def _barycentric_terms(n: int, x: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """w_k / (x - x_k) for x (b, m), exact node hits masked: (terms, node index, hit), index
+    and hit None when no x is a node (e.g. r = 0 is one): found from the differences x - x_k
+    themselves, which the terms need anyway (one comparison, no search)."""
+    d = x[:, :, None] - cc_nodes(n)
+    zero = d == 0.0
+    if not zero.any():
+        return barycentric_weights(n) / d, None, None
+    d[zero] = 1.0  # the nodes are distinct: at most one zero per point
+    return barycentric_weights(n) / d, zero.argmax(axis=2), zero.any(axis=2)
 
 
 #: Rows per block of :func:`_interpolate`: b m n temporaries stay near 0.5 MB, in cache, instead
@@ -691,15 +684,18 @@ def _velocity(model: Model, q: float, a: float, T: np.ndarray, A: np.ndarray, V:
     r = 1e200 gives 0, not inf * 0).
     """
     tr = r ** (1.0 / q) if q != 1.0 else r  # q >= 1: no overflow
-    out = np.empty((len(T), len(r)))
     if len(T) == 1:
         values, which = T, np.zeros(1, dtype=np.intp)
     else:
         values, which = np.unique(T, return_inverse=True)
     x = np.minimum(2.0 * tr[None, :] / values[:, None] - 1.0, 1.0)
-    for j in range(len(values)):
-        rows = np.nonzero(which == j)[0] if len(values) > 1 else slice(None)
-        out[rows] = _interpolate(V[rows], x[j:j + 1], shared=True)
+    if len(values) == 1:  # every scene has the same T (one scene, for one)
+        out = _interpolate(V, x, shared=True)
+    else:
+        out = np.empty((len(T), len(r)))
+        for j in range(len(values)):
+            rows = np.nonzero(which == j)[0]
+            out[rows] = _interpolate(V[rows], x[j:j + 1], shared=True)
     outside = tr[None, :] > T[:, None]
     tail = ~outside & (out < _TAIL_V)
     if tail.any():
@@ -841,30 +837,33 @@ def _radii(T: np.ndarray, A: np.ndarray, V: np.ndarray, g: np.ndarray) -> np.nda
     (p(V) - level) / p(-dV/dx): one sum of each per step. Iterates are in x, kept one ulp
     inside the bracket, so that x - x_k is never 0 (a root on a node is then found within an
     ulp of it). Three steps are taken by every root (from the linear start they leave ~1e-16
-    of the bracket); only a root whose third step still moved it by more than 1e-9 (1 + |x|)
-    goes on, alone, so a scene's radii do not depend on the other scenes of its batch.
+    of the bracket); only a root whose third step still moved it by more than 1e-9 goes on,
+    alone, so a scene's radii do not depend on the other scenes of its batch. The brackets'
+    ends and widths are built once per n (:func:`_brackets`).
     """
     b, n = V.shape
-    nodes = cc_nodes(n)
-    k = np.minimum(np.maximum((V[:, None, :] <= _LEVEL_COLUMN).argmax(axis=2), 1), n - 1)  # (b, 2)
-    i = np.arange(b)[:, None]
-    lo, hi, v_lo, v_hi = nodes[k - 1], nodes[k], V[i, k - 1], V[i, k]
-    lo, hi = np.nextafter(lo, hi), np.nextafter(hi, lo)
-    x = np.minimum(np.maximum(lo + (v_lo - _LEVELS_ARRAY) * (hi - lo) / (v_lo - v_hi), lo), hi)
-    values = np.empty((b, 2, 2, n))  # per root: V - level and -dV/dx at the nodes
-    values[:, :, 0] = V[:, None, :] - _LEVEL_COLUMN
-    values[:, :, 1] = (g * (0.5 * A * T)[:, None])[:, None, :]
+    nodes, lo_n, hi_n, width_n = _brackets(n)
+    k = np.maximum((V[:, None, :] <= _LEVEL_COLUMN).argmax(axis=2), 1) - 1  # (b, 2): bracket
+    start, flat = k + _row_starts(b, n), V.reshape(-1)  # the brackets' low ends in V, flat
+    v_lo, v_hi, lo, hi = flat[start], flat[start + 1], lo_n[k], hi_n[k]
+    x = np.minimum(np.maximum(lo + (v_lo - _LEVELS_ARRAY) * width_n[k] / (v_lo - v_hi), lo), hi)
+    # (b, 2, 1) iterates against (b, 2, n) values of V - level and (b, 1, n) of -dV/dx: the
+    # Newton step is the ratio of two row-by-row dot products with the same terms.
+    x, lo, hi = x[:, :, None], lo[:, :, None], hi[:, :, None]
+    shifted = V[:, None, :] - _LEVEL_COLUMN
+    slope = (g * (0.5 * A * T)[:, None])[:, None, :]
     weights = barycentric_weights(n)
     running = None
     for it in range(12):
-        p = np.vecdot((weights / (x[:, :, None] - nodes))[:, :, None, :], values)
-        new = np.minimum(np.maximum(x + p[:, :, 0] / p[:, :, 1], lo), hi)
+        c = weights / (x - nodes)
+        new = np.minimum(np.maximum(x + (np.vecdot(c, shifted) / np.vecdot(c, slope))[:, :, None],
+                                    lo), hi)
         if it < 2:
             x = new
             continue
         # Quadratic convergence: after a step of 1e-9 the error is ~ 1e-18 / width, far below
-        # round-off.
-        moved = np.abs(new - x) > 1e-9 * (1.0 + np.abs(new))
+        # round-off (|x| <= 1: a step of 1e-9 is at most 1e-9 (1 + |x|), the former test).
+        moved = np.abs(new - x) > 1e-9
         if running is None:
             x, running = new, moved
         else:
@@ -872,7 +871,22 @@ def _radii(T: np.ndarray, A: np.ndarray, V: np.ndarray, g: np.ndarray) -> np.nda
             running &= moved
         if not running.any():
             break
-    return 0.5 * T[:, None] * (1.0 + x)
+    return 0.5 * T[:, None] * (1.0 + x[:, :, 0])
+
+
+@functools.lru_cache(maxsize=64)
+def _brackets(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(nodes, the brackets' ends one ulp inside [x_k, x_k+1], their widths) of :func:`_radii`
+    (n - 1 brackets): built once per n instead of per solve."""
+    nodes = cc_nodes(n)
+    lo, hi = np.nextafter(nodes[:-1], nodes[1:]), np.nextafter(nodes[1:], nodes[:-1])
+    return nodes, _frozen(lo), _frozen(hi), _frozen(hi - lo)
+
+
+@functools.lru_cache(maxsize=64)
+def _row_starts(b: int, n: int) -> np.ndarray:
+    """(b, 1): the flat index of each row's first element in a C-ordered (b, n) array."""
+    return _frozen(n * np.arange(b)[:, None])
 
 
 def _rate(A: float, D: float, log_pi: np.ndarray, r: np.ndarray) -> np.ndarray:
