@@ -502,7 +502,7 @@ def _scan(model: Model, q: float, a: float, n_kernel: int, phi_ranges: np.ndarra
             far = model.p0.log_p0(model.density.phi_inf)  # a number, or (B, 1, 1) in a stack
             # On a (1, 1) or (B, 1) array, as in every stack (a power of a numpy scalar may
             # round differently from the same power in an array's vectorised loop).
-            t = (TRUNCATION / -np.reshape(far, (-1, 1))) ** (1.0 / a)
+            t = (TRUNCATION / -np.asarray(far).reshape(-1, 1)) ** (1.0 / a)
         else:
             t = bound[:, None] * _scan_points()
         k = t.shape[1]
@@ -556,7 +556,8 @@ def _unresolved(model: Model, q: float, log_pi: np.ndarray, half_T: np.ndarray, 
     if exact is None:
         exact, count = model.log_pi(r_p, n_kernel), m * n_kernel
     x = (r_p ** (1.0 / q) if q != 1.0 else r_p) / half_T - 1.0
-    miss = np.abs(_interpolate(log_pi, np.minimum(x, 1.0)) - exact) * np.exp(np.minimum(exact, 0.0))
+    # ln Pi <= 0 (every law has ln p0 < 0): the weight Pi(r_p) is at most 1.
+    miss = np.abs(_interpolate(log_pi, np.minimum(x, 1.0)) - exact) * np.exp(exact)
     return np.maximum.reduce(np.where(x < 1.0, miss, 0.0), axis=1), count
 
 
@@ -571,7 +572,11 @@ def _log_pi(model: Model, t: Any, q: float, a: float, n_kernel: int, xp: Any = n
 def integrand(log_pi: Any, t: Any, q: float, a: float, xp: Any = np) -> Any:
     """g(t) = q t^(a-1) Pi(t^q) from ln Pi at t: the rate integrand in t (K dr = g dt, K in
     1/grain diameter)."""
-    return q * t ** (a - 1) * xp.exp(log_pi) if a != 1 else q * xp.exp(log_pi)
+    if a == 1:
+        return q * xp.exp(log_pi) if q != 1.0 else xp.exp(log_pi)
+    # t^1 (D = 3) and a factor q = 1 are skipped: the same numbers, two array operations fewer.
+    w = t ** (a - 1) if a != 2 else t
+    return (q * w if q != 1.0 else w) * xp.exp(log_pi)
 
 
 def rate_integral(log_pi: Any, t: Any, half_T: Any, q: float, a: float, xp: Any = np
@@ -600,13 +605,12 @@ def _integrate(tail: Any, g: Any, log_pi: Any, half_T: Any, a: float, xp: Any = 
                ) -> tuple[Any, Any]:
     """:func:`rate_integral` from the integrand g at the nodes and ``tail``, the
     tail-integration matrix times g."""
-    cum = half_T * tail
-    # ln Pi(T) <= -TRUNCATION < 0 by the choice of T and ln Pi falls there; the slope is held
-    # to at least half the c = 0 one, a (ln Pi(T)) / T, so that the asymptote is always
+    # ln Pi(T) <= -TRUNCATION < 0 by the choice of T and ln Pi falls there; the slope
+    # d ln Pi/dt (T) = m / (T/2), m its value in x, is held to at least half the c = 0 one,
+    # a (ln Pi(T)) / T, so that the asymptote g(T) / |slope| = g(T) (T/2) / |m| is always
     # defined (and 0 where Pi(T) underflows).
-    slope = xp.minimum(xp.vecdot(end_slope(g.shape[1]), log_pi)[:, None] / half_T,
-                       (0.5 * a) * log_pi[:, -1:] / (2.0 * half_T))
-    cum = cum + g[:, -1:] / -slope
+    m = xp.minimum(xp.vecdot(end_slope(g.shape[1]), log_pi)[:, None], (0.25 * a) * log_pi[:, -1:])
+    cum = half_T * tail + g[:, -1:] * half_T / -m
     A = 1.0 / cum[:, 0]
     return A, A[:, None] * cum
 
@@ -893,7 +897,8 @@ def _rate(A: float, D: float, log_pi: np.ndarray, r: np.ndarray) -> np.ndarray:
     """P(r) = A r^(D-2) Pi(r) (1/tau0 per grain diameter) from ln Pi at r, in logarithms: P(0)
     is infinite for D < 2, and far out r^(D-2) * 0 is 0, not NaN (under the caller's errstate)."""
     if D != 2.0:
-        log_pi = log_pi + (D - 2.0) * np.log(r)
+        log_r = np.log(r)
+        log_pi = log_pi + (log_r if D == 3.0 else (D - 2.0) * log_r)
     return A * np.exp(log_pi)
 
 
