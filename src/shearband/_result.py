@@ -71,12 +71,16 @@ class Attempt:
                 "wall_time_s": self.wall_time_s, "error_estimate": self.error_estimate}
 
 
+_FLOAT64 = np.dtype(np.float64)
+
+
 def _readonly(a: Any) -> np.ndarray:
     """A read-only float64 copy of ``a``; an array that is one already (read-only, owning its
     data, e.g. another result's, as in ``dataclasses.replace``) is shared, not copied."""
-    if (type(a) is np.ndarray and a.dtype == np.float64 and not a.flags.writeable
-            and a.flags.owndata):
-        return a
+    if type(a) is np.ndarray and a.dtype is _FLOAT64:  # the native float64 dtype is one object
+        flags = a.flags
+        if not flags.writeable and flags.owndata:
+            return a
     a = np.array(a, dtype=float)
     a.setflags(write=False)
     return a

@@ -363,13 +363,14 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
         A, V = _integrate(both[:, :n], g, log_pi, half_T, a)
         # V[:, 0] = A cum[0]: finite V means finite A.
         finite = np.logical_and.reduce(np.isfinite(V), axis=1)
-        if finite.all():
+        all_finite = finite.all()
+        if all_finite:
             err, happy = _estimate(both[:, n:], A, half_T, V, tol)
         else:
             with np.errstate(invalid="ignore", over="ignore"):
                 err, happy = _estimate(both[:, n:], A, half_T, V, tol)
             err = np.where(finite, err, np.inf)
-        candidate = finite & happy & (err <= tol)
+        candidate = happy & (err <= tol)  # err is inf where V is not finite
         if candidate.any():
             # Only a level about to be accepted needs the check that it resolves the profile.
             # The scan's ln Pi at the feature radii serves when its kernel rule is this level's.
@@ -390,7 +391,10 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
                 err = np.where(finite, np.maximum(err, change), np.inf)
             below = (A, V)
         converged = candidate & (err <= tol)
-        stop = converged | ~finite if level < len(levels) - 1 else np.ones(len(rows), dtype=bool)
+        if level == len(levels) - 1:
+            stop = np.ones(len(rows), dtype=bool)
+        else:
+            stop = converged if all_finite else converged | ~finite
         if stop.all():
             parts.append((rows, n, evaluations, level + 1, A, err, happy, finite, converged,
                           V, g))
