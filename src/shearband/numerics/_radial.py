@@ -38,9 +38,9 @@ TRUNCATION = 40.0
 #: Without a rational D - 1 = a/q, q is the least integer with a = q (D - 1) >= this.
 _MIN_POWER = 5.0
 
-#: The laws and densities whose properties are known by their type (exact types, compared
-#: with ``type(x) is``: an ABC's isinstance costs ~0.4 us, a tenth of a fast solve's checks; a
-#: subclass would take the general path, which is always valid).
+#: The laws and densities whose properties are known by their type, compared exactly
+#: (``type(x) is``: an ABC's isinstance runs Python code, ~0.4 us a call, several per solve);
+#: a subclass would take the general path, which is always valid.
 _MONOTONE_LAWS = (ConstantP0, FreeVolumeP0)
 _LAYER_DENSITIES = (ExponentialDensity, GaussianDensity)
 
