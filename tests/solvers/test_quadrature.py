@@ -169,6 +169,31 @@ def test_velocity_beyond_the_domain_follows_the_asymptote():
     np.testing.assert_allclose(np.log(V), r * np.log(0.7), rtol=0.02)
 
 
+def test_interpolant_at_nodes_and_between_them():
+    """_interpolate (per-row points, the feature check's path) and the shared interpolation
+    matrix (the output path) reproduce a degree-20 polynomial from its values at 33 nodes, at
+    points between the nodes and exactly on them (r = 0, the domain's end, an interior node),
+    in rows with and without such hits: to round-off against numpy's Chebyshev evaluation, and
+    exactly the node value on a node (no 0/0 in the barycentric sums)."""
+    from numpy.polynomial import chebyshev as C
+
+    from shearband.numerics._chebyshev import cc_nodes
+    from shearband.solvers._quadrature import _interpolate
+
+    n, rng = 33, np.random.default_rng(3)
+    coef = rng.standard_normal((2, 21))
+    nodes = cc_nodes(n)
+    V = np.stack([C.chebval(nodes, c) for c in coef])
+    x = np.array([[-0.93, -0.2, 0.31, 0.77, 0.999],   # no node in this row
+                  [nodes[0], -0.41, nodes[12], 0.5, nodes[-1]]])
+    exact = np.stack([C.chebval(x[i], coef[i]) for i in range(2)])
+    scale = np.abs(coef).sum(axis=1, keepdims=True)  # bounds |p| on [-1, 1]
+    for got in (_interpolate(V, x), np.stack([_interpolate(V[i:i + 1], x[i:i + 1], shared=True)[0]
+                                              for i in range(2)])):
+        assert np.max(np.abs(got - exact) / scale) <= 1e-14
+        assert got[1, 0] == V[1, 0] and got[1, 2] == V[1, 12] and got[1, 4] == V[1, -1]
+
+
 def test_band_radii_are_the_roots_of_the_interpolant():
     """_radii on V = exp(-c t), -dV/dt = A g = c exp(-c t) at 129 nodes of [0, T] (D = 2: r = t,
     A = 1): r_half = ln 2 / c to round-off, also when the root lies on a node
