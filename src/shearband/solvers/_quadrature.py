@@ -184,21 +184,17 @@ class Quadrature(AbstractSolver):
         with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
             phi = density.phi(r)
             log_p0 = model.p0.log_p0(phi)
-            V_r = velocity(r)
+            V_r = _velocity(model, q, a, T, A, V, n_s, r.reshape(-1)).reshape(r.shape)
             # The flat kernel's <ln p0>(r) is ln p0(phi(r)) itself: P from the same numbers.
             P = (_rate(A0, D, model.n_grains(r) * log_p0, r) if model.kernel == "flat"
                  else rate(r))
-        p0 = np.exp(log_p0)
-        for fresh in (P, phi, p0):  # this solve's own arrays: the Solution keeps them
-            if fresh.flags.owndata:
-                fresh.setflags(write=False)
         return assemble(
             method=self.name,
             r=r,
             V=V_r,
             P=P,
             phi=phi,
-            p0=p0,
+            p0=np.exp(log_p0),
             A=A0,
             r_half=r_half,
             r_1e=r_1e,
@@ -210,6 +206,7 @@ class Quadrature(AbstractSolver):
             started=start,
             velocity=velocity,
             rate=rate,
+            owned=True,
         )
 
     def solve_batch(self, models: Sequence[Model], r: np.ndarray) -> SolutionBatch:
@@ -366,13 +363,14 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
         A, V = _integrate(both[:, :n], g, log_pi, half_T, a)
         # V[:, 0] = A cum[0]: finite V means finite A.
         finite = np.logical_and.reduce(np.isfinite(V), axis=1)
-        if finite.all():
+        all_finite = finite.all()
+        if all_finite:
             err, happy = _estimate(both[:, n:], A, half_T, V, tol)
         else:
             with np.errstate(invalid="ignore", over="ignore"):
                 err, happy = _estimate(both[:, n:], A, half_T, V, tol)
             err = np.where(finite, err, np.inf)
-        candidate = finite & happy & (err <= tol)
+        candidate = happy & (err <= tol)  # err is inf where V is not finite
         if candidate.any():
             # Only a level about to be accepted needs the check that it resolves the profile.
             # The scan's ln Pi at the feature radii serves when its kernel rule is this level's.
@@ -393,7 +391,10 @@ def _refine(solver: Quadrature, model: Model, phi_ranges: np.ndarray, q: float, 
                 err = np.where(finite, np.maximum(err, change), np.inf)
             below = (A, V)
         converged = candidate & (err <= tol)
-        stop = converged | ~finite if level < len(levels) - 1 else np.ones(len(rows), dtype=bool)
+        if level == len(levels) - 1:
+            stop = np.ones(len(rows), dtype=bool)
+        else:
+            stop = converged if all_finite else converged | ~finite
         if stop.all():
             parts.append((rows, n, evaluations, level + 1, A, err, happy, finite, converged,
                           V, g))
@@ -505,7 +506,7 @@ def _scan(model: Model, q: float, a: float, n_kernel: int, phi_ranges: np.ndarra
             far = model.p0.log_p0(model.density.phi_inf)  # a number, or (B, 1, 1) in a stack
             # On a (1, 1) or (B, 1) array, as in every stack (a power of a numpy scalar may
             # round differently from the same power in an array's vectorised loop).
-            t = (TRUNCATION / -np.reshape(far, (-1, 1))) ** (1.0 / a)
+            t = (TRUNCATION / -np.asarray(far).reshape(-1, 1)) ** (1.0 / a)
         else:
             t = bound[:, None] * _scan_points()
         k = t.shape[1]
@@ -559,7 +560,8 @@ def _unresolved(model: Model, q: float, log_pi: np.ndarray, half_T: np.ndarray, 
     if exact is None:
         exact, count = model.log_pi(r_p, n_kernel), m * n_kernel
     x = (r_p ** (1.0 / q) if q != 1.0 else r_p) / half_T - 1.0
-    miss = np.abs(_interpolate(log_pi, np.minimum(x, 1.0)) - exact) * np.exp(np.minimum(exact, 0.0))
+    # ln Pi <= 0 (every law has ln p0 < 0): the weight Pi(r_p) is at most 1.
+    miss = np.abs(_interpolate(log_pi, np.minimum(x, 1.0)) - exact) * np.exp(exact)
     return np.maximum.reduce(np.where(x < 1.0, miss, 0.0), axis=1), count
 
 
@@ -574,7 +576,11 @@ def _log_pi(model: Model, t: Any, q: float, a: float, n_kernel: int, xp: Any = n
 def integrand(log_pi: Any, t: Any, q: float, a: float, xp: Any = np) -> Any:
     """g(t) = q t^(a-1) Pi(t^q) from ln Pi at t: the rate integrand in t (K dr = g dt, K in
     1/grain diameter)."""
-    return q * t ** (a - 1) * xp.exp(log_pi) if a != 1 else q * xp.exp(log_pi)
+    if a == 1:
+        return q * xp.exp(log_pi) if q != 1.0 else xp.exp(log_pi)
+    # t^1 (D = 3) and a factor q = 1 are skipped: the same numbers, two array operations fewer.
+    w = t ** (a - 1) if a != 2 else t
+    return (q * w if q != 1.0 else w) * xp.exp(log_pi)
 
 
 def rate_integral(log_pi: Any, t: Any, half_T: Any, q: float, a: float, xp: Any = np
@@ -603,32 +609,27 @@ def _integrate(tail: Any, g: Any, log_pi: Any, half_T: Any, a: float, xp: Any = 
                ) -> tuple[Any, Any]:
     """:func:`rate_integral` from the integrand g at the nodes and ``tail``, the
     tail-integration matrix times g."""
-    cum = half_T * tail
-    # ln Pi(T) <= -TRUNCATION < 0 by the choice of T and ln Pi falls there; the slope is held
-    # to at least half the c = 0 one, a (ln Pi(T)) / T, so that the asymptote is always
+    # ln Pi(T) <= -TRUNCATION < 0 by the choice of T and ln Pi falls there; the slope
+    # d ln Pi/dt (T) = m / (T/2), m its value in x, is held to at least half the c = 0 one,
+    # a (ln Pi(T)) / T, so that the asymptote g(T) / |slope| = g(T) (T/2) / |m| is always
     # defined (and 0 where Pi(T) underflows).
-    slope = xp.minimum(xp.vecdot(end_slope(g.shape[1]), log_pi)[:, None] / half_T,
-                       (0.5 * a) * log_pi[:, -1:] / (2.0 * half_T))
-    cum = cum + g[:, -1:] / -slope
+    m = xp.minimum(xp.vecdot(end_slope(g.shape[1]), log_pi)[:, None], (0.25 * a) * log_pi[:, -1:])
+    cum = half_T * tail + g[:, -1:] * half_T / -m
     A = 1.0 / cum[:, 0]
     return A, A[:, None] * cum
 
 
-def _barycentric_terms(n: int, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """w_k / (x - x_k) for x (b, m), exact node hits masked: (terms, node index, hit), hit
-    None when no x is a node.
-
-    A hit (x equal to a node, e.g. r = 0) is found by a binary search of x among the nodes,
-    O(b m log n), rather than by comparing every x - x_k with zero.
-    """
-    nodes = cc_nodes(n)
-    k = np.minimum(nodes.searchsorted(x), n - 1)
-    hit = nodes[k] == x
-    d = x[:, :, None] - nodes
-    if not hit.any():
-        return barycentric_weights(n) / d, k, None
-    d[hit, k[hit]] = 1.0
-    return barycentric_weights(n) / d, k, hit
+def _barycentric_terms(n: int, x: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """w_k / (x - x_k) for x (b, m), exact node hits masked: (terms, node index, hit), index
+    and hit None when no x is a node (e.g. r = 0 is one): found from the differences x - x_k
+    themselves, which the terms need anyway (one comparison, no search)."""
+    d = x[:, :, None] - cc_nodes(n)
+    zero = d == 0.0
+    if not zero.any():
+        return barycentric_weights(n) / d, None, None
+    d[zero] = 1.0  # the nodes are distinct: at most one zero per point
+    return barycentric_weights(n) / d, zero.argmax(axis=2), zero.any(axis=2)
 
 
 #: Rows per block of :func:`_interpolate`: b m n temporaries stay near 0.5 MB, in cache, instead
@@ -691,15 +692,18 @@ def _velocity(model: Model, q: float, a: float, T: np.ndarray, A: np.ndarray, V:
     r = 1e200 gives 0, not inf * 0).
     """
     tr = r ** (1.0 / q) if q != 1.0 else r  # q >= 1: no overflow
-    out = np.empty((len(T), len(r)))
     if len(T) == 1:
         values, which = T, np.zeros(1, dtype=np.intp)
     else:
         values, which = np.unique(T, return_inverse=True)
     x = np.minimum(2.0 * tr[None, :] / values[:, None] - 1.0, 1.0)
-    for j in range(len(values)):
-        rows = np.nonzero(which == j)[0] if len(values) > 1 else slice(None)
-        out[rows] = _interpolate(V[rows], x[j:j + 1], shared=True)
+    if len(values) == 1:  # every scene has the same T (one scene, for one)
+        out = _interpolate(V, x, shared=True)
+    else:
+        out = np.empty((len(T), len(r)))
+        for j in range(len(values)):
+            rows = np.nonzero(which == j)[0]
+            out[rows] = _interpolate(V[rows], x[j:j + 1], shared=True)
     outside = tr[None, :] > T[:, None]
     tail = ~outside & (out < _TAIL_V)
     if tail.any():
@@ -841,30 +845,33 @@ def _radii(T: np.ndarray, A: np.ndarray, V: np.ndarray, g: np.ndarray) -> np.nda
     (p(V) - level) / p(-dV/dx): one sum of each per step. Iterates are in x, kept one ulp
     inside the bracket, so that x - x_k is never 0 (a root on a node is then found within an
     ulp of it). Three steps are taken by every root (from the linear start they leave ~1e-16
-    of the bracket); only a root whose third step still moved it by more than 1e-9 (1 + |x|)
-    goes on, alone, so a scene's radii do not depend on the other scenes of its batch.
+    of the bracket); only a root whose third step still moved it by more than 1e-9 goes on,
+    alone, so a scene's radii do not depend on the other scenes of its batch. The brackets'
+    ends and widths are built once per n (:func:`_brackets`).
     """
     b, n = V.shape
-    nodes = cc_nodes(n)
-    k = np.minimum(np.maximum((V[:, None, :] <= _LEVEL_COLUMN).argmax(axis=2), 1), n - 1)  # (b, 2)
-    i = np.arange(b)[:, None]
-    lo, hi, v_lo, v_hi = nodes[k - 1], nodes[k], V[i, k - 1], V[i, k]
-    lo, hi = np.nextafter(lo, hi), np.nextafter(hi, lo)
-    x = np.minimum(np.maximum(lo + (v_lo - _LEVELS_ARRAY) * (hi - lo) / (v_lo - v_hi), lo), hi)
-    values = np.empty((b, 2, 2, n))  # per root: V - level and -dV/dx at the nodes
-    values[:, :, 0] = V[:, None, :] - _LEVEL_COLUMN
-    values[:, :, 1] = (g * (0.5 * A * T)[:, None])[:, None, :]
+    nodes, lo_n, hi_n, width_n = _brackets(n)
+    k = np.maximum((V[:, None, :] <= _LEVEL_COLUMN).argmax(axis=2), 1) - 1  # (b, 2): bracket
+    start, flat = k + _row_starts(b, n), V.reshape(-1)  # the brackets' low ends in V, flat
+    v_lo, v_hi, lo, hi = flat[start], flat[start + 1], lo_n[k], hi_n[k]
+    x = np.minimum(np.maximum(lo + (v_lo - _LEVELS_ARRAY) * width_n[k] / (v_lo - v_hi), lo), hi)
+    # (b, 2, 1) iterates against (b, 2, n) values of V - level and (b, 1, n) of -dV/dx: the
+    # Newton step is the ratio of two row-by-row dot products with the same terms.
+    x, lo, hi = x[:, :, None], lo[:, :, None], hi[:, :, None]
+    shifted = V[:, None, :] - _LEVEL_COLUMN
+    slope = (g * (0.5 * A * T)[:, None])[:, None, :]
     weights = barycentric_weights(n)
     running = None
     for it in range(12):
-        p = np.vecdot((weights / (x[:, :, None] - nodes))[:, :, None, :], values)
-        new = np.minimum(np.maximum(x + p[:, :, 0] / p[:, :, 1], lo), hi)
+        c = weights / (x - nodes)
+        new = np.minimum(np.maximum(x + (np.vecdot(c, shifted) / np.vecdot(c, slope))[:, :, None],
+                                    lo), hi)
         if it < 2:
             x = new
             continue
         # Quadratic convergence: after a step of 1e-9 the error is ~ 1e-18 / width, far below
-        # round-off.
-        moved = np.abs(new - x) > 1e-9 * (1.0 + np.abs(new))
+        # round-off (|x| <= 1: a step of 1e-9 is at most 1e-9 (1 + |x|), the former test).
+        moved = np.abs(new - x) > 1e-9
         if running is None:
             x, running = new, moved
         else:
@@ -872,14 +879,30 @@ def _radii(T: np.ndarray, A: np.ndarray, V: np.ndarray, g: np.ndarray) -> np.nda
             running &= moved
         if not running.any():
             break
-    return 0.5 * T[:, None] * (1.0 + x)
+    return 0.5 * T[:, None] * (1.0 + x[:, :, 0])
+
+
+@functools.lru_cache(maxsize=64)
+def _brackets(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(nodes, the brackets' ends one ulp inside [x_k, x_k+1], their widths) of :func:`_radii`
+    (n - 1 brackets): built once per n instead of per solve."""
+    nodes = cc_nodes(n)
+    lo, hi = np.nextafter(nodes[:-1], nodes[1:]), np.nextafter(nodes[1:], nodes[:-1])
+    return nodes, _frozen(lo), _frozen(hi), _frozen(hi - lo)
+
+
+@functools.lru_cache(maxsize=64)
+def _row_starts(b: int, n: int) -> np.ndarray:
+    """(b, 1): the flat index of each row's first element in a C-ordered (b, n) array."""
+    return _frozen(n * np.arange(b)[:, None])
 
 
 def _rate(A: float, D: float, log_pi: np.ndarray, r: np.ndarray) -> np.ndarray:
     """P(r) = A r^(D-2) Pi(r) (1/tau0 per grain diameter) from ln Pi at r, in logarithms: P(0)
     is infinite for D < 2, and far out r^(D-2) * 0 is 0, not NaN (under the caller's errstate)."""
     if D != 2.0:
-        log_pi = log_pi + (D - 2.0) * np.log(r)
+        log_r = np.log(r)
+        log_pi = log_pi + (log_r if D == 3.0 else (D - 2.0) * log_r)
     return A * np.exp(log_pi)
 
 
