@@ -151,9 +151,10 @@ def continuation(
     Pseudo-arclength continuation (``numerics._continuation``) of the collocation equations of
     the ``spectral`` solver (``numerics._coupled_branch``): R(phi, lambda) = 0 with lambda the
     numeric field ``key`` (``density.delta_phi``, ``density.rate_scale``, ``p0.p0_ref``, ...) of the
-    coupled density or the p0 law. The start is solved by ``spectral``'s adaptive Newton; every
-    later point by a corrector from the last one, on the same nodes, refined (and the point
-    re-solved) when its Chebyshev tail estimate exceeds atol + rtol (the case's unless given).
+    coupled density or the p0 law. The start is solved by ``spectral``'s adaptive Newton (with its
+    node maps clustered at wall layers and fronts); every later point by a corrector from the last
+    one, on the same nodes, re-mapped or refined (and the point re-solved) when its Chebyshev tail
+    estimate exceeds atol + rtol (the case's unless given).
     ``step`` is the first step in units of the parameter (default |to - start| / 20); steps adapt
     and never exceed |to - start| / 10 in the weighted arclength. Folds (turning points) are
     located; with ``stability`` each point gets the leading eigenvalue of the linearised transient
@@ -165,7 +166,7 @@ def continuation(
     points found.
     """
     from .numerics._continuation import follow
-    from .numerics._coupled import truncation
+    from .numerics._coupled import level_map, truncation
     from .numerics._coupled_branch import CoupledBranch, model_at
     from .numerics._levels import check_nodes, run_levels
     from .solvers._spectral import _newton_level
@@ -196,7 +197,7 @@ def continuation(
                                     tol=atol + rtol, stability=stability)
     problem = CoupledBranch(model, key, T, x_scale=x_scale, max_nodes=max_nodes)
     run = run_levels(lambda n, prev, node_map: _newton_level(model, T, n, prev, node_map),
-                     atol + rtol, None, max_nodes)
+                     atol + rtol, None, max_nodes, remap=lambda level: level_map(model, T, level))
     record = {"key": key, "start": start, "to": to, "step": first * span, "max_steps": max_steps,
               "stability": stability, "rtol": rtol, "atol": atol, "max_nodes": max_nodes, "truncation_T": T,
               "x_scale": x_scale, "max_step": settings.max_step * span, "miss": settings.miss}
@@ -205,20 +206,21 @@ def continuation(
         message = f"{end.value} spectral at {key} = {start:.12g}: {run.status.name} ({run.level.note or run.estimate})"
         stats = {"accepted": 0, "rejected": 0, "corrector_iterations": 0}
     else:
-        trace = follow(problem.at(run.level.n), run.level.phi, start, to, settings)
+        trace = follow(problem.at(run.level.n, run.level.node_map), run.level.phi, start, to, settings)
         trace_points, folds, end = trace.points, trace.folds, trace.end
         message = f"{end.value} {trace.message}"
         stats = {"accepted": trace.accepted, "rejected": trace.rejected,
                  "corrector_iterations": trace.corrector_iterations, "start_nodes": run.level.n,
                  "start_iterations": run.iterations}
-    obs = [problem.observables(p.x, p.lam) for p in trace_points]
+    obs = [problem.observables(p.x, p.lam, p.disc.label) for p in trace_points]
     kinds = {"regular": "success", "end": "success"}
     located = {id(f.point): f.located for f in folds}
     status = tuple(kinds.get(p.kind, "fold" if located.get(id(p), False) else "fold_estimate")
                    for p in trace_points)
     stats["points"] = len(trace_points)
     stats["wall_time_s"] = time.perf_counter() - started
-    fold_points = tuple(FoldPoint(value=f.point.lam, A=problem.observables(f.point.x, f.point.lam)["A"],
+    fold_points = tuple(FoldPoint(value=f.point.lam, A=problem.observables(f.point.x, f.point.lam,
+                                                                           f.point.disc.label)["A"],
                                   located=f.located) for f in folds)
 
     def column(name: str) -> np.ndarray:
@@ -232,5 +234,5 @@ def continuation(
         error_estimate=np.array([p.estimate for p in trace_points], dtype=float),
         nodes=tuple(p.disc.n for p in trace_points), status=status, folds=fold_points, end=end,
         message=message, settings=record, stats=stats,
-        _profiles=lambda i: problem.profiles(trace_points[i].x, trace_points[i].lam),
+        _profiles=lambda i: problem.profiles(trace_points[i].x, trace_points[i].lam, trace_points[i].disc.label),
     )

@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from .._interrupt import check as check_interrupt
 from .._jax import jax_modules
 
 __all__ = [
@@ -111,9 +112,11 @@ class Discretisation:
     set of functions serves every problem of the same shape (cached by ``key``);
     ``x_scale``: the size of the variation of x along a branch; ``mass``: the matrix M of the
     transient equation M dx/dt = F (None: no stability); ``estimate(x, lam, floor)``: the
-    discretisation error of a solution (0 for an exact problem); ``refine()``: the next finer
-    discretisation or None; ``transfer(x, finer)``: x moved onto ``finer``; ``key``: a hashable
-    identity of ``residual`` and ``jacobian`` (the compile cache's key).
+    discretisation error of a solution (0 for an exact problem); ``refine(x, lam)``: the next finer
+    discretisation for a solution (x, lam) that misses the tolerance, or None; ``transfer(x,
+    finer)``: x moved onto ``finer``; ``key``: a hashable identity of ``residual`` and ``jacobian``
+    (the compile cache's key); ``label``: the problem's own description of this discretisation
+    (e.g. its node map), for the caller.
     """
 
     n: int
@@ -124,8 +127,9 @@ class Discretisation:
     x_scale: float = 1.0
     mass: np.ndarray | None = None
     estimate: Callable[[np.ndarray, float, float], float] = lambda x, lam, floor: 0.0
-    refine: Callable[[], Discretisation | None] = lambda: None
+    refine: Callable[[np.ndarray, float], Discretisation | None] = lambda x, lam: None
     transfer: Callable[[np.ndarray, Discretisation], np.ndarray] = lambda x, finer: x
+    label: Any = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -314,6 +318,7 @@ def follow(disc: Discretisation, x0: np.ndarray, lam0: float, to: float,
     trace.points.append(_point(disc, y, t, "regular", est, last, settings))
     ds = settings.step
     while trace.accepted + trace.rejected < settings.max_steps:
+        check_interrupt()
         y_pred = y + ds * t
         y_new, t_new, ok, last = _run(fns, disc, weights, y_pred, weights.border(t), t, trace)
         miss = np.sqrt(max(weights.dot(y_new - y_pred, y_new - y_pred), 0.0)) if ok else np.inf
@@ -360,7 +365,7 @@ def _resolved(disc, y, t, floor, settings, fns, weights, trace):
         est = float(disc.estimate(y[:-1], float(y[-1]), floor))
         if est <= settings.tol:
             return y, t, disc, fns, weights, est
-        finer = disc.refine()
+        finer = disc.refine(y[:-1], float(y[-1]))
         if finer is None:
             trace.end = BranchEnd.max_refinements
             trace.message = (f"error estimate {est:.3g} > {settings.tol:.3g} at lambda = {y[-1]:.12g} "
