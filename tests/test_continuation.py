@@ -153,6 +153,29 @@ def test_max_steps_keeps_the_points():
     assert len(trace.points) == 6  # the start and five accepted steps
 
 
+def test_pending_signal_stops_the_branch_between_steps():
+    """SIGINT during a branch (here sent from the third point's error estimate) raises Interrupted
+    at the next step instead of being held until the branch ends."""
+    import dataclasses
+    import os
+    import signal
+
+    from shearband._interrupt import Interrupted, handling_signals
+
+    calls = []
+
+    def estimate(x, lam, floor):
+        calls.append(lam)
+        if len(calls) == 3:
+            os.kill(os.getpid(), signal.SIGINT)
+        return 0.0
+
+    disc = dataclasses.replace(local_problem(), estimate=estimate)
+    with handling_signals(), pytest.raises(Interrupted):
+        follow(disc, np.array([local_root(0.02)]), 0.02, 0.3, ContinuationSettings())
+    assert len(calls) == 3
+
+
 def test_unresolved_point_ends_the_branch_and_keeps_the_points():
     """A discretisation whose error estimate (here 1e-9 A, 1/tau0) passes the tolerance 1e-10
     beyond A = 0.1 and that cannot be refined: the branch ends there with max_refinements."""
@@ -214,7 +237,8 @@ def test_coupled_branch_stability_matches_relaxation_decay():
 @pytest.mark.parametrize(("key", "to", "text"), [
     ("density.profile", 0.1, "not a numeric key"),
     ("p0.law", 0.1, "not a numeric key"),
-    ("density.length", 3.0, "not a numeric key"),
+    ("density.length", 3.0, "not a key of this case"),
+    ("model.dimension", 3.0, "not a key of \\[density\\] or \\[p0\\]"),
     ("density.delta_phi", 0.9, "outside the valid range"),
     ("p0.p0_ref", 1.5, "outside the valid range"),
     ("density.delta_phi", 0.01, "other than the case's own"),
@@ -243,7 +267,70 @@ def test_resolution_limit_ends_the_branch():
     """With max_nodes capped below what the tolerance needs, the start is already unresolved."""
     b = shearband.continuation(make_case(), "density.delta_phi", 0.03, max_nodes=17)
     assert b.end is BranchEnd.start_failed and "max_refinements" in b.message
-    assert len(b.value) == 0
+    assert len(b.value) == 0 and "smoothing > 0" not in b.message
+
+
+def test_unsmoothed_flat_branch_that_ends_says_why():
+    """Flat kernel, smoothing 0: a branch that cannot be resolved points at the local equation's
+    several roots and at smoothing > 0 (the smoothed case above does not get that hint)."""
+    data = {**SMOOTHED_2D, "density": {**SMOOTHED_2D["density"], "smoothing": 0.0}}
+    b = shearband.continuation(make_case(data), "density.delta_phi", 0.03, max_nodes=17)
+    assert b.end is BranchEnd.start_failed and "several roots" in b.message
+    assert "smoothing > 0" in b.message
+
+
+#: The 3-D scene of docs/studies/fronts.md at smoothing 1: a front that spectral's node map
+#: clusters the nodes at.
+FRONT_3D = {
+    "model": {"dimension": 3, "kernel": "flat"},
+    "p0": {"law": "free_volume", "p0_ref": 0.946, "phi_ref": 0.62, "phi_max": 0.64},
+    "density": {"profile": "coupled", "phi_inf": 0.62, "delta_phi": 0.04, "rate_scale": 0.02,
+                "smoothing": 1.0},
+    "solver": {"rtol": 1e-6},
+}
+
+
+def test_branch_on_node_maps_equals_independent_solves():
+    """A branch through the several-roots region follows spectral's clustered nodes (the front
+    map), and each point equals spectral at that parameter within the tolerance."""
+    case = make_case(FRONT_3D)
+    b = shearband.continuation(case, "density.delta_phi", 0.05, max_nodes=513)
+    assert b.end is BranchEnd.completed, b.message
+    assert all(b.node_maps) and max(b.nodes) <= 129, (b.node_maps, b.nodes)
+    rtol = b.settings["rtol"]
+    r = np.linspace(0.0, 25.0, 251)
+    for i, value in enumerate(b.value):
+        sol = shearband.solve(case.with_values({"density.delta_phi": float(value)}), method="spectral")
+        e_A = abs(b.A[i] - sol.A) / (rtol * sol.A)
+        e_V = np.max(np.abs(b.profiles(i)[0](r) - sol.velocity(r))) / rtol
+        e_r = abs(b.r_half[i] - sol.r_half) / (rtol * sol.r_half)
+        assert max(e_A, e_V, e_r) <= 1.0, (i, value, e_A, e_V, e_r)
+
+
+def test_relax_reaches_the_branch_point_at_its_eigenvalue():
+    """``shearband.relax`` from phi = phi_inf (a perturbed start) ends at the branch's steady state
+    (within its second-order finite-volume error), and the distance to it decays at the branch's
+    leading eigenvalue (1/relaxation_time), within the same order of error."""
+    b = shearband.continuation(make_case(), "density.delta_phi", 0.03, stability=True)
+    i = len(b.value) - 1
+    mu, phi_steady = b.eigenvalue[i], b.profiles(i)[2]
+    case = make_case().with_values({"density.delta_phi": 0.03})
+    errors, rates = [], []
+    for cells in (128, 256):
+        data = {**SMOOTHED_2D, "density": {**SMOOTHED_2D["density"], "delta_phi": 0.03},
+                "transient": {"relaxation_time": 1.0, "t_end": 40.0, "cells": cells,
+                              "snapshots": [*(float(t) for t in np.arange(0.0, 20.0, 0.5)), 40.0]}}
+        tr = shearband.relax(make_case(data))
+        assert tr.success, tr.message
+        errors.append(float(np.max(np.abs(tr.phi[-1] - phi_steady(tr.r)))))
+        dist = np.max(np.abs(tr.phi - tr.phi[-1]), axis=1)
+        late = (dist > 1e-8) & (dist < 1e-3)
+        assert late.sum() >= 6, dist
+        rates.append(float(np.polyfit(tr.t[late], np.log(dist[late]), 1)[0]))
+    assert case.model.density.delta_phi == b.value[i] == 0.03
+    assert errors[1] <= 1e-2 * 0.03 and 1.8 <= np.log2(errors[0] / errors[1]) <= 2.2, errors
+    assert abs(rates[1] - mu) <= 1e-2 * abs(mu), (rates, mu)
+    assert abs(rates[1] - mu) < abs(rates[0] - mu), (rates, mu)
 
 
 @pytest.mark.slow

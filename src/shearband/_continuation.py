@@ -43,7 +43,8 @@ class Branch:
     ``r_1e`` (grain diameters), ``phi_wall`` (phi at r = 0), ``status`` (``success``, ``fold``, or
     ``fold_estimate`` for a fold Newton did not locate), ``eigenvalue`` (leading eigenvalue of
     the transient equation linearised there, in 1/relaxation_time; NaN when not computed),
-    ``error_estimate`` and ``nodes``. ``end`` says how the branch ended and ``message`` why.
+    ``error_estimate``, ``nodes`` and ``node_maps`` (where the nodes are clustered, in words; ""
+    for plain Chebyshev nodes). ``end`` says how the branch ended and ``message`` why.
     """
 
     case: Case
@@ -58,6 +59,7 @@ class Branch:
     eigenvalue: np.ndarray
     error_estimate: np.ndarray
     nodes: tuple[int, ...]
+    node_maps: tuple[str, ...]
     status: tuple[str, ...]
     folds: tuple[FoldPoint, ...]
     end: BranchEnd
@@ -108,10 +110,16 @@ def _check(case: Case, key: str, to: float) -> float:
         raise _fail(case, "density.profile", f"{density.name!r}: continuation needs profile = 'coupled' "
                     "(a prescribed density has no steady-state branch to follow)")
     keys = numeric_keys(case)
-    if key not in keys:
-        raise _fail(case, key, f"not a numeric key of this case{did_you_mean(key, keys)}; "
-                    f"continuation takes one of: {', '.join(keys)}")
     section, _, name = key.partition(".")
+    if key not in keys:
+        given = case.data.get(section, {}) if section in ("density", "p0") else None
+        if given is None:
+            why = "not a key of [density] or [p0]"
+        elif name in given or name in ("profile", "law", "file"):
+            why = "not a numeric key of this case"
+        else:
+            why = "not a key of this case"
+        raise _fail(case, key, f"{why}{did_you_mean(key, keys)}; continuation takes one of: {', '.join(keys)}")
     start = float(getattr(density if section == "density" else case.model.p0, name))
     if isinstance(to, bool) or not isinstance(to, int | float) or not math.isfinite(to):
         raise _fail(case, key, f"target {to!r}: expected a finite number")
@@ -169,6 +177,7 @@ def continuation(
     from .numerics._coupled import level_map, truncation
     from .numerics._coupled_branch import CoupledBranch, model_at
     from .numerics._levels import check_nodes, run_levels
+    from .numerics._uniqueness import applies
     from .solvers._spectral import _newton_level
 
     started = time.perf_counter()
@@ -217,6 +226,11 @@ def continuation(
     located = {id(f.point): f.located for f in folds}
     status = tuple(kinds.get(p.kind, "fold" if located.get(id(p), False) else "fold_estimate")
                    for p in trace_points)
+    unresolved = (BranchEnd.max_refinements, BranchEnd.step_too_small, BranchEnd.start_failed)
+    if end in unresolved and applies(model_at(model, key, trace_points[-1].lam if trace_points else start)):
+        message += (" With the flat kernel and smoothing = 0 the profile steepens into a jump where the "
+                    "local equation phi = phi_ss(A K(r, phi)) gets several roots (MODEL.md, non-uniqueness); "
+                    "a case with smoothing > 0 has a front there that the branch can follow.")
     stats["points"] = len(trace_points)
     stats["wall_time_s"] = time.perf_counter() - started
     fold_points = tuple(FoldPoint(value=f.point.lam, A=problem.observables(f.point.x, f.point.lam,
@@ -232,7 +246,8 @@ def continuation(
         A=column("A"), r_half=column("r_half"), r_1e=column("r_1e"), phi_wall=column("phi_wall"),
         eigenvalue=np.array([p.eigenvalue for p in trace_points], dtype=float),
         error_estimate=np.array([p.estimate for p in trace_points], dtype=float),
-        nodes=tuple(p.disc.n for p in trace_points), status=status, folds=fold_points, end=end,
+        nodes=tuple(p.disc.n for p in trace_points),
+        node_maps=tuple(p.disc.label.describe() for p in trace_points), status=status, folds=fold_points, end=end,
         message=message, settings=record, stats=stats,
         _profiles=lambda i: problem.profiles(trace_points[i].x, trace_points[i].lam, trace_points[i].disc.label),
     )

@@ -74,7 +74,9 @@ def test_branch_ending_early_exits_1_with_its_points(case, tmp_path, capsys):
 
 @pytest.mark.parametrize(("args", "text"), [
     (["--param", "density.profile", "--to", "1"], "not a numeric key"),
-    (["--param", "density.lenght", "--to", "1"], "not a numeric key"),
+    (["--param", "density.lenght", "--to", "1"], "not a key of this case"),
+    (["--param", "model.dimension", "--to", "3"], "not a key of [density] or [p0]"),
+    (["--param", "density.delta_phi", "--to", "0.02", "--max-steps", "0"], "max_steps"),
     (["--param", "density.delta_phi", "--to", "0.85"], "outside the valid range"),
     (["--param", "density.delta_phi", "--to", "0.02", "--step", "0.5"], "step"),
     (["--param", "density.delta_phi", "--to", "0.02", "--rtol", "2"], "rtol"),
@@ -91,6 +93,17 @@ def test_prescribed_density_is_bad_input(tmp_path, capsys):
     path = tmp_path / "prescribed.toml"
     path.write_text(SMALL.replace('profile = "coupled"', 'profile = "exponential"')
                     .replace("rate_scale = 0.2\nsmoothing = 1.0", "length = 2.0"))
-    assert main(["continue", str(path), "--param", "density.delta_phi", "--to", "0.02",
-                 "-o", str(tmp_path / "out")]) == 2
-    assert "needs profile = 'coupled'" in capsys.readouterr().err
+    out = tmp_path / "out"
+    assert main(["continue", str(path), "--param", "density.delta_phi", "--to", "0.02", "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "needs profile = 'coupled'" in err and err.count("\n") == 1 and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_bad_input_leaves_an_earlier_branch_untouched(case, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["continue", str(case), "--param", "density.delta_phi", "--to", "0.02",
+                 "--max-steps", "2", "-o", str(out)]) == 1
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert main(["continue", str(case), "--param", "density.delta_phi", "--to", "0.9", "-o", str(out)]) == 2
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before

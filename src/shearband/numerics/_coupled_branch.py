@@ -12,8 +12,9 @@ numeric field of the p0 law or of the coupled density made the argument lambda:
 T is fixed along a branch (the largest truncation bound over its parameter interval), so that the
 unknowns keep their meaning. The node map is chosen as ``spectral`` chooses it (``level_map``) at the
 start and again whenever a point misses the tolerance (the front moves along a branch); the grid's
-operators are arguments of the compiled functions, so one compilation per n serves every map. The Jacobian is exact (JAX): d R / d phi split along the chain rule
-through the kernel averages as in ``collocation_system``, d R / d lambda by one forward-mode derivative.
+operators are arguments of the compiled functions, so one compilation per n serves every map.
+The Jacobian is exact (JAX): d R / d phi split along the chain rule through the kernel averages
+as in ``collocation_system``, d R / d lambda by one forward-mode derivative.
 The transient equation relaxation_time d phi/dt = smoothing^2 phi'' - (phi - phi_ss(P)) is
 M d phi/dt = R with M = diag(0, q^2 t_i^(2q-1), 0) (time in units of relaxation_time; the boundary
 rows are constraints), or M = -I without smoothing.
