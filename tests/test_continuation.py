@@ -137,13 +137,21 @@ def test_local_branch_turning_back_leaves_interval():
 
 def test_step_count_does_not_grow_when_the_range_doubles():
     """Smooth region (the dense branch below the lower fold, A in [0.002, 0.03]): the same
-    settings need no more steps for twice the range."""
-    counts = []
-    for to in (0.016, 0.03):
-        trace = follow(local_problem(), np.array([local_root(0.002)]), 0.002, to, ContinuationSettings())
-        assert trace.end is BranchEnd.completed, trace.message
-        counts.append(trace.accepted + trace.rejected)
-    assert counts[1] <= counts[0], counts
+    settings need no more steps for twice the range, with the default cap (a tenth of the range)
+    and without it (max_step 1: the steps then grow from the first, 0.01, by the predictor miss)."""
+    for settings in (ContinuationSettings(), ContinuationSettings(step=0.01, max_step=1.0)):
+        counts = []
+        for to in (0.016, 0.03):
+            trace = follow(local_problem(), np.array([local_root(0.002)]), 0.002, to, settings)
+            assert trace.end is BranchEnd.completed, trace.message
+            counts.append(trace.accepted + trace.rejected)
+        assert counts[1] <= counts[0], (settings, counts)
+    # Uncapped, the steps adapt: far fewer than the 100 of the first step's size...
+    assert counts[0] <= 10, counts
+    # ... and more when the predictor miss allowed (the step-control tolerance) is tightened.
+    tight = follow(local_problem(), np.array([local_root(0.002)]), 0.002, 0.016,
+                   ContinuationSettings(step=0.01, max_step=1.0, miss=1e-7))
+    assert tight.end is BranchEnd.completed and tight.accepted >= 2 * counts[0], (tight.accepted, counts)
 
 
 def test_max_steps_keeps_the_points():
