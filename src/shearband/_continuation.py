@@ -173,6 +173,18 @@ def continuation(
     branch that cannot be followed returns with ``end`` and ``message`` saying why, keeping the
     points found.
     """
+    from .numerics._threads import blas_limited
+
+    # Small dense linear algebra (the error estimate's round-off solves, the eigenvalues) on one
+    # BLAS thread, as solve runs it: with the BLAS pool a warm point of the fronts branch cost
+    # 10.2 ms against 4.5 ms on the shared 2-core machine (benchmarks/continuation_speed.py).
+    return blas_limited(_follow_case, case, key, to, step=step, max_steps=max_steps, stability=stability,
+                        rtol=rtol, atol=atol, max_nodes=max_nodes)
+
+
+def _follow_case(case: Case, key: str, to: float, *, step: float | None, max_steps: int, stability: bool,
+                 rtol: float | None, atol: float | None, max_nodes: int) -> Branch:
+    """:func:`continuation`'s body."""
     from .numerics._continuation import follow
     from .numerics._coupled import level_map, truncation
     from .numerics._coupled_branch import CoupledBranch, model_at
