@@ -61,7 +61,8 @@ def timed(fn):
     return out, time.perf_counter() - w, time.process_time() - c
 
 
-def run_scene(name: str, rounds: int) -> None:
+def run_scene(name: str, rounds: int) -> dict:
+    """Time one scene (module doc), print the table and return its numbers (seconds per point)."""
     data, key, to, max_nodes = SCENES[name]
     case = parse_case(data, source=name, base_dir=None)
 
@@ -110,6 +111,12 @@ def run_scene(name: str, rounds: int) -> None:
     print(f"agreement: max |A_branch - A_solve| / (rtol A_solve) = {agree:.3g} (rtol {rtol:g}); "
           f"solve nodes {sorted({s.stats.nodes for s in sols})}")
     np.testing.assert_array_less(agree, 1.0)
+    return {"points": n, "nodes": sorted(set(first.nodes)), "rounds": rounds, "cold_s": cold,
+            "compile_s": cold - min(c_wall) * n, "agreement": agree,
+            **{label: {"wall_min": min(wall), "wall_median": statistics.median(wall), "cpu_min": min(cpu)}
+               for label, (wall, cpu) in rows.items()},
+            "ratio_min": min(s_wall) / min(c_wall),
+            "ratio_median": statistics.median(s_wall) / statistics.median(c_wall)}
 
 
 def main() -> None:

@@ -342,15 +342,17 @@ def test_relax_reaches_the_branch_point_at_its_eigenvalue():
 
 
 @pytest.mark.slow
-def test_strong_feedback_branch_has_no_fold():
-    """docs/studies/fronts.md: 3-D flat kernel, rate_scale 0.02, smoothing 1, delta_phi 0.005 ->
-    0.08 crosses into the region where the local equation has three roots; the smoothed branch
-    has no turning point and stays stable, and every point's estimate meets the tolerance."""
+@pytest.mark.parametrize("smoothing", [1.0, 0.25])
+def test_strong_feedback_branch_has_no_fold(smoothing):
+    """docs/studies/fronts.md: 3-D flat kernel, rate_scale 0.02, delta_phi 0.005 -> 0.08 crosses
+    into the region where the local equation has three roots; the smoothed branch has no turning
+    point and stays stable, and every point's estimate meets the tolerance. (At smoothing 0.25 the
+    branch needs spectral's front map: on plain nodes it ended max_refinements at 513 nodes.)"""
     data = {
         "model": {"dimension": 3, "kernel": "flat"},
         "p0": {"law": "free_volume", "p0_ref": 0.946, "phi_ref": 0.62, "phi_max": 0.64},
         "density": {"profile": "coupled", "phi_inf": 0.62, "delta_phi": 0.005, "rate_scale": 0.02,
-                    "smoothing": 1.0},
+                    "smoothing": smoothing},
         "solver": {"rtol": 1e-6},
     }
     b = shearband.continuation(make_case(data), "density.delta_phi", 0.08, stability=True, max_nodes=513)

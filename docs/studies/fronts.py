@@ -402,6 +402,28 @@ def relax_from(model, phi_start, cells: int, t_end: float):
     return out.t, np.max(np.abs(out.y - final[:, None]), axis=0), grid, final
 
 
+def relax_check(case, value: float, steady, eigenvalue: float) -> dict:
+    """``shearband relax`` itself (from phi = phi_inf, the start it always takes) at ``value`` on
+    128 and 256 cells (its largest grid), 40 relaxation times: the distance of its last snapshot
+    to the branch point, and the late decay rate of the distance to that snapshot (1/relaxation
+    time), against the branch's eigenvalue."""
+    import shearband
+    from shearband import parse_case
+
+    out = {}
+    for cells in (128, 256):
+        data = {**case.data, "density": {**case.data["density"], "delta_phi": value},
+                "transient": {"relaxation_time": 1.0, "t_end": 40.0, "cells": cells,
+                              "snapshots": [*(float(t) for t in np.arange(0.0, 20.0, 0.5)), 40.0]}}
+        tr = shearband.relax(parse_case(data, source="fronts relax", base_dir=None))
+        dist = np.max(np.abs(tr.phi - tr.phi[-1]), axis=1)
+        late = (dist > 1e-8) & (dist < 1e-3)
+        rate = float(np.polyfit(tr.t[late], np.log(dist[late]), 1)[0]) if late.sum() > 3 else float("nan")
+        out[f"cells_{cells}"] = {"status": tr.status.name, "decay_rate": rate, "eigenvalue": eigenvalue,
+                                 "end_vs_branch": float(np.max(np.abs(tr.phi[-1] - steady(tr.r))))}
+    return out
+
+
 def part_hysteresis(branches: dict) -> None:
     import matplotlib
 
@@ -429,6 +451,7 @@ def part_hysteresis(branches: dict) -> None:
     rows["below_vs_above"] = float(np.max(np.abs(ends[0] - ends[1])))
     rows["eigenvalue"] = float(b.eigenvalue[idx[target]])
     rows["value"] = float(b.value[idx[target]])
+    rows["relax"] = relax_check(b.case, rows["value"], steady, rows["eigenvalue"])
     NUMBERS["hysteresis"] = rows
     print("hysteresis:", json.dumps(rows))
     ax.set(xlabel="t / relaxation_time", ylabel="max |phi(t) - phi(t_end)|",
@@ -481,36 +504,13 @@ def part_forces() -> None:
 
 # -- cost: continuation against a solve per point ------------------------------------------------
 
-def part_timing(repeats: int = 5) -> None:
-    """One branch (smoothing 1, delta_phi 0.005 -> 0.05), warm (every size compiled first): the
-    continuation's time per point against spectral solving each of its points from scratch, in the
-    same process, interleaved, min and median of ``repeats`` runs."""
-    import shearband
+def part_timing(rounds: int = 7) -> None:
+    """The cost per point of the smoothing-1 branch (delta_phi 0.005 -> 0.05) against an
+    independent spectral solve per point, in this process: benchmarks/continuation_speed.py."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from continuation_speed import run_scene
 
-    case = scene(1.0, delta_phi=0.005)
-    b = shearband.continuation(case, "density.delta_phi", DELTA_PHI, max_nodes=513)  # compile
-    cases = [case.with_values({"density.delta_phi": float(v)}) for v in b.value]
-    for c in cases:  # compile every size the solves reach
-        shearband.solve(c)
-    times, solve_times = [], []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        shearband.continuation(case, "density.delta_phi", DELTA_PHI, max_nodes=513)
-        times.append((time.perf_counter() - t0) / len(b.value))
-        t0 = time.perf_counter()
-        for c in cases:
-            shearband.solve(c)
-        solve_times.append((time.perf_counter() - t0) / len(b.value))
-    row = {"points": len(b.value), "nodes": sorted(set(b.nodes)),
-           "continuation_per_point_s": {"min": min(times), "median": float(np.median(times))},
-           "solve_per_point_s": {"min": min(solve_times), "median": float(np.median(solve_times))},
-           "ratio_min": min(solve_times) / min(times),
-           "ratio_median": float(np.median(solve_times) / np.median(times))}
-    NUMBERS["timing"] = row
-    print(f"timing: {len(b.value)} points, nodes {row['nodes']}; per point: continuation "
-          f"{min(times) * 1e3:.1f} ms (median {np.median(times) * 1e3:.1f}), independent spectral solve "
-          f"{min(solve_times) * 1e3:.1f} ms (median {np.median(solve_times) * 1e3:.1f}); solve / continuation "
-          f"= {row['ratio_min']:.2f} (min), {row['ratio_median']:.2f} (median) of {repeats} warm runs")
+    NUMBERS["timing"] = run_scene("fronts", rounds)
 
 
 def main(parts: list[str]) -> None:

@@ -107,3 +107,21 @@ def test_bad_input_leaves_an_earlier_branch_untouched(case, tmp_path, capsys):
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     assert main(["continue", str(case), "--param", "density.delta_phi", "--to", "0.9", "-o", str(out)]) == 2
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+def test_a_failure_while_rendering_writes_nothing(case, tmp_path, monkeypatch):
+    """The three files are rendered before the first is staged: a failing chart leaves no CSV."""
+    import shearband
+    from shearband import load_case
+    from shearband.io import _branch
+
+    branch = shearband.continuation(load_case(case), "density.delta_phi", 0.02, max_steps=2)
+
+    def broken(b):
+        raise RuntimeError("chart failed")
+
+    monkeypatch.setattr(_branch, "plot_branch", broken)
+    out = tmp_path / "out"
+    with pytest.raises(RuntimeError, match="chart failed"):
+        _branch.write_branch(branch, out)
+    assert not out.exists()
