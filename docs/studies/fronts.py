@@ -345,10 +345,11 @@ def part_branch() -> dict:
         mild = b.value <= 0.015
         slope = np.polyfit(b.value[mild], b.r_half[mild] / uniform.r_half, 1)
         NUMBERS[f"branch_s{s:g}"]["trend"] = slope.tolist()
-        i = int(np.argmin(np.abs(b.value - DELTA_PHI)))
-        NUMBERS[f"branch_s{s:g}"]["ratio_at_0.05"] = {"branch": float(b.r_half[i] / uniform.r_half),
-                                                      "trend": float(np.polyval(slope, b.value[i])),
-                                                      "value": float(b.value[i])}
+        # At delta_phi = 0.05 itself: linear between the two branch points around it.
+        NUMBERS[f"branch_s{s:g}"]["ratio_at_0.05"] = {
+            "branch": float(np.interp(DELTA_PHI, b.value, b.r_half) / uniform.r_half),
+            "trend": float(np.polyval(slope, DELTA_PHI)),
+            "spacing": float(np.max(np.diff(b.value)))}
         c = f"C{k}"
         axes[0].plot(b.value, b.A, "-o", ms=2, color=c, label=f"smoothing {s:g}")
         axes[1].plot(b.value, b.r_half / uniform.r_half, "-o", ms=2, color=c)
