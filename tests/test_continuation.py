@@ -278,6 +278,14 @@ def test_resolution_limit_ends_the_branch():
     assert len(b.value) == 0 and "smoothing > 0" not in b.message
 
 
+def test_max_nodes_defaults_to_the_case_spectral_option():
+    """A case that caps spectral at 17 nodes caps the branch too (the start is then unresolved)."""
+    data = {**SMOOTHED_2D, "solver": {"method": "spectral", "rtol": 1e-9, "options": {"max_nodes": 17}}}
+    b = shearband.continuation(make_case(data), "density.delta_phi", 0.03)
+    assert b.end is BranchEnd.start_failed and "max_refinements" in b.message
+    assert b.settings["max_nodes"] == 17
+
+
 def test_unsmoothed_flat_branch_that_ends_says_why():
     """Flat kernel, smoothing 0: a branch that cannot be resolved points at the local equation's
     several roots and at smoothing > 0 (the smoothed case above does not get that hint)."""

@@ -23,6 +23,8 @@ FIRST_STEP = 0.05
 MAX_STEP = 0.1
 #: Parameter values sampled between start and target for the branch's fixed truncation bound.
 T_SAMPLES = 9
+#: The node limit when neither the caller nor the case's spectral options give one.
+DEFAULT_MAX_NODES = 257
 
 
 @dataclass(frozen=True)
@@ -152,7 +154,7 @@ def continuation(
     stability: bool = False,
     rtol: float | None = None,
     atol: float | None = None,
-    max_nodes: int = 257,
+    max_nodes: int | None = None,
 ) -> Branch:
     """Follow the coupled steady state of ``case`` in ``key`` from its case value to ``to``.
 
@@ -162,7 +164,8 @@ def continuation(
     coupled density or the p0 law. The start is solved by ``spectral``'s adaptive Newton (with its
     node maps clustered at wall layers and fronts); every later point by a corrector from the last
     one, on the same nodes, re-mapped or refined (and the point re-solved) when its Chebyshev tail
-    estimate exceeds atol + rtol (the case's unless given).
+    estimate exceeds atol + rtol (the case's unless given), up to ``max_nodes`` nodes (default:
+    the case's ``[solver] options.max_nodes`` when its method is spectral, else 257).
     ``step`` is the first step in units of the parameter (default |to - start| / 20); steps adapt
     and never exceed |to - start| / 10 in the weighted arclength. Folds (turning points) are
     located; with ``stability`` each point gets the leading eigenvalue of the linearised transient
@@ -183,7 +186,7 @@ def continuation(
 
 
 def _follow_case(case: Case, key: str, to: float, *, step: float | None, max_steps: int, stability: bool,
-                 rtol: float | None, atol: float | None, max_nodes: int) -> Branch:
+                 rtol: float | None, atol: float | None, max_nodes: int | None) -> Branch:
     """:func:`continuation`'s body."""
     from .numerics._continuation import follow
     from .numerics._coupled import level_map, truncation
@@ -204,6 +207,9 @@ def _follow_case(case: Case, key: str, to: float, *, step: float | None, max_ste
     span = abs(to - start)
     if step is not None and not (math.isfinite(step) and 0.0 < abs(step) <= span):
         raise _fail(case, "step", f"{step!r}: expected a step with 0 < |step| <= |to - start| = {span:g}")
+    if max_nodes is None:
+        spectral_options = case.solver.options if case.solver.method == "spectral" else {}
+        max_nodes = spectral_options.get("max_nodes", DEFAULT_MAX_NODES)
     try:
         check_nodes("continuation", None, max_nodes)
     except ValueError as exc:
