@@ -36,8 +36,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     where.add_argument("--workers", type=_positive, default=None, metavar="N",
                        help="start a local Dask cluster of N worker processes")
     where.add_argument("--threads", type=_positive, default=None, metavar="N",
-                       help="solve N batches at once in this process (default: one per "
-                       "available core)")
+                       help="solve N batches at once on threads of this process")
+    where.add_argument("--processes", type=_positive, default=None, metavar="N",
+                       help="solve N batches at once on worker processes (default: one worker "
+                       "per available core, processes for sweeps of 16384 points or more, "
+                       "threads below)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(run=run)
 
@@ -92,7 +95,8 @@ def run(args: argparse.Namespace) -> int:
     sweep = load_sweep(args.sweep)
     with dask_client(args.scheduler, args.workers) as client:
         report = run_sweep(sweep, out, resume=args.resume, client=client, threads=args.threads,
-                           netcdf=args.netcdf, progress=not args.no_progress)
+                           processes=args.processes, netcdf=args.netcdf,
+                           progress=not args.no_progress)
     status = "incomplete" if report.failed else "non_unique" if report.non_unique else "success"
     summary(args, args.sweep, status,
             f"{report.total} points, {report.already_done} already done, computed "

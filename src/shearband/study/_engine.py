@@ -5,11 +5,14 @@ share a solver (method, tolerances, options) and a stack key (D, kernel, law and
 are solved by ``solver.solve_batch`` calls on even pieces of at most :data:`SOLVE_BATCH` points:
 vectorized numpy for ``quadrature``, whatever each method provides otherwise (the default loops
 over ``solve``). The engine does not care which method solves a point. Batches are computed
-in-process on one thread per core (numpy releases the GIL in the large array operations a
-batch is made of), or on a Dask cluster; either way the main process writes them, one at a
-time, through one writer (:class:`~shearband.study._store.RegionWriter`: zarr's asynchronous
-API on a loop and thread of its own), while the next batches are solved. The batches and their
-pieces depend only on the sweep file, so every path gives the same numbers, bit for bit.
+in-process on worker processes (one per available core, for sweeps of at least
+:data:`PROCESS_MIN_POINTS` points: the Python between a batch's numpy calls holds the GIL, so
+threads of one process scale poorly), on threads of this process (small sweeps, where the
+processes' start-up does not pay), or on a Dask cluster; either way the main process writes
+them, one at a time, through one writer (:class:`~shearband.study._store.RegionWriter`: zarr's
+asynchronous API on a loop and thread of its own), while the next batches are solved. The
+batches and their pieces depend only on the sweep file, so every path gives the same numbers,
+bit for bit.
 """
 
 from __future__ import annotations
@@ -19,11 +22,12 @@ import itertools
 import math
 import os
 import shutil
+import signal
 import sys
 import time
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -49,7 +53,8 @@ from ._store import (
     open_store,
 )
 
-__all__ = ["Job", "SweepReport", "available_cores", "plan_jobs", "run_job", "run_sweep"]
+__all__ = ["Job", "SweepReport", "available_cores", "choose_workers", "plan_jobs", "run_job",
+           "run_sweep"]
 
 _FAILED = status_code(Status.solver_failed)
 _RETRY_CODES = np.array([status_code(s) for s in RETRY], dtype=np.int8)
@@ -284,6 +289,88 @@ def _in_threads(jobs: Sequence[Job], threads: int) -> Iterator[tuple[Job, dict[s
                 future.cancel()
 
 
+#: The fewest points to compute for which the in-process default is worker processes rather
+#: than threads. Processes run the batches' Python on every core at once (threads share the
+#: GIL: 1.1x on 2 threads), but cost a start-up of their own; PLACEHOLDER
+PROCESS_MIN_POINTS = 16384
+
+#: How often (seconds) the main thread looks at the signal flag while it waits for a batch.
+_POLL_S = 0.05
+
+
+def _start_processes() -> Any:
+    """The start method of the worker processes, its server started now.
+
+    ``forkserver``: each worker is forked from a server process that has imported this module
+    (the numpy path, no jax, no xarray) once, so a worker starts in milliseconds with nothing
+    inherited from this process's threads (the writer's, a notebook's, JAX's), which ``fork``
+    would copy in whatever state they were. The server is started before the store is laid out,
+    so its imports run on another core meanwhile.
+    """
+    import multiprocessing
+    from multiprocessing import forkserver
+
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload([__name__])
+    forkserver.ensure_running()
+    return context
+
+
+def _ignore_signals() -> None:
+    """In a worker: SIGINT and SIGTERM are the main process's to handle (a Ctrl-C reaches the
+    whole process group); the worker finishes its batch, and the main process stops the pool."""
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, signal.SIG_IGN)
+
+
+def _run_in_worker(job: Job) -> dict[str, Any]:
+    """One batch in a worker process, with one BLAS thread."""
+    return blas_limited(run_job, job)
+
+
+def _in_processes(jobs: Sequence[Job], workers: int, context: Any
+                  ) -> Iterator[tuple[Job, dict[str, Any]]]:
+    """The batches solved by ``workers`` processes, yielded as they finish.
+
+    At most ``workers + 1`` batches are in flight, the next one submitted before a finished one
+    is yielded, so the workers keep busy while the main thread writes. After a signal no batch
+    is submitted and the queued ones are cancelled; those already running finish and are
+    yielded (they are written: a resume need not redo them), then :class:`Interrupted` is
+    raised. An exception in the consumer cancels what has not started and waits for the rest.
+    """
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(workers, mp_context=context, initializer=_ignore_signals) as pool:
+        running: dict[Future[dict[str, Any]], Job] = {}
+        todo = iter(jobs)
+
+        def submit() -> None:
+            job = None if interrupt_pending() else next(todo, None)
+            if job is not None:
+                running[pool.submit(_run_in_worker, job)] = job
+
+        try:
+            for _ in range(workers + 1):
+                submit()
+            while running:
+                if interrupt_pending():
+                    for future in running:
+                        future.cancel()
+                    for future, job in list(running.items()):
+                        if not future.cancelled():
+                            del running[future]
+                            yield job, future.result()
+                    check_interrupt()
+                finished, _ = wait(running, timeout=_POLL_S, return_when=FIRST_COMPLETED)
+                for future in finished:
+                    job = running.pop(future)
+                    submit()
+                    yield job, future.result()
+        finally:
+            for future in running:
+                future.cancel()
+
+
 def _on_dask(jobs: list[Job], client: Any) -> Iterator[tuple[Job, dict[str, Any]]]:
     from distributed import as_completed
 
@@ -302,6 +389,33 @@ def available_cores() -> int:
     return os.cpu_count() or 1
 
 
+def choose_workers(points: int, batches: int, *, threads: int | None = None,
+                   processes: int | None = None, cores: int | None = None) -> tuple[str, int]:
+    """How an in-process sweep of ``points`` points in ``batches`` batches runs: ("processes",
+    n) or ("threads", n), never more workers than batches.
+
+    An explicit ``threads`` or ``processes`` count is kept; by default, one worker per core
+    (``cores``, default :func:`available_cores`), processes when there are at least two cores
+    and :data:`PROCESS_MIN_POINTS` points to compute, threads otherwise.
+    """
+    for name, count in (("threads", threads), ("processes", processes)):
+        if count is not None and (isinstance(count, bool) or not isinstance(count, int)
+                                  or count < 1):
+            raise ValueError(f"run_sweep: {name} = {count!r}: expected an integer >= 1 or None")
+    if threads is not None and processes is not None:
+        raise ValueError(f"run_sweep: threads = {threads!r} and processes = {processes!r}: "
+                         "expected at most one of them")
+    most = max(batches, 1)
+    if threads is not None:
+        return "threads", min(threads, most)
+    if processes is not None:
+        return "processes", min(processes, most)
+    cores = available_cores() if cores is None else cores
+    if cores > 1 and points >= PROCESS_MIN_POINTS and batches > 1:
+        return "processes", min(cores, most)
+    return "threads", min(cores, most)
+
+
 def run_sweep(
     sweep: Sweep,
     out: str | Path,
@@ -309,6 +423,7 @@ def run_sweep(
     resume: bool = False,
     client: Any = None,
     threads: int | None = None,
+    processes: int | None = None,
     netcdf: str | Path | None = None,
     progress: bool = True,
     on_batch: Callable[[int], None] | None = None,
@@ -317,9 +432,10 @@ def run_sweep(
 
     ``resume=True`` continues an existing store made from the same sweep (its hash is checked)
     and computes only the batches not marked done; without it ``out`` must not exist.
-    ``client`` is a ``distributed.Client`` (None: in-process, on ``threads`` threads, by default
-    one per available core). ``netcdf`` exports the finished store atomically. ``on_batch`` is
-    called with the number of points of each written batch.
+    ``client`` is a ``distributed.Client``; without one the batches run in-process, on
+    ``threads`` threads or ``processes`` worker processes (at most one of them; by default
+    :func:`choose_workers` decides). ``netcdf`` exports the finished store atomically.
+    ``on_batch`` is called with the number of points of each written batch.
     """
     from tqdm import tqdm
 
@@ -327,9 +443,7 @@ def run_sweep(
 
     start = time.perf_counter()
     out = Path(out)
-    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int)
-                                or threads < 1):
-        raise ValueError(f"run_sweep: threads = {threads!r}: expected an integer >= 1 or None")
+    choose_workers(0, 0, threads=threads, processes=processes, cores=1)  # the counts' checks
     if netcdf is not None:
         check_netcdf_target(Path(netcdf), sweep)
     done = None
@@ -340,11 +454,16 @@ def run_sweep(
         done = open_store(out, sweep)
         if done is None:  # an unfinished creation of this sweep, with nothing done: redo it
             shutil.rmtree(out)
+    fresh = done is None
     if done is None:
-        create_store(out, sweep)
         done = np.zeros(sweep.shape, dtype=bool)
     already = int(done.sum())
     jobs = plan_jobs(sweep, done)
+    kind, workers = choose_workers(sweep.size - already, len(jobs), threads=threads,
+                                   processes=processes)
+    context = _start_processes() if client is None and kind == "processes" else None
+    if fresh:
+        create_store(out, sweep)
     computed = failed = non_unique = 0
 
     def run(writer: RegionWriter, results: Iterator[tuple[Job, dict[str, Any]]]) -> None:
@@ -352,7 +471,7 @@ def run_sweep(
         with tqdm(total=sweep.size, initial=already, unit="pt", file=sys.stderr,
                   disable=not progress, desc=Path(sweep.source).stem,
                   dynamic_ncols=True) as bar:
-            # The main thread writes each batch while the solver threads go on.
+            # The main thread writes each batch while the workers go on.
             for job, values in results:
                 writer.write(job.region, values)
                 computed += job.size
@@ -366,12 +485,13 @@ def run_sweep(
     with RegionWriter(out) as writer:
         if client is not None:
             run(writer, _on_dask(jobs, client))
+        elif context is not None:
+            run(writer, _in_processes(jobs, workers, context))
         else:
-            n = min(threads or available_cores(), max(len(jobs), 1))
             # One BLAS thread (small dense linear algebra) for the whole run, set once: the
             # limit is process-wide, so limits set and restored per batch on several threads
             # would race.
-            blas_limited(run, writer, _in_threads(jobs, n))
+            blas_limited(run, writer, _in_threads(jobs, workers))
     consolidate(out)
     if netcdf is not None:
         export_netcdf(out, Path(netcdf))
