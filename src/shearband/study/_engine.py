@@ -182,15 +182,28 @@ def _as_slice(pos: np.ndarray) -> slice | np.ndarray:
     return pos
 
 
-def run_job(job: Job) -> dict[str, Any]:
+#: The arrays of a batch's result, per point: name -> (dtype, one value per radius, initial
+#: value). ``method_index`` points into the batch's ``method_names``.
+RESULT_ARRAYS: dict[str, tuple[type, bool, float]] = {
+    **{name: (np.float64, False, np.nan) for name in FLOAT_VARS},
+    "V": (np.float64, True, np.nan), "phi": (np.float64, True, np.nan),
+    "status": (np.int8, False, _FAILED), "nodes": (np.int32, False, -1),
+    "method_index": (np.int64, False, 0)}
+
+
+def run_job(job: Job, out: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
     """Solve one batch; return its arrays shaped like its region (a pure function). The caller
-    limits BLAS to one thread (:func:`~shearband.numerics._threads.blas_limited`)."""
+    limits BLAS to one thread (:func:`~shearband.numerics._threads.blas_limited`).
+
+    ``out`` (name -> flat array of ``job.size`` points, as in :data:`RESULT_ARRAYS`) receives
+    the values, and the arrays returned are views of it; by default they are new arrays.
+    """
     n, nr = job.size, len(job.r)
-    out: dict[str, Any] = {name: np.full(n, np.nan) for name in FLOAT_VARS}
-    out["V"], out["phi"] = np.full((n, nr), np.nan), np.full((n, nr), np.nan)
-    out["status"] = np.full(n, _FAILED, dtype=np.int8)
-    out["nodes"] = np.full(n, -1, dtype=np.int32)
-    out["method_index"] = np.zeros(n, dtype=np.int64)
+    if out is None:
+        out = {name: np.empty((n, nr) if radial else n, dtype=dtype)
+               for name, (dtype, radial, _) in RESULT_ARRAYS.items()}
+    for name, (_, _, initial) in RESULT_ARRAYS.items():
+        out[name][...] = initial
     names: list[str] = []
     for key, group, group_pos, auto in job.groups:
         for models, pos in _pieces(group, group_pos):
@@ -206,8 +219,13 @@ def run_job(job: Job) -> dict[str, Any]:
             out["method_index"][at] = names.index(batch.method)
             if auto:
                 _fall_back(key, models, pos, batch, job.r, out, names)
+    return _shaped(job, out, names)
+
+
+def _shaped(job: Job, out: dict[str, np.ndarray], names: list[str]) -> dict[str, Any]:
+    """The flat arrays of a batch shaped like its region, with its method names."""
     shape = tuple(s.stop - s.start for s in job.region)
-    result = {k: v.reshape(shape + v.shape[1:]) for k, v in out.items()}
+    result: dict[str, Any] = {k: v.reshape(shape + v.shape[1:]) for k, v in out.items()}
     result["method_names"] = names
     return result
 
@@ -305,27 +323,105 @@ def _start_processes() -> Any:
     (the numpy path, no jax, no xarray) once, so a worker starts in milliseconds with nothing
     inherited from this process's threads (the writer's, a notebook's, JAX's), which ``fork``
     would copy in whatever state they were. The server is started before the store is laid out,
-    so its imports run on another core meanwhile.
+    so its imports run on another core meanwhile, and with SIGINT and SIGTERM blocked, a mask
+    it and its workers inherit: a signal to the process group (Ctrl-C, ``kill -- -PGID``) is
+    the main process's to handle, and the server, whose death would break every worker's pipe,
+    ignores it. Where there is no forkserver, ``spawn``.
     """
     import multiprocessing
-    from multiprocessing import forkserver
+    from multiprocessing import forkserver, resource_tracker
 
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return multiprocessing.get_context("spawn")
     context = multiprocessing.get_context("forkserver")
     context.set_forkserver_preload([__name__])
-    forkserver.ensure_running()
+    # The server starts the resource tracker first if it is not running, and that unblocks
+    # SIGINT and SIGTERM once it has started it: start it before the mask is set.
+    resource_tracker.ensure_running()
+    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    try:
+        forkserver.ensure_running()
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
     return context
 
 
 def _ignore_signals() -> None:
     """In a worker: SIGINT and SIGTERM are the main process's to handle (a Ctrl-C reaches the
-    whole process group); the worker finishes its batch, and the main process stops the pool."""
+    whole process group); the worker finishes its batch, and the main process stops the pool.
+    (Also for workers of a server started before :func:`_start_processes`, without the mask.)"""
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, signal.SIG_IGN)
 
 
-def _run_in_worker(job: Job) -> dict[str, Any]:
-    """One batch in a worker process, with one BLAS thread."""
-    return blas_limited(run_job, job)
+def _slot_layout(capacity: int, nr: int) -> tuple[dict[str, tuple[type, tuple[int, ...], int]],
+                                                  int]:
+    """Where each of :data:`RESULT_ARRAYS` lies in a slot of ``capacity`` points: name ->
+    (dtype, shape, byte offset), and the slot's size in bytes (each array 64-byte aligned)."""
+    layout, offset = {}, 0
+    for name, (dtype, radial, _) in RESULT_ARRAYS.items():
+        shape = (capacity, nr) if radial else (capacity,)
+        layout[name] = (dtype, shape, offset)
+        offset += -(-math.prod(shape) * np.dtype(dtype).itemsize // 64) * 64
+    return layout, offset
+
+
+@functools.lru_cache(maxsize=16)
+def _slot_arrays(path: str, capacity: int, nr: int) -> dict[str, np.ndarray]:
+    """The arrays of the slot file ``path``, mapped into memory (once per process and slot)."""
+    layout, size = _slot_layout(capacity, nr)
+    mapped = np.memmap(path, dtype=np.uint8, mode="r+", shape=(size,))
+    return {name: np.ndarray(shape, dtype=dtype, buffer=mapped, offset=offset)
+            for name, (dtype, shape, offset) in layout.items()}
+
+
+class _Slots:
+    """Result buffers the worker processes write into and the main process writes to the
+    store from: files mapped into memory by both, in ``/dev/shm`` when it has room (else the
+    temporary directory), so a batch's results cross no pipe. Pickled through one, a batch of
+    8192 points at 31 radii (4.3 MB) cost 2.6 us of CPU per point between the two processes,
+    a tenth of the solve. Use as a context manager: the files are removed at the end."""
+
+    def __init__(self, count: int, capacity: int, nr: int):
+        import tempfile
+
+        self.capacity, self.nr = capacity, nr
+        size = _slot_layout(capacity, nr)[1]
+        where = None
+        if os.path.isdir("/dev/shm"):
+            free = os.statvfs("/dev/shm")
+            if free.f_bavail * free.f_frsize > 2 * count * size:
+                where = "/dev/shm"
+        self._dir = tempfile.TemporaryDirectory(prefix="shearband-sweep-", dir=where)
+        self.free = []
+        for i in range(count):
+            path = os.path.join(self._dir.name, f"slot{i}")
+            with open(path, "wb") as fh:
+                # Reserve the space now: a sparse file on a full tmpfs would be a SIGBUS later.
+                if hasattr(os, "posix_fallocate"):
+                    os.posix_fallocate(fh.fileno(), 0, size)
+                else:
+                    fh.truncate(size)
+            self.free.append(path)
+
+    def __enter__(self) -> _Slots:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._dir.cleanup()
+
+    def values(self, path: str, job: Job, names: list[str]) -> dict[str, Any]:
+        """The batch ``job`` in slot ``path``, as :func:`run_job` returns it (views)."""
+        arrays = _slot_arrays(path, self.capacity, self.nr)
+        return _shaped(job, {name: a[:job.size] for name, a in arrays.items()}, names)
+
+
+def _run_in_worker(job: Job, path: str, capacity: int) -> list[str]:
+    """One batch in a worker process, with one BLAS thread, its results into the slot ``path``;
+    returns the batch's method names."""
+    arrays = _slot_arrays(path, capacity, len(job.r))
+    out = {name: a[:job.size] for name, a in arrays.items()}
+    return blas_limited(run_job, job, out)["method_names"]
 
 
 def _in_processes(jobs: Sequence[Job], workers: int, context: Any
@@ -333,21 +429,35 @@ def _in_processes(jobs: Sequence[Job], workers: int, context: Any
     """The batches solved by ``workers`` processes, yielded as they finish.
 
     At most ``workers + 1`` batches are in flight, the next one submitted before a finished one
-    is yielded, so the workers keep busy while the main thread writes. After a signal no batch
-    is submitted and the queued ones are cancelled; those already running finish and are
-    yielded (they are written: a resume need not redo them), then :class:`Interrupted` is
-    raised. An exception in the consumer cancels what has not started and waits for the rest.
+    is yielded, so the workers keep busy while the main thread writes; each has a slot of
+    :class:`_Slots` of its own, and the one yielded is reused only once the consumer is done
+    with it. After a signal no batch is submitted and the queued ones are cancelled; those
+    already running finish and are yielded (they are written: a resume need not redo them),
+    then :class:`Interrupted` is raised. An exception in the consumer cancels what has not
+    started and waits for the rest.
     """
     from concurrent.futures import ProcessPoolExecutor
 
-    with ProcessPoolExecutor(workers, mp_context=context, initializer=_ignore_signals) as pool:
-        running: dict[Future[dict[str, Any]], Job] = {}
+    if not jobs:
+        return
+    capacity = max(job.size for job in jobs)
+    with _Slots(workers + 2, capacity, len(jobs[0].r)) as slots, \
+            ProcessPoolExecutor(workers, mp_context=context, initializer=_ignore_signals) as pool:
+        running: dict[Future[list[str]], tuple[Job, str]] = {}
         todo = iter(jobs)
 
         def submit() -> None:
             job = None if interrupt_pending() else next(todo, None)
             if job is not None:
-                running[pool.submit(_run_in_worker, job)] = job
+                path = slots.free.pop()
+                running[pool.submit(_run_in_worker, job, path, capacity)] = (job, path)
+
+        def finished(future: Future[list[str]]) -> Iterator[tuple[Job, dict[str, Any]]]:
+            job, path = running.pop(future)
+            names = future.result()
+            submit()
+            yield job, slots.values(path, job, names)
+            slots.free.append(path)
 
         try:
             for _ in range(workers + 1):
@@ -356,16 +466,12 @@ def _in_processes(jobs: Sequence[Job], workers: int, context: Any
                 if interrupt_pending():
                     for future in running:
                         future.cancel()
-                    for future, job in list(running.items()):
-                        if not future.cancelled():
-                            del running[future]
-                            yield job, future.result()
+                    for future in [f for f in running if not f.cancelled()]:
+                        yield from finished(future)
                     check_interrupt()
-                finished, _ = wait(running, timeout=_POLL_S, return_when=FIRST_COMPLETED)
-                for future in finished:
-                    job = running.pop(future)
-                    submit()
-                    yield job, future.result()
+                ready, _ = wait(running, timeout=_POLL_S, return_when=FIRST_COMPLETED)
+                for future in ready:
+                    yield from finished(future)
         finally:
             for future in running:
                 future.cancel()

@@ -1,0 +1,144 @@
+"""Sweeps on worker processes: the same store as one thread, clean interrupts, the choice."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from test_sweep import SLOW_SWEEP, _assert_equal_single_solves, _done_count, _load, \
+    assert_identical
+
+from shearband._interrupt import Interrupted, handling_signals
+from shearband.study import _engine, load_sweep, run_sweep
+from shearband.study._engine import choose_workers
+
+#: Two kernels (two groups a batch), delta_phi = 0 (the closed form) beside quadrature, an
+#: edge batch of 2 points: 42 points in 9 batches.
+MIXED = """
+    [axes]
+    "model.kernel" = ["flat", "hemisphere"]
+    "density.delta_phi" = [0.0, 0.01, 0.03]
+    "density.length" = { logspace = [-0.3, 1.0, 7] }
+    [sweep]
+    r = { linspace = [0.0, 30.0, 11] }
+    batch_size = 5
+    """
+
+
+def test_processes_give_the_one_thread_store_bit_for_bit(write_sweep, tmp_path):
+    sweep = load_sweep(write_sweep(MIXED))
+    one = run_sweep(sweep, tmp_path / "one.zarr", progress=False, threads=1)
+    two = run_sweep(sweep, tmp_path / "two.zarr", progress=False, processes=2)
+    three = run_sweep(sweep, tmp_path / "three.zarr", progress=False, processes=3)
+    assert (one.batches, one.computed, two.computed, three.computed) == (12, 42, 42, 42)
+    assert (two.failed, two.already_done) == (0, 0)
+    ds = _load(tmp_path / "one.zarr")
+    assert_identical(ds, _load(tmp_path / "two.zarr"))
+    assert_identical(ds, _load(tmp_path / "three.zarr"))
+    _assert_equal_single_solves(sweep, _load(tmp_path / "two.zarr"))
+
+
+def test_interrupt_on_processes_writes_the_running_batches_and_resumes(write_sweep, tmp_path):
+    # SIGINT once the second batch is written: no batch is submitted after it, the ones in
+    # flight finish and are written, Interrupted is raised, and --resume completes the store.
+    sweep = load_sweep(write_sweep(SLOW_SWEEP, base="dilatancy_gaussian_2d_hemisphere.toml"))
+    out = tmp_path / "o.zarr"
+    written = []
+
+    def on_batch(n):
+        written.append(n)
+        if len(written) == 2:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    with handling_signals(), pytest.raises(Interrupted):
+        run_sweep(sweep, out, progress=False, processes=2, on_batch=on_batch)
+    # At most workers + 1 = 3 batches were in flight when the signal came.
+    assert 2 <= len(written) <= 2 + 3
+    ds = _load(out)
+    assert int(ds.done.sum()) == 2 * len(written)
+    assert np.all(ds.status.values[~ds.done.values] == -1)
+    report = run_sweep(sweep, out, resume=True, progress=False, processes=2)
+    assert report.already_done == 2 * len(written)
+    assert report.computed == sweep.size - report.already_done
+    run_sweep(sweep, tmp_path / "whole.zarr", progress=False, threads=1)
+    assert_identical(_load(out), _load(tmp_path / "whole.zarr"))
+
+
+@pytest.mark.parametrize(("signum", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_cli_signal_to_the_process_group_on_processes(write_sweep, tmp_path, subprocess_env,
+                                                      signum, code):
+    # A Ctrl-C reaches every process of the group, the workers too: they ignore it and finish
+    # their batch, the command writes it and exits 128 + signal with no traceback; --resume
+    # completes the store.
+    path = write_sweep(SLOW_SWEEP, base="dilatancy_gaussian_2d_hemisphere.toml")
+    out = tmp_path / "o.zarr"
+    cmd = [sys.executable, "-m", "shearband", "sweep", str(path), "-o", str(out),
+           "--no-progress", "--processes", "2"]
+    proc = subprocess.Popen(cmd, env=subprocess_env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 60.0
+    while time.monotonic() < deadline and proc.poll() is None and _done_count(out) < 4:
+        time.sleep(0.005)
+    assert proc.poll() is None, "the sweep finished before it could be interrupted"
+    os.killpg(proc.pid, signum)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == code, err
+    assert "Traceback" not in err and "interrupted" in err.strip().splitlines()[-1]
+    done = _done_count(out)
+    assert 4 <= done < 96
+    result = subprocess.run([*cmd, "--resume"], env=subprocess_env, capture_output=True,
+                            text=True)
+    assert result.returncode == 0, result.stderr
+    assert f"{done} already done" in result.stdout
+    run_sweep(load_sweep(path), tmp_path / "whole.zarr", progress=False, threads=1)
+    assert_identical(_load(out), _load(tmp_path / "whole.zarr"))
+
+
+@pytest.mark.parametrize(("points", "batches", "kw", "expected"), [
+    (10**5, 13, {}, ("processes", 2)),                 # large: processes, one per core
+    (16384, 2, {}, ("processes", 2)),                  # the threshold itself
+    (16383, 2, {}, ("threads", 2)),                    # below it: threads
+    (10**5, 1, {}, ("threads", 1)),                    # one batch: nothing to share
+    (10**5, 13, {"cores": 1}, ("threads", 1)),         # one core
+    (50, 5, {"processes": 3}, ("processes", 3)),       # asked for: kept, even when small
+    (50, 2, {"processes": 3}, ("processes", 2)),       # but never more than the batches
+    (10**5, 13, {"threads": 4}, ("threads", 4)),
+    (0, 0, {}, ("threads", 1)),                        # nothing to compute
+])
+def test_choose_workers(points, batches, kw, expected):
+    assert choose_workers(points, batches, **{"cores": 2, **kw}) == expected
+
+
+@pytest.mark.parametrize("kw", [{"processes": 0}, {"processes": 1.5}, {"processes": True},
+                                {"threads": -1}])
+def test_bad_worker_count_is_refused_before_any_work(write_sweep, tmp_path, kw):
+    (name, value), = kw.items()
+    with pytest.raises(ValueError, match=rf"{name} = {value!r}: expected an integer >= 1"):
+        run_sweep(load_sweep(write_sweep(MIXED)), tmp_path / "o.zarr", progress=False, **kw)
+    assert not (tmp_path / "o.zarr").exists()
+
+
+def test_threads_and_processes_together_are_refused(write_sweep, tmp_path):
+    with pytest.raises(ValueError, match="threads = 2 and processes = 2: expected at most one"):
+        run_sweep(load_sweep(write_sweep(MIXED)), tmp_path / "o.zarr", progress=False,
+                  threads=2, processes=2)
+    assert not (tmp_path / "o.zarr").exists()
+
+
+def test_slots_fall_back_to_the_temporary_directory_when_dev_shm_is_full(monkeypatch):
+    import tempfile
+
+    class Full:
+        f_bavail, f_frsize = 1, 4096
+
+    monkeypatch.setattr(_engine.os, "statvfs", lambda path: Full)
+    with _engine._Slots(3, 100, 7) as slots:
+        assert len(slots.free) == 3
+        for path in slots.free:
+            assert os.path.dirname(os.path.dirname(path)) == tempfile.gettempdir()
+            assert os.path.getsize(path) == _engine._slot_layout(100, 7)[1]
+        where = os.path.dirname(slots.free[0])
+    assert not os.path.exists(where)
