@@ -8,20 +8,24 @@ on a fixed grid of R radii. Rows:
 - ``solve_batch``: ``Quadrature.solve_batch`` on the engine's own pieces of its batches (its
   stacks), one thread: the solver time alone.
 - ``sweep engine in-process``: ``run_sweep`` end to end (store creation, chunk writes) on 1
-  thread and on one thread per core (the default); ``--workers 2``: on a local Dask cluster of
-  2 processes. "beyond start-up" subtracts the store creation; the engine's own overhead is
-  the 1-thread engine beyond start-up minus ``solve_batch``.
+  thread, on one thread per core, on one worker process per core (the default for sweeps of
+  ``PROCESS_MIN_POINTS`` points or more; their CPU is the forkserver's children's, read from
+  /proc); ``--workers 2``: on a local Dask cluster of 2 processes. "beyond start-up" subtracts
+  the store creation; the engine's own overhead is the 1-thread engine beyond start-up minus
+  ``solve_batch``.
 - validation (``load_sweep``: every point checked), store creation and the chunk writes of a few
   batches solved beforehand (their CPU time includes the writer's threads), per point, apart.
 - ``--batches``: the per-point cost of ``solve_batch`` on whole batches (no pieces) and of the
   engine on every core (pieces of at most ``SOLVE_BATCH``), against the batch size.
 - ``shearband sweep cases/sweeps/prescribed_3d_1e5.toml`` (``--cli-sweep``: 100 x 100 x 10 =
-  10^5 points, the default batch of 8192), timed as a command on every core and with
-  ``--threads 1``, and a one-point sweep of the same base, grid and batch for the start-up
-  (imports, validation, store creation); the rate beyond start-up is points / (difference).
-  Beside it, the rate the command's CPU time allows on every core (cores / CPU per point
-  beyond start-up): on a machine shared with other jobs, the wall-clock rate is what the others
-  leave, the CPU time is the command's own.
+  10^5 points, the default batch of 8192), timed as a command by default (one worker process
+  per core), with ``--threads`` per core and with ``--threads 1``, and a one-point sweep of the
+  same base, grid and batch for the start-up (imports, validation, store creation); the rate
+  beyond start-up is points / (difference). Beside it, for the thread runs, the rate the
+  command's CPU time allows on every core (cores / CPU per point beyond start-up): on a machine
+  shared with other jobs, the wall-clock rate is what the others leave, the CPU time is the
+  command's own (the worker processes' CPU is not the command's children's: see the in-process
+  rows for it).
 - ``--stages``: where the time of one in-process sweep of ``--cli-points`` points goes: each
   stage's wall time and CPU time (summed over threads), on 1 thread and on every core, and the
   top of a cProfile of the 1-thread run.
@@ -244,9 +248,25 @@ def measure(calls: dict[str, Any], repeats: int, children: bool = False
 
 def cpu_seconds(children: bool) -> float:
     if not children:
-        return time.process_time()
+        return time.process_time() + forkserver_cpu()
     usage = resource.getrusage(resource.RUSAGE_CHILDREN)
     return usage.ru_utime + usage.ru_stime
+
+
+def forkserver_cpu() -> float:
+    """CPU seconds of this process's forkserver and its finished children (the sweep's worker
+    processes, reaped by it): /proc/PID/stat utime, stime, cutime, cstime; 0 without one."""
+    from multiprocessing import forkserver
+
+    pid = forkserver._forkserver._forkserver_pid
+    if pid is None:
+        return 0.0
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            fields = fh.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return sum(int(x) for x in fields[11:15]) / os.sysconf("SC_CLK_TCK")
 
 
 def main() -> None:
@@ -268,7 +288,8 @@ def main() -> None:
     from distributed import Client, LocalCluster
 
     from shearband.study import available_cores, load_sweep, run_sweep
-    from shearband.study._engine import _pieces, _solve_group, plan_jobs, run_job
+    from shearband.study._engine import (_pieces, _solve_group, choose_workers,
+                                         plan_jobs, run_job)
     from shearband.study._store import RegionWriter, create_store
 
     cores = available_cores()
@@ -315,7 +336,9 @@ def main() -> None:
         t = measure({"load": lambda: load_sweep(sweep_file),
                      "single": lambda: [solver.solve(m, grid) for m in sub],
                      "pieces": pieces, "create": create, "writes": writes,
-                     "engine1": lambda: engine(threads=1), "engine": engine,
+                     "engine1": lambda: engine(threads=1),
+                     "threads": lambda: engine(threads=cores),
+                     "processes": lambda: engine(processes=cores), "engine": engine,
                      "dask": lambda: engine(client=client)}, args.repeats)
     t["single"] = tuple(x * n / len(sub) for x in t["single"])
     t["writes"] = tuple(x * n / n_written for x in t["writes"])
@@ -341,9 +364,11 @@ def main() -> None:
     n_cli = load_sweep(big).size
     cli = measure({"one": lambda: time_cli(one, tmp / "one.zarr"),
                    "big": lambda: time_cli(big, tmp / "big.zarr"),
+                   "bigt": lambda: time_cli(big, tmp / "big.zarr", "--threads", str(cores)),
                    "big1": lambda: time_cli(big, tmp / "big.zarr", "--threads", "1")},
                   max(2, args.repeats - 1), children=True)
 
+    default = choose_workers(n, len(jobs))
     print(f"{n} prescribed-profile points ({CASE.name}, rtol 1e-10), V and phi at {args.radii} "
           f"radii, batch {args.batch}, {cores} cores; load average {load_before:.1f} before, "
           f"{os.getloadavg()[0]:.1f} after (a shared machine: wall times of one run compare, "
@@ -353,7 +378,11 @@ def main() -> None:
             ("solve_batch on the engine's pieces, 1 thread", "pieces", None),
             ("sweep engine in-process, 1 thread", "engine1", None),
             ("  beyond start-up (creation subtracted)", "engine1", "create"),
-            (f"sweep engine in-process, {cores} threads (default)", "engine", None),
+            (f"sweep engine in-process, {cores} threads", "threads", None),
+            ("  beyond start-up (creation subtracted)", "threads", "create"),
+            (f"sweep engine in-process, {cores} processes", "processes", None),
+            ("  beyond start-up (creation subtracted)", "processes", "create"),
+            (f"sweep engine in-process, default ({default[0]})", "engine", None),
             ("  beyond start-up (creation subtracted)", "engine", "create"),
             ("sweep engine --workers 2 (Dask processes)", "dask", None),
             ("  beyond start-up (creation subtracted)", "dask", "create")]
@@ -367,7 +396,8 @@ def main() -> None:
     overhead = [per["engine1"][i] - per["create"][i] - per["pieces"][i] for i in (0, 1)]
     print(f"engine overhead on 1 thread beyond start-up: {overhead[0] * 1e6:.2f} us/point wall, "
           f"{overhead[1] * 1e6:.2f} us CPU ({overhead[1] / per['pieces'][1]:+.0%} of the solver's "
-          f"CPU); {cores} threads vs 1 thread: {per['engine1'][0] / per['engine'][0]:.2f}x wall")
+          f"CPU); {cores} threads vs 1 thread: {per['engine1'][0] / per['threads'][0]:.2f}x wall, "
+          f"{cores} processes vs 1 thread: {per['engine1'][0] / per['processes'][0]:.2f}x wall")
     print(f"start-up, per point: validation (load_sweep) {per['load'][0] * 1e6:.2f} us, "
           f"store creation {per['create'][0] * 1e6:.2f} us; the chunk writes alone (the "
           f"writer's threads included) {per['writes'][0] * 1e6:.2f} us wall, "
@@ -378,13 +408,15 @@ def main() -> None:
         for size, (w1, c1), (w2, c2) in by_size:
             print(f"{size:>10}{w1 / n * 1e6:>22.2f}{c1 / n * 1e6:>10.2f}"
                   f"{w2 / n * 1e6:>26.2f}{c2 / n * 1e6:>10.2f}")
-    t_one, t_big, t_big1 = cli["one"][0], cli["big"][0], cli["big1"][0]
-    cpu_big, cpu_big1 = ((cli[k][1] - cli["one"][1]) / n_cli for k in ("big", "big1"))
-    print(f"shearband sweep {big.name} ({n_cli} points): {t_big:.2f} s ({cores} threads), "
-          f"{t_big1:.2f} s (--threads 1); of 1 point (start-up): {t_one:.2f} s; beyond start-up "
-          f"{n_cli / (t_big - t_one):.0f} solves/s ({n_cli / (t_big1 - t_one):.0f} on 1 thread); "
-          f"CPU beyond start-up {cpu_big * 1e6:.2f} us/point ({cpu_big1 * 1e6:.2f} on 1 "
-          f"thread): {cores / cpu_big:.0f} solves/s on {cores} free cores")
+    t_one, t_big, t_bigt, t_big1 = (cli[k][0] for k in ("one", "big", "bigt", "big1"))
+    cpu_bigt, cpu_big1 = ((cli[k][1] - cli["one"][1]) / n_cli for k in ("bigt", "big1"))
+    kind = choose_workers(n_cli, -(-n_cli // load_sweep(big).batch_size))[0]
+    print(f"shearband sweep {big.name} ({n_cli} points): {t_big:.2f} s (default: {cores} "
+          f"{kind}), {t_bigt:.2f} s (--threads {cores}), {t_big1:.2f} s (--threads 1); of 1 "
+          f"point (start-up): {t_one:.2f} s; beyond start-up {n_cli / (t_big - t_one):.0f} "
+          f"solves/s ({n_cli / (t_bigt - t_one):.0f} on {cores} threads, "
+          f"{n_cli / (t_big1 - t_one):.0f} on 1 thread); CPU beyond start-up on threads "
+          f"{cpu_bigt * 1e6:.2f} us/point ({cpu_big1 * 1e6:.2f} on 1 thread)")
     print(f"batched vs single solves: max |dV|, |dA/A| = {agree:.1e}")
     if args.stages:
         stages(tmp, args)

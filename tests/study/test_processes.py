@@ -99,8 +99,8 @@ def test_cli_signal_to_the_process_group_on_processes(write_sweep, tmp_path, sub
 
 @pytest.mark.parametrize(("points", "batches", "kw", "expected"), [
     (10**5, 13, {}, ("processes", 2)),                 # large: processes, one per core
-    (16384, 2, {}, ("processes", 2)),                  # the threshold itself
-    (16383, 2, {}, ("threads", 2)),                    # below it: threads
+    (8192, 2, {}, ("processes", 2)),                   # the threshold itself
+    (8191, 2, {}, ("threads", 2)),                     # below it: threads
     (10**5, 1, {}, ("threads", 1)),                    # one batch: nothing to share
     (10**5, 13, {"cores": 1}, ("threads", 1)),         # one core
     (50, 5, {"processes": 3}, ("processes", 3)),       # asked for: kept, even when small

@@ -39,8 +39,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        help="solve N batches at once on threads of this process")
     where.add_argument("--processes", type=_positive, default=None, metavar="N",
                        help="solve N batches at once on worker processes (default: one worker "
-                       "per available core, processes for sweeps of 16384 points or more, "
-                       "threads below)")
+                       "per available core, processes for sweeps of 8192 points or more in "
+                       "several batches, threads below)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(run=run)
 

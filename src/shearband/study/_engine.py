@@ -308,9 +308,12 @@ def _in_threads(jobs: Sequence[Job], threads: int) -> Iterator[tuple[Job, dict[s
 
 
 #: The fewest points to compute for which the in-process default is worker processes rather
-#: than threads. Processes run the batches' Python on every core at once (threads share the
-#: GIL: 1.1x on 2 threads), but cost a start-up of their own; PLACEHOLDER
-PROCESS_MIN_POINTS = 16384
+#: than threads (with at least two batches). Processes run the batches' Python on every core at
+#: once, where threads share the GIL (1.1x over one thread on 2 cores), but cost about 0.1 s
+#: of CPU to start (measured: the fork of two workers from the forkserver, their pool's
+#: threads, the result slots, the first batch's caches); at ~20 us a quadrature point that is
+#: repaid from about 10^4 points on 2 cores.
+PROCESS_MIN_POINTS = 8192
 
 #: How often (seconds) the main thread looks at the signal flag while it waits for a batch.
 _POLL_S = 0.05
