@@ -288,8 +288,7 @@ def main() -> None:
     from distributed import Client, LocalCluster
 
     from shearband.study import available_cores, load_sweep, run_sweep
-    from shearband.study._engine import (_pieces, _solve_group, choose_workers,
-                                         plan_jobs, run_job)
+    from shearband.study._engine import _pieces, _solve_group, choose_workers, plan_jobs, run_job
     from shearband.study._store import RegionWriter, create_store
 
     cores = available_cores()

@@ -8,8 +8,7 @@ import time
 
 import numpy as np
 import pytest
-from test_sweep import SLOW_SWEEP, _assert_equal_single_solves, _done_count, _load, \
-    assert_identical
+from test_sweep import SLOW_SWEEP, _assert_equal_single_solves, _done_count, _load, assert_identical
 
 from shearband._interrupt import Interrupted, handling_signals
 from shearband.study import _engine, load_sweep, run_sweep
