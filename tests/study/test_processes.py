@@ -15,7 +15,7 @@ from shearband.study import _engine, load_sweep, run_sweep
 from shearband.study._engine import choose_workers
 
 #: Two kernels (two groups a batch), delta_phi = 0 (the closed form) beside quadrature, an
-#: edge batch of 2 points: 42 points in 9 batches.
+#: edge batch of 2 points: 42 points in 12 batches.
 MIXED = """
     [axes]
     "model.kernel" = ["flat", "hemisphere"]
