@@ -382,8 +382,9 @@ class _Slots:
     """Result buffers the worker processes write into and the main process writes to the
     store from: files mapped into memory by both, in ``/dev/shm`` when it has room (else the
     temporary directory), so a batch's results cross no pipe. Pickled through one, a batch of
-    8192 points at 31 radii (4.3 MB) cost 2.6 us of CPU per point between the two processes,
-    a tenth of the solve. Use as a context manager: the files are removed at the end."""
+    8192 points at 31 radii (4.3 MB) cost 0.9-1.6 us of CPU per point to pickle in the worker,
+    and the main process's CPU fell from 3.8 to 3.1 us per point with the slots. Use as a
+    context manager: the files are removed at the end."""
 
     def __init__(self, count: int, capacity: int, nr: int):
         import tempfile
