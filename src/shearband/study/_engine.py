@@ -5,11 +5,14 @@ share a solver (method, tolerances, options) and a stack key (D, kernel, law and
 are solved by ``solver.solve_batch`` calls on even pieces of at most :data:`SOLVE_BATCH` points:
 vectorized numpy for ``quadrature``, whatever each method provides otherwise (the default loops
 over ``solve``). The engine does not care which method solves a point. Batches are computed
-in-process on one thread per core (numpy releases the GIL in the large array operations a
-batch is made of), or on a Dask cluster; either way the main process writes them, one at a
-time, through one writer (:class:`~shearband.study._store.RegionWriter`: zarr's asynchronous
-API on a loop and thread of its own), while the next batches are solved. The batches and their
-pieces depend only on the sweep file, so every path gives the same numbers, bit for bit.
+in-process on worker processes (one per available core, for sweeps of at least
+:data:`PROCESS_MIN_POINTS` points: the Python between a batch's numpy calls holds the GIL, so
+threads of one process scale poorly), on threads of this process (small sweeps, where the
+processes' start-up does not pay), or on a Dask cluster; either way the main process writes
+them, one at a time, through one writer (:class:`~shearband.study._store.RegionWriter`: zarr's
+asynchronous API on a loop and thread of its own), while the next batches are solved. The
+batches and their pieces depend only on the sweep file, so every path gives the same numbers,
+bit for bit.
 """
 
 from __future__ import annotations
@@ -19,11 +22,12 @@ import itertools
 import math
 import os
 import shutil
+import signal
 import sys
 import time
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -49,7 +53,8 @@ from ._store import (
     open_store,
 )
 
-__all__ = ["Job", "SweepReport", "available_cores", "plan_jobs", "run_job", "run_sweep"]
+__all__ = ["Job", "SweepReport", "available_cores", "choose_workers", "plan_jobs", "run_job",
+           "run_sweep"]
 
 _FAILED = status_code(Status.solver_failed)
 _RETRY_CODES = np.array([status_code(s) for s in RETRY], dtype=np.int8)
@@ -177,15 +182,28 @@ def _as_slice(pos: np.ndarray) -> slice | np.ndarray:
     return pos
 
 
-def run_job(job: Job) -> dict[str, Any]:
+#: The arrays of a batch's result, per point: name -> (dtype, one value per radius, initial
+#: value). ``method_index`` points into the batch's ``method_names``.
+RESULT_ARRAYS: dict[str, tuple[type, bool, float]] = {
+    **{name: (np.float64, False, np.nan) for name in FLOAT_VARS},
+    "V": (np.float64, True, np.nan), "phi": (np.float64, True, np.nan),
+    "status": (np.int8, False, _FAILED), "nodes": (np.int32, False, -1),
+    "method_index": (np.int64, False, 0)}
+
+
+def run_job(job: Job, out: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
     """Solve one batch; return its arrays shaped like its region (a pure function). The caller
-    limits BLAS to one thread (:func:`~shearband.numerics._threads.blas_limited`)."""
+    limits BLAS to one thread (:func:`~shearband.numerics._threads.blas_limited`).
+
+    ``out`` (name -> flat array of ``job.size`` points, as in :data:`RESULT_ARRAYS`) receives
+    the values, and the arrays returned are views of it; by default they are new arrays.
+    """
     n, nr = job.size, len(job.r)
-    out: dict[str, Any] = {name: np.full(n, np.nan) for name in FLOAT_VARS}
-    out["V"], out["phi"] = np.full((n, nr), np.nan), np.full((n, nr), np.nan)
-    out["status"] = np.full(n, _FAILED, dtype=np.int8)
-    out["nodes"] = np.full(n, -1, dtype=np.int32)
-    out["method_index"] = np.zeros(n, dtype=np.int64)
+    if out is None:
+        out = {name: np.empty((n, nr) if radial else n, dtype=dtype)
+               for name, (dtype, radial, _) in RESULT_ARRAYS.items()}
+    for name, (_, _, initial) in RESULT_ARRAYS.items():
+        out[name][...] = initial
     names: list[str] = []
     for key, group, group_pos, auto in job.groups:
         for models, pos in _pieces(group, group_pos):
@@ -201,8 +219,13 @@ def run_job(job: Job) -> dict[str, Any]:
             out["method_index"][at] = names.index(batch.method)
             if auto:
                 _fall_back(key, models, pos, batch, job.r, out, names)
+    return _shaped(job, out, names)
+
+
+def _shaped(job: Job, out: dict[str, np.ndarray], names: list[str]) -> dict[str, Any]:
+    """The flat arrays of a batch shaped like its region, with its method names."""
     shape = tuple(s.stop - s.start for s in job.region)
-    result = {k: v.reshape(shape + v.shape[1:]) for k, v in out.items()}
+    result: dict[str, Any] = {k: v.reshape(shape + v.shape[1:]) for k, v in out.items()}
     result["method_names"] = names
     return result
 
@@ -284,6 +307,180 @@ def _in_threads(jobs: Sequence[Job], threads: int) -> Iterator[tuple[Job, dict[s
                 future.cancel()
 
 
+#: The fewest points to compute for which the in-process default is worker processes rather
+#: than threads (with at least two batches). Processes run the batches' Python on every core at
+#: once, where threads share the GIL (1.1x over one thread on 2 cores), but cost about 0.1 s
+#: of CPU to start (measured: the fork of two workers from the forkserver, their pool's
+#: threads, the result slots, the first batch's caches); at ~20 us a quadrature point that is
+#: repaid from about 10^4 points on 2 cores.
+PROCESS_MIN_POINTS = 8192
+
+#: How often (seconds) the main thread looks at the signal flag while it waits for a batch.
+_POLL_S = 0.05
+
+
+def _start_processes() -> Any:
+    """The start method of the worker processes, its server started now.
+
+    ``forkserver``: each worker is forked from a server process that has imported this module
+    (the numpy path, no jax, no xarray) once, so a worker starts in milliseconds with nothing
+    inherited from this process's threads (the writer's, a notebook's, JAX's), which ``fork``
+    would copy in whatever state they were. The server is started before the store is laid out,
+    so its imports run on another core meanwhile, and with SIGINT and SIGTERM blocked, a mask
+    it and its workers inherit: a signal to the process group (Ctrl-C, ``kill -- -PGID``) is
+    the main process's to handle, and the server, whose death would break every worker's pipe,
+    ignores it. Where there is no forkserver, ``spawn``.
+    """
+    import multiprocessing
+    from multiprocessing import forkserver, resource_tracker
+
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return multiprocessing.get_context("spawn")
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload([__name__])
+    # The server starts the resource tracker first if it is not running, and that unblocks
+    # SIGINT and SIGTERM once it has started it: start it before the mask is set.
+    resource_tracker.ensure_running()
+    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    try:
+        forkserver.ensure_running()
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+    return context
+
+
+def _ignore_signals() -> None:
+    """In a worker: SIGINT and SIGTERM are the main process's to handle (a Ctrl-C reaches the
+    whole process group); the worker finishes its batch, and the main process stops the pool.
+    (Also for workers of a server started before :func:`_start_processes`, without the mask.)"""
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, signal.SIG_IGN)
+
+
+def _slot_layout(capacity: int, nr: int) -> tuple[dict[str, tuple[type, tuple[int, ...], int]],
+                                                  int]:
+    """Where each of :data:`RESULT_ARRAYS` lies in a slot of ``capacity`` points: name ->
+    (dtype, shape, byte offset), and the slot's size in bytes (each array 64-byte aligned)."""
+    layout, offset = {}, 0
+    for name, (dtype, radial, _) in RESULT_ARRAYS.items():
+        shape = (capacity, nr) if radial else (capacity,)
+        layout[name] = (dtype, shape, offset)
+        offset += -(-math.prod(shape) * np.dtype(dtype).itemsize // 64) * 64
+    return layout, offset
+
+
+@functools.lru_cache(maxsize=16)
+def _slot_arrays(path: str, capacity: int, nr: int) -> dict[str, np.ndarray]:
+    """The arrays of the slot file ``path``, mapped into memory (once per process and slot)."""
+    layout, size = _slot_layout(capacity, nr)
+    mapped = np.memmap(path, dtype=np.uint8, mode="r+", shape=(size,))
+    return {name: np.ndarray(shape, dtype=dtype, buffer=mapped, offset=offset)
+            for name, (dtype, shape, offset) in layout.items()}
+
+
+class _Slots:
+    """Result buffers the worker processes write into and the main process writes to the
+    store from: files mapped into memory by both, in ``/dev/shm`` when it has room (else the
+    temporary directory), so a batch's results cross no pipe. Pickled through one, a batch of
+    8192 points at 31 radii (4.3 MB) cost 0.9-1.6 us of CPU per point to pickle in the worker,
+    and the main process's CPU fell from 3.8 to 3.1 us per point with the slots. Use as a
+    context manager: the files are removed at the end."""
+
+    def __init__(self, count: int, capacity: int, nr: int):
+        import tempfile
+
+        self.capacity, self.nr = capacity, nr
+        size = _slot_layout(capacity, nr)[1]
+        where = None
+        if os.path.isdir("/dev/shm"):
+            free = os.statvfs("/dev/shm")
+            if free.f_bavail * free.f_frsize > 2 * count * size:
+                where = "/dev/shm"
+        self._dir = tempfile.TemporaryDirectory(prefix="shearband-sweep-", dir=where)
+        self.free = []
+        for i in range(count):
+            path = os.path.join(self._dir.name, f"slot{i}")
+            with open(path, "wb") as fh:
+                # Reserve the space now: a sparse file on a full tmpfs would be a SIGBUS later.
+                if hasattr(os, "posix_fallocate"):
+                    os.posix_fallocate(fh.fileno(), 0, size)
+                else:
+                    fh.truncate(size)
+            self.free.append(path)
+
+    def __enter__(self) -> _Slots:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._dir.cleanup()
+
+    def values(self, path: str, job: Job, names: list[str]) -> dict[str, Any]:
+        """The batch ``job`` in slot ``path``, as :func:`run_job` returns it (views)."""
+        arrays = _slot_arrays(path, self.capacity, self.nr)
+        return _shaped(job, {name: a[:job.size] for name, a in arrays.items()}, names)
+
+
+def _run_in_worker(job: Job, path: str, capacity: int) -> list[str]:
+    """One batch in a worker process, with one BLAS thread, its results into the slot ``path``;
+    returns the batch's method names."""
+    arrays = _slot_arrays(path, capacity, len(job.r))
+    out = {name: a[:job.size] for name, a in arrays.items()}
+    return blas_limited(run_job, job, out)["method_names"]
+
+
+def _in_processes(jobs: Sequence[Job], workers: int, context: Any
+                  ) -> Iterator[tuple[Job, dict[str, Any]]]:
+    """The batches solved by ``workers`` processes, yielded as they finish.
+
+    At most ``workers + 1`` batches are in flight, the next one submitted before a finished one
+    is yielded, so the workers keep busy while the main thread writes; each has a slot of
+    :class:`_Slots` of its own, and the one yielded is reused only once the consumer is done
+    with it. After a signal no batch is submitted and the queued ones are cancelled; those
+    already running finish and are yielded (they are written: a resume need not redo them),
+    then :class:`Interrupted` is raised. An exception in the consumer cancels what has not
+    started and waits for the rest.
+    """
+    from concurrent.futures import ProcessPoolExecutor
+
+    if not jobs:
+        return
+    capacity = max(job.size for job in jobs)
+    with _Slots(workers + 2, capacity, len(jobs[0].r)) as slots, \
+            ProcessPoolExecutor(workers, mp_context=context, initializer=_ignore_signals) as pool:
+        running: dict[Future[list[str]], tuple[Job, str]] = {}
+        todo = iter(jobs)
+
+        def submit() -> None:
+            job = None if interrupt_pending() else next(todo, None)
+            if job is not None:
+                path = slots.free.pop()
+                running[pool.submit(_run_in_worker, job, path, capacity)] = (job, path)
+
+        def finished(future: Future[list[str]]) -> Iterator[tuple[Job, dict[str, Any]]]:
+            job, path = running.pop(future)
+            names = future.result()
+            submit()
+            yield job, slots.values(path, job, names)
+            slots.free.append(path)
+
+        try:
+            for _ in range(workers + 1):
+                submit()
+            while running:
+                if interrupt_pending():
+                    for future in running:
+                        future.cancel()
+                    for future in [f for f in running if not f.cancelled()]:
+                        yield from finished(future)
+                    check_interrupt()
+                ready, _ = wait(running, timeout=_POLL_S, return_when=FIRST_COMPLETED)
+                for future in ready:
+                    yield from finished(future)
+        finally:
+            for future in running:
+                future.cancel()
+
+
 def _on_dask(jobs: list[Job], client: Any) -> Iterator[tuple[Job, dict[str, Any]]]:
     from distributed import as_completed
 
@@ -302,6 +499,33 @@ def available_cores() -> int:
     return os.cpu_count() or 1
 
 
+def choose_workers(points: int, batches: int, *, threads: int | None = None,
+                   processes: int | None = None, cores: int | None = None) -> tuple[str, int]:
+    """How an in-process sweep of ``points`` points in ``batches`` batches runs: ("processes",
+    n) or ("threads", n), never more workers than batches.
+
+    An explicit ``threads`` or ``processes`` count is kept; by default, one worker per core
+    (``cores``, default :func:`available_cores`), processes when there are at least two cores
+    and :data:`PROCESS_MIN_POINTS` points to compute, threads otherwise.
+    """
+    for name, count in (("threads", threads), ("processes", processes)):
+        if count is not None and (isinstance(count, bool) or not isinstance(count, int)
+                                  or count < 1):
+            raise ValueError(f"run_sweep: {name} = {count!r}: expected an integer >= 1 or None")
+    if threads is not None and processes is not None:
+        raise ValueError(f"run_sweep: threads = {threads!r} and processes = {processes!r}: "
+                         "expected at most one of them")
+    most = max(batches, 1)
+    if threads is not None:
+        return "threads", min(threads, most)
+    if processes is not None:
+        return "processes", min(processes, most)
+    cores = available_cores() if cores is None else cores
+    if cores > 1 and points >= PROCESS_MIN_POINTS and batches > 1:
+        return "processes", min(cores, most)
+    return "threads", min(cores, most)
+
+
 def run_sweep(
     sweep: Sweep,
     out: str | Path,
@@ -309,6 +533,7 @@ def run_sweep(
     resume: bool = False,
     client: Any = None,
     threads: int | None = None,
+    processes: int | None = None,
     netcdf: str | Path | None = None,
     progress: bool = True,
     on_batch: Callable[[int], None] | None = None,
@@ -317,9 +542,10 @@ def run_sweep(
 
     ``resume=True`` continues an existing store made from the same sweep (its hash is checked)
     and computes only the batches not marked done; without it ``out`` must not exist.
-    ``client`` is a ``distributed.Client`` (None: in-process, on ``threads`` threads, by default
-    one per available core). ``netcdf`` exports the finished store atomically. ``on_batch`` is
-    called with the number of points of each written batch.
+    ``client`` is a ``distributed.Client``; without one the batches run in-process, on
+    ``threads`` threads or ``processes`` worker processes (at most one of them; by default
+    :func:`choose_workers` decides). ``netcdf`` exports the finished store atomically.
+    ``on_batch`` is called with the number of points of each written batch.
     """
     from tqdm import tqdm
 
@@ -327,9 +553,7 @@ def run_sweep(
 
     start = time.perf_counter()
     out = Path(out)
-    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int)
-                                or threads < 1):
-        raise ValueError(f"run_sweep: threads = {threads!r}: expected an integer >= 1 or None")
+    choose_workers(0, 0, threads=threads, processes=processes, cores=1)  # the counts' checks
     if netcdf is not None:
         check_netcdf_target(Path(netcdf), sweep)
     done = None
@@ -340,11 +564,16 @@ def run_sweep(
         done = open_store(out, sweep)
         if done is None:  # an unfinished creation of this sweep, with nothing done: redo it
             shutil.rmtree(out)
+    fresh = done is None
     if done is None:
-        create_store(out, sweep)
         done = np.zeros(sweep.shape, dtype=bool)
     already = int(done.sum())
     jobs = plan_jobs(sweep, done)
+    kind, workers = choose_workers(sweep.size - already, len(jobs), threads=threads,
+                                   processes=processes)
+    context = _start_processes() if client is None and kind == "processes" else None
+    if fresh:
+        create_store(out, sweep)
     computed = failed = non_unique = 0
 
     def run(writer: RegionWriter, results: Iterator[tuple[Job, dict[str, Any]]]) -> None:
@@ -352,7 +581,7 @@ def run_sweep(
         with tqdm(total=sweep.size, initial=already, unit="pt", file=sys.stderr,
                   disable=not progress, desc=Path(sweep.source).stem,
                   dynamic_ncols=True) as bar:
-            # The main thread writes each batch while the solver threads go on.
+            # The main thread writes each batch while the workers go on.
             for job, values in results:
                 writer.write(job.region, values)
                 computed += job.size
@@ -366,12 +595,13 @@ def run_sweep(
     with RegionWriter(out) as writer:
         if client is not None:
             run(writer, _on_dask(jobs, client))
+        elif context is not None:
+            run(writer, _in_processes(jobs, workers, context))
         else:
-            n = min(threads or available_cores(), max(len(jobs), 1))
             # One BLAS thread (small dense linear algebra) for the whole run, set once: the
             # limit is process-wide, so limits set and restored per batch on several threads
             # would race.
-            blas_limited(run, writer, _in_threads(jobs, n))
+            blas_limited(run, writer, _in_threads(jobs, workers))
     consolidate(out)
     if netcdf is not None:
         export_netcdf(out, Path(netcdf))
