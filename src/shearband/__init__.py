@@ -7,21 +7,64 @@ in tau0 = d_g / V0.
 The pipeline: :func:`load_case` (case file) -> :class:`Case` (model) -> :func:`solve` (solver)
 -> :class:`Solution` (result) -> ``shearband.io`` and the ``shearband`` command (outputs).
 The transient scene: :func:`relax` -> :class:`Transient` (phi, V over t and r; r_half(t)).
+
+The public names are imported on first use (PEP 562), so that importing the package itself
+needs only the standard library: the ``shearband`` command can then report a missing numpy
+in one line instead of a traceback.
 """
 
-from ._api import solve as solve
-from ._case import Case as Case
-from ._case import load_case as load_case
-from ._case import parse_case as parse_case
-from ._continuation import continuation as continuation
-from ._result import Solution as Solution
-from ._result import Stats as Stats
-from ._result import Status as Status
-from ._transient import Transient as Transient
-from ._transient import relax as relax
-from .errors import CaseFileError as CaseFileError
-from .errors import ConvergenceError as ConvergenceError
-from .errors import ShearbandError as ShearbandError
-from .solvers import METHODS as METHODS
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from ._api import solve as solve
+    from ._case import Case as Case
+    from ._case import load_case as load_case
+    from ._case import parse_case as parse_case
+    from ._continuation import continuation as continuation
+    from ._result import Solution as Solution
+    from ._result import Stats as Stats
+    from ._result import Status as Status
+    from ._transient import Transient as Transient
+    from ._transient import relax as relax
+    from .errors import CaseFileError as CaseFileError
+    from .errors import ConvergenceError as ConvergenceError
+    from .errors import ShearbandError as ShearbandError
+    from .solvers import METHODS as METHODS
 
 __version__ = "0.1.0"
+
+#: Each public name and the module that defines it.
+_PUBLIC = {
+    "solve": "._api",
+    "Case": "._case",
+    "load_case": "._case",
+    "parse_case": "._case",
+    "continuation": "._continuation",
+    "Solution": "._result",
+    "Stats": "._result",
+    "Status": "._result",
+    "Transient": "._transient",
+    "relax": "._transient",
+    "CaseFileError": ".errors",
+    "ConvergenceError": ".errors",
+    "ShearbandError": ".errors",
+    "METHODS": ".solvers",
+}
+
+__all__ = [*_PUBLIC, "__version__"]
+
+
+def __getattr__(name: str) -> Any:
+    module = _PUBLIC.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(module, __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_PUBLIC})

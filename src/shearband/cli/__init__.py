@@ -8,6 +8,7 @@ from collections.abc import Sequence
 
 from .._interrupt import Interrupted, handling_signals
 from .._interrupt import check as check_interrupt
+from .._missing import missing_package
 from ..errors import CaseFileError, DataFileError, OutputPathError
 from . import _bench, _continue, _converge, _fit, _forces, _relax, _simulate, _solve, _stability, _sweep
 
@@ -73,13 +74,11 @@ def _run(args: argparse.Namespace) -> int:
     except (CaseFileError, DataFileError, OutputPathError) as exc:
         sys.stderr.write(f"shearband {args.command}: error: {exc}\n")
         return EXIT_USAGE
-    except ModuleNotFoundError as exc:
-        # A package of the base install is missing (an install with --no-deps, or a broken
-        # environment). A module of shearband itself missing is a bug: let it show.
-        if exc.name is None or exc.name.partition(".")[0] == "shearband":
+    except ImportError as exc:
+        # A package of the base install is missing or broken (an install with --no-deps, a
+        # broken environment). A module of shearband itself failing is a bug: let it show.
+        message = missing_package(exc)
+        if message is None:
             raise
-        package = exc.name.partition(".")[0]
-        sys.stderr.write(f"shearband {args.command}: error: the package {package!r} is not installed; "
-                         f"it is part of shearband's base install: run `pip install shearband` "
-                         f"(or `pip install .` in the source tree) again\n")
+        sys.stderr.write(f"shearband {args.command}: error: {message}\n")
         return EXIT_USAGE
