@@ -8,10 +8,14 @@ one-line error (:class:`CaseFileError` / :class:`DataFileError`) or returns a va
 a case it accepts solves to a :class:`Solution` with a status (``throw=False``). Nothing else
 may escape, and every example runs under a hard time limit (SIGALRM), so a hang fails.
 
-The default run is bounded (``derandomize=True``: the same examples every time; 100 per property,
-20 CLI runs) and solves only the cases ``auto`` gives to the numpy methods (analytic,
-quadrature); the ``slow`` run draws 1000 per property (150 CLI runs) and solves every accepted
-case, JAX and py-pde methods included.
+The command line runs on a sample of each kind (``solve`` on cases and tables, ``sweep`` on sweep
+files, ``fit`` on measured profiles): exit 0, 1 or 2, no traceback, nothing written on exit 2,
+and a sweep store that xarray opens with warnings as errors.
+
+Both runs solve every case they accept, whatever method ``auto`` picks (JAX and py-pde ones
+included). The default run is bounded (``derandomize=True``: the same examples every time; 100
+per property, 20 CLI runs of cases, 10 of sweeps and 5 of each kind of table); the ``slow`` run
+draws 1000 per property and 150, 100 and 3 x 40 CLI runs.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ import os
 import signal
 import tempfile
 import tomllib
+import warnings
 from collections.abc import Iterator
 from datetime import timedelta
 from pathlib import Path
@@ -31,6 +36,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+import xarray as xr
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
@@ -38,7 +44,6 @@ import shearband as sb
 from shearband import CaseFileError
 from shearband.cli import main
 from shearband.errors import DataFileError
-from shearband.solvers import AUTO, select_method
 from shearband.study import load_sweep
 from shearband.study._data import load_measured
 from shearband.study._toml import dumps_toml
@@ -50,8 +55,6 @@ CASE_FILES = sorted((ROOT / "cases").glob("*.toml"))
 SWEEP_FILES = sorted((ROOT / "cases" / "sweeps").glob("*.toml"))
 CASE_DOCS = {p.name: tomllib.loads(p.read_text()) for p in CASE_FILES}
 SWEEP_DOCS = {p.name: tomllib.loads(p.read_text()) for p in SWEEP_FILES}
-#: Methods cheap enough to run on every accepted case of the default run (numpy only).
-CHEAP = ("analytic", "quadrature")
 #: Hard limit of one example (seconds): far above any cheap example, well below a hang.
 TIME_LIMIT = 120
 
@@ -172,45 +175,40 @@ def text_of(data: st.DataObject, doc: dict[str, Any]) -> bytes:
     return raw
 
 
-def check_case_file(path: Path, solve_all: bool) -> str:
-    """Load the case at ``path``; solve what it accepts. Returns "refused", "solved" or "loaded"."""
+def check_case_file(path: Path) -> str:
+    """Load the case at ``path``; solve what it accepts. Returns "refused" or "solved: STATUS"."""
     with time_limit():
         try:
             case = sb.load_case(path)
         except CaseFileError as exc:
             assert "\n" not in str(exc) and str(exc).startswith(str(path))
             return "refused"
-        method = case.solver.method
-        if method == AUTO:
-            method = select_method(case.model, transient=case.transient is not None)[0]
-        if not solve_all and method not in CHEAP:
-            return "loaded"
         solution = sb.solve(case, throw=False)
         assert isinstance(solution, sb.Solution) and isinstance(solution.status, sb.Status)
         assert solution.success == (solution.status is sb.Status.success)
-        return "solved"
+        return f"solved: {solution.status.name}"
 
 
-def case_property(data: st.DataObject, solve_all: bool) -> None:
+def case_property(data: st.DataObject) -> None:
     name = data.draw(st.sampled_from(sorted(CASE_DOCS)), label="case")
     raw = text_of(data, mutate(data, CASE_DOCS[name], ("kernel", "smoothing", "r", "snapshots", "options")))
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / name
         path.write_bytes(raw)
-        event(check_case_file(path, solve_all))
+        event(check_case_file(path))
 
 
 @FEW
 @given(data=st.data())
 def test_mutated_cases_are_refused_or_solved(data):
-    case_property(data, solve_all=False)
+    case_property(data)
 
 
 @pytest.mark.slow
 @MANY
 @given(data=st.data())
 def test_mutated_cases_are_refused_or_solved_many(data):
-    case_property(data, solve_all=True)
+    case_property(data)
 
 
 # -- CSV tables: p0.file, density.file and measured profiles -------------------------------------
@@ -255,9 +253,8 @@ def csv_bytes(data: st.DataObject, header: list[str], rows: list[list[float]]) -
 
 
 def csv_property(data: st.DataObject) -> None:
-    kind = data.draw(st.sampled_from(sorted(TABLES)), label="table")
-    case_text, header, rows = TABLES[kind]
-    raw = csv_bytes(data, header, rows)
+    kind, raw = mutated_table(data)
+    case_text = TABLES[kind][0]
     with tempfile.TemporaryDirectory() as tmp:
         table = Path(tmp) / "t.csv"
         table.write_bytes(raw)
@@ -274,7 +271,14 @@ def csv_property(data: st.DataObject) -> None:
             return
         path = Path(tmp) / "case.toml"
         path.write_text(case_text)
-        event(check_case_file(path, solve_all=False))
+        event(check_case_file(path))
+
+
+def mutated_table(data: st.DataObject) -> tuple[str, bytes]:
+    """A table kind ("p0", "density", "measured") and the bytes of a broken table of it."""
+    kind = data.draw(st.sampled_from(sorted(TABLES)), label="table")
+    _, header, rows = TABLES[kind]
+    return kind, csv_bytes(data, header, rows)
 
 
 @FEW
@@ -308,10 +312,21 @@ def axis_spec(data: st.DataObject) -> Any:
     ), label="axis")
 
 
-def sweep_property(data: st.DataObject) -> None:
+def mutated_sweep(data: st.DataObject, plausible_half: bool = False) -> tuple[str, bytes]:
+    """A shipped sweep file's name and the bytes of a mutation of it. With ``plausible_half``,
+    half of them are only cut small (:func:`small_sweep`) and perturbed, so that many run."""
     name = data.draw(st.sampled_from(sorted(SWEEP_DOCS)), label="sweep")
     doc = copy.deepcopy(SWEEP_DOCS[name])
     doc["base"] = str(ROOT / "cases" / "sweeps" / doc["base"])
+    if plausible_half and data.draw(st.booleans(), label="small and plausible only"):
+        doc = small_sweep(data, doc)
+        if data.draw(st.booleans(), label="perturb?"):
+            axis = data.draw(st.sampled_from(sorted(doc["axes"])), label="axis")
+            values = doc["axes"][axis]
+            if isinstance(values, list):
+                i = data.draw(st.integers(0, len(values) - 1))
+                values[i] = data.draw(plausible(axis.split(".")[-1], values[i]), label="value")
+        return name, text_of(data, doc)
     axes = doc["axes"]
     for _ in range(data.draw(st.integers(1, 2), label="mutations")):
         op = data.draw(st.sampled_from(["axis", "axis", "new axis", "drop axis", "r", "batch", "base", "doc"]))
@@ -332,7 +347,24 @@ def sweep_property(data: st.DataObject) -> None:
         else:
             doc = mutate(data, doc)
             axes = doc.get("axes") if isinstance(doc.get("axes"), dict) else {}
-    raw = text_of(data, doc)
+    return name, text_of(data, doc)
+
+
+def small_sweep(data: st.DataObject, doc: dict[str, Any]) -> dict[str, Any]:
+    """``doc`` with each axis cut to one to three of its values and the r grid to a few radii."""
+    for key, spec in doc["axes"].items():
+        if isinstance(spec, dict):
+            kind, (a, b, n) = next(iter(spec.items()))
+            spec = (np.logspace(a, b, n) if kind == "logspace" else np.linspace(a, b, n)).tolist()
+        doc["axes"][key] = data.draw(st.lists(st.sampled_from(spec), min_size=1, max_size=3, unique=True),
+                                     label=key)
+    doc["sweep"]["r"] = {"linspace": [0.0, data.draw(st.sampled_from([5.0, 15.0, 40.0]), label="r_max"),
+                                      data.draw(st.integers(2, 12), label="radii")]}
+    return doc
+
+
+def sweep_property(data: st.DataObject) -> None:
+    name, raw = mutated_sweep(data)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / name
         path.write_bytes(raw)
@@ -363,6 +395,21 @@ def test_mutated_sweeps_are_refused_or_validated_many(data):
 
 # -- the command line -------------------------------------------------------------------------
 
+def run_cli(capsys: pytest.CaptureFixture[str], argv: list[str], out: Path) -> int:
+    """Run ``shearband ARGV``: exit 0, 1 or 2, no traceback; on exit 2 one line and no ``out``."""
+    capsys.readouterr()
+    with time_limit():
+        code = main(argv)
+    err = capsys.readouterr().err
+    event(f"{argv[0]}: exit {code}")
+    assert code in (0, 1, 2)
+    assert "Traceback" not in err
+    if code == 2:
+        assert not out.exists()
+        assert err.count("\n") == 1 and err.startswith(f"shearband {argv[0]}: error: ")
+    return code
+
+
 def cli_property(data: st.DataObject, capsys: pytest.CaptureFixture[str]) -> None:
     name = data.draw(st.sampled_from([n for n in sorted(CASE_DOCS) if "uniform" in n or "gaussian" in n
                                       or "exponential" in n]), label="case")
@@ -371,33 +418,93 @@ def cli_property(data: st.DataObject, capsys: pytest.CaptureFixture[str]) -> Non
         path = Path(tmp) / name
         path.write_bytes(raw)
         out = Path(tmp) / "out"
-        capsys.readouterr()
-        with time_limit():
-            code = main(["solve", str(path), "-o", str(out)])
-        err = capsys.readouterr().err
-        event(f"exit {code}")
-        assert code in (0, 1, 2)
-        assert "Traceback" not in err
-        if code == 2:
-            assert not out.exists()
-            assert err.count("\n") == 1 and err.startswith("shearband solve: error: ")
-        else:
+        if run_cli(capsys, ["solve", str(path), "-o", str(out)], out) != 2:
             assert (out / "summary.json").is_file()
 
 
-@settings(FEW, max_examples=20, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
-                                                       HealthCheck.function_scoped_fixture])
+#: Most points a sampled sweep may have to be run by the command (a larger one is only validated).
+CLI_SWEEP_POINTS = 300
+
+
+def cli_sweep_property(data: st.DataObject, capsys: pytest.CaptureFixture[str]) -> None:
+    name, raw = mutated_sweep(data, plausible_half=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / name
+        path.write_bytes(raw)
+        with contextlib.suppress(CaseFileError), time_limit():
+            if load_sweep(path).size > CLI_SWEEP_POINTS:
+                event("sweep: validated, too large to run here")
+                return
+        out = Path(tmp) / "out.zarr"
+        if run_cli(capsys, ["sweep", str(path), "-o", str(out), "--no-progress"], out) != 2:
+            with warnings.catch_warnings():
+                warnings.simplefilter("error")  # consolidated: no warning
+                with xr.open_zarr(out) as ds:
+                    assert bool(ds.done.all())
+
+
+def cli_table_property(data: st.DataObject, capsys: pytest.CaptureFixture[str], kind: str) -> None:
+    _, header, rows = TABLES[kind]
+    raw = csv_bytes(data, header, rows)
+    with tempfile.TemporaryDirectory() as tmp:
+        table = Path(tmp) / "t.csv"
+        table.write_bytes(raw)
+        out = Path(tmp) / "out"
+        if kind == "measured":
+            argv = ["fit", str(ROOT / "cases" / "uniform_2d.toml"), "--data", str(table), "--free", "p0.value",
+                    "-o", str(out)]
+            written = "fit.json"
+        else:
+            path = Path(tmp) / "case.toml"
+            path.write_text(TABLES[kind][0])
+            argv, written = ["solve", str(path), "-o", str(out)], "summary.json"
+        if run_cli(capsys, argv, out) != 2:
+            assert (out / written).is_file()
+
+
+CLI = settings(FEW, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
+                                           HealthCheck.function_scoped_fixture])
+
+
+@settings(CLI, max_examples=20)
 @given(data=st.data())
 def test_cli_on_mutated_cases_exits_cleanly(data, capsys):
     cli_property(data, capsys)
 
 
 @pytest.mark.slow
-@settings(FEW, max_examples=150, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
-                                                        HealthCheck.function_scoped_fixture])
+@settings(CLI, max_examples=150)
 @given(data=st.data())
 def test_cli_on_mutated_cases_exits_cleanly_many(data, capsys):
     cli_property(data, capsys)
+
+
+@settings(CLI, max_examples=10)
+@given(data=st.data())
+def test_cli_on_mutated_sweeps_exits_cleanly(data, capsys):
+    cli_sweep_property(data, capsys)
+
+
+@pytest.mark.slow
+@settings(CLI, max_examples=100)
+@given(data=st.data())
+def test_cli_on_mutated_sweeps_exits_cleanly_many(data, capsys):
+    cli_sweep_property(data, capsys)
+
+
+@pytest.mark.parametrize("kind", sorted(TABLES))
+@settings(CLI, max_examples=5)
+@given(data=st.data())
+def test_cli_on_mutated_tables_exits_cleanly(data, capsys, kind):
+    cli_table_property(data, capsys, kind)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", sorted(TABLES))
+@settings(CLI, max_examples=40)
+@given(data=st.data())
+def test_cli_on_mutated_tables_exits_cleanly_many(data, capsys, kind):
+    cli_table_property(data, capsys, kind)
 
 
 def test_time_limit_fails_a_hang():
