@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Fresh-install check (issue 12): a new virtual environment, `pip install .` alone (no extras),
 # then `shearband solve` on every case in cases/ and one sweep. Each command must exit 0 (solved)
-# or 1 (did not converge), and print no traceback. Prints the install time in seconds. Then a
+# or 1 (did not converge), and print no traceback; so must relax, forces, simulate, fit, continue
+# and converge on a shipped case. Prints the install time in seconds. Then a
 # second venv with `pip install --no-deps .` (no numpy): `shearband solve` must print one line
 # naming the missing package, exit 2, and write nothing.
 #
@@ -42,6 +43,21 @@ for case in "$cases"/*.toml; do
 done
 check "sweep dilatancy_prescribed_2d" env -C "$work" "$work/venv/bin/shearband" sweep \
     "$cases/sweeps/dilatancy_prescribed_2d.toml" -o "$work/out/d2.zarr" --no-progress
+# The other documented commands that a shipped case runs in seconds (bench and stability run
+# minutes to hours: not here).
+check "relax transient_3d" env -C "$work" "$work/venv/bin/shearband" relax "$cases/transient_3d.toml" \
+    -o "$work/out/relax"
+check "forces uniform_3d" env -C "$work" "$work/venv/bin/shearband" forces "$cases/uniform_3d.toml" \
+    -o "$work/out/forces"
+check "simulate uniform_3d" env -C "$work" "$work/venv/bin/shearband" simulate "$cases/uniform_3d.toml" \
+    --duration 1e3 --seed 1 -o "$work/out/simulate"
+printf 'r,V,sigma\n0,1,0.01\n1,0.5,0.01\n2,0.2,0.02\n' >"$work/measured.csv"
+check "fit uniform_2d" env -C "$work" "$work/venv/bin/shearband" fit "$cases/uniform_2d.toml" \
+    --data "$work/measured.csv" --free p0.value -o "$work/out/fit"
+check "continue dilatancy_coupled_smoothed_2d" env -C "$work" "$work/venv/bin/shearband" continue \
+    "$cases/dilatancy_coupled_smoothed_2d.toml" --param density.delta_phi --to 0.01 -o "$work/out/continue"
+check "converge uniform_3d" env -C "$work" "$work/venv/bin/shearband" converge "$cases/uniform_3d.toml" \
+    -o "$work/out/converge"
 # The store is consolidated: xarray opens it with warnings as errors.
 check "open d2.zarr, warnings as errors" "$work/venv/bin/python" -W error -c \
     "import sys, xarray; xarray.open_zarr(sys.argv[1]).load()" "$work/out/d2.zarr"
