@@ -216,6 +216,15 @@ def test_output_points_are_limited_with_the_estimate(tmp_path, n, csv_size, memo
     refused(write(tmp_path, UNIFORM + f"[output]\nr = {[0.0] * 3}\nmax_points = 2\n"), "output.r: 3 points")
 
 
+def test_a_long_list_of_radii_is_counted_before_its_values_are_checked(tmp_path):
+    """Found by the fuzzing: a list of radii over the limit was checked value by value first (a
+    pass over 10^7 values, then a message about a bad value); the count comes first now."""
+    message = refused(write(tmp_path, UNIFORM + f"[output]\nr = {[-1.0] * 3}\nmax_points = 2\n"),
+                      key="output.r")
+    assert message.startswith(f"{tmp_path / 'case.toml'}: output.r: 3 points would write about ")
+    assert message.endswith("the limit is output.max_points = 2 (raise it in [output])")
+
+
 def test_transient_cells_are_limited_by_the_memory_budget(tmp_path):
     message = refused(write(tmp_path, TRANSIENT + "cells = 100000\n"), key="transient.cells")
     assert ("the transient scene on 100000 cells with 11 snapshots needs about 596 GiB of memory by "
