@@ -4,6 +4,7 @@ Each test here failed on the code before it: a traceback, a hang or a silent acc
 one-line CaseFileError / DataFileError belongs.
 """
 
+import os
 import textwrap
 
 import pytest
@@ -150,16 +151,30 @@ def test_sweep_files_share_the_reader(tmp_path):
         load_sweep("/dev/zero")
 
 
-@pytest.mark.parametrize("command", ["solve", "forces", "sweep"])
-def test_the_cli_refuses_bad_text_in_one_line_and_writes_nothing(tmp_path, capsys, command):
+UNIFORM_2D = os.path.join(os.path.dirname(__file__), os.pardir, "cases", "uniform_2d.toml")
+
+
+@pytest.mark.parametrize("argv", [
+    ["solve", "{file}"], ["forces", "{file}"], ["sweep", "{file}"], ["relax", "{file}"], ["converge", "{file}"],
+    ["simulate", "{file}", "--duration", "10", "--seed", "1"],
+    ["continue", "{file}", "--param", "density.delta_phi", "--to", "0.01"],
+    ["fit", "{file}", "--data", "{good_csv}", "--free", "p0.value"],
+    ["fit", UNIFORM_2D, "--data", "{file}", "--free", "p0.value"],
+], ids=lambda argv: "-".join(a for a in argv if not a.startswith(("{", "/", "-"))))
+def test_the_cli_refuses_bad_text_in_one_line_and_writes_nothing(tmp_path, capsys, argv):
+    """Every command that reads a case, sweep or CSV file: a file that is not UTF-8 (and one
+    over the size cap) is exit 2, one line naming it, nothing written."""
     bad = tmp_path / "bad.toml"
     bad.write_bytes(b"\xff\xfe[model]\n")
+    good_csv = tmp_path / "m.csv"
+    good_csv.write_text("r,V\n0,1\n1,0.5\n")
     out = tmp_path / "out"
     for path in (bad, "/dev/zero"):
-        code = main([command, str(path), "-o", str(out)])
+        args = [a.format(file=path, good_csv=good_csv) for a in argv]
+        code = main([*args, "-o", str(out)])
         err = capsys.readouterr().err
         assert code == 2
-        assert err.count("\n") == 1 and err.startswith(f"shearband {command}: error: {path}: ")
+        assert err.count("\n") == 1 and err.startswith(f"shearband {argv[0]}: error: {path}: ")
         assert not out.exists()
 
 
