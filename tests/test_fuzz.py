@@ -77,6 +77,15 @@ HOSTILE = st.one_of(
 )
 
 
+#: New names of a renamed key: any text, and a few a terminal or a log would break on.
+NAMES = st.one_of(TEXT.filter(bool), st.sampled_from(["di\nm", "x\r", "\u2028", "\x1b[2J", "\x00", " ", "kernel "]))
+
+
+def one_line(message: str) -> bool:
+    """Whether ``message`` is one line for every reader (no \\n, \\r, \\u2028, form feed, ...)."""
+    return len(message.splitlines()) == 1
+
+
 @contextlib.contextmanager
 def time_limit(seconds: int = TIME_LIMIT) -> Iterator[None]:
     """Fail (raise TimeoutError) if the block runs longer than ``seconds``: a hang is a defect."""
@@ -115,7 +124,8 @@ def mutate(data: st.DataObject, doc: dict[str, Any], extra_keys: tuple[str, ...]
         if not paths or op == "add":
             where = data.draw(st.sampled_from([(), *[p for p in paths if isinstance(_get(doc, p), dict)]]),
                               label="table")
-            key = data.draw(st.sampled_from([*extra_keys, "x", "n_points", "nodes", "max_memory", "file"]))
+            key = data.draw(st.one_of(st.sampled_from([*extra_keys, "x", "n_points", "nodes", "max_memory", "file"]),
+                                      NAMES), label="new key")
             table = _get(doc, where)
             table[key] = data.draw(HOSTILE, label="value")
             continue
@@ -128,7 +138,7 @@ def mutate(data: st.DataObject, doc: dict[str, Any], extra_keys: tuple[str, ...]
         elif op == "drop":
             del parent[key]
         elif op == "rename":
-            parent[data.draw(TEXT.filter(bool), label="new name")] = parent.pop(key)
+            parent[data.draw(NAMES, label="new name")] = parent.pop(key)
         else:
             parent[key] = data.draw(HOSTILE, label="value")
     return doc
@@ -181,7 +191,7 @@ def check_case_file(path: Path) -> str:
         try:
             case = sb.load_case(path)
         except CaseFileError as exc:
-            assert "\n" not in str(exc) and str(exc).startswith(str(path))
+            assert one_line(str(exc)) and str(exc).startswith(str(path))
             return "refused"
         solution = sb.solve(case, throw=False)
         assert isinstance(solution, sb.Solution) and isinstance(solution.status, sb.Status)
@@ -263,7 +273,7 @@ def csv_property(data: st.DataObject) -> None:
                 try:
                     measured = load_measured(table)
                 except DataFileError as exc:
-                    assert "\n" not in str(exc) and str(exc).startswith(str(table))
+                    assert one_line(str(exc)) and str(exc).startswith(str(table))
                     event("refused")
                     return
             event("loaded")
@@ -372,7 +382,7 @@ def sweep_property(data: st.DataObject) -> None:
             try:
                 sweep = load_sweep(path)
             except CaseFileError as exc:
-                assert "\n" not in str(exc)
+                assert one_line(str(exc))
                 event("refused")
                 return
         event("validated")
@@ -406,7 +416,7 @@ def run_cli(capsys: pytest.CaptureFixture[str], argv: list[str], out: Path) -> i
     assert "Traceback" not in err
     if code == 2:
         assert not out.exists()
-        assert err.count("\n") == 1 and err.startswith(f"shearband {argv[0]}: error: ")
+        assert one_line(err) and err.endswith("\n") and err.startswith(f"shearband {argv[0]}: error: ")
     return code
 
 
