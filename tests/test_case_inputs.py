@@ -339,6 +339,20 @@ def test_an_explicit_method_that_cannot_solve_the_case_is_refused_on_load(tmp_pa
             "is not a prescribed profile", key="solver.method")
 
 
+@pytest.mark.parametrize("base", ["x\ny.toml", "\x1e", "a\u2028b"])
+def test_a_sweep_base_that_breaks_lines_is_quoted_in_one_line(tmp_path, base):
+    """Found by the slow fuzz run: the path looked for was printed raw, so a base name with a
+    line separator in it split the message."""
+    sweep = tmp_path / "s.toml"
+    sweep.write_text(dumps_toml({"base": base, "axes": {"density.delta_phi": [0.01]}}))
+    with pytest.raises(CaseFileError) as info:
+        load_sweep(sweep)
+    message = str(info.value)
+    assert len(message.splitlines()) == 1
+    assert message == (f"{sweep}: base: {base!r}: expected an existing case file "
+                       f"(looked for {str(tmp_path / base)!r})")
+
+
 def test_a_key_with_a_newline_is_quoted_in_one_line(tmp_path):
     message = refused(write(tmp_path, UNIFORM.replace("dimension = 3", 'dimension = 3\n"di\\nm" = 3')),
                       key="model.di\nm")

@@ -175,7 +175,8 @@ class _SweepParser(Keys):
             if not path.is_absolute():
                 path = self.base_dir / path
             if not path.is_file():
-                raise self.bad("base", value, f"an existing case file (looked for {path})")
+                where = str(path) if str(path).isprintable() else repr(str(path))  # one line
+                raise self.bad("base", value, f"an existing case file (looked for {where})")
             return load_case(path), load_toml(path, "case file")[1]
         if isinstance(value, dict):
             case = parse_case(value, source=f"{self.source} [base]", base_dir=self.base_dir)
