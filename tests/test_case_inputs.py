@@ -4,6 +4,7 @@ Each test here failed on the code before it: a traceback, a hang or a silent acc
 one-line CaseFileError / DataFileError belongs.
 """
 
+import os
 import textwrap
 
 import pytest
@@ -150,16 +151,30 @@ def test_sweep_files_share_the_reader(tmp_path):
         load_sweep("/dev/zero")
 
 
-@pytest.mark.parametrize("command", ["solve", "forces", "sweep"])
-def test_the_cli_refuses_bad_text_in_one_line_and_writes_nothing(tmp_path, capsys, command):
+UNIFORM_2D = os.path.join(os.path.dirname(__file__), os.pardir, "cases", "uniform_2d.toml")
+
+
+@pytest.mark.parametrize("argv", [
+    ["solve", "{file}"], ["forces", "{file}"], ["sweep", "{file}"], ["relax", "{file}"], ["converge", "{file}"],
+    ["simulate", "{file}", "--duration", "10", "--seed", "1"],
+    ["continue", "{file}", "--param", "density.delta_phi", "--to", "0.01"],
+    ["fit", "{file}", "--data", "{good_csv}", "--free", "p0.value"],
+    ["fit", UNIFORM_2D, "--data", "{file}", "--free", "p0.value"],
+], ids=lambda argv: "-".join(a for a in argv if not a.startswith(("{", "/", "-"))))
+def test_the_cli_refuses_bad_text_in_one_line_and_writes_nothing(tmp_path, capsys, argv):
+    """Every command that reads a case, sweep or CSV file: a file that is not UTF-8 (and one
+    over the size cap) is exit 2, one line naming it, nothing written."""
     bad = tmp_path / "bad.toml"
     bad.write_bytes(b"\xff\xfe[model]\n")
+    good_csv = tmp_path / "m.csv"
+    good_csv.write_text("r,V\n0,1\n1,0.5\n")
     out = tmp_path / "out"
     for path in (bad, "/dev/zero"):
-        code = main([command, str(path), "-o", str(out)])
+        args = [a.format(file=path, good_csv=good_csv) for a in argv]
+        code = main([*args, "-o", str(out)])
         err = capsys.readouterr().err
         assert code == 2
-        assert err.count("\n") == 1 and err.startswith(f"shearband {command}: error: {path}: ")
+        assert err.count("\n") == 1 and err.startswith(f"shearband {argv[0]}: error: {path}: ")
         assert not out.exists()
 
 
@@ -214,6 +229,15 @@ def test_output_points_are_limited_with_the_estimate(tmp_path, n, csv_size, memo
     case = sb.load_case(write(tmp_path, UNIFORM + f"[output]\nn_points = {n}\nmax_points = {n}\n"))
     assert case.output.n_points == n
     refused(write(tmp_path, UNIFORM + f"[output]\nr = {[0.0] * 3}\nmax_points = 2\n"), "output.r: 3 points")
+
+
+def test_a_long_list_of_radii_is_counted_before_its_values_are_checked(tmp_path):
+    """Found by the fuzzing: a list of radii over the limit was checked value by value first (a
+    pass over 10^7 values, then a message about a bad value); the count comes first now."""
+    message = refused(write(tmp_path, UNIFORM + f"[output]\nr = {[-1.0] * 3}\nmax_points = 2\n"),
+                      key="output.r")
+    assert message.startswith(f"{tmp_path / 'case.toml'}: output.r: 3 points would write about ")
+    assert message.endswith("the limit is output.max_points = 2 (raise it in [output])")
 
 
 def test_transient_cells_are_limited_by_the_memory_budget(tmp_path):
@@ -313,6 +337,20 @@ def test_an_explicit_method_that_cannot_solve_the_case_is_refused_on_load(tmp_pa
     text = TRANSIENT.split("[transient]")[0] + '[solver]\nmethod = "quadrature"\n'
     refused(write(tmp_path, text), "solver.method: 'quadrature' cannot solve this case: the 'coupled' density "
             "is not a prescribed profile", key="solver.method")
+
+
+@pytest.mark.parametrize("base", ["x\ny.toml", "\x1e", "a\u2028b"])
+def test_a_sweep_base_that_breaks_lines_is_quoted_in_one_line(tmp_path, base):
+    """Found by the slow fuzz run: the path looked for was printed raw, so a base name with a
+    line separator in it split the message."""
+    sweep = tmp_path / "s.toml"
+    sweep.write_text(dumps_toml({"base": base, "axes": {"density.delta_phi": [0.01]}}))
+    with pytest.raises(CaseFileError) as info:
+        load_sweep(sweep)
+    message = str(info.value)
+    assert len(message.splitlines()) == 1
+    assert message == (f"{sweep}: base: {base!r}: expected an existing case file "
+                       f"(looked for {str(tmp_path / base)!r})")
 
 
 def test_a_key_with_a_newline_is_quoted_in_one_line(tmp_path):
