@@ -378,6 +378,32 @@ def test_netcdf_target_checked_before_the_sweep_runs(write_sweep, tmp_path, caps
         assert ds.attrs["sweep_hash"] == load_sweep(path).spec_hash()
 
 
+def test_netcdf_directory_that_refuses_files_is_checked_before_the_sweep(write_sweep, tmp_path,
+                                                                        capsys, monkeypatch):
+    """A directory where os.access says yes but no file can be created (root on /sys or on a
+    read-only mount): the export used to fail after the whole sweep, exit 1 with a traceback."""
+    import tempfile
+
+    from shearband.cli import main
+
+    nc_dir = tmp_path / "nc"
+    nc_dir.mkdir()
+    real = tempfile.mkstemp
+
+    def refused(*args, **kwargs):
+        if Path(kwargs.get("dir", "")) == nc_dir:
+            raise PermissionError(13, "Permission denied")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(tempfile, "mkstemp", refused)
+    out = tmp_path / "o.zarr"
+    assert main(["sweep", str(_small(write_sweep)), "-o", str(out), "--no-progress",
+                 "--netcdf", str(nc_dir / "o.nc")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not writable (Permission denied)" in err, err
+    assert not out.exists() and os.listdir(nc_dir) == []
+
+
 @pytest.mark.parametrize("address", ["garbage", "tcp://127.0.0.1:1"])
 def test_unusable_scheduler_is_a_one_line_error(write_sweep, tmp_path, capsys, monkeypatch,
                                                 address):

@@ -26,6 +26,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -246,12 +247,21 @@ def check_netcdf_target(target: Path, sweep: Sweep) -> None:
     """Before a sweep runs: ``target`` can be written, and is not a file that would be lost.
 
     An existing file is replaced only when it is an export of this same sweep (its
-    ``sweep_hash`` attribute matches); its directory must exist and be writable.
+    ``sweep_hash`` attribute matches); its directory must exist and be writable. Writability
+    is probed by creating and removing a file there, as the export does (``os.access`` says yes
+    to root on a read-only or pseudo file system, and the export then failed after the sweep).
     """
     parent = target.parent
-    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+    if not parent.is_dir():
         raise DataFileError(f"{target}: --netcdf: the directory {str(parent)!r} does not exist "
                             "or is not writable")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".shearband-probe-", dir=parent)
+    except OSError as exc:
+        raise DataFileError(f"{target}: --netcdf: the directory {str(parent)!r} does not exist "
+                            f"or is not writable ({exc.strerror})") from None
+    os.close(fd)
+    os.unlink(probe)
     if target.is_dir():
         raise DataFileError(f"{target}: --netcdf: a directory, expected a netCDF file path")
     if target.exists():
