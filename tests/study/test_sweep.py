@@ -363,6 +363,8 @@ def test_netcdf_target_checked_before_the_sweep_runs(write_sweep, tmp_path, caps
     out = tmp_path / "o.zarr"
     cmd = ["sweep", str(path), "-o", str(out), "--no-progress", "--netcdf"]
     (tmp_path / "a_file").write_text("")
+    assert main([*cmd, ""]) == 2  # Path("") is ".": it was called a directory
+    assert "--netcdf '': expected a file path, got an empty one" in capsys.readouterr().err
     assert main([*cmd, str(tmp_path / "a_file" / "o.nc")]) == 2  # no such directory
     assert "not writable" in capsys.readouterr().err and not out.exists()
     unrelated = tmp_path / "keep.nc"

@@ -9,7 +9,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from ..errors import DataFileError
+from ..errors import DataFileError, OutputPathError
 from ._common import summary
 
 
@@ -28,7 +28,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--out", required=True, help="the Zarr store to write")
     p.add_argument("--resume", action="store_true",
                    help="continue an existing store made from the same sweep")
-    p.add_argument("--netcdf", type=Path, default=None,
+    p.add_argument("--netcdf", default=None,
                    help="also export the finished dataset to this netCDF file (atomically)")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--scheduler", default=None, metavar="ADDRESS",
@@ -89,10 +89,12 @@ def run(args: argparse.Namespace) -> int:
     from ..study import load_sweep, run_sweep
 
     out = check_outdir(args.out, "-o/--out")  # a store is a directory; checked before any work
+    if args.netcdf is not None and not args.netcdf.strip():  # Path("") would be "."
+        raise OutputPathError(f"--netcdf {args.netcdf!r}: expected a file path, got an empty one")
     sweep = load_sweep(args.sweep)
     with dask_client(args.scheduler, args.workers) as client:
         report = run_sweep(sweep, out, resume=args.resume, client=client, threads=args.threads,
-                           netcdf=args.netcdf, progress=not args.no_progress)
+                           netcdf=None if args.netcdf is None else Path(args.netcdf), progress=not args.no_progress)
     status = "incomplete" if report.failed else "non_unique" if report.non_unique else "success"
     summary(args, args.sweep, status,
             f"{report.total} points, {report.already_done} already done, computed "
