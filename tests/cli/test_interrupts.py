@@ -4,12 +4,13 @@ numpy path (quadrature), for every command.
 
 Before the fix, 14 SIGINTs to ``shearband solve dilatancy_coupled_smoothed_3d.toml`` at 0.8-3.5 s
 gave 5 clean exits, 5 swallowed interrupts (``Exception ignored in: _xla_gc_callback``, then exit 0
-with outputs) and 4 segfaults. The delays are drawn after the imports (the handler is installed
-when ``shearband.cli`` has loaded, about 0.5 s) and before the command could finish; a process
+with outputs) and 4 segfaults. The delays count from the moment the command's process reports
+that ``shearband.cli`` has loaded (its handlers go in on the first line of ``main``), so that a
+loaded machine, where the imports take seconds instead of 0.3 s, cannot move a signal into the
+imports (a guessed start-up time did: a KeyboardInterrupt in an import, exit -2). A process
 that had already ended when the signal was due would make the run meaningless, so it is an error.
 """
 
-import functools
 import os
 import random
 import re
@@ -44,15 +45,33 @@ def numpy_case(tmp_path):
     return str(path)
 
 
+#: What the command's process runs: ``python -m shearband`` with a line on stderr once
+#: ``shearband.cli`` is imported, just before ``main`` installs the handlers.
+READY = "shearband-test: imported\n"
+LAUNCH = (f"import sys; import shearband.cli as cli; sys.stderr.write({READY!r}); "
+          "sys.stderr.flush(); sys.exit(cli.main())")
+#: How long a stopped command may take to exit (s). Not a timing check: the diffrax solve stops
+#: at its next safe point, and on a loaded 2-core machine a compile or a level takes minutes.
+EXIT_WAIT_S = 900
+
+
 def interrupt(args, delay, out, signum=signal.SIGINT):
-    """Run ``shearband ARGS -o OUT``, send ``signum`` after ``delay`` s; (exit code, stderr)."""
-    with subprocess.Popen([sys.executable, "-m", "shearband", *args, "-o", str(out)],
+    """Run ``shearband ARGS -o OUT``, send ``signum`` ``delay`` s after its imports; (exit code,
+    stderr)."""
+    with subprocess.Popen([sys.executable, "-c", LAUNCH, *args, "-o", str(out)],
                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                           env={**os.environ, "PYTHONPATH": _src()}) as proc:
+        first = proc.stderr.readline()
+        assert first == READY, f"the command did not start: {first}{proc.stderr.read()}"
         time.sleep(delay)
         early = proc.poll() is not None
         proc.send_signal(signum)
-        _, err = proc.communicate(timeout=120)
+        try:
+            _, err = proc.communicate(timeout=EXIT_WAIT_S)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            _, err = proc.communicate()
+            pytest.fail(f"still running {EXIT_WAIT_S} s after the signal at {delay:.2f} s: {err}")
     assert not early, f"finished before the signal at {delay:.2f} s: {err}"
     return proc.returncode, err
 
@@ -65,20 +84,10 @@ def assert_clean(code, err, out, delay, expected=130):
     assert not out.exists(), f"delay {delay:.2f} s: {sorted(os.listdir(out))}"
 
 
-@functools.cache
-def startup() -> float:
-    """Seconds to import ``shearband.cli`` on this (shared, loaded) machine: before that the
-    handlers are not installed and a signal gets Python's default behaviour."""
-    t = time.perf_counter()
-    subprocess.run([sys.executable, "-c", "import shearband.cli"], check=True,
-                   env={**os.environ, "PYTHONPATH": _src()})
-    return time.perf_counter() - t
-
-
 def delays(n, hi, seed):
+    """n seeded delays in [0.1, hi] s after the imports."""
     rng = random.Random(seed)
-    lo = max(0.8, 1.5 * startup())
-    return [rng.uniform(lo, max(hi, lo + 1.0)) for _ in range(n)]
+    return [rng.uniform(0.1, hi) for _ in range(n)]
 
 
 def sigint_solves(tmp_path, numpy_case, path, n, hi, seed):
@@ -91,18 +100,18 @@ def sigint_solves(tmp_path, numpy_case, path, n, hi, seed):
 
 @pytest.mark.parametrize("path", ["jax", "numpy"])
 def test_sigint_short(tmp_path, numpy_case, path):
-    sigint_solves(tmp_path, numpy_case, path, 2, 2.5, 14)
+    sigint_solves(tmp_path, numpy_case, path, 2, 2.0, 14)
 
 
 def test_sigterm_exits_143(tmp_path, numpy_case):
-    out, d = tmp_path / "out", delays(1, 2.0, 15)[0]
+    out, d = tmp_path / "out", delays(1, 1.5, 15)[0]
     assert_clean(*interrupt(["solve", numpy_case], d, out, signal.SIGTERM), out, d, 143)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("path", ["jax", "numpy"])
 def test_sigint_at_20_random_delays(tmp_path, numpy_case, path):
-    sigint_solves(tmp_path, numpy_case, path, 20, 3.0, 20261215)
+    sigint_solves(tmp_path, numpy_case, path, 20, 2.5, 20261215)
 
 
 @pytest.mark.slow
@@ -115,7 +124,7 @@ def test_sigint_at_20_random_delays(tmp_path, numpy_case, path):
     ["stability", "--reduced"],
 ], ids=lambda a: a[0])
 def test_every_command(tmp_path, args):
-    for k, d in enumerate(delays(3, 3.0, len(args[0]))):
+    for k, d in enumerate(delays(3, 2.5, len(args[0]))):
         out = tmp_path / f"out{k}"
         assert_clean(*interrupt(args, d, out), out, d)
 
@@ -128,7 +137,7 @@ def test_fit_on_the_jax_jacobian(tmp_path):
     data = tmp_path / "m.csv"
     data.write_text("r,V\n" + "".join(f"{x},{np.exp(-x * x / 90.0)}\n" for x in r))
     case = os.path.join(CASES, "dilatancy_exponential_3d.toml")
-    for k, d in enumerate(delays(3, 3.0, 7)):
+    for k, d in enumerate(delays(3, 2.5, 7)):
         out = tmp_path / f"out{k}"
         assert_clean(*interrupt(["fit", case, "--data", str(data), "--free",
                                  "p0.p0_ref,density.delta_phi"], d, out), out, d)
