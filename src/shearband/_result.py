@@ -40,6 +40,23 @@ class Status(enum.Enum):
         return self is Status.success
 
 
+def _beyond_infinity(profile: Callable[[np.ndarray], np.ndarray], r: Any) -> np.ndarray:
+    """``profile(r)`` with its limit 0 at r = +inf (V and P both vanish there); the dense
+    outputs gave NaN there (inf * 0 in r^(D-2) Pi(r), or inf - inf in the logarithms).
+
+    Far out (r = 1e200) powers such as r^(D-1) overflow to inf on their way to the right
+    limit exp(-inf) = 0: that overflow is expected, not a warning to the caller.
+    """
+    r = np.asarray(r, dtype=float)
+    infinite = np.isposinf(r)
+    with np.errstate(over="ignore"):
+        if not infinite.any():
+            return profile(r)
+        out = np.zeros(r.shape)
+        out[~infinite] = profile(r[~infinite])
+    return out
+
+
 @dataclass(frozen=True)
 class Stats:
     """Machine-independent cost figures of one solve, and its wall time."""
@@ -124,16 +141,17 @@ class Solution:
         return self.status is Status.success
 
     def velocity(self, r: Any) -> np.ndarray:
-        """V(r) in wall speeds at any ``r >= 0`` (grain diameters)."""
+        """V(r) in wall speeds at any ``r >= 0`` (grain diameters); V(inf) = 0."""
         if self._velocity is None:
             raise ValueError(f"{self.method} returned no dense velocity profile")
-        return self._velocity(np.asarray(r, dtype=float))
+        return _beyond_infinity(self._velocity, r)
 
     def rate(self, r: Any) -> np.ndarray:
-        """P(r), the fracture rate in 1/tau0 per grain diameter, at any ``r >= 0``."""
+        """P(r), the fracture rate in 1/tau0 per grain diameter, at any ``r >= 0``;
+        P(inf) = 0."""
         if self._rate is None:
             raise ValueError(f"{self.method} returned no dense rate profile")
-        return self._rate(np.asarray(r, dtype=float))
+        return _beyond_infinity(self._rate, r)
 
     def summary(self) -> dict[str, Any]:
         """The scalar results as a JSON-ready mapping."""

@@ -46,6 +46,31 @@ def test_coupled_dense_profile_far_out(cases_dir):
     np.testing.assert_array_equal(sol.rate(np.array([1e200, 1e300])), 0.0)
 
 
+@pytest.mark.parametrize("case, method", [
+    ("uniform_3d.toml", "analytic"), ("uniform_3d.toml", "quadrature"),
+    ("uniform_3d.toml", "scipy_ivp"), ("uniform_3d.toml", "diffrax"),
+    ("dilatancy_coupled_3d.toml", "spectral"), ("dilatancy_coupled_3d.toml", "picard"),
+    ("dilatancy_coupled_3d.toml", "scipy_bvp"), ("transient_3d.toml", "pypde"),
+], ids=lambda v: v.removesuffix(".toml"))
+def test_every_method_is_zero_far_out_and_at_infinity(cases_dir, case, method):
+    """V and P at r = 1e200, 1e300 and inf are 0 for every method's dense output, with no
+    floating-point warning (the conftest raises on overflow). scipy_ivp and diffrax gave NaN at
+    1e200 (t^a * Pi = inf * 0 in their asymptotic tail), every method but quadrature gave NaN
+    at inf, and scipy_bvp and pypde warned of an overflow on their way to 0. Inside the band
+    the uniform case still matches the closed form V = p0^(r^2) to the case's tolerance."""
+    sol = shearband.solve(shearband.load_case(os.path.join(cases_dir, case)), method=method)
+    assert sol.success
+    far = np.array([1e200, 1e300, np.inf])
+    np.testing.assert_array_equal(sol.velocity(far), 0.0)
+    np.testing.assert_array_equal(sol.rate(far), 0.0)
+    assert sol.velocity(np.inf) == 0.0 and sol.velocity(np.inf).shape == ()
+    if case == "uniform_3d.toml":
+        r = np.array([0.0, 5.0, 10.0, 20.0])
+        exact = 0.99 ** (r**2)
+        err = np.abs(sol.velocity(r) - exact) / (1e-9 + 1e-6 * exact)
+        assert err.max() < 1.0, err
+
+
 @pytest.mark.parametrize("method", ["auto", "analytic", "quadrature"])
 def test_dimension_near_one_is_a_case_error(tmp_path, capsys, method):
     """D = 1.0001, p0 = 0.7: the band reaches V = e^-40 only at r = 10^20498 grains, so no

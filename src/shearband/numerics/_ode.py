@@ -33,6 +33,7 @@ starting with a fresh step; ``diffrax`` reports no steps.
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -101,17 +102,24 @@ class RadialODE:
         return 0.5 * self.T * (1.0 + cc_nodes(_PROBES))
 
     def velocity(self, A: float, I_dense: Callable[[np.ndarray], np.ndarray]):
-        """V(r) = A I(r^(1/q)) from the dense I(t); beyond T the asymptote A tail(t)."""
+        """V(r) = A I(r^(1/q)) from the dense I(t); beyond T the asymptote A tail(t), in
+        logarithms: far out (r = 1e200) t^a overflows and Pi underflows, and their product
+        inf * 0 gave NaN where V is 0."""
 
         def velocity(r: np.ndarray) -> np.ndarray:
             r = np.asarray(r, dtype=float)
-            t = r ** (1.0 / self.q)
+            with np.errstate(over="ignore"):
+                t = r ** (1.0 / self.q)
             inside = t <= self.T
             out = np.empty_like(t)
             if np.any(inside):
                 out[inside] = A * np.asarray(I_dense(t[inside]))
             if not np.all(inside):
-                out[~inside] = A * self.tail(t[~inside])
+                far = t[~inside]
+                with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+                    lp = self.model.log_pi(far**self.q, self.n_kernel)
+                    log_tail = math.log(self.q / self.a) + self.a * np.log(far) + lp - np.log(-lp)
+                out[~inside] = A * np.exp(log_tail)
             return out
 
         return velocity
@@ -121,8 +129,12 @@ class RadialODE:
         dm1 = self.model.dimension - 1.0
 
         def rate(r: np.ndarray) -> np.ndarray:
-            with np.errstate(divide="ignore"):  # P(0) is infinite for D < 2
-                return A * r ** (dm1 - 1.0) * np.exp(self.model.log_pi(r, self.n_kernel))
+            # In logarithms: P(0) is infinite for D < 2, and far out r^(D-2) * 0 is 0, not NaN.
+            with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
+                exponent = self.model.log_pi(r, self.n_kernel)
+                if dm1 != 1.0:
+                    exponent = exponent + (dm1 - 1.0) * np.log(r)
+                return A * np.exp(exponent)
 
         return rate
 
