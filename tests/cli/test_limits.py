@@ -102,6 +102,20 @@ def test_simulate_refuses_a_run_over_its_limits(tmp_path, capsys, args, words):
     assert words in line and "raise --max-" in line and not out.exists()
 
 
+@pytest.mark.parametrize("dt, fix", [("1e-9", f"a duration of at least {2**38 * 1e-9:g} tau0"),
+                                     ("30", "a duration of at least 240 tau0")])
+def test_simulate_names_the_default_segment_when_it_does_not_fit(tmp_path, capsys, dt, fix):
+    """--duration 100 --dt 1e-9 said 'nperseg = 274877906944: ... use a smaller nperseg' to a
+    user who set no nperseg: the default segment (2^38 samples, the power of two above
+    200 tau0 / dt) is longer than the run, so a longer run (or an explicit --nperseg) helps."""
+    out = tmp_path / "out"
+    assert main(["simulate", UNIFORM_2D, "--duration", "100", "--dt", dt, "--no-progress",
+                 "-o", str(out)]) == 2
+    line = one_line(capsys, "simulate")
+    assert "the default Welch segment" in line and f"use {fix}, or an explicit nperseg" in line
+    assert not out.exists()
+
+
 def test_simulate_limits_can_be_raised(tmp_path, capsys):
     out = tmp_path / "out"
     args = ["simulate", UNIFORM_2D, "--duration", "2000", "--nperseg", "512", "--no-progress",

@@ -318,6 +318,14 @@ def check_simulation(lay: Layers, duration: float, dt: float, pulses: str,
     if not np.all((lay.P > 0.0) & np.isfinite(lay.P)):
         raise ValueError("every layer needs a positive, finite rate P_i")
     n_samples = int(np.floor(duration / dt + 1e-9))
+    if nperseg is None and not 8 <= default_nperseg(dt) <= n_samples:
+        # No nperseg given: say where the default comes from and which knob moves it.
+        fix = ("a smaller dt" if default_nperseg(dt) < 8 else
+               f"a duration of at least {default_nperseg(dt) * dt:g} tau0")
+        raise ValueError(f"duration = {duration:g}, dt = {dt:g}: the default Welch segment "
+                         f"(the power of two of samples above {SEGMENT_TIME:g} tau0 / dt) is "
+                         f"{default_nperseg(dt)} samples, expected 8 <= nperseg <= duration / "
+                         f"dt = {n_samples}; use {fix}, or an explicit nperseg")
     nperseg = default_nperseg(dt) if nperseg is None else int(nperseg)
     if not 8 <= nperseg <= n_samples:
         raise ValueError(f"nperseg = {nperseg}: expected 8 <= nperseg <= duration / dt = "
