@@ -216,13 +216,21 @@ def test_output_points_are_limited_with_the_estimate(tmp_path, n, csv_size, memo
     refused(write(tmp_path, UNIFORM + f"[output]\nr = {[0.0] * 3}\nmax_points = 2\n"), "output.r: 3 points")
 
 
+def test_a_point_count_beyond_the_float_range_reads_as_a_sentence(tmp_path):
+    """It read 'an integer of 401 digits points would write about more than 2^100 bytes'."""
+    refused(write(tmp_path, UNIFORM + f"[output]\nn_points = {10**400}\n"),
+            "output.n_points: about 10^400 points would write more than 2^100 bytes of profile.csv "
+            "and need more than 2^100 bytes of memory; the limit is output.max_points")
+
+
 def test_transient_cells_are_limited_by_the_memory_budget(tmp_path):
     message = refused(write(tmp_path, TRANSIENT + "cells = 100000\n"), key="transient.cells")
     assert ("the transient scene on 100000 cells with 11 snapshots needs about 596 GiB of memory by "
             "estimate; the limit is solver.max_memory = 4 GiB") in message
     case = sb.load_case(write(tmp_path, TRANSIENT + "cells = 100000\n[solver]\nmax_memory = 600\n"))
     assert case.transient.cells == 100000 and case.solver.max_memory == 600.0
-    refused(write(tmp_path, TRANSIENT + f"n_snapshots = {10**400}\n"), "an integer of 401 digits snapshots")
+    refused(write(tmp_path, TRANSIENT + f"n_snapshots = {10**400}\n"), "with about 10^400 snapshots needs "
+            "more than 2^100 bytes of memory")
 
 
 def test_quadrature_nodes_are_limited_by_the_memory_budget(tmp_path):

@@ -204,7 +204,7 @@ def solver(keys: Keys, t: dict[str, Any], model: Model) -> SolverSettings:
 def check_memory(keys: Keys, key: str, need: int | None, budget: float, what: str) -> None:
     """Refuse an estimated allocation of ``need`` bytes above ``budget`` GiB."""
     if need is not None and need > budget * 2**30:
-        raise keys.fail(key, f"{what} needs about {_size(need)} of memory by estimate; the limit is "
+        raise keys.fail(key, f"{what} needs {_size(need)} of memory by estimate; the limit is "
                         f"solver.max_memory = {budget:g} GiB (raise it in [solver] if the machine has it)")
 
 
@@ -234,8 +234,8 @@ def output(keys: Keys, t: dict[str, Any]) -> OutputGrid:
 
 def _check_points(keys: Keys, key: str, n: int, most: int) -> None:
     if n > most:
-        raise keys.fail(key, f"{show(n)} points would write about {_size(CSV_BYTES_PER_POINT * n)} of "
-                        f"profile.csv and need about {_size(MEMORY_BYTES_PER_POINT * n)} of memory; the "
+        raise keys.fail(key, f"{_count(n)} points would write {_size(CSV_BYTES_PER_POINT * n)} of "
+                        f"profile.csv and need {_size(MEMORY_BYTES_PER_POINT * n)} of memory; the "
                         f"limit is output.max_points = {most} (raise it in [output])")
 
 
@@ -263,7 +263,7 @@ def transient(keys: Keys, t: dict[str, Any], density: AbstractDensity, budget: f
         n = keys.integer("transient", t, "n_snapshots", 2, 11)
     # The snapshots store phi and V on the cell faces: 16 (cells + 1) bytes each.
     check_memory(keys, "transient.cells", dense_memory(cells) + 16 * n * (cells + 1), budget,
-                 f"the transient scene on {show(cells)} cells with {show(n)} snapshots")
+                 f"the transient scene on {_count(cells)} cells with {_count(n)} snapshots")
     if "snapshots" in t:
         snapshots = tuple(float(v) for v in times)
     else:
@@ -272,11 +272,19 @@ def transient(keys: Keys, t: dict[str, Any], density: AbstractDensity, budget: f
 
 
 def _size(n: int) -> str:
-    """``n`` bytes in the largest binary unit that keeps the number >= 1."""
+    """About ``n`` bytes, in the largest binary unit that keeps the number >= 1."""
     if n >= 2**100:
         return "more than 2^100 bytes"
     for unit, scale in (("TiB", 2**40), ("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
         if n >= scale:
-            return f"{n / scale:.3g} {unit}"
-    return f"{n} bytes"
+            return f"about {n / scale:.3g} {unit}"
+    return f"about {n} bytes"
+
+
+def _count(n: int) -> str:
+    """A count for a message: ``n`` itself, or its order of magnitude when it has over 60
+    digits (10**400 read "an integer of 401 digits points would write about more than ...")."""
+    if n.bit_length() <= 200:
+        return str(n)
+    return f"about 10^{int(math.log10(n))}"
 
