@@ -56,3 +56,11 @@ def test_fixed_resolution_without_own_estimate_is_judged_by_the_ladder():
     assert not ok and "max_refinements" in text
     grows = np.array([1e-4, 4e-4, 0.0])
     assert not _verdict("resolution", settings, [run] * 3, grows)[0]
+
+
+def test_an_exact_method_says_it_has_nothing_to_refine(tmp_path, capsys):
+    """The summary line read 'analytic, refining its exact: exact (closed form): ...'."""
+    out = tmp_path / "out"
+    assert main(["converge", os.path.join(CASES, "uniform_3d.toml"), "-o", str(out)]) == 0
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    assert last.endswith(f": converging; analytic: exact (closed form): nothing to refine -> {out}")

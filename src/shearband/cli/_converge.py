@@ -49,5 +49,7 @@ def run(args: argparse.Namespace) -> int:
     print(result.table())
     status = "converging" if result.converging else "NOT CONVERGING"
     why = result.verdict.removeprefix(f"{status}: ")
-    summary(args, args.case, status, f"{method}, refining its {result.kind}: {why}", out)
+    # An exact method has nothing to refine: its verdict says so ("refining its exact" did not).
+    what = method if result.kind == "exact" else f"{method}, refining its {result.kind}"
+    summary(args, args.case, status, f"{what}: {why}", out)
     return 0 if result.converging else 1
