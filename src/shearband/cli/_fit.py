@@ -9,8 +9,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from ..errors import CaseFileError, ConvergenceError, DataFileError
 from ._common import add_outdir_argument, outdir, summary
 
@@ -43,6 +41,8 @@ MAX_VELOCITY = 1e3
 
 def check_velocities(data: Any) -> None:
     """DataFileError naming the file, column, value and row (by its r) for |V| > MAX_VELOCITY."""
+    import numpy as np
+
     big = np.flatnonzero(np.abs(data.V) > MAX_VELOCITY)
     if big.size:
         k = int(big[0])
@@ -102,6 +102,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _table(data: Any, result: Any) -> str:
+    import numpy as np
+
     sigma = data.sigma if data.sigma is not None else np.full(len(data.r), np.nan)
     buf = io.StringIO()
     np.savetxt(buf, np.column_stack([data.r, data.V, sigma, result.V_fit, result.residuals]),
@@ -115,6 +117,7 @@ def plot_fit(case: Any, data: Any, result: Any) -> bytes:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import numpy as np
 
     from .. import solve
 
