@@ -116,6 +116,26 @@ def test_simulate_names_the_default_segment_when_it_does_not_fit(tmp_path, capsy
     assert not out.exists()
 
 
+def test_simulate_refuses_layers_beyond_the_band_before_allocating(tmp_path, capsys):
+    """--layers 1e9 allocated 1e9 radii and rates (8 GB each) and was OOM-killed (exit 137)
+    before the check that every layer slips. The outermost layer is checked first, and the
+    default count (out to V = p0^r = 1e-12 in uniform 2-D: 78 layers at p0 = 0.7) is the
+    suggestion; the traced peak stays far below the 8 GB of the radii alone."""
+    out = tmp_path / "out"
+    tracemalloc.start()
+    try:
+        code = main(["simulate", UNIFORM_2D, "--duration", "100", "--layers", "1000000000",
+                     "--no-progress", "-o", str(out)])
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert code == 2 and peak < 1e9, peak
+    line = one_line(capsys, "simulate")
+    default = int(np.ceil(np.log(1e-12) / np.log(0.7)))
+    assert "--layers 1000000000: the outermost layer, r = 1e+09, has P = 0" in line
+    assert f"e.g. the default {default} (out to V = 1e-12)" in line and not out.exists()
+
+
 def test_simulate_limits_can_be_raised(tmp_path, capsys):
     out = tmp_path / "out"
     args = ["simulate", UNIFORM_2D, "--duration", "2000", "--nperseg", "512", "--no-progress",

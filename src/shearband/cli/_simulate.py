@@ -79,6 +79,10 @@ def run(args: argparse.Namespace) -> int:
         return 1
     case, sol = solved
     check_forces(case, sol, args.layers)
+    too_many = _outside_the_band(sol, args.layers)
+    if too_many:
+        sys.stderr.write(f"shearband simulate: error: {too_many}; nothing written\n")
+        return 2
     try:
         lay = layers(sol, case.model.dimension, args.layers)
     except ValueError as exc:  # e.g. a profile that never decays: no finite layer count
@@ -117,6 +121,26 @@ def run(args: argparse.Namespace) -> int:
             f"{sim.mean_signal:.6g} (expected {sim.expected_mean:.6g} +- {sim.mean_se:.2g}); "
             f"{sim.n_samples * sim.dt / sim.wall_time_s:.3g} tau0/s", out)
     return 0
+
+
+def _outside_the_band(sol, n: int | None) -> str | None:
+    """Why ``--layers n`` reaches beyond the band (None: it does not), checked on the outermost
+    layer alone: every layer needs P_i > 0, and --layers 1e9 allocated its radii and rates
+    (gigabytes) before that check, until the OOM killer ended it."""
+    if n is None:
+        return None
+    import numpy as np
+
+    from ..forces import LAYER_TAIL
+    from ..forces._pdf import force_radius
+
+    r = n - 0.5
+    P = float(sol.rate(np.array([r]))[0])
+    if P > 0.0 and math.isfinite(P):
+        return None
+    return (f"--layers {n}: the outermost layer, r = {r:g}, has P = {P:g} (the band ends long "
+            f"before): expected a layer count whose layers all slip, e.g. the default "
+            f"{math.ceil(force_radius(sol, LAYER_TAIL))} (out to V = {LAYER_TAIL:g})")
 
 
 def _refusal(args: argparse.Namespace, cost, out: Path) -> str | None:
