@@ -80,3 +80,26 @@ def test_bad_sweep_store_path_exits_2_before_any_work(tmp_path, monkeypatch, cap
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("shearband sweep: error: -o/--out "), err
     assert os.listdir(tmp_path) == ["taken"] and (tmp_path / "taken").read_text() == "keep"
+
+
+@pytest.mark.parametrize("command, taken", [("solve", "profile.png"), ("forces", "forces.csv")])
+def test_an_output_name_taken_by_a_directory_is_one_line_and_nothing_written(
+        tmp_path, capsys, command, taken):
+    """A directory OUTDIR/profile.png made os.replace fail after the work: IsADirectoryError,
+    a traceback, exit 1. Now exit 2 with one line, and none of the command's files appear."""
+    out = tmp_path / "out"
+    (out / taken).mkdir(parents=True)
+    assert main([*COMMANDS[command], "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"{out / taken}: a directory is where this output file goes" in err[0]
+    assert os.listdir(out) == [taken] and os.listdir(out / taken) == []
+
+
+def test_a_single_atomic_write_onto_a_directory_is_refused(tmp_path):
+    from shearband.errors import OutputPathError
+    from shearband.io import write_text
+
+    (tmp_path / "x.csv").mkdir()
+    with pytest.raises(OutputPathError, match="a directory is where this output file goes"):
+        write_text(tmp_path / "x.csv", "a,b\n")
+    assert os.listdir(tmp_path) == ["x.csv"]

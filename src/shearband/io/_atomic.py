@@ -62,6 +62,16 @@ def _temporary(target: Path) -> Path:
     return Path(tmp)
 
 
+def _check_targets(targets: list[Path]) -> None:
+    """OutputPathError if an output would replace a directory (os.replace refuses it: that
+    was an IsADirectoryError traceback after the work, exit 1); checked for the whole set
+    before the first rename, so that nothing is published."""
+    for target in targets:
+        if target.is_dir():
+            raise OutputPathError(f"{target}: a directory is where this output file goes; "
+                                  "expected a file or nothing there (move it, or use another -o)")
+
+
 def _publish(tmp: Path, target: Path) -> None:
     # mkstemp makes the file private (0600); give it the mode a plain open() would.
     umask = os.umask(0)
@@ -84,6 +94,7 @@ def atomic_path(target: str | Path) -> Iterator[Path]:
     try:
         yield tmp_path
         _interrupt.check()
+        _check_targets([target])
         _publish(tmp_path, target)
     finally:
         tmp_path.unlink(missing_ok=True)
@@ -168,6 +179,7 @@ def output_set(outdir: str | Path | OutputSet) -> Iterator[OutputSet]:
     try:
         yield out
         _interrupt.check()
+        _check_targets([out.outdir / name for name in out.staged])
         held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
         try:
             for name, tmp in out.staged.items():
