@@ -104,7 +104,9 @@ def test_cli_writes_fit_json_and_png(case, rng, tmp_path, cases_dir):
         ("r,V\n0,1\n1,nan\n", "row 3, column V: 'nan'"),
         ("r,V\n0,1\n1,inf\n", "row 3, column V: 'inf'"),
         ("r,V\n0,1\n1,abc\n", "row 3, column V: 'abc'"),
-        ("r,V\n-1,1\n1,0.5\n", "row 2, column r: -1.0: expected r >= 0"),
+        ("r,V\n-1,1\n1,0.5\n", "row 2, column r: -1.0: expected 0 <= r <= 1e+12"),
+        # r = 1e308 was accepted: the fit warned of overflows and exited 0.
+        ("r,V\n1,0.9\n1e308,0.5\n", "row 3, column r: 1e+308: expected 0 <= r <= 1e+12"),
         ("r,V\n0,1\n2,0.5\n1,0.2\n", "row 4, column r: 1.0: expected r strictly increasing"),
         ("r,V\n0,1\n1,0.5\n1,0.4\n", "row 4, column r: 1.0: expected r strictly increasing"),
         ("r,V,sigma\n0,1,0.1\n1,0.5,0\n", "row 3, column sigma: 0.0: expected sigma > 0"),

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._case._sections import MAX_RADIUS
 from .._text import read_text
 from ..errors import DataFileError
 
@@ -66,9 +67,9 @@ def load_measured(path: str | Path) -> Measured:
                                     "expected a finite number")
             values.append(v)
         r, _, *sigma = values
-        if r < 0.0:
-            raise DataFileError(f"{path}: row {i}, column r: {r!r}: expected r >= 0 "
-                                "(grain diameters from the wall)")
+        if not 0.0 <= r <= MAX_RADIUS:  # as [output] r: beyond it the fit warned and went on
+            raise DataFileError(f"{path}: row {i}, column r: {r!r}: expected 0 <= r <= "
+                                f"{MAX_RADIUS:g} (grain diameters from the wall)")
         if table and r <= table[-1][1][0]:
             raise DataFileError(f"{path}: row {i}, column r: {r!r}: expected r strictly "
                                 f"increasing (row {table[-1][0]} has r = {table[-1][1][0]!r})")
