@@ -37,15 +37,19 @@ def test_simulate_writes_outputs_and_is_reproducible(tmp_path):
     names = sorted(p.name for p in (tmp_path / "a").iterdir())
     assert names == ["peaks.csv", "signal.npz", "sim_spectrum.csv", "simulation.json",
                      "simulation.png"]
-    a, b = np.load(tmp_path / "a" / "signal.npz"), np.load(tmp_path / "b" / "signal.npz")
-    assert a["signal"].shape == (10000,)
-    np.testing.assert_array_equal(a["signal"], b["signal"])
-    np.testing.assert_array_equal(a["peak_counts"], b["peak_counts"])
+    # Closed here: an NpzFile left to the garbage collector raised a ResourceWarning (an error
+    # under filterwarnings) in whichever later test the collection happened to run.
+    with np.load(tmp_path / "a" / "signal.npz") as a, np.load(tmp_path / "b" / "signal.npz") as b:
+        signal_a, counts_a = a["signal"], a["peak_counts"]
+        signal_b, counts_b = b["signal"], b["peak_counts"]
+    assert signal_a.shape == (10000,)
+    np.testing.assert_array_equal(signal_a, signal_b)
+    np.testing.assert_array_equal(counts_a, counts_b)
     header = (tmp_path / "a" / "sim_spectrum.csv").read_text().splitlines()[0]
     assert header.startswith("omega,Q_sim,Q_theory")
     info = json.loads((tmp_path / "a" / "simulation.json").read_text())
     assert info["layers"] == 78 and info["n_segments"] == 19
-    assert abs(info["mean_signal"] - float(np.mean(a["signal"]))) < 1e-12
+    assert abs(info["mean_signal"] - float(np.mean(signal_a))) < 1e-12
 
 
 @pytest.mark.parametrize("bad", [
