@@ -84,16 +84,35 @@ def assert_clean(code, err, out, delay, expected=130):
     assert not out.exists(), f"delay {delay:.2f} s: {sorted(os.listdir(out))}"
 
 
-def delays(n, hi, seed):
-    """n seeded delays in [0.1, hi] s after the imports."""
+def delays(n, hi, seed, args=None, tmp_path=None):
+    """n seeded delays in [0.1, hi] s after the imports; with ``args``, at most 0.6 x the time
+    the command takes without a signal on this machine now. A signal after the work (converge
+    on JAX_CASE ends 2.3 s after its imports at load 5) lands in the interpreter's shutdown,
+    which ends the process by SIGINT (exit -2) with every output written."""
+    if args is not None:
+        hi = min(hi, 0.6 * uninterrupted(args, tmp_path / "uninterrupted"))
     rng = random.Random(seed)
     return [rng.uniform(0.1, hi) for _ in range(n)]
 
 
+def uninterrupted(args, out):
+    """Seconds from the imports to the exit of ``shearband ARGS -o OUT`` run to its end."""
+    with subprocess.Popen([sys.executable, "-c", LAUNCH, *args, "-o", str(out)],
+                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                          env={**os.environ, "PYTHONPATH": _src()}) as proc:
+        assert proc.stderr.readline() == READY
+        start = time.perf_counter()
+        _, err = proc.communicate(timeout=EXIT_WAIT_S)
+    assert proc.returncode == 0, err
+    return time.perf_counter() - start
+
+
 def sigint_solves(tmp_path, numpy_case, path, n, hi, seed):
-    """SIGINT ``shearband solve`` on the JAX or the numpy path at n seeded delays."""
+    """SIGINT ``shearband solve`` on the JAX or the numpy path at n seeded delays (the JAX
+    solve takes 15 s or more, so only the numpy one is timed first)."""
     args = JAX_SOLVE if path == "jax" else ["solve", numpy_case]
-    for k, d in enumerate(delays(n, hi, seed)):
+    timed = None if path == "jax" else args
+    for k, d in enumerate(delays(n, hi, seed, timed, tmp_path)):
         out = tmp_path / f"out{k}"
         assert_clean(*interrupt(args, d, out), out, d)
 
@@ -124,7 +143,7 @@ def test_sigint_at_20_random_delays(tmp_path, numpy_case, path):
     ["stability", "--reduced"],
 ], ids=lambda a: a[0])
 def test_every_command(tmp_path, args):
-    for k, d in enumerate(delays(3, 2.5, len(args[0]))):
+    for k, d in enumerate(delays(3, 2.5, len(args[0]), args, tmp_path)):
         out = tmp_path / f"out{k}"
         assert_clean(*interrupt(args, d, out), out, d)
 
@@ -137,7 +156,7 @@ def test_fit_on_the_jax_jacobian(tmp_path):
     data = tmp_path / "m.csv"
     data.write_text("r,V\n" + "".join(f"{x},{np.exp(-x * x / 90.0)}\n" for x in r))
     case = os.path.join(CASES, "dilatancy_exponential_3d.toml")
-    for k, d in enumerate(delays(3, 2.5, 7)):
+    args = ["fit", case, "--data", str(data), "--free", "p0.p0_ref,density.delta_phi"]
+    for k, d in enumerate(delays(3, 2.5, 7, args, tmp_path)):
         out = tmp_path / f"out{k}"
-        assert_clean(*interrupt(["fit", case, "--data", str(data), "--free",
-                                 "p0.p0_ref,density.delta_phi"], d, out), out, d)
+        assert_clean(*interrupt(args, d, out), out, d)
