@@ -13,10 +13,33 @@ needs only the standard library: the ``shearband`` command can then report a mis
 in one line instead of a traceback.
 """
 
-from __future__ import annotations
-
 import importlib
 from typing import TYPE_CHECKING, Any
+
+__version__ = "0.1.0"
+
+#: The public names and the modules they live in, imported on first use (PEP 562). The
+#: ``shearband`` command imports this package before it can install its SIGINT handler, and
+#: the eager imports (numpy, the case parser: about 0.5 s on a loaded machine) made a Ctrl-C
+#: in that time a KeyboardInterrupt traceback, sometimes exit 1.
+_EXPORTS = {
+    "solve": "._api",
+    "Case": "._case",
+    "load_case": "._case",
+    "parse_case": "._case",
+    "continuation": "._continuation",
+    "Solution": "._result",
+    "Stats": "._result",
+    "Status": "._result",
+    "Transient": "._transient",
+    "relax": "._transient",
+    "CaseFileError": ".errors",
+    "ConvergenceError": ".errors",
+    "ShearbandError": ".errors",
+    "METHODS": ".solvers",
+}
+
+__all__ = ["__version__", *_EXPORTS]
 
 if TYPE_CHECKING:
     from ._api import solve as solve
@@ -34,37 +57,19 @@ if TYPE_CHECKING:
     from .errors import ShearbandError as ShearbandError
     from .solvers import METHODS as METHODS
 
-__version__ = "0.1.0"
-
-#: Each public name and the module that defines it.
-_PUBLIC = {
-    "solve": "._api",
-    "Case": "._case",
-    "load_case": "._case",
-    "parse_case": "._case",
-    "continuation": "._continuation",
-    "Solution": "._result",
-    "Stats": "._result",
-    "Status": "._result",
-    "Transient": "._transient",
-    "relax": "._transient",
-    "CaseFileError": ".errors",
-    "ConvergenceError": ".errors",
-    "ShearbandError": ".errors",
-    "METHODS": ".solvers",
-}
-
-__all__ = [*_PUBLIC, "__version__"]
-
 
 def __getattr__(name: str) -> Any:
-    module = _PUBLIC.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(module, __name__), name)
-    globals()[name] = value
-    return value
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(_EXPORTS[name], __name__), name)
+        globals()[name] = value
+        return value
+    try:  # a submodule, as after the eager imports: shearband.errors, shearband.io, ...
+        return importlib.import_module(f".{name}", __name__)
+    except ModuleNotFoundError as exc:
+        if exc.name != f"{__name__}.{name}":
+            raise
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def __dir__() -> list[str]:
-    return sorted({*globals(), *_PUBLIC})
+    return sorted({*globals(), *_EXPORTS})

@@ -102,6 +102,40 @@ def test_simulate_refuses_a_run_over_its_limits(tmp_path, capsys, args, words):
     assert words in line and "raise --max-" in line and not out.exists()
 
 
+@pytest.mark.parametrize("dt, fix", [("1e-9", f"a duration of at least {2**38 * 1e-9:g} tau0"),
+                                     ("30", "a duration of at least 240 tau0")])
+def test_simulate_names_the_default_segment_when_it_does_not_fit(tmp_path, capsys, dt, fix):
+    """--duration 100 --dt 1e-9 said 'nperseg = 274877906944: ... use a smaller nperseg' to a
+    user who set no nperseg: the default segment (2^38 samples, the power of two above
+    200 tau0 / dt) is longer than the run, so a longer run (or an explicit --nperseg) helps."""
+    out = tmp_path / "out"
+    assert main(["simulate", UNIFORM_2D, "--duration", "100", "--dt", dt, "--no-progress",
+                 "-o", str(out)]) == 2
+    line = one_line(capsys, "simulate")
+    assert "the default Welch segment" in line and f"use {fix}, or an explicit nperseg" in line
+    assert not out.exists()
+
+
+def test_simulate_refuses_layers_beyond_the_band_before_allocating(tmp_path, capsys):
+    """--layers 1e9 allocated 1e9 radii and rates (8 GB each) and was OOM-killed (exit 137)
+    before the check that every layer slips. The outermost layer is checked first, and the
+    default count (out to V = p0^r = 1e-12 in uniform 2-D: 78 layers at p0 = 0.7) is the
+    suggestion; the traced peak stays far below the 8 GB of the radii alone."""
+    out = tmp_path / "out"
+    tracemalloc.start()
+    try:
+        code = main(["simulate", UNIFORM_2D, "--duration", "100", "--layers", "1000000000",
+                     "--no-progress", "-o", str(out)])
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert code == 2 and peak < 1e9, peak
+    line = one_line(capsys, "simulate")
+    default = int(np.ceil(np.log(1e-12) / np.log(0.7)))
+    assert "--layers 1000000000: the outermost layer, r = 1e+09, has P = 0" in line
+    assert f"e.g. the default {default} (out to V = 1e-12)" in line and not out.exists()
+
+
 def test_simulate_limits_can_be_raised(tmp_path, capsys):
     out = tmp_path / "out"
     args = ["simulate", UNIFORM_2D, "--duration", "2000", "--nperseg", "512", "--no-progress",

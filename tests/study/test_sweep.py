@@ -363,6 +363,8 @@ def test_netcdf_target_checked_before_the_sweep_runs(write_sweep, tmp_path, caps
     out = tmp_path / "o.zarr"
     cmd = ["sweep", str(path), "-o", str(out), "--no-progress", "--netcdf"]
     (tmp_path / "a_file").write_text("")
+    assert main([*cmd, ""]) == 2  # Path("") is ".": it was called a directory
+    assert "--netcdf '': expected a file path, got an empty one" in capsys.readouterr().err
     assert main([*cmd, str(tmp_path / "a_file" / "o.nc")]) == 2  # no such directory
     assert "not writable" in capsys.readouterr().err and not out.exists()
     unrelated = tmp_path / "keep.nc"
@@ -376,6 +378,32 @@ def test_netcdf_target_checked_before_the_sweep_runs(write_sweep, tmp_path, caps
     assert main([*cmd, str(nc), "--resume"]) == 0
     with xr.open_dataset(nc) as ds:
         assert ds.attrs["sweep_hash"] == load_sweep(path).spec_hash()
+
+
+def test_netcdf_directory_that_refuses_files_is_checked_before_the_sweep(write_sweep, tmp_path,
+                                                                        capsys, monkeypatch):
+    """A directory where os.access says yes but no file can be created (root on /sys or on a
+    read-only mount): the export used to fail after the whole sweep, exit 1 with a traceback."""
+    import tempfile
+
+    from shearband.cli import main
+
+    nc_dir = tmp_path / "nc"
+    nc_dir.mkdir()
+    real = tempfile.mkstemp
+
+    def refused(*args, **kwargs):
+        if Path(kwargs.get("dir", "")) == nc_dir:
+            raise PermissionError(13, "Permission denied")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(tempfile, "mkstemp", refused)
+    out = tmp_path / "o.zarr"
+    assert main(["sweep", str(_small(write_sweep)), "-o", str(out), "--no-progress",
+                 "--netcdf", str(nc_dir / "o.nc")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not writable (Permission denied)" in err, err
+    assert not out.exists() and os.listdir(nc_dir) == []
 
 
 @pytest.mark.parametrize("address", ["garbage", "tcp://127.0.0.1:1"])
