@@ -160,9 +160,14 @@ def profile(label: str, file: str) -> None:
         solved.append((n, previous, node_map, level))
         return level
 
+    tol = solver.atol + solver.rtol
+
+    def predicted():
+        return C.predicted_nodes(model, T, tol, solver.max_nodes)
+
     def levels(solve_level=newton_level):
-        return L.run_levels(solve_level, solver.atol + solver.rtol, None, solver.max_nodes,
-                            remap=lambda level: C.level_map(model, T, level))
+        return L.run_levels(solve_level, tol, None, solver.max_nodes,
+                            remap=lambda level: C.level_map(model, T, level), first=predicted())
 
     run = blas_limited(levels, record)
     last = run.level
@@ -177,7 +182,8 @@ def profile(label: str, file: str) -> None:
                                  dense.both, last.P)
 
     rows = [("the whole solve", lambda: solver.solve(model, grid)),
-            ("truncation T", lambda: C.truncation(model))]
+            ("truncation T", lambda: C.truncation(model)),
+            (f"first n predicted from the uniform state ({predicted()})", predicted)]
     for n, previous, node_map, level in solved:
         start = "the first guess" if previous is None else f"the {previous.n}-node solution"
         rows.append((f"Newton at {n} nodes from {start} ({level.iterations} steps)",

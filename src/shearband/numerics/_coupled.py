@@ -64,6 +64,7 @@ __all__ = [
     "node_band_radii",
     "node_interpolant",
     "node_rates",
+    "predicted_nodes",
     "resample",
     "smoothing_operator",
     "truncation",
@@ -85,6 +86,11 @@ FRONT_CHANGE = 1e-3
 #: The front's half-maximum width must span this many samples, refined up to FRONT_ZOOMS times.
 FRONT_RESOLVED = 16
 FRONT_ZOOMS = 4
+#: The node count of the proxy of :func:`predicted_nodes`, and the largest n it predicts (the
+#: ladder's ``REMAP_NEED``: a level that needs more asks for a clustering map, as before).
+PREDICT_NODES = 129
+#: :func:`predicted_nodes` asks the proxy's tail for tol / PREDICT_MARGIN.
+PREDICT_MARGIN = 10.0
 #: Point sets at least this large (output grids) keep their interpolation matrix in a cache.
 OUTPUT_CACHE_POINTS = 16
 #: Newton steps of :func:`node_band_radii` before Brent's method takes over.
@@ -954,6 +960,42 @@ def first_guess(model: Model, grid: CoupledGrid, T: float) -> np.ndarray:
     assert isinstance(density, CoupledDensity)
     rates = node_rates(np.full(grid.n, density.phi_inf), grid, model.p0, density, T, profile=False)
     return np.asarray(rates.phi_target)
+
+
+def predicted_nodes(model: Model, T: float, tol: float, max_nodes: int) -> int:
+    """The n of the first level, predicted from the uniform state (``run_levels``' ``first``).
+
+    The proxy is the first guess's state: p0 uniform at phi_inf (every kernel's average is then
+    ln p0(phi_inf), so the flat kernel's grid serves all), its V and phi_ss(P) at
+    ``PREDICT_NODES`` plain Chebyshev nodes, with Chebyshev coefficients c_k(V) and c_k(phi_ss)
+    (dimensionless). The prediction is the least n of ``SIZES`` from ``FIRST`` on whose tail
+    estimate, built as ``tail_estimate``'s (phi = phi_ss for the proxy, so that term twice),
+
+        10 max_{k >= n - max(3, n/8)} (|c_k(V)| + 2 |c_k(phi_ss)|)  <=  tol / PREDICT_MARGIN,
+
+    capped at ``PREDICT_NODES`` and ``max_nodes``. The coupled profile's coefficients fall more
+    slowly than the proxy's (the dilated layer feeds back on the rate), hence the margin. Measured
+    on the stability grid's 456 collocation cells (coupled, delta_phi > 0, not the pointwise
+    route): the prediction was the old ladder's second level (the first after ``FIRST``) on 375,
+    between it and the last level before any remap on 42, above that on 18, below the second
+    on 21; with margin 1, 37 below. A low prediction costs a level, a high one a larger first
+    solve: neither decides acceptance, which stays with the estimate.
+    """
+    from ._levels import FIRST, SIZES, coefficient_envelope
+
+    density = model.density
+    assert isinstance(density, CoupledDensity)
+    cap = min(PREDICT_NODES, max_nodes)
+    if cap <= FIRST:
+        return cap
+    q, _ = coupled_power(model)
+    grid = coupled_grid(PREDICT_NODES, 1, model.dimension, "flat", q)
+    rates = node_rates(np.full(PREDICT_NODES, density.phi_inf), grid, model.p0, density, T)
+    env = coefficient_envelope(np.asarray(rates.V), np.asarray(rates.phi_target),
+                               np.asarray(rates.phi_target))
+    bound = tol / PREDICT_MARGIN
+    return next((n for n in SIZES if FIRST <= n < cap and 10.0 * env[n - max(3, n // 8)] <= bound),
+                cap)
 
 
 def finish_coupled(method: str, model: Model, grid: OutputGrid, T: float, run: LevelRun,

@@ -33,7 +33,8 @@ from .._result import Status
 from ._chebyshev import cc_nodes
 from ._map import IDENTITY, NodeMap
 
-__all__ = ["SIZES", "Level", "LevelRun", "check_nodes", "coefficient_tail", "run_levels", "tail_estimate"]
+__all__ = ["SIZES", "Level", "LevelRun", "check_nodes", "coefficient_envelope", "coefficient_tail",
+           "run_levels", "tail_estimate"]
 
 SIZES = (17, 25, 33, 49, 65, 97, 129, 193, 257, 385, 513)
 FIRST = 33
@@ -89,6 +90,14 @@ def coefficient_tail(values: np.ndarray) -> float:
     return float(c[-max(3, len(values) // 8):].max())
 
 
+def coefficient_envelope(*values: np.ndarray) -> np.ndarray:
+    """e_k = max_{j >= k} sum_x |c_j(x)|: the envelope of the summed Chebyshev coefficients of
+    node value arrays of one n."""
+    to_coef = _to_coefficients(len(values[0]))
+    c = sum(np.abs(to_coef @ v) for v in values)
+    return np.maximum.accumulate(c[::-1])[::-1]
+
+
 def tail_estimate(level: Level) -> tuple[float, float]:
     """(error estimate, coefficient decay factor per degree) of one level (see module doc)."""
     to_coef = _to_coefficients(level.n)
@@ -129,12 +138,19 @@ def _need(n: int, est: float, decay: float, tol: float) -> int:
 
 def run_levels(solve_level: Callable[[int, Level | None, NodeMap], Level], tol: float,
                nodes: int | None, max_nodes: int,
-               remap: Callable[[Level], NodeMap | None] | None = None) -> LevelRun:
+               remap: Callable[[Level], NodeMap | None] | None = None,
+               first: int | None = None) -> LevelRun:
     """Solve at increasing n until the tail estimate is at most ``tol`` (or n = ``max_nodes``).
 
     ``solve_level(n, previous, node_map)`` solves at n nodes on the node map ``node_map``,
     starting from the previous level if given (on its own map). With ``nodes`` fixed, one level
     at that n.
+
+    ``first`` (adaptive n only; one of ``SIZES``, capped at ``max_nodes``): the n of the first
+    level, predicted by the caller, instead of ``FIRST``. It only moves where the run starts:
+    the estimate still decides acceptance and every later step is as below. When the solve at
+    that n fails, the run starts again at ``FIRST`` exactly as without a prediction (the failed
+    solve counted in the stats), so a prediction never changes how a failing start is handled.
 
     ``remap`` (optional, adaptive n only): given a level that misses ``tol`` and whose coefficient
     decay predicts more than ``REMAP_NEED`` nodes (or any such level on a map already), returns
@@ -148,7 +164,8 @@ def run_levels(solve_level: Callable[[int, Level | None, NodeMap], Level], tol: 
     retried once at the next size, from the same previous level. With ``nodes`` fixed the nodes
     are the plain Chebyshev points.
     """
-    n = nodes if nodes is not None else min(FIRST, max_nodes)
+    start = min(FIRST, max_nodes)
+    n = nodes if nodes is not None else min(first or start, max_nodes)
     previous, count, iterations, evaluations = None, 0, 0, 0
     node_map, remaps = IDENTITY, 0 if remap is not None else MAX_REMAPS
     # The last level before the current map was adopted, to go back to if the map fails.
@@ -160,6 +177,10 @@ def run_levels(solve_level: Callable[[int, Level | None, NodeMap], Level], tol: 
         count += 1
         iterations += level.iterations
         evaluations += level.evaluations
+        if not level.ok and previous is None and nodes is None and n != start:
+            # The predicted first level failed: the run without a prediction.
+            n = start
+            continue
         if not level.ok and before_map is not None:
             # A solve on the adopted map failed: drop the map, go on from the level before it.
             level, node_map, remaps, before_map = before_map, before_map.node_map, MAX_REMAPS, None

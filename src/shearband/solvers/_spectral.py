@@ -23,6 +23,7 @@ from ..numerics._coupled import (
     level_map,
     map_note,
     node_rates,
+    predicted_nodes,
     resample,
     truncation,
 )
@@ -84,7 +85,9 @@ class Spectral(AbstractSolver):
     steps while they converge fast (``_newton.collocation_newton``: no compile); when a plain
     Newton solve fails, continuation in delta_phi (2, 4, ..., 32 steps). Error estimate: the
     Chebyshev coefficient tail of V and phi (``_levels``); n grows (33, 49, 65, 97, ...; the
-    coefficients' decay rate predicts the next n) until the estimate is at most atol + rtol.
+    coefficients' decay rate predicts the next n) until the estimate is at most atol + rtol,
+    from a first n predicted by the coefficient tail of the uniform state at phi_inf
+    (``_coupled.predicted_nodes``, at most 129; 33 again if that solve fails).
     Order: spectral (geometric in n for analytic profiles).
 
     Flat kernel with smoothing = 0 (the rate is local): the pointwise route, in numpy on the same
@@ -121,15 +124,19 @@ class Spectral(AbstractSolver):
         start = time.perf_counter()
         self.check(model)
         T = truncation(model)
+        tol = self.atol + self.rtol
         if _pointwise(model):
             route, solve_level = "pointwise Newton on all nodes", _pointwise_level
+            first = None
         else:
             smoothed = model.density.smoothing > 0.0  # type: ignore[attr-defined]
             route = "collocation Newton" + (" with smoothing" if smoothed else "")
             solve_level = _newton_level
+            first = None if self.nodes is not None else predicted_nodes(model, T, tol,
+                                                                        self.max_nodes)
         run = run_levels(lambda n, prev, node_map: solve_level(model, T, n, prev, node_map),
-                         self.atol + self.rtol, self.nodes, self.max_nodes,
-                         remap=lambda level: level_map(model, T, level))
+                         tol, self.nodes, self.max_nodes,
+                         remap=lambda level: level_map(model, T, level), first=first)
         return finish_coupled(self.name, model, grid, T, run, route + map_note(run.level), start)
 
 
