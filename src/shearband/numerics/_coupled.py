@@ -965,11 +965,13 @@ def first_guess(model: Model, grid: CoupledGrid, T: float) -> np.ndarray:
 def predicted_nodes(model: Model, T: float, tol: float, max_nodes: int) -> int:
     """The n of the first level, predicted from the uniform state (``run_levels``' ``first``).
 
-    The proxy is the first guess's state: p0 uniform at phi_inf (every kernel's average is then
-    ln p0(phi_inf), so the flat kernel's grid serves all), its V and phi_ss(P) at
-    ``PREDICT_NODES`` plain Chebyshev nodes, with Chebyshev coefficients c_k(V) and c_k(phi_ss)
-    (dimensionless). The prediction is the least n of ``SIZES`` from ``FIRST`` on whose tail
-    estimate, built as ``tail_estimate``'s (phi = phi_ss for the proxy, so that term twice),
+    The proxy is the state the first guess starts from: p0 uniform at phi_inf, whose closed form
+    (MODEL.md) V = exp(N_g ln p0), P = A r^(D-2) V, A = -(D-1) ln p0(phi_inf), and phi_ss(P)
+    (phi_ss(0) = phi_inf, phi_ss(inf) = phi_inf - delta_phi at the wall) are taken at
+    ``PREDICT_NODES`` plain Chebyshev nodes of t in [0, T], r = t^q, with Chebyshev coefficients
+    c_k(V) and c_k(phi_ss) (dimensionless). The prediction is the least n of ``SIZES`` from
+    ``FIRST`` on whose tail estimate, built as ``tail_estimate``'s (phi = phi_ss for the proxy,
+    so that term twice),
 
         10 max_{k >= n - max(3, n/8)} (|c_k(V)| + 2 |c_k(phi_ss)|)  <=  tol / PREDICT_MARGIN,
 
@@ -988,11 +990,16 @@ def predicted_nodes(model: Model, T: float, tol: float, max_nodes: int) -> int:
     cap = min(PREDICT_NODES, max_nodes)
     if cap <= FIRST:
         return cap
-    q, _ = coupled_power(model)
-    grid = coupled_grid(PREDICT_NODES, 1, model.dimension, "flat", q)
-    rates = node_rates(np.full(PREDICT_NODES, density.phi_inf), grid, model.p0, density, T)
-    env = coefficient_envelope(np.asarray(rates.V), np.asarray(rates.phi_target),
-                               np.asarray(rates.phi_target))
+    q, a = coupled_power(model)
+    D = model.dimension
+    t = 0.5 * T * (1.0 + cc_nodes(PREDICT_NODES))
+    log_p0 = float(model.p0.log_p0(np.float64(density.phi_inf)))
+    V = np.exp(t**a * log_p0)
+    with np.errstate(divide="ignore", invalid="ignore"):  # D < 2: P(0) = inf, set below
+        target = density.phi_ss(-(D - 1.0) * log_p0 * t ** (q * (D - 2.0)) * V)
+    if D < 2.0:
+        target[0] = density.phi_inf - density.delta_phi
+    env = coefficient_envelope(np.stack([V, target], axis=1), np.array([1.0, 2.0]))
     bound = tol / PREDICT_MARGIN
     return next((n for n in SIZES if FIRST <= n < cap and 10.0 * env[n - max(3, n // 8)] <= bound),
                 cap)

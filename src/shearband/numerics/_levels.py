@@ -90,11 +90,10 @@ def coefficient_tail(values: np.ndarray) -> float:
     return float(c[-max(3, len(values) // 8):].max())
 
 
-def coefficient_envelope(*values: np.ndarray) -> np.ndarray:
-    """e_k = max_{j >= k} sum_x |c_j(x)|: the envelope of the summed Chebyshev coefficients of
-    node value arrays of one n."""
-    to_coef = _to_coefficients(len(values[0]))
-    c = sum(np.abs(to_coef @ v) for v in values)
+def coefficient_envelope(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """e_k = max_{j >= k} sum_i weights_i |c_j(values[:, i])|: the envelope of the weighted sum
+    of the Chebyshev coefficients of the columns of ``values`` (node values, n rows)."""
+    c = np.abs(_to_coefficients(len(values)) @ values) @ weights
     return np.maximum.accumulate(c[::-1])[::-1]
 
 
