@@ -108,9 +108,11 @@ def tail_estimate(level: Level) -> tuple[float, float]:
     env = np.maximum.accumulate((cV + cphi + cT)[::-1])[::-1]
     half = np.arange(level.n // 2, level.n)
     logs = np.log(np.maximum(env[half], 1e-300))
-    # The least-squares slope in closed form (np.polyfit's LAPACK call costs more than the solve).
-    dx = half - half.mean()
-    slope = float(dx @ (logs - logs.mean()) / (dx @ dx)) if np.all(np.isfinite(logs)) else 0.0
+    # The least-squares slope in closed form (np.polyfit's LAPACK call costs more than the solve);
+    # the means as sums over counts, the same numbers as ndarray.mean without its Python layer.
+    dx = half - 0.5 * (half[0] + half[-1])
+    slope = (float(dx @ (logs - logs.sum() / len(logs)) / (dx @ dx)) if np.all(np.isfinite(logs))
+             else 0.0)
     return float(est), float(np.exp(slope))
 
 
