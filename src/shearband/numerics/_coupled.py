@@ -39,7 +39,7 @@ from ._chebyshev import (
     interpolation_matrix,
     tail_integration_matrix,
 )
-from ._levels import Level, LevelRun, tail_estimate
+from ._levels import FIRST, SIZES, Level, LevelRun, coefficient_envelope, tail_estimate
 from ._map import IDENTITY, NodeMap
 from ._output import OutputGrid, finish
 from ._radial import TRUNCATION, max_log_p0, radial_power
@@ -983,8 +983,6 @@ def predicted_nodes(model: Model, T: float, tol: float, max_nodes: int) -> int:
     on 21; with margin 1, 37 below. A low prediction costs a level, a high one a larger first
     solve: neither decides acceptance, which stays with the estimate.
     """
-    from ._levels import FIRST, SIZES, coefficient_envelope
-
     density = model.density
     assert isinstance(density, CoupledDensity)
     cap = min(PREDICT_NODES, max_nodes)
