@@ -23,6 +23,8 @@ FIRST_STEP = 0.05
 MAX_STEP = 0.1
 #: Parameter values sampled between start and target for the branch's fixed truncation bound.
 T_SAMPLES = 9
+#: The node limit when neither the caller nor the case's spectral options give one.
+DEFAULT_MAX_NODES = 257
 
 
 @dataclass(frozen=True)
@@ -43,7 +45,8 @@ class Branch:
     ``r_1e`` (grain diameters), ``phi_wall`` (phi at r = 0), ``status`` (``success``, ``fold``, or
     ``fold_estimate`` for a fold Newton did not locate), ``eigenvalue`` (leading eigenvalue of
     the transient equation linearised there, in 1/relaxation_time; NaN when not computed),
-    ``error_estimate`` and ``nodes``. ``end`` says how the branch ended and ``message`` why.
+    ``error_estimate``, ``nodes`` and ``node_maps`` (where the nodes are clustered, in words; ""
+    for plain Chebyshev nodes). ``end`` says how the branch ended and ``message`` why.
     """
 
     case: Case
@@ -58,6 +61,7 @@ class Branch:
     eigenvalue: np.ndarray
     error_estimate: np.ndarray
     nodes: tuple[int, ...]
+    node_maps: tuple[str, ...]
     status: tuple[str, ...]
     folds: tuple[FoldPoint, ...]
     end: BranchEnd
@@ -108,10 +112,16 @@ def _check(case: Case, key: str, to: float) -> float:
         raise _fail(case, "density.profile", f"{density.name!r}: continuation needs profile = 'coupled' "
                     "(a prescribed density has no steady-state branch to follow)")
     keys = numeric_keys(case)
-    if key not in keys:
-        raise _fail(case, key, f"not a numeric key of this case{did_you_mean(key, keys)}; "
-                    f"continuation takes one of: {', '.join(keys)}")
     section, _, name = key.partition(".")
+    if key not in keys:
+        given = case.data.get(section, {}) if section in ("density", "p0") else None
+        if given is None:
+            why = "not a key of [density] or [p0]"
+        elif name in given or name in ("profile", "law", "file"):
+            why = "not a numeric key of this case"
+        else:
+            why = "not a key of this case"
+        raise _fail(case, key, f"{why}{did_you_mean(key, keys)}; continuation takes one of: {', '.join(keys)}")
     start = float(getattr(density if section == "density" else case.model.p0, name))
     if isinstance(to, bool) or not isinstance(to, int | float) or not math.isfinite(to):
         raise _fail(case, key, f"target {to!r}: expected a finite number")
@@ -144,16 +154,18 @@ def continuation(
     stability: bool = False,
     rtol: float | None = None,
     atol: float | None = None,
-    max_nodes: int = 257,
+    max_nodes: int | None = None,
 ) -> Branch:
     """Follow the coupled steady state of ``case`` in ``key`` from its case value to ``to``.
 
     Pseudo-arclength continuation (``numerics._continuation``) of the collocation equations of
     the ``spectral`` solver (``numerics._coupled_branch``): R(phi, lambda) = 0 with lambda the
     numeric field ``key`` (``density.delta_phi``, ``density.rate_scale``, ``p0.p0_ref``, ...) of the
-    coupled density or the p0 law. The start is solved by ``spectral``'s adaptive Newton; every
-    later point by a corrector from the last one, on the same nodes, refined (and the point
-    re-solved) when its Chebyshev tail estimate exceeds atol + rtol (the case's unless given).
+    coupled density or the p0 law. The start is solved by ``spectral``'s adaptive Newton (with its
+    node maps clustered at wall layers and fronts); every later point by a corrector from the last
+    one, on the same nodes, re-mapped or refined (and the point re-solved) when its Chebyshev tail
+    estimate exceeds atol + rtol (the case's unless given), up to ``max_nodes`` nodes (default:
+    the case's ``[solver] options.max_nodes`` when its method is spectral, else 257).
     ``step`` is the first step in units of the parameter (default |to - start| / 20); steps adapt
     and never exceed |to - start| / 10 in the weighted arclength. Folds (turning points) are
     located; with ``stability`` each point gets the leading eigenvalue of the linearised transient
@@ -164,10 +176,23 @@ def continuation(
     branch that cannot be followed returns with ``end`` and ``message`` saying why, keeping the
     points found.
     """
+    from .numerics._threads import blas_limited
+
+    # Small dense linear algebra (the error estimate's round-off solves, the eigenvalues) on one
+    # BLAS thread, as solve runs it: with the BLAS pool a warm point of the fronts branch cost
+    # 10.2 ms against 4.5 ms on the shared 2-core machine (benchmarks/continuation_speed.py).
+    return blas_limited(_follow_case, case, key, to, step=step, max_steps=max_steps, stability=stability,
+                        rtol=rtol, atol=atol, max_nodes=max_nodes)
+
+
+def _follow_case(case: Case, key: str, to: float, *, step: float | None, max_steps: int, stability: bool,
+                 rtol: float | None, atol: float | None, max_nodes: int | None) -> Branch:
+    """:func:`continuation`'s body."""
     from .numerics._continuation import follow
-    from .numerics._coupled import truncation
+    from .numerics._coupled import level_map, truncation
     from .numerics._coupled_branch import CoupledBranch, model_at
     from .numerics._levels import check_nodes, run_levels
+    from .numerics._uniqueness import applies
     from .solvers._spectral import _newton_level
 
     started = time.perf_counter()
@@ -182,6 +207,9 @@ def continuation(
     span = abs(to - start)
     if step is not None and not (math.isfinite(step) and 0.0 < abs(step) <= span):
         raise _fail(case, "step", f"{step!r}: expected a step with 0 < |step| <= |to - start| = {span:g}")
+    if max_nodes is None:
+        spectral_options = case.solver.options if case.solver.method == "spectral" else {}
+        max_nodes = spectral_options.get("max_nodes", DEFAULT_MAX_NODES)
     try:
         check_nodes("continuation", None, max_nodes)
     except ValueError as exc:
@@ -196,7 +224,7 @@ def continuation(
                                     tol=atol + rtol, stability=stability)
     problem = CoupledBranch(model, key, T, x_scale=x_scale, max_nodes=max_nodes)
     run = run_levels(lambda n, prev, node_map: _newton_level(model, T, n, prev, node_map),
-                     atol + rtol, None, max_nodes)
+                     atol + rtol, None, max_nodes, remap=lambda level: level_map(model, T, level))
     record = {"key": key, "start": start, "to": to, "step": first * span, "max_steps": max_steps,
               "stability": stability, "rtol": rtol, "atol": atol, "max_nodes": max_nodes, "truncation_T": T,
               "x_scale": x_scale, "max_step": settings.max_step * span, "miss": settings.miss}
@@ -205,20 +233,26 @@ def continuation(
         message = f"{end.value} spectral at {key} = {start:.12g}: {run.status.name} ({run.level.note or run.estimate})"
         stats = {"accepted": 0, "rejected": 0, "corrector_iterations": 0}
     else:
-        trace = follow(problem.at(run.level.n), run.level.phi, start, to, settings)
+        trace = follow(problem.at(run.level.n, run.level.node_map), run.level.phi, start, to, settings)
         trace_points, folds, end = trace.points, trace.folds, trace.end
         message = f"{end.value} {trace.message}"
         stats = {"accepted": trace.accepted, "rejected": trace.rejected,
                  "corrector_iterations": trace.corrector_iterations, "start_nodes": run.level.n,
                  "start_iterations": run.iterations}
-    obs = [problem.observables(p.x, p.lam) for p in trace_points]
+    obs = [problem.observables(p.x, p.lam, p.disc.label) for p in trace_points]
     kinds = {"regular": "success", "end": "success"}
     located = {id(f.point): f.located for f in folds}
     status = tuple(kinds.get(p.kind, "fold" if located.get(id(p), False) else "fold_estimate")
                    for p in trace_points)
+    unresolved = (BranchEnd.max_refinements, BranchEnd.step_too_small, BranchEnd.start_failed)
+    if end in unresolved and applies(model_at(model, key, trace_points[-1].lam if trace_points else start)):
+        message += (" With the flat kernel and smoothing = 0 the profile steepens into a jump where the "
+                    "local equation phi = phi_ss(A K(r, phi)) gets several roots (MODEL.md, non-uniqueness); "
+                    "a case with smoothing > 0 has a front there that the branch can follow.")
     stats["points"] = len(trace_points)
     stats["wall_time_s"] = time.perf_counter() - started
-    fold_points = tuple(FoldPoint(value=f.point.lam, A=problem.observables(f.point.x, f.point.lam)["A"],
+    fold_points = tuple(FoldPoint(value=f.point.lam, A=problem.observables(f.point.x, f.point.lam,
+                                                                           f.point.disc.label)["A"],
                                   located=f.located) for f in folds)
 
     def column(name: str) -> np.ndarray:
@@ -230,7 +264,8 @@ def continuation(
         A=column("A"), r_half=column("r_half"), r_1e=column("r_1e"), phi_wall=column("phi_wall"),
         eigenvalue=np.array([p.eigenvalue for p in trace_points], dtype=float),
         error_estimate=np.array([p.estimate for p in trace_points], dtype=float),
-        nodes=tuple(p.disc.n for p in trace_points), status=status, folds=fold_points, end=end,
+        nodes=tuple(p.disc.n for p in trace_points),
+        node_maps=tuple(p.disc.label.describe() for p in trace_points), status=status, folds=fold_points, end=end,
         message=message, settings=record, stats=stats,
-        _profiles=lambda i: problem.profiles(trace_points[i].x, trace_points[i].lam),
+        _profiles=lambda i: problem.profiles(trace_points[i].x, trace_points[i].lam, trace_points[i].disc.label),
     )
