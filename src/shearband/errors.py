@@ -44,6 +44,11 @@ class OutputPathError(ShearbandError, ValueError):
     """An output path cannot be written (empty, an existing file, no permission): one line."""
 
 
+class WorkerError(ShearbandError, RuntimeError):
+    """A worker process of a sweep died (killed, out of memory): one line. The store keeps the
+    batches written before it, and ``--resume`` completes it."""
+
+
 class ConvergenceError(ShearbandError, RuntimeError):
     """A solver did not reach a trustworthy answer. ``solution`` holds what it returned."""
 

@@ -66,6 +66,56 @@ def test_interrupt_on_processes_writes_the_running_batches_and_resumes(write_swe
     assert_identical(_load(out), _load(tmp_path / "whole.zarr"))
 
 
+def _grandchildren() -> list[int]:
+    """PIDs of this process's grandchildren: the pool's workers, which the forkserver forks."""
+    parents = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    parents[int(entry)] = int(f.read().rpartition(")")[2].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+    children = {pid for pid, ppid in parents.items() if ppid == os.getpid()}
+    return sorted(pid for pid, ppid in parents.items() if ppid in children)
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="finds the workers through /proc")
+def test_a_killed_worker_is_a_one_line_error_and_resume_completes(write_sweep, tmp_path, monkeypatch):
+    # SIGKILL to a worker once the first batch is written (as the OOM killer would): the sweep
+    # stops with WorkerError, the store keeps what was written, --resume completes it, and the
+    # command reports it in one line with exit 1.
+    from shearband.cli import main
+    from shearband.errors import WorkerError
+
+    path = write_sweep(SLOW_SWEEP, base="dilatancy_gaussian_2d_hemisphere.toml")
+    sweep = load_sweep(path)
+    out = tmp_path / "o.zarr"
+    killed = []
+
+    def on_batch(n):
+        if not killed:
+            workers = _grandchildren()
+            assert workers, "no worker process found"
+            os.kill(workers[0], signal.SIGKILL)
+            killed.append(workers[0])
+
+    with pytest.raises(WorkerError, match="worker process of the sweep died"):
+        run_sweep(sweep, out, progress=False, processes=2, on_batch=on_batch)
+    done = _done_count(out)
+    assert 2 <= done < sweep.size
+    report = run_sweep(sweep, out, resume=True, progress=False, processes=2)
+    assert (report.already_done, report.failed) == (done, 0)
+    run_sweep(sweep, tmp_path / "whole.zarr", progress=False, threads=1)
+    assert_identical(_load(out), _load(tmp_path / "whole.zarr"))
+
+    def dies(*args, **kwargs):
+        raise WorkerError("a worker process of the sweep died (killed, or out of memory)")
+
+    monkeypatch.setattr("shearband.study.run_sweep", dies)
+    assert main(["sweep", str(path), "-o", str(tmp_path / "cli.zarr"), "--no-progress"]) == 1
+
+
 @pytest.mark.parametrize(("signum", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_cli_signal_to_the_process_group_on_processes(write_sweep, tmp_path, subprocess_env,
                                                       signum, code):

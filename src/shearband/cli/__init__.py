@@ -9,7 +9,7 @@ from collections.abc import Sequence
 from .._interrupt import Interrupted, handling_signals
 from .._interrupt import check as check_interrupt
 from .._missing import missing_package
-from ..errors import CaseFileError, DataFileError, OutputPathError
+from ..errors import CaseFileError, DataFileError, OutputPathError, WorkerError
 from . import _bench, _continue, _converge, _fit, _forces, _relax, _simulate, _solve, _stability, _sweep
 
 #: The subcommands, in the order ``--help`` lists them.
@@ -74,6 +74,9 @@ def _run(args: argparse.Namespace) -> int:
     except (CaseFileError, DataFileError, OutputPathError) as exc:
         sys.stderr.write(f"shearband {args.command}: error: {exc}\n")
         return EXIT_USAGE
+    except WorkerError as exc:
+        sys.stderr.write(f"shearband {args.command}: error: {exc}\n")
+        return EXIT_FAILED
     except ImportError as exc:
         # A package of the base install is missing or broken (an install with --no-deps, a
         # broken environment). A module of shearband itself failing is a bug: let it show.

@@ -37,6 +37,7 @@ import numpy as np
 from .._interrupt import check as check_interrupt
 from .._interrupt import pending as interrupt_pending
 from .._result import Attempt, Solution, Stats, Status
+from ..errors import WorkerError
 from ..model import Model
 from ..numerics._batch import STATUSES, SolutionBatch, status_code
 from ..numerics._stack import ModelStack, take
@@ -441,6 +442,7 @@ def _in_processes(jobs: Sequence[Job], workers: int, context: Any
     started and waits for the rest.
     """
     from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
 
     if not jobs:
         return
@@ -476,6 +478,9 @@ def _in_processes(jobs: Sequence[Job], workers: int, context: Any
                 ready, _ = wait(running, timeout=_POLL_S, return_when=FIRST_COMPLETED)
                 for future in ready:
                     yield from finished(future)
+        except BrokenProcessPool as exc:
+            raise WorkerError("a worker process of the sweep died (killed, or out of memory); the "
+                              "store keeps its finished batches (continue with --resume)") from exc
         finally:
             for future in running:
                 future.cancel()
