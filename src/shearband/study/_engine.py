@@ -479,6 +479,10 @@ def _in_processes(jobs: Sequence[Job], workers: int, context: Any
                 for future in ready:
                     yield from finished(future)
         except BrokenProcessPool as exc:
+            # The pool stops its other workers with SIGTERM, which they block (signals are the
+            # parent's to handle), and then waits for them: kill them, or the wait never ends.
+            for process in list((getattr(pool, "_processes", None) or {}).values()):
+                process.kill()
             raise WorkerError("a worker process of the sweep died (killed, or out of memory); the "
                               "store keeps its finished batches (continue with --resume)") from exc
         finally:
