@@ -116,6 +116,57 @@ def test_a_killed_worker_is_a_one_line_error_and_resume_completes(write_sweep, t
     assert main(["sweep", str(path), "-o", str(tmp_path / "cli.zarr"), "--no-progress"]) == 1
 
 
+def _descendants(root: int) -> set[int]:
+    """PIDs of every process below ``root`` (from /proc)."""
+    parents = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    parents[int(entry)] = int(f.read().rpartition(")")[2].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+    found, frontier = set(), {root}
+    while frontier:
+        frontier = {pid for pid, ppid in parents.items() if ppid in frontier} - found
+        found |= frontier
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rpartition(")")[2].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="finds the workers through /proc")
+def test_workers_end_when_the_main_process_is_killed(write_sweep, tmp_path, subprocess_env):
+    # The workers ignore SIGTERM (signals are the main process's); after a SIGKILL of the main
+    # process (or the OOM killer) they must still end, and the forkserver with them.
+    path = write_sweep(SLOW_SWEEP, base="dilatancy_gaussian_2d_hemisphere.toml")
+    out = tmp_path / "o.zarr"
+    cmd = [sys.executable, "-m", "shearband", "sweep", str(path), "-o", str(out),
+           "--no-progress", "--processes", "2"]
+    proc = subprocess.Popen(cmd, env=subprocess_env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.monotonic() + 60.0
+    while time.monotonic() < deadline and proc.poll() is None and _done_count(out) < 2:
+        time.sleep(0.005)
+    below = _descendants(proc.pid)
+    assert proc.poll() is None and len(below) >= 3, "the sweep ended before its workers were seen"
+    proc.kill()
+    proc.wait(timeout=30)
+    deadline = time.monotonic() + 30.0
+    while time.monotonic() < deadline and any(_alive(pid) for pid in below):
+        time.sleep(0.05)
+    left = [pid for pid in below if _alive(pid)]
+    for pid in left:
+        os.kill(pid, signal.SIGKILL)
+    assert not left, f"{len(left)} of the sweep's {len(below)} processes outlived it"
+
+
 @pytest.mark.parametrize(("signum", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_cli_signal_to_the_process_group_on_processes(write_sweep, tmp_path, subprocess_env,
                                                       signum, code):

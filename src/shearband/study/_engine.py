@@ -350,12 +350,34 @@ def _start_processes() -> Any:
     return context
 
 
-def _ignore_signals() -> None:
+#: How often a worker checks that the main process is still alive, in seconds.
+_PARENT_POLL_S = 0.5
+
+
+def _init_worker(parent: int) -> None:
     """In a worker: SIGINT and SIGTERM are the main process's to handle (a Ctrl-C reaches the
     whole process group); the worker finishes its batch, and the main process stops the pool.
-    (Also for workers of a server started before :func:`_start_processes`, without the mask.)"""
+    (Also for workers of a server started before :func:`_start_processes`, without the mask.)
+
+    A worker that ignores SIGTERM would outlive a main process killed by SIGKILL or the OOM
+    killer, waiting on its call queue forever (it holds the queue's write end itself), and keep
+    the forkserver alive with it: a daemon thread ends it once ``parent`` is gone."""
+    import threading
+
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, signal.SIG_IGN)
+
+    def watch() -> None:
+        while True:
+            time.sleep(_PARENT_POLL_S)
+            try:
+                os.kill(parent, 0)
+            except ProcessLookupError:
+                os._exit(1)
+            except PermissionError:  # the pid now belongs to another user's process
+                os._exit(1)
+
+    threading.Thread(target=watch, name="sweep-parent-watch", daemon=True).start()
 
 
 def _slot_layout(capacity: int, nr: int) -> tuple[dict[str, tuple[type, tuple[int, ...], int]],
@@ -448,7 +470,8 @@ def _in_processes(jobs: Sequence[Job], workers: int, context: Any
         return
     capacity = max(job.size for job in jobs)
     with _Slots(workers + 2, capacity, len(jobs[0].r)) as slots, \
-            ProcessPoolExecutor(workers, mp_context=context, initializer=_ignore_signals) as pool:
+            ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker,
+                                initargs=(os.getpid(),)) as pool:
         running: dict[Future[list[str]], tuple[Job, str]] = {}
         todo = iter(jobs)
 
