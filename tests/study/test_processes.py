@@ -66,8 +66,8 @@ def test_interrupt_on_processes_writes_the_running_batches_and_resumes(write_swe
     assert_identical(_load(out), _load(tmp_path / "whole.zarr"))
 
 
-def _grandchildren() -> list[int]:
-    """PIDs of this process's grandchildren: the pool's workers, which the forkserver forks."""
+def _parents() -> dict[int, int]:
+    """The parent PID of every process (from /proc)."""
     parents = {}
     for entry in os.listdir("/proc"):
         if entry.isdigit():
@@ -76,6 +76,12 @@ def _grandchildren() -> list[int]:
                     parents[int(entry)] = int(f.read().rpartition(")")[2].split()[1])
             except (OSError, IndexError, ValueError):
                 continue
+    return parents
+
+
+def _grandchildren() -> list[int]:
+    """PIDs of this process's grandchildren: the pool's workers, which the forkserver forks."""
+    parents = _parents()
     children = {pid for pid, ppid in parents.items() if ppid == os.getpid()}
     return sorted(pid for pid, ppid in parents.items() if ppid in children)
 
@@ -118,14 +124,7 @@ def test_a_killed_worker_is_a_one_line_error_and_resume_completes(write_sweep, t
 
 def _descendants(root: int) -> set[int]:
     """PIDs of every process below ``root`` (from /proc)."""
-    parents = {}
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                with open(f"/proc/{entry}/stat") as f:
-                    parents[int(entry)] = int(f.read().rpartition(")")[2].split()[1])
-            except (OSError, IndexError, ValueError):
-                continue
+    parents = _parents()
     found, frontier = set(), {root}
     while frontier:
         frontier = {pid for pid, ppid in parents.items() if ppid in frontier} - found
