@@ -8,23 +8,11 @@ import time
 
 import numpy as np
 import pytest
-from test_sweep import SLOW_SWEEP, _assert_equal_single_solves, _done_count, _load, assert_identical
+from test_sweep import MIXED, SLOW_SWEEP, _assert_equal_single_solves, _done_count, _load, assert_identical
 
 from shearband._interrupt import Interrupted, handling_signals
 from shearband.study import _engine, load_sweep, run_sweep
 from shearband.study._engine import choose_workers
-
-#: Two kernels (two groups a batch), delta_phi = 0 (the closed form) beside quadrature, an
-#: edge batch of 2 points: 42 points in 12 batches.
-MIXED = """
-    [axes]
-    "model.kernel" = ["flat", "hemisphere"]
-    "density.delta_phi" = [0.0, 0.01, 0.03]
-    "density.length" = { logspace = [-0.3, 1.0, 7] }
-    [sweep]
-    r = { linspace = [0.0, 30.0, 11] }
-    batch_size = 5
-    """
 
 
 def test_processes_give_the_one_thread_store_bit_for_bit(write_sweep, tmp_path):

@@ -164,6 +164,18 @@ def _done_count(store):
 
 
 #: 96 points in batches of 2: long enough to be killed or interrupted halfway.
+#: Two kernels (two groups a batch), delta_phi = 0 (the closed form) beside quadrature, an
+#: edge batch of 2 points: 42 points in 12 batches.
+MIXED = """
+    [axes]
+    "model.kernel" = ["flat", "hemisphere"]
+    "density.delta_phi" = [0.0, 0.01, 0.03]
+    "density.length" = { logspace = [-0.3, 1.0, 7] }
+    [sweep]
+    r = { linspace = [0.0, 30.0, 11] }
+    batch_size = 5
+    """
+
 SLOW_SWEEP = """
     [axes]
     "density.delta_phi" = { linspace = [0.002, 0.03, 12] }
@@ -426,15 +438,7 @@ def test_threads_give_the_one_thread_store_bit_for_bit(write_sweep, tmp_path, mo
     # solve per point.
     from shearband.study import _engine
 
-    sweep = load_sweep(write_sweep("""
-        [axes]
-        "model.kernel" = ["flat", "hemisphere"]
-        "density.delta_phi" = [0.0, 0.01, 0.03]
-        "density.length" = { logspace = [-0.3, 1.0, 7] }
-        [sweep]
-        r = { linspace = [0.0, 30.0, 11] }
-        batch_size = 5
-        """))
+    sweep = load_sweep(write_sweep(MIXED))
     one = run_sweep(sweep, tmp_path / "one.zarr", progress=False, threads=1)
     three = run_sweep(sweep, tmp_path / "three.zarr", progress=False, threads=3)
     assert (one.batches, one.computed, three.computed) == (12, 42, 42)

@@ -23,7 +23,7 @@ from typing import Any
 from .. import _interrupt
 from ..errors import OutputPathError
 
-__all__ = ["OutputSet", "atomic_path", "check_outdir", "output_set", "remove_stale",
+__all__ = ["OutputSet", "atomic_path", "check_outdir", "creation_error", "output_set", "remove_stale",
            "write_bytes", "write_json", "write_text"]
 
 _STALE = re.compile(r"^\..+\.shearband-(\d+)-[^.]+\.tmp$")
@@ -118,14 +118,23 @@ def check_outdir(path: str | Path, option: str = "-o/--outdir") -> Path:
         ancestor = ancestor.parent
     if not ancestor.is_dir():
         raise OutputPathError(f"{option} {text!r}: {str(ancestor)!r} is a file, not a directory")
-    try:
-        fd, probe = tempfile.mkstemp(prefix=".shearband-probe-", dir=ancestor)
-    except OSError as exc:
+    error = creation_error(ancestor)
+    if error is not None:
         raise OutputPathError(f"{option} {text!r}: cannot create files in {str(ancestor)!r} "
-                              f"({exc.strerror}): expected a writable directory") from None
+                              f"({error.strerror}): expected a writable directory")
+    return out
+
+
+def creation_error(directory: Path) -> OSError | None:
+    """Why no file can be created in ``directory`` (None: one can), probed by creating and
+    removing one: ``os.access`` says yes to root on read-only and pseudo file systems."""
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".shearband-probe-", dir=directory)
+    except OSError as exc:
+        return exc
     os.close(fd)
     os.unlink(probe)
-    return out
+    return None
 
 
 class OutputSet:

@@ -26,7 +26,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +33,7 @@ import numpy as np
 
 from .._text import read_text
 from ..errors import DataFileError
+from ..io._atomic import creation_error
 from ..numerics._batch import STATUSES
 from ..solvers import METHODS
 from ._spec import Sweep, chunk_shape
@@ -255,13 +255,10 @@ def check_netcdf_target(target: Path, sweep: Sweep) -> None:
     if not parent.is_dir():
         raise DataFileError(f"{target}: --netcdf: the directory {str(parent)!r} does not exist "
                             "or is not writable")
-    try:
-        fd, probe = tempfile.mkstemp(prefix=".shearband-probe-", dir=parent)
-    except OSError as exc:
+    error = creation_error(parent)
+    if error is not None:
         raise DataFileError(f"{target}: --netcdf: the directory {str(parent)!r} does not exist "
-                            f"or is not writable ({exc.strerror})") from None
-    os.close(fd)
-    os.unlink(probe)
+                            f"or is not writable ({error.strerror})")
     if target.is_dir():
         raise DataFileError(f"{target}: --netcdf: a directory, expected a netCDF file path")
     if target.exists():
