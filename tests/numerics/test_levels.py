@@ -142,14 +142,15 @@ def test_a_predicted_start_keeps_the_status_and_the_answer(cell, monkeypatch):
     assert float(np.max(np.abs(sol.V - plain.V))) / TOL <= 1.0
 
 
-@pytest.mark.parametrize("D, kernel, smoothing", [(2.0, "flat", 2.0), (3.0, "flat", 0.5),
-                                                  (3.0, "hemisphere", 0.0), (1.5, "uniform", 0.0)])
-def test_the_uniform_state_is_solved_at_the_predicted_size_to_its_closed_form(
-        D, kernel, smoothing, monkeypatch):
+@pytest.mark.parametrize("D, kernel", [(2.0, "hemisphere"), (3.0, "uniform"), (3.0, "hemisphere"),
+                                       (1.5, "uniform")])
+def test_the_uniform_state_is_solved_at_the_predicted_size_to_its_closed_form(D, kernel, monkeypatch):
     # delta_phi = 0: the proxy is the solution itself (V = p0^(r^(D-1)), A = -(D-1) ln p0), so
-    # the predicted level meets the tolerance at once, and matches the closed form.
+    # the predicted level meets the tolerance at once, and matches the closed form. (Kernels
+    # other than flat: the flat one takes the pointwise route; with delta_phi = 0 a smoothing
+    # is dropped, inert_smoothing_removed.)
     p0 = 0.7
-    model = _model(D, kernel, p0, 0.0, 0.1, smoothing)
+    model = _model(D, kernel, p0, 0.0, 0.1, 0.0)
     r = np.linspace(0.0, 6.0, 61)
     levels, sol = _levels_and_solution(model, OutputGrid(r=tuple(r)), monkeypatch, plain=False)
     assert len(levels) == 1 and FIRST <= levels[0] <= PREDICT_NODES

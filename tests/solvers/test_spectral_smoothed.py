@@ -48,9 +48,10 @@ def test_smoothed_3d_cells_against_scipy_bvp(cell):
 
 
 def test_smoothed_uniform_limit_is_the_closed_form_to_round_off():
-    # delta_phi = 0: phi = phi_inf exactly, V = p0^(r^2), A = -2 ln p0. On main spectral ended
+    # delta_phi = 0: phi = phi_inf exactly, V = p0^(r^2), A = -2 ln p0. Once spectral ended
     # max_refinements (estimate 5.2e-7, A off by 1.3e-9 at 257 nodes) and picard at a fixed 385
     # nodes was off by 2e-8 under an estimate of 1e-13: the smoothing rows acted on phi ~ 0.6.
+    # Both now drop the smoothing, which is inert at delta_phi = 0 (inert_smoothing_removed).
     model = _cell(0.3, 0.0, 0.1, 2.0)
     A_exact = -2.0 * math.log(0.3)
     V_exact = 0.3 ** (R**2)
@@ -62,6 +63,27 @@ def test_smoothed_uniform_limit_is_the_closed_form_to_round_off():
         assert abs(sol.A / A_exact - 1.0) <= 1e-13, (solver.name, sol.A)
         assert float(np.max(np.abs(sol.V - V_exact))) <= 1e-13, solver.name
     assert runs[0].solve(model, GRID).stats.nodes <= 65
+
+
+@pytest.mark.parametrize("kernel", ["flat", "hemisphere", "uniform"])
+@pytest.mark.parametrize("smoothing", [0.5, 2.0])
+def test_inert_smoothing_at_d_1_5_is_the_closed_form(kernel, smoothing):
+    # delta_phi = 0 at D = 1.5: phi = phi_inf whatever the smoothing, V = p0^(r^0.5), A =
+    # -0.5 ln p0. On main spectral and picard refused these cells (smoothing > 0 needs D - 1
+    # integer); the unsmoothed model they now solve has the same solution.
+    law = FreeVolumeP0(p0_ref=0.3, phi_ref=0.60, phi_max=0.64)
+    model = Model(1.5, kernel, law, CoupledDensity(0.60, 0.0, 0.01, smoothing))
+    A_exact = -0.5 * math.log(0.3)
+    V_exact = 0.3 ** np.sqrt(R)
+    for name in ("spectral", "picard"):
+        assert METHODS[name].unsupported(model) is None
+        sol = METHODS[name](rtol=TOL, atol=0.0).solve(model, GRID)
+        assert sol.status is Status.success, (name, sol.message)
+        assert "smoothing is inert" in sol.message
+        assert abs(sol.A / A_exact - 1.0) <= TOL, (name, sol.A)
+        assert float(np.max(np.abs(sol.V - V_exact))) / TOL <= 1.0, name
+    smoothed = Model(1.5, kernel, law, CoupledDensity(0.60, 0.01, 0.01, smoothing))
+    assert "integer dimension" in METHODS["spectral"].unsupported(smoothed)
 
 
 @pytest.mark.parametrize("widening", [1.0, 9.0])

@@ -25,6 +25,7 @@ the same equations.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -55,6 +56,7 @@ __all__ = [
     "dense_profiles",
     "finish_coupled",
     "first_guess",
+    "inert_smoothing_removed",
     "kernel_size",
     "layer_map",
     "level_map",
@@ -934,10 +936,28 @@ def coupled_unsupported(model: Model) -> str | None:
     density = model.density
     if not isinstance(density, CoupledDensity):
         return f"the {density.name!r} density is not the coupled one (use quadrature)"
-    if density.smoothing > 0.0 and radial_power(model.dimension)[0] != 1.0:
+    if (density.smoothing > 0.0 and density.delta_phi != 0.0
+            and radial_power(model.dimension)[0] != 1.0):
         return ("smoothing > 0 needs an integer dimension (D - 1 integer), where r is the "
                 "collocation coordinate itself")
     return None
+
+
+def inert_smoothing_removed(model: Model) -> tuple[Model, str]:
+    """``model`` with smoothing 0 when delta_phi = 0, and the route note saying so.
+
+    With delta_phi = 0, phi_ss(P) = phi_inf at every rate, and phi = phi_inf is the one solution of
+    smoothing^2 phi'' = phi - phi_inf with phi'(0) = 0 and phi(inf) = phi_inf, whatever the
+    smoothing (grains): the smoothed and the unsmoothed models have the same solution, the
+    uniform-p0 one. Solving the unsmoothed one skips the smoothing operator, which at D < 2
+    (r = t^2) has no honest error estimate (``coupled_unsupported``).
+    """
+    density = model.density
+    if not (isinstance(density, CoupledDensity) and density.smoothing > 0.0
+            and density.delta_phi == 0.0):
+        return model, ""
+    unsmoothed = dataclasses.replace(model, density=dataclasses.replace(density, smoothing=0.0))
+    return unsmoothed, "; delta_phi = 0: phi = phi_inf, so the smoothing is inert and dropped"
 
 
 def resample(phi: np.ndarray, n_new: int, old_map: NodeMap = IDENTITY,

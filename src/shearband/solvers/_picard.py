@@ -17,6 +17,7 @@ from ..numerics._coupled import (
     coupled_unsupported,
     finish_coupled,
     first_guess,
+    inert_smoothing_removed,
     kernel_size,
     level_map,
     map_note,
@@ -94,6 +95,7 @@ class Picard(AbstractSolver):
     def solve(self, model: Model, grid: OutputGrid) -> Solution:
         start = time.perf_counter()
         self.check(model)
+        model, inert = inert_smoothing_removed(model)
         T = truncation(model)
         tol = self.atol + self.rtol
         run = run_levels(lambda n, prev, node_map: self._level(model, T, n, prev, tol, node_map),
@@ -101,7 +103,7 @@ class Picard(AbstractSolver):
                          remap=lambda level: level_map(model, T, level))
         mixing = f"Anderson({self.anderson})" if self.anderson else f"damping {self.damping:g}"
         return finish_coupled(self.name, model, grid, T, run,
-                              f"Picard, {mixing}{map_note(run.level)}", start)
+                              f"Picard, {mixing}{map_note(run.level)}{inert}", start)
 
     def _level(self, model: Model, T: float, n: int, previous: Level | None,
                tol: float, node_map: NodeMap) -> Level:

@@ -19,6 +19,7 @@ from ..numerics._coupled import (
     coupled_unsupported,
     finish_coupled,
     first_guess,
+    inert_smoothing_removed,
     kernel_size,
     level_map,
     map_note,
@@ -123,6 +124,7 @@ class Spectral(AbstractSolver):
     def solve(self, model: Model, grid: OutputGrid) -> Solution:
         start = time.perf_counter()
         self.check(model)
+        model, inert = inert_smoothing_removed(model)
         T = truncation(model)
         tol = self.atol + self.rtol
         if _pointwise(model):
@@ -137,7 +139,8 @@ class Spectral(AbstractSolver):
         run = run_levels(lambda n, prev, node_map: solve_level(model, T, n, prev, node_map),
                          tol, self.nodes, self.max_nodes,
                          remap=lambda level: level_map(model, T, level), first=first)
-        return finish_coupled(self.name, model, grid, T, run, route + map_note(run.level), start)
+        return finish_coupled(self.name, model, grid, T, run, route + map_note(run.level) + inert,
+                              start)
 
 
 def _pointwise(model: Model) -> bool:
