@@ -163,18 +163,23 @@ UNIFORM_2D = os.path.join(os.path.dirname(__file__), os.pardir, "cases", "unifor
 ], ids=lambda argv: "-".join(a for a in argv if not a.startswith(("{", "/", "-"))))
 def test_the_cli_refuses_bad_text_in_one_line_and_writes_nothing(tmp_path, capsys, argv):
     """Every command that reads a case, sweep or CSV file: a file that is not UTF-8 (and one
-    over the size cap) is exit 2, one line naming it, nothing written."""
+    over the size cap, and one whose name holds line breaks) is exit 2, one line naming it (the
+    breaks escaped), nothing written."""
     bad = tmp_path / "bad.toml"
     bad.write_bytes(b"\xff\xfe[model]\n")
+    broken_name = tmp_path / "ba\nd\u2028.toml"
+    broken_name.write_bytes(b"\xff\xfe[model]\n")
     good_csv = tmp_path / "m.csv"
     good_csv.write_text("r,V\n0,1\n1,0.5\n")
     out = tmp_path / "out"
-    for path in (bad, "/dev/zero"):
+    for path in (bad, "/dev/zero", broken_name):
         args = [a.format(file=path, good_csv=good_csv) for a in argv]
         code = main([*args, "-o", str(out)])
         err = capsys.readouterr().err
         assert code == 2
-        assert err.count("\n") == 1 and err.startswith(f"shearband {argv[0]}: error: {path}: ")
+        shown = str(path).replace("\n", "\\n").replace("\u2028", "\\u2028")
+        assert len(err.splitlines()) == 1 and err.endswith("\n"), err
+        assert err.startswith(f"shearband {argv[0]}: error: {shown}: ")
         assert not out.exists()
 
 

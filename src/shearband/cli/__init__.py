@@ -11,18 +11,18 @@ from .._interrupt import check as check_interrupt
 from .._missing import missing_package
 from ..errors import CaseFileError, DataFileError, OutputPathError, WorkerError
 from . import _bench, _continue, _converge, _fit, _forces, _relax, _simulate, _solve, _stability, _sweep
+from ._common import error_line
 
 #: The subcommands, in the order ``--help`` lists them.
 COMMANDS = [_solve, _relax, _continue, _forces, _simulate, _sweep, _fit, _converge, _bench, _stability]
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
-
 class _Parser(argparse.ArgumentParser):
     """argparse with a one-line error (no usage dump) and exit code 2."""
 
     def error(self, message: str):  # type: ignore[override]
-        sys.stderr.write(f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        sys.stderr.write(error_line(f"{self.prog}: error: {message} (see {self.prog} --help)"))
         sys.exit(EXIT_USAGE)
 
 
@@ -55,7 +55,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             args = build_parser().parse_args(argv)
             check_interrupt()
         except Interrupted as exc:
-            sys.stderr.write(f"shearband: {exc}; nothing written\n")
+            sys.stderr.write(error_line(f"shearband: {exc}; nothing written"))
             return exc.exit_code
         return _run(args)
 
@@ -66,16 +66,16 @@ def _run(args: argparse.Namespace) -> int:
     except Interrupted as exc:
         kept = ("; the store keeps its finished batches (continue with --resume)"
                 if args.command == "sweep" else "; nothing written")
-        sys.stderr.write(f"shearband {args.command}: {exc}{kept}\n")
+        sys.stderr.write(error_line(f"shearband {args.command}: {exc}{kept}"))
         return exc.exit_code
     except KeyboardInterrupt:
         sys.stderr.write(f"shearband {args.command}: interrupted; no output file half-written\n")
         return EXIT_INTERRUPTED
     except (CaseFileError, DataFileError, OutputPathError) as exc:
-        sys.stderr.write(f"shearband {args.command}: error: {exc}\n")
+        sys.stderr.write(error_line(f"shearband {args.command}: error: {exc}"))
         return EXIT_USAGE
     except WorkerError as exc:
-        sys.stderr.write(f"shearband {args.command}: error: {exc}\n")
+        sys.stderr.write(error_line(f"shearband {args.command}: error: {exc}"))
         return EXIT_FAILED
     except ImportError as exc:
         # A package of the base install is missing or broken (an install with --no-deps, a
@@ -83,5 +83,5 @@ def _run(args: argparse.Namespace) -> int:
         message = missing_package(exc)
         if message is None:
             raise
-        sys.stderr.write(f"shearband {args.command}: error: {message}\n")
+        sys.stderr.write(error_line(f"shearband {args.command}: error: {message}"))
         return EXIT_USAGE

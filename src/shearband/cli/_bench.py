@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ._common import add_outdir_argument, outdir, summary
+from ._common import add_outdir_argument, error_line, outdir, summary
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -38,8 +38,8 @@ def parse_methods(command: str, text: str | None) -> tuple[list[str] | None, boo
         return None, True
     methods = [m.strip() for m in text.split(",") if m.strip()]
     if not methods or any(m not in METHODS for m in methods):
-        sys.stderr.write(f"shearband {command}: error: --methods {text!r}: expected names from: "
-                         f"{', '.join(METHODS)}\n")
+        sys.stderr.write(error_line(f"shearband {command}: error: --methods {text!r}: expected names from: "
+                         f"{', '.join(METHODS)}"))
         return None, False
     return methods, True
 
@@ -51,14 +51,14 @@ def run(args: argparse.Namespace) -> int:
     scenes = list(args.scenes) or list(SCENES)
     bad = [s for s in scenes if s not in SCENES]
     if bad:
-        sys.stderr.write(f"shearband bench: error: unknown scene {bad[0]!r}; expected one of: "
-                         f"{', '.join(SCENES)}\n")
+        sys.stderr.write(error_line(f"shearband bench: error: unknown scene {bad[0]!r}; expected one of: "
+                         f"{', '.join(SCENES)}"))
         return EXIT_USAGE
     methods, ok = parse_methods("bench", args.methods)
     if not ok:
         return EXIT_USAGE
     if args.cases is not None and not args.cases.is_dir():
-        sys.stderr.write(f"shearband bench: error: --cases {args.cases}: not a directory\n")
+        sys.stderr.write(error_line(f"shearband bench: error: --cases {args.cases}: not a directory"))
         return EXIT_USAGE
     out = outdir(args, "out/bench")
     # A scene whose case file is missing is skipped with a note, but a run that would skip every
@@ -66,10 +66,10 @@ def run(args: argparse.Namespace) -> int:
     directory = cases_dir() if args.cases is None else args.cases
     missing = [s for s in scenes if not (directory / SCENES[s].case).is_file()]
     if len(missing) == len(scenes):
-        sys.stderr.write(f"shearband bench: error: --cases {directory}: no case file "
+        sys.stderr.write(error_line(f"shearband bench: error: --cases {directory}: no case file "
                          f"{SCENES[missing[0]].case!r} (scene {missing[0]!r}"
                          f"{f' and {len(missing) - 1} more' if len(missing) > 1 else ''}): expected "
-                         "the cases/ directory of the source tree; run from there or pass --cases\n")
+                         "the cases/ directory of the source tree; run from there or pass --cases"))
         return EXIT_USAGE
     result = run_bench(scenes, out, methods, directory)
     print()

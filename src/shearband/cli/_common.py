@@ -7,6 +7,15 @@ import sys
 from pathlib import Path
 from typing import Any
 
+#: The characters ``str.splitlines`` breaks at, each written as its escape in an error line: a
+#: file name or a value that holds one must not split the one-line message.
+_LINE_BREAKS = str.maketrans({c: repr(c)[1:-1] for c in "\n\r\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029"})
+
+
+def error_line(text: str) -> str:
+    """``text`` as one line (line breaks escaped), ended by a newline, for stderr."""
+    return text.translate(_LINE_BREAKS) + "\n"
+
 
 def add_outdir_argument(p: argparse.ArgumentParser, default_out: str, required: bool = False) -> None:
     """``-o/--outdir``, kept as the text given (``-o ""`` must stay empty to be refused)."""
@@ -67,8 +76,8 @@ def solve_or_report(args: argparse.Namespace) -> tuple[Any, Any] | None:
     case = load_case(args.case)
     sol = solve(case, method=args.method, throw=False)
     if not sol.success:
-        sys.stderr.write(f"shearband {args.command}: {sol.method} did not converge "
-                         f"({sol.status.name}): {sol.message}; nothing written\n")
+        sys.stderr.write(error_line(f"shearband {args.command}: {sol.method} did not converge "
+                         f"({sol.status.name}): {sol.message}; nothing written"))
         summary(args, args.case, sol.status.name, f"{sol.method}; nothing written", None)
         return None
     return case, sol

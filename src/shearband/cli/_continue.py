@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ._common import add_outdir_argument, outdir, summary
+from ._common import add_outdir_argument, error_line, outdir, summary
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -49,6 +49,6 @@ def run(args: argparse.Namespace) -> int:
             f"{args.param} {branch.start:g} -> {branch.to:g}, {len(branch.value)} points, folds at "
             f"{folds}, {branch.stats['wall_time_s']:.3g} s", out)
     if not branch.success:
-        sys.stderr.write(f"shearband continue: the branch ended early: {branch.message}\n")
+        sys.stderr.write(error_line(f"shearband continue: the branch ended early: {branch.message}"))
         return 1
     return 0

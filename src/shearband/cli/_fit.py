@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import CaseFileError, ConvergenceError, DataFileError
-from ._common import add_outdir_argument, outdir, summary
+from ._common import add_outdir_argument, error_line, outdir, summary
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -84,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         result = fit_profile(case, data, free, parse_bounds(args.bounds))
     except ConvergenceError as exc:
-        sys.stderr.write(f"shearband fit: a model solve failed during the fit: {exc}\n")
+        sys.stderr.write(error_line(f"shearband fit: a model solve failed during the fit: {exc}"))
         summary(args, args.case, "solver_failed", f"fit to {args.data}; nothing written", None)
         return 1
     report = {"case": str(args.case), "data": str(args.data), **result.to_json()}

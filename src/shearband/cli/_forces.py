@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ._common import add_case_arguments, check_forces, outdir, solve_or_report, summary
+from ._common import add_case_arguments, check_forces, error_line, outdir, solve_or_report, summary
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -37,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         stats = force_statistics(sol, case.model.dimension)
     except ValueError as exc:  # e.g. a profile that never decays: no finite force range
-        sys.stderr.write(f"shearband forces: {exc}; nothing written\n")
+        sys.stderr.write(error_line(f"shearband forces: {exc}; nothing written"))
         summary(args, args.case, "no_statistics", f"{sol.method}; nothing written", None)
         return 1
     write_forces(stats, case, out)

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ._common import add_outdir_argument, outdir, summary
+from ._common import add_outdir_argument, error_line, outdir, summary
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -39,6 +39,6 @@ def run(args: argparse.Namespace) -> int:
     summary(args, args.case, result.status.name,
             f"pypde transient; {result.message}; {r_half}, {result.stats.wall_time_s:.3g} s", out)
     if not result.success:
-        sys.stderr.write(f"shearband relax: the transient run failed: {result.message}\n")
+        sys.stderr.write(error_line(f"shearband relax: the transient run failed: {result.message}"))
         return 1
     return 0

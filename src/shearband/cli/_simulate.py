@@ -7,7 +7,7 @@ import math
 import sys
 from pathlib import Path
 
-from ._common import add_case_arguments, check_forces, outdir, solve_or_report, summary
+from ._common import add_case_arguments, check_forces, error_line, outdir, solve_or_report, summary
 
 #: Default limits of a run, raised with --max-memory and --max-hours.
 MAX_MEMORY_GIB, MAX_HOURS = 4.0, 1.0
@@ -81,22 +81,22 @@ def run(args: argparse.Namespace) -> int:
     check_forces(case, sol, args.layers)
     too_many = _outside_the_band(sol, args.layers)
     if too_many:
-        sys.stderr.write(f"shearband simulate: error: {too_many}; nothing written\n")
+        sys.stderr.write(error_line(f"shearband simulate: error: {too_many}; nothing written"))
         return 2
     try:
         lay = layers(sol, case.model.dimension, args.layers)
     except ValueError as exc:  # e.g. a profile that never decays: no finite layer count
-        sys.stderr.write(f"shearband simulate: {exc}; nothing written\n")
+        sys.stderr.write(error_line(f"shearband simulate: {exc}; nothing written"))
         summary(args, args.case, "no_statistics", f"{sol.method}; nothing written", None)
         return 1
     try:
         cost = estimate_simulation(lay, args.duration, args.dt, args.pulses, args.nperseg)
     except ValueError as exc:
-        sys.stderr.write(f"shearband simulate: error: {exc}\n")
+        sys.stderr.write(error_line(f"shearband simulate: error: {exc}"))
         return 2
     refused = _refusal(args, cost, out)
     if refused:
-        sys.stderr.write(f"shearband simulate: error: {refused}; nothing written\n")
+        sys.stderr.write(error_line(f"shearband simulate: error: {refused}; nothing written"))
         return 2
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     options = dict(dt=args.dt, seed=args.seed, pulses=args.pulses, nperseg=args.nperseg,

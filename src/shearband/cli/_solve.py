@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ._common import add_case_arguments, outdir, summary
+from ._common import add_case_arguments, error_line, outdir, summary
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -48,6 +48,6 @@ def run(args: argparse.Namespace) -> int:
     if not sol.success:
         # non_unique is an answer (several steady states), not a failure to converge.
         what = "found no unique steady state" if sol.status.name == "non_unique" else "did not converge"
-        sys.stderr.write(f"shearband solve: {sol.method} {what}: {sol.message}\n")
+        sys.stderr.write(error_line(f"shearband solve: {sol.method} {what}: {sol.message}"))
         return 1
     return 0
