@@ -10,8 +10,14 @@ In order of preference:
    pieces), with a graded composite kernel rule (:func:`graded_kernel_rule`, which resolves the
    density's layer at s ~ length / r however wide the band). It shares only the model's formulas with
    the solvers: not their variable, rule, truncation or refinement;
-3. otherwise (coupled densities) another registered method run at rtol = 1e-15 (or the
-   tightest it reaches), never the method being measured.
+3. for a coupled density with the flat kernel and no smoothing (a unique local root), the
+   pointwise reference (:func:`pointwise_reference`): phi(r) the bracketed root of
+   phi = phi_ss(A K(r, phi)) at each node of an adaptive composite Gauss-Legendre rule in
+   u = r^(D-1), and A by Brent's method on A Integral K dr = 1. It shares no route with the
+   methods (no Chebyshev nodes, map, truncation or Newton of theirs), only the model's formulas;
+4. otherwise (the other coupled densities, or where 3. does not reach ``POINT_ACCURACY``)
+   another registered method run at rtol = 1e-15 (or the tightest it reaches), never the
+   method being measured.
 
 Every reference is reported on ``N_POINTS`` fixed radii from the wall to where V_ref = 1e-10.
 """
@@ -27,12 +33,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._result import Solution, Status
-from ..model import Model
+from ..model import CoupledDensity, Model
 from ..numerics._output import band_radius
 from ..solvers import METHODS, OutputGrid, make_solver
 
-__all__ = ["N_POINTS", "REFERENCE_ORDER", "Reference", "closed_form", "method_reference",
-           "prescribed_reference", "reference_for"]
+__all__ = ["N_POINTS", "POINT_ACCURACY", "REFERENCE_ORDER", "Reference", "closed_form",
+           "method_reference", "pointwise_applies", "pointwise_reference", "prescribed_reference",
+           "reference_for"]
 
 N_POINTS = 100
 #: The band ends, for the error points, where V_ref falls to this.
@@ -181,6 +188,186 @@ def prescribed_reference(model: Model) -> Reference:
     return Reference(r=r, V=V_unnorm / total_all, A=dm1 / total_all, label=label)
 
 
+#: The pointwise reference (:func:`pointwise_reference`): Gauss-Legendre nodes per panel in u.
+POINT_NODES = 16
+#: A panel is halved while its sum and the sum of its two halves differ by more than this
+#: fraction of the whole integral ...
+POINT_PANEL_TOL = 1e-17
+#: ... up to this many panels (a jump between the branches of a non-unique root never settles).
+POINT_MAX_PANELS = 8000
+#: The reference is used where A (relative) and V change by at most this when every panel is halved.
+POINT_ACCURACY = 1e-13
+#: The rule ends at u = POINT_TAIL / -ln p0_max: beyond it Pi < e^-46 whatever phi, and the rest of
+#: the integral is below 1e-19 of it.
+POINT_TAIL = 46.0
+
+
+def pointwise_applies(model: Model) -> bool:
+    """Whether :func:`pointwise_reference` can solve ``model``: a coupled density with the flat
+    kernel and no smoothing (phi then solves a scalar equation at each r)."""
+    density = model.density
+    return (isinstance(density, CoupledDensity) and model.kernel == "flat"
+            and density.smoothing == 0.0)
+
+
+def _local_root(model: Model, u: np.ndarray, A: float) -> np.ndarray:
+    """phi solving phi = phi_ss(P), P = A u^((D-2)/(D-1)) exp(u ln p0(phi)), at each u > 0.
+
+    (That is P = A r^(D-2) Pi with u = r^(D-1) = N_g, Pi = p0^u: the flat kernel.) Bisection on
+    the bracket [min, max] of phi_inf and phi_inf - delta_phi, where h(phi) = phi - phi_ss(P(phi))
+    is <= 0 at the lower end and >= 0 at the upper one, to adjacent floating-point numbers: with a
+    unique root, its correctly rounded value to an ulp or two, whatever the slope.
+    """
+    density = model.density
+    assert isinstance(density, CoupledDensity)
+    D = model.dimension
+    lo, hi = density.phi_range()
+    pre = A * u ** ((D - 2.0) / (D - 1.0))
+    a, b = np.full(u.shape, lo), np.full(u.shape, hi)
+    width = 2.0 * np.spacing(max(abs(lo), abs(hi)))
+    for _ in range(80):
+        m = 0.5 * (a + b)
+        below = m < density.phi_ss(pre * np.exp(u * model.p0.log_p0(m)))
+        a, b = np.where(below, m, a), np.where(below, b, m)
+        if float(np.max(b - a, initial=0.0)) <= width:
+            break
+    return 0.5 * (a + b)
+
+
+def _panel_rule(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Legendre nodes and weights on the panels [a, b], ``POINT_NODES`` each, shape
+    (panels, nodes)."""
+    from scipy.special import roots_legendre
+
+    x, w = roots_legendre(POINT_NODES)
+    half = 0.5 * (b - a)[:, None]
+    return a[:, None] + half * (1.0 + x), half * w
+
+
+def _panel_sums(model: Model, a: np.ndarray, b: np.ndarray, A: float) -> np.ndarray:
+    """Integral of Pi(u) = exp(u ln p0(phi(u))) over each panel [a, b] (K dr = Pi du / (D-1))."""
+    u, w = _panel_rule(a, b)
+    return np.sum(w * np.exp(u * model.p0.log_p0(_local_root(model, u, A))), axis=1)
+
+
+def _solve_A(model: Model, edges: np.ndarray, guess: float | None = None) -> float | None:
+    """A with A Integral_0^inf K dr = 1 on the panel rule (Brent), or None without a sign change.
+
+    The bracket: A lies between its uniform values -(D-1) ln p0 at the ends of the phi bracket
+    (K lies between theirs), widened 1 %; or guess (1 +- 1e-6) when it brackets the root.
+    """
+    from scipy.optimize import brentq
+
+    dm1 = model.dimension - 1.0
+    u, w = _panel_rule(edges[:-1], edges[1:])
+    ends = [-dm1 * float(model.p0.log_p0(np.float64(p))) for p in model.density.phi_range()]
+
+    def mismatch(A: float) -> float:
+        return A * float(np.sum(w * np.exp(u * model.p0.log_p0(_local_root(model, u, A))))) / dm1 - 1.0
+
+    brackets = [(0.99 * min(ends), 1.01 * max(ends))]
+    if guess is not None:
+        brackets.insert(0, (guess * (1.0 - 1e-6), guess * (1.0 + 1e-6)))
+    for a, b in brackets:
+        f_a, f_b = mismatch(a), mismatch(b)
+        if np.isfinite(f_a) and np.isfinite(f_b) and f_a * f_b <= 0.0:
+            return float(brentq(mismatch, a, b, xtol=1e-18 * b, rtol=8.9e-16, maxiter=200))
+    return None
+
+
+def _adapt(model: Model, edges: np.ndarray, A: float) -> np.ndarray | None:
+    """The panels, halved where a panel's sum and its halves' differ by more than
+    ``POINT_PANEL_TOL`` of the total (None beyond ``POINT_MAX_PANELS``). Only new panels are
+    checked again: A is fixed, so an accepted panel stays accepted."""
+    a, b = edges[:-1], edges[1:]
+    total = float(np.sum(_panel_sums(model, a, b, A)))
+    accepted_a, accepted_b = [], []
+    while a.size:
+        mid = 0.5 * (a + b)
+        whole = _panel_sums(model, a, b, A)
+        halves = _panel_sums(model, a, mid, A) + _panel_sums(model, mid, b, A)
+        # A panel too narrow to halve is accepted as it is.
+        bad = (np.abs(whole - halves) > POINT_PANEL_TOL * total) & (mid > a) & (mid < b)
+        accepted_a.append(a[~bad])
+        accepted_b.append(b[~bad])
+        a, b = np.concatenate([a[bad], mid[bad]]), np.concatenate([mid[bad], b[bad]])
+        if sum(x.size for x in accepted_a) + a.size > POINT_MAX_PANELS:
+            return None
+    return np.union1d(np.concatenate(accepted_a), np.concatenate(accepted_b))
+
+
+def _profile(model: Model, edges: np.ndarray, u_points: np.ndarray,
+             guess: float) -> tuple[float, np.ndarray] | None:
+    """(A, V at u_points) on the panel rule; u_points must be edges of it."""
+    A = _solve_A(model, edges, guess)
+    if A is None:
+        return None
+    pieces = _panel_sums(model, edges[:-1], edges[1:], A)
+    above = np.append(np.cumsum(pieces[::-1])[::-1], 0.0)  # Integral from each edge to the end
+    return A, A * above[np.searchsorted(edges, u_points)] / (model.dimension - 1.0)
+
+
+def pointwise_reference(model: Model) -> Reference | None:
+    """The pointwise reference of a flat-kernel, unsmoothed coupled model (None where it does
+    not reach ``POINT_ACCURACY``, or where the local equation has several roots at its nodes).
+
+    In u = r^(D-1) = N_g (grains; K dr = Pi du / (D-1), no wall singularity for any D > 1):
+
+        phi(u) = phi_ss(A u^((D-2)/(D-1)) Pi(u)),  Pi(u) = exp(u ln p0(phi(u)))  (bisection)
+        A Integral_0^U Pi du / (D-1) = 1   (Brent on A),   V(r) = A Integral_u(r)^U Pi du / (D-1)
+
+    U = ``POINT_TAIL`` / -ln p0_max. The rule: composite Gauss-Legendre, ``POINT_NODES`` per panel,
+    panels graded geometrically toward u = 0 (the wall layer of width ~ rate_scale / A at D > 2,
+    phi there a function of u^(1/(D-1)) A / rate_scale, down to 1e-24 band widths) and uniform
+    beyond, halved adaptively at the solution's A (:func:`_adapt`: a sharp front of phi, near a
+    fold of the local equation, gets panels as narrow as it needs). The estimate: A and V
+    recomputed with every panel halved; the finer result is returned, its tolerance that change.
+    """
+    from ..model._coupled import local_root_count
+
+    if not pointwise_applies(model):
+        raise ValueError("the pointwise reference needs a coupled density, the flat kernel and smoothing 0")
+    dm1 = model.dimension - 1.0
+    lo, hi = model.density.phi_range()
+    log_p0_max = float(np.max(model.p0.log_p0(np.linspace(lo, hi, 257))))
+    u_band = 1.0 / -log_p0_max
+    edges = np.concatenate([[0.0], np.geomspace(1e-24 * u_band, u_band, 41),
+                            np.linspace(u_band, POINT_TAIL * u_band, 91)[1:]])
+    A = _solve_A(model, edges)
+    for _ in range(2):  # adapt at a rough A, then once more at the A of the adapted rule
+        adapted = None if A is None else _adapt(model, edges, A)
+        if adapted is None:
+            return None
+        edges = adapted
+        A = _solve_A(model, edges, A)
+    if A is None:
+        return None
+    u_nodes = _panel_rule(edges[:-1], edges[1:])[0].ravel()
+    if np.any(local_root_count(model, u_nodes[u_nodes > 0.0] ** (1.0 / dm1), A, 0.0) > 1):
+        return None
+    # The error points: from the wall to where V = V_END (log V interpolated between edges).
+    profile = _profile(model, edges, edges, A)
+    if profile is None:
+        return None
+    V_edges = profile[1]
+    k = int(np.argmax(V_edges <= V_END))
+    t = math.log(V_END / V_edges[k - 1]) / math.log(V_edges[k] / V_edges[k - 1])
+    r_end = (edges[k - 1] + t * (edges[k] - edges[k - 1])) ** (1.0 / dm1)
+    r = np.linspace(0.0, r_end, N_POINTS)
+    u_points = r**dm1
+    edges = np.union1d(edges, u_points)
+    coarse = _profile(model, edges, u_points, A)
+    fine = _profile(model, np.union1d(edges, 0.5 * (edges[1:] + edges[:-1])), u_points, A)
+    if coarse is None or fine is None:
+        return None
+    est = max(abs(fine[0] / coarse[0] - 1.0), float(np.max(np.abs(fine[1] - coarse[1]))))
+    if not est <= POINT_ACCURACY:
+        return None
+    return Reference(r=r, V=fine[1], A=fine[0], tolerance=max(est, np.finfo(float).eps),
+                     label=(f"pointwise root + adaptive Gauss-Legendre in u = r^(D-1) "
+                            f"({edges.size - 1} panels; change {est:.1e} when halved)"))
+
+
 def method_reference(model: Model, exclude: Iterable[str] = (), skip: Iterable[str] = ()) -> Reference | None:
     """Another registered method at the tightest tolerance it reaches, or None when none can.
 
@@ -234,4 +421,8 @@ def reference_for(model: Model, method: str | None = None, skip: Iterable[str] =
         return closed_form(model)
     if model.density.prescribed:
         return prescribed_reference(model)
+    if pointwise_applies(model):
+        ref = pointwise_reference(model)
+        if ref is not None:
+            return ref
     return method_reference(model, exclude=() if method is None else (method,), skip=skip)
