@@ -1,6 +1,7 @@
 """scipy_bvp: closed form, agreement with spectral and picard, solve_bvp failure statuses."""
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -103,3 +104,53 @@ def test_wall_time_budget_is_reported(kernel, dimension, rate_scale):
     assert np.isnan(sol.A) and np.all(np.isnan(sol.V))
     with pytest.raises(ValueError, match="max_seconds = 0"):
         METHODS["scipy_bvp"](max_seconds=0.0)
+
+
+def _flat_model(p0_ref, delta_phi, rate_scale, D=2.0):
+    return Model(D, "flat", FreeVolumeP0(p0_ref, 0.6, 0.64), CoupledDensity(0.6, delta_phi, rate_scale, 0.0))
+
+
+#: Three local roots only for r in a window 0.06 grains wide at r = 16.3 (the stability grid).
+NARROW_WINDOW = _flat_model(0.7, 0.08, 0.01)
+
+
+def test_a_narrow_window_of_roots_is_non_unique_after_a_failed_run():
+    """The pilot's radii miss the window, solve_bvp refines its mesh at the jump until it runs
+    out (max_refinements, 47 s at the default budget), and at the accuracy assumed for its
+    unconverged A (1e-2) the window is within the tangency margin: the run ended
+    max_refinements on a cell every other method reports non_unique. It is now checked again
+    at every A of the bracket that holds the A of every steady state."""
+    sol = METHODS["scipy_bvp"](max_seconds=1.0).solve(NARROW_WINDOW, GRID)
+    assert sol.status is Status.non_unique, sol.message
+    assert "3 roots for r in [16.29, 16.35]" in sol.message and "for every A in [" in sol.message
+    assert "scipy_bvp ended max_refinements" in sol.message
+
+
+@pytest.mark.parametrize("rate_scale", [0.012, 1.0])
+def test_a_failed_run_on_a_unique_cell_stays_a_failure(rate_scale):
+    """rate_scale = 0.012 is the narrow-window cell just past the end of its window (one root at
+    every r, counted on 400,000 radii at the pointwise reference's A): the bracketed check must
+    not call it non_unique."""
+    sol = METHODS["scipy_bvp"](max_seconds=1e-3).solve(_flat_model(0.7, 0.08, rate_scale), GRID)
+    assert sol.status is Status.max_refinements, sol.message
+
+
+def test_the_A_bracket_holds_the_steady_states():
+    from shearband.bench._reference import pointwise_reference
+    from shearband.numerics._uniqueness import steady_A_bracket
+
+    # Unique cells: the bracket holds the pointwise reference's A, and is tight where the
+    # fixed-point sweeps converge (a slope near 1 near a fold, D = 1.5, converges slowly).
+    for model, width in [(_flat_model(0.9, 0.05, 0.01), 1e-11), (_flat_model(0.3, 0.05, 1.0, D=3.0), 1e-11),
+                         (_flat_model(0.3, 0.05, 1e-3, D=1.5), 1e-4), (_flat_model(0.7, 0.08, 0.012), 1e-4)]:
+        A_lo, A_hi = steady_A_bracket(model)
+        A = pointwise_reference(model).A
+        assert A_lo <= A <= A_hi and A_hi / A_lo - 1.0 <= width, (A_lo, A, A_hi)
+    # The narrow window: the A of spectral's profile (on one choice of branches, unconverged at
+    # the jump: an estimate of 8e-4) lies inside, and the bracket is narrower than the window's
+    # depth (at a margin of 3e-3 in ln A the counter still sees three roots there).
+    A_lo, A_hi = steady_A_bracket(NARROW_WINDOW)
+    spectral = METHODS["spectral"]().solve(NARROW_WINDOW, GRID)
+    assert A_lo <= spectral.A <= A_hi and math.log(A_hi / A_lo) <= 3e-3, (A_lo, spectral.A, A_hi)
+    for model in (_flat_model(0.7, 0.0, 0.01), dataclasses.replace(NARROW_WINDOW, kernel="hemisphere")):
+        assert steady_A_bracket(model) is None

@@ -307,9 +307,11 @@ def _profile(model: Model, edges: np.ndarray, u_points: np.ndarray,
     return A, A * above[np.searchsorted(edges, u_points)] / (model.dimension - 1.0)
 
 
-def pointwise_reference(model: Model) -> Reference | None:
+def pointwise_reference(model: Model, r: np.ndarray | None = None) -> Reference | None:
     """The pointwise reference of a flat-kernel, unsmoothed coupled model (None where it does
-    not reach ``POINT_ACCURACY``, or where the local equation has several roots at its nodes).
+    not reach ``POINT_ACCURACY``, or where the local equation has several roots at its nodes),
+    V at the radii ``r`` (grain diameters, ascending; default ``N_POINTS`` from the wall to
+    where V = ``V_END``).
 
     In u = r^(D-1) = N_g (grains; K dr = Pi du / (D-1), no wall singularity for any D > 1):
 
@@ -345,16 +347,17 @@ def pointwise_reference(model: Model) -> Reference | None:
     u_nodes = _panel_rule(edges[:-1], edges[1:])[0].ravel()
     if np.any(local_root_count(model, u_nodes[u_nodes > 0.0] ** (1.0 / dm1), A, 0.0) > 1):
         return None
-    # The error points: from the wall to where V = V_END (log V interpolated between edges).
-    profile = _profile(model, edges, edges, A)
-    if profile is None:
-        return None
-    V_edges = profile[1]
-    k = int(np.argmax(V_edges <= V_END))
-    t = math.log(V_END / V_edges[k - 1]) / math.log(V_edges[k] / V_edges[k - 1])
-    r_end = (edges[k - 1] + t * (edges[k] - edges[k - 1])) ** (1.0 / dm1)
-    r = np.linspace(0.0, r_end, N_POINTS)
-    u_points = r**dm1
+    if r is None:
+        # The error points: from the wall to where V = V_END (log V interpolated between edges).
+        profile = _profile(model, edges, edges, A)
+        if profile is None:
+            return None
+        V_edges = profile[1]
+        k = int(np.argmax(V_edges <= V_END))
+        t = math.log(V_END / V_edges[k - 1]) / math.log(V_edges[k] / V_edges[k - 1])
+        r = np.linspace(0.0, (edges[k - 1] + t * (edges[k] - edges[k - 1])) ** (1.0 / dm1), N_POINTS)
+    r = np.asarray(r, dtype=float)
+    u_points = np.minimum(r**dm1, edges[-1])
     edges = np.union1d(edges, u_points)
     coarse = _profile(model, edges, u_points, A)
     fine = _profile(model, np.union1d(edges, 0.5 * (edges[1:] + edges[:-1])), u_points, A)

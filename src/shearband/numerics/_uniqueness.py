@@ -33,8 +33,9 @@ from ..model._coupled import local_root_count
 from ._output import OutputGrid, finish
 from ._radial import TRUNCATION, max_log_p0
 
-__all__ = ["PILOT_NODES", "ROOT_GRID", "UNCONVERGED_ACCURACY", "Pilot", "applies", "check_unique",
-           "early_non_unique", "multiple_root_radii", "non_unique_note", "pilot_solution"]
+__all__ = ["BRACKET_RADII", "PILOT_NODES", "ROOT_GRID", "UNCONVERGED_ACCURACY", "Pilot", "applies",
+           "bracketed_non_unique", "check_unique", "early_non_unique", "multiple_root_radii",
+           "non_unique_note", "pilot_solution", "steady_A_bracket"]
 
 #: Radii of the root count: r = R u^2 on this many u in (0, 1] (clustered at the wall, where
 #: the layer of width rate_scale / A sits), R the truncation bound of every coupled method.
@@ -42,6 +43,16 @@ ROOT_GRID = 257
 #: The relative accuracy assumed for the A of a run that did not converge and has no finite
 #: error estimate (an unconverged A is still close: the methods' A agree to ~0.5% on such cells).
 UNCONVERGED_ACCURACY = 1e-2
+#: Fixed-point sweeps phi <- phi_ss(P(phi)) of the bounds of :func:`steady_A_bracket` (each
+#: sweep tightens them; any number gives valid bounds).
+BOUND_SWEEPS = 150
+#: Gauss-Legendre nodes per panel of its rule in u = r^(D-1), and its uniform panels per band
+#: width 1 / -ln p0_max (beyond 2^-40 band widths of geometric panels at the wall).
+BOUND_NODES, BOUND_PANELS = 8, 8
+#: Radii r = R u^2 (u uniform, R the truncation bound) of :func:`bracketed_non_unique`'s count,
+#: beside the caller's: a window of three roots 0.06 grains wide at r = 16.3 (D = 2, flat,
+#: p0 = 0.7, delta_phi = 0.08, rate_scale = 0.01) falls between the 257 of ``ROOT_GRID``.
+BRACKET_RADII = 8192
 #: Chebyshev nodes of :func:`pilot_A` (its A is good to ~1e-3 on the layered cells: enough).
 PILOT_NODES = 65
 
@@ -161,13 +172,17 @@ def early_non_unique(method: str, model: Model, grid: OutputGrid, started: float
         stats=Stats(evaluations=PILOT_NODES, nodes=PILOT_NODES))
 
 
-def check_unique(solution: Solution, model: Model, r_extra: np.ndarray | None = None) -> Solution:
+def check_unique(solution: Solution, model: Model, r_extra: np.ndarray | None = None,
+                 bracket: bool = False) -> Solution:
     """``solution`` with status ``non_unique`` if the local equation has several roots at its A.
 
     A is taken to be known to the solution's error estimate (a bound on its relative error, for
     a success at most atol + rtol), or to ``UNCONVERGED_ACCURACY`` when that is not finite. A run
     that ended without a finite A (a diverged iteration) is checked at the pilot's A instead.
-    ``r_extra``: the method's own radii, checked besides the fixed grid.
+    ``r_extra``: the method's own radii, checked besides the fixed grid. ``bracket``: a failed run
+    still not shown non-unique is checked again at every A of :func:`steady_A_bracket`
+    (:func:`bracketed_non_unique`, about a second): its A may be off by less than
+    ``UNCONVERGED_ACCURACY`` but a window of several roots narrower than that margin.
     """
     if not applies(model):
         return solution
@@ -177,9 +192,107 @@ def check_unique(solution: Solution, model: Model, r_extra: np.ndarray | None = 
         A, est, at = (math.nan if pilot is None else pilot.A), math.inf, " (at a pilot's A)"
     accuracy = est if math.isfinite(est) else UNCONVERGED_ACCURACY
     note = non_unique_note(model, A, accuracy, r_extra)
+    if note is None and bracket and not solution.success:
+        note, at = bracketed_non_unique(model, r_extra), ""
     if note is None:
         return solution
     was = (f" ({solution.method} converged on one of the profiles)" if solution.success else
            f" ({solution.method} ended {solution.status.name}{at}: {solution.message})")
     return dataclasses.replace(solution, status=Status.non_unique,
                                message=f"{Status.non_unique.value} {note}{was}")
+
+
+def _bound_rule(model: Model, halved: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Composite Gauss-Legendre nodes and weights in u = r^(D-1) on [0, U], U = TRUNCATION /
+    -ln p0_max (Pi < e^-40 beyond, whatever phi), graded geometrically toward u = 0;
+    ``halved``: every panel halved (the rule's error check)."""
+    from scipy.special import roots_legendre
+
+    u_band = 1.0 / -max_log_p0(model)
+    edges = np.concatenate([[0.0], u_band * 2.0 ** np.arange(-40.0, 0.0),
+                            np.linspace(u_band, TRUNCATION * u_band,
+                                        int(TRUNCATION * BOUND_PANELS) + 1)])
+    if halved:
+        edges = np.union1d(edges, 0.5 * (edges[1:] + edges[:-1]))
+    x, w = roots_legendre(BOUND_NODES)
+    half = 0.5 * np.diff(edges)[:, None]
+    return (edges[:-1, None] + half * (1.0 + x)).ravel(), (half * w).ravel()
+
+
+def _bound_integral(model: Model, u: np.ndarray, w: np.ndarray, A: float, start: float) -> float:
+    """Integral_0^U Pi du / (D-1) = Integral K dr with phi after ``BOUND_SWEEPS`` sweeps of
+    phi <- phi_ss(A u^((D-2)/(D-1)) exp(u ln p0(phi))) from phi = ``start`` at every u."""
+    density = model.density
+    assert isinstance(density, CoupledDensity)
+    D = model.dimension
+    pre = A * u ** ((D - 2.0) / (D - 1.0))
+    phi = np.full(u.shape, start)
+    for _ in range(BOUND_SWEEPS):
+        phi = density.phi_ss(pre * np.exp(u * model.p0.log_p0(phi)))
+    return float(w @ np.exp(u * model.p0.log_p0(phi))) / (D - 1.0)
+
+
+def steady_A_bracket(model: Model) -> tuple[float, float] | None:
+    """[A_lo, A_hi] holding the A of every steady state of a flat unsmoothed model, whatever
+    root of the local equation the profile takes at each r (None where the bound does not apply).
+
+    g(phi) = phi_ss(A r^(D-2) exp(r^(D-1) ln p0(phi))) increases with phi and decreases with A
+    where delta_phi > 0 and ln p0 decreases with phi (every root is a fixed point of g). So the
+    sweeps phi_k+1 = g(phi_k) from phi_inf - delta_phi rise toward the loosest root and stay below
+    it, those from phi_inf fall toward the tightest and stay above it, after any number of sweeps:
+    with K decreasing in phi, I_up(A) >= Integral K dr >= I_low(A) for every choice of roots, and
+    A I_up(A), A I_low(A) increase with A. A steady state has A Integral K dr = 1, hence
+    A_lo <= A <= A_hi with A_lo I_up(A_lo) = 1 and A_hi I_low(A_hi) = 1 (Brent). The integrals use
+    a composite rule in u = r^(D-1) (:func:`_bound_rule`); each end is moved out by the change of
+    its value when every panel is halved (beside the rule's own result) and by 1e-12 of it.
+    """
+    from scipy.optimize import brentq
+
+    density = model.density
+    if not (applies(model) and density.delta_phi > 0.0):
+        return None
+    lo, hi = density.phi_range()
+    if not np.all(np.diff(model.p0.log_p0(np.linspace(lo, hi, 257))) < 0.0):
+        return None
+    dm1 = model.dimension - 1.0
+    ends = [-dm1 * float(model.p0.log_p0(np.float64(p))) for p in (lo, hi)]
+    a, b = 0.99 * min(ends), 1.01 * max(ends)
+    out = []
+    for start in (lo, hi):
+        roots = []
+        for halved in (False, True):
+            u, w = _bound_rule(model, halved)
+
+            def mismatch(A: float, u: np.ndarray = u, w: np.ndarray = w, start: float = start) -> float:
+                return A * _bound_integral(model, u, w, A, start) - 1.0
+
+            if not mismatch(a) <= 0.0 <= mismatch(b):
+                return None
+            roots.append(brentq(mismatch, a, b, xtol=1e-14 * b, rtol=1e-13))
+        # The rule's change, plus Brent's rtol and the round-off of the sums (1e-12 relative).
+        slack = abs(roots[1] - roots[0]) + 1e-12 * max(roots)
+        out.append(min(roots) - slack if start == lo else max(roots) + slack)
+    return out[0], out[1]
+
+
+def bracketed_non_unique(model: Model, r_extra: np.ndarray | None = None) -> str | None:
+    """Where the local equation has several roots for every A of :func:`steady_A_bracket`, as
+    :func:`non_unique_note`'s sentence (None: not shown, or the check does not apply).
+
+    For a method whose A is not converged: with A in [A_lo, A_hi], the root count at
+    A_c = sqrt(A_lo A_hi) with the margin ln(A_hi / A_lo) / 2 (G shifts by ln A) finds several
+    roots only where they exist for every A of the bracket, so for every steady state: never on
+    a unique one. Radii: ``BRACKET_RADII`` beside ``ROOT_GRID`` and ``r_extra``.
+    """
+    bracket = steady_A_bracket(model)
+    if bracket is None:
+        return None
+    A_lo, A_hi = bracket
+    R = (TRUNCATION / -max_log_p0(model)) ** (1.0 / (model.dimension - 1.0))
+    dense = R * np.linspace(0.0, 1.0, BRACKET_RADII + 1)[1:] ** 2
+    extra = dense if r_extra is None else np.concatenate([dense, np.asarray(r_extra, dtype=float)])
+    note = non_unique_note(model, math.sqrt(A_lo * A_hi), 0.5 * math.log(A_hi / A_lo), extra)
+    # note ends "(A = ...)."; the bracket goes inside its parenthesis.
+    return None if note is None else (
+        f"{note[:-2]}; so for every A in [{A_lo:.6g}, {A_hi:.6g}], which holds the A of every "
+        "steady state).")

@@ -62,7 +62,12 @@ class ScipyBVP(AbstractSolver):
     solve's error, is the error estimate. solve_bvp's status and message are reported: 1 (mesh
     nodes exhausted) as ``max_refinements``, 2 and 3 (singular Jacobian, boundary residual) as
     ``solver_failed``; an outer loop that does not settle as ``max_iterations`` or
-    ``diverged``. Order 4 in the mesh width. Expected to be slow
+    ``diverged``. Flat kernel, smoothing 0: a run that ends in any failure is checked once more
+    for several local roots at every A of a bracket that holds the A of every steady state
+    (``check_unique(..., bracket=True)``, about a second): its unconverged A is known only to
+    ~1e-2, and a window of three roots 0.06 grains wide (D = 2, p0 = 0.7, delta_phi = 0.08,
+    rate_scale = 0.01) vanishes within that margin; the bracket's width there is 1.2e-3 in ln A.
+    Order 4 in the mesh width. Expected to be slow
     at tight tolerances (thousands of mesh nodes) and limited to D >= 2 (P is singular at the
     wall for D < 2).
 
@@ -380,7 +385,7 @@ class ScipyBVP(AbstractSolver):
             stats=Stats(evaluations=int(x.size * outer * len(s)), nodes=int(x.size),
                         iterations=outer, residual=float(np.max(sol.rms_residuals))),
             started=start,
-        ), model, x)
+        ), model, x, bracket=True)
 
     def _stopped(self, model: Model, grid: OutputGrid, note: str, outer: int, R: float,
                  start: float) -> Solution:
@@ -389,11 +394,11 @@ class ScipyBVP(AbstractSolver):
             return np.full(np.shape(r), np.nan)
 
         D = model.dimension
-        return finish(
+        return check_unique(finish(
             method=self.name, grid=grid, velocity=nan, rate=nan, phi=nan, log_p0=model.p0.log_p0,
             A=np.nan, r_scale=R / 40.0 ** (1.0 / (D - 1.0)), status=Status.max_refinements,
             message=f"{Status.max_refinements.value} {note}", error_estimate=np.inf,
-            stats=Stats(iterations=outer), started=start)
+            stats=Stats(iterations=outer), started=start), model, bracket=True)
 
 
 class _OverBudget(Exception):
