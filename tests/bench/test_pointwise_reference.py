@@ -15,7 +15,7 @@ import pytest
 
 from shearband.bench import reference_for
 from shearband.bench._reference import POINT_ACCURACY, closed_form, pointwise_reference
-from shearband.bench._stability import cell_models, run_cell, Grid
+from shearband.bench._stability import Grid, cell_models, run_cell
 from shearband.model import CoupledDensity, FreeVolumeP0, Model
 
 DATA = json.loads((Path(__file__).parents[1] / "data" / "pointwise_reference.json").read_text())
@@ -83,6 +83,6 @@ def test_the_d15_cell_no_method_could_check_is_correct(method):
     ref = reference_for(model, method)
     assert ref.label.startswith("pointwise root")
     assert abs(ref.A / float(DATA["d1.5_p0.3_dphi0.05_rate1e-3"]["A"]) - 1.0) <= POINT_ACCURACY
-    cls, status, error, estimate, tol, reason = run_cell(method, model, ref)
+    cls, status, error, _, tol, reason = run_cell(method, model, ref)
     assert (cls, status) == ("correct", "success"), reason
     assert error <= tol

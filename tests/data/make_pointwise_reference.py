@@ -74,7 +74,8 @@ def cell_reference(D, law, phi_inf, delta_phi, rate_scale, breaks, radii):
 
     errors = []
 
-    def integral(A, start=mp.mpf(0)):
+    def integral(A, start=0):
+        start = mp.mpf(start)
         tail = [start] + [p for p in pts if p > start]
         value, error = mp.quad(lambda u: integrand(u, A), tail, error=True)
         errors.append(error / value)
