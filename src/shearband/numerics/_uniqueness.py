@@ -10,6 +10,10 @@ changes A only slightly and the roots persist, so another solution exists: ``Sta
 whatever the method itself concluded (it is an answer, not a failure, and neither ``success`` nor
 ``max_refinements``).
 
+A run that did not converge knows its A only roughly; :func:`bracketed_non_unique` instead counts
+the roots for every A of a bracket that holds the A of every steady state (:func:`steady_A_bracket`,
+monotone bounds), so it needs no accuracy of the run's A at all.
+
 Nonlocal kernels (hemisphere, uniform) with smoothing = 0 are not flagged, on purpose: w(s) has no
 atom at s = 1, so K(r) depends on phi over [0, r) only, and for a given A the equation
 phi(r) = phi_ss(A K[phi](r)) is a Volterra equation of the second kind, marched from the wall to a
@@ -181,8 +185,8 @@ def check_unique(solution: Solution, model: Model, r_extra: np.ndarray | None = 
     that ended without a finite A (a diverged iteration) is checked at the pilot's A instead.
     ``r_extra``: the method's own radii, checked besides the fixed grid. ``bracket``: a failed run
     still not shown non-unique is checked again at every A of :func:`steady_A_bracket`
-    (:func:`bracketed_non_unique`, about a second): its A may be off by less than
-    ``UNCONVERGED_ACCURACY`` but a window of several roots narrower than that margin.
+    (:func:`bracketed_non_unique`, ~0.15 s CPU): its A is taken to be known only to
+    ``UNCONVERGED_ACCURACY``, and a window of several roots can vanish within that margin.
     """
     if not applies(model):
         return solution

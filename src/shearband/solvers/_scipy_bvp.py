@@ -64,7 +64,7 @@ class ScipyBVP(AbstractSolver):
     ``solver_failed``; an outer loop that does not settle as ``max_iterations`` or
     ``diverged``. Flat kernel, smoothing 0: a run that ends in any failure is checked once more
     for several local roots at every A of a bracket that holds the A of every steady state
-    (``check_unique(..., bracket=True)``, about a second): its unconverged A is known only to
+    (``check_unique(..., bracket=True)``, ~0.15 s CPU): its unconverged A is known only to
     ~1e-2, and a window of three roots 0.06 grains wide (D = 2, p0 = 0.7, delta_phi = 0.08,
     rate_scale = 0.01) vanishes within that margin; the bracket's width there is 1.2e-3 in ln A.
     Order 4 in the mesh width. Expected to be slow
