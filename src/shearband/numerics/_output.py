@@ -137,13 +137,13 @@ def assemble(
     """The :class:`Solution` of profiles already evaluated at the output points ``r`` (the part
     of :func:`finish` after the evaluations, for a solver that evaluates them together): a
     success with a non-finite V, A or r_half becomes ``nonfinite``; the wall time runs from
-    ``started`` to now. ``owned``: V, P, phi and p0 are this solve's own fresh arrays, which
-    the Solution then keeps (made read-only) instead of copying."""
+    ``started`` to now. ``owned``: r, V, P, phi and p0 are this solve's own fresh arrays,
+    which the Solution then keeps (made read-only) instead of copying."""
     if status is Status.success and not (np.isfinite(V).all() and math.isfinite(A)
                                          and math.isfinite(r_half)):
         status, message = Status.nonfinite, Status.nonfinite.value
     if owned:
-        for fresh in (V, P, phi, p0):
+        for fresh in (r, V, P, phi, p0):
             if fresh.base is None:
                 fresh.setflags(write=False)
     # Built directly: dataclasses.replace costs more than the rest of a fast solve's assembly.

@@ -176,9 +176,11 @@ class Quadrature(AbstractSolver):
                 return _rate(A0, D, model.log_pi(r, n_s), r)
 
         code, err = int(ref.code[0]), float(ref.err[0])
-        r_scale = float(T[0] ** q) / TRUNCATION ** (1.0 / (D - 1.0))
         check_interrupt()
-        r = grid.points(velocity, r_scale)
+        if grid.r is not None:  # fresh and owned: the Solution keeps it (read-only) uncopied
+            r = np.array(grid.r, dtype=float)
+        else:
+            r = grid.points(velocity, float(T[0] ** q) / TRUNCATION ** (1.0 / (D - 1.0)))
         # Far radii (r = 1e200) overflow intermediate powers such as r^2 to inf, whose limits
         # (phi = phi_inf, V = P = 0) are the right values (see finish).
         with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
@@ -693,7 +695,7 @@ def _velocity(model: Model, q: float, a: float, T: np.ndarray, A: np.ndarray, V:
     """
     tr = r ** (1.0 / q) if q != 1.0 else r  # q >= 1: no overflow
     if len(T) == 1:
-        values, which = T, np.zeros(1, dtype=np.intp)
+        values = which = T
     else:
         values, which = np.unique(T, return_inverse=True)
     x = np.minimum(2.0 * tr[None, :] / values[:, None] - 1.0, 1.0)
@@ -704,11 +706,17 @@ def _velocity(model: Model, q: float, a: float, T: np.ndarray, A: np.ndarray, V:
         for j in range(len(values)):
             rows = np.nonzero(which == j)[0]
             out[rows] = _interpolate(V[rows], x[j:j + 1], shared=True)
+    # Beyond T the interpolant gives V(T) (x clipped to 1), about e^-40 < 1e-3: where no V is
+    # below 1e-3, neither the tail integral nor the asymptote is needed.
+    low = out < _TAIL_V
+    if not low.any():
+        return out
     outside = tr[None, :] > T[:, None]
-    tail = ~outside & (out < _TAIL_V)
+    tail = ~outside & low
     if tail.any():
         i, k = np.nonzero(tail)
-        out[i, k] = _tail_velocity(model, q, a, n_kernel, T, A, V, i, x[which[i], k])
+        out[i, k] = _tail_velocity(model, q, a, n_kernel, T, A, V, i,
+                                   x[which[i] if len(T) > 1 else 0, k])
     if outside.any():
         with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
             lp = model.log_pi(np.where(outside, r, 0.0), n_kernel)
@@ -851,14 +859,14 @@ def _radii(T: np.ndarray, A: np.ndarray, V: np.ndarray, g: np.ndarray) -> np.nda
     """
     b, n = V.shape
     nodes, lo_n, hi_n, width_n = _brackets(n)
-    k = np.maximum((V[:, None, :] <= _LEVEL_COLUMN).argmax(axis=2), 1) - 1  # (b, 2): bracket
-    start, flat = k + _row_starts(b, n), V.reshape(-1)  # the brackets' low ends in V, flat
-    v_lo, v_hi, lo, hi = flat[start], flat[start + 1], lo_n[k], hi_n[k]
-    x = np.minimum(np.maximum(lo + (v_lo - _LEVELS_ARRAY) * width_n[k] / (v_lo - v_hi), lo), hi)
     # (b, 2, 1) iterates against (b, 2, n) values of V - level and (b, 1, n) of -dV/dx: the
-    # Newton step is the ratio of two row-by-row dot products with the same terms.
-    x, lo, hi = x[:, :, None], lo[:, :, None], hi[:, :, None]
+    # Newton step is the ratio of two row-by-row dot products with the same terms. The
+    # brackets k (b, 2, 1) and their ends come in that shape, from V - level itself.
     shifted = V[:, None, :] - _LEVEL_COLUMN
+    k = np.maximum((shifted <= 0.0).argmax(axis=2, keepdims=True), 1) - 1
+    start, flat = k + _row_starts(b, n), shifted.reshape(-1)  # the brackets' low ends, flat
+    f_lo, f_hi, lo, hi = flat[start], flat[start + 1], lo_n[k], hi_n[k]
+    x = np.minimum(np.maximum(lo + f_lo * width_n[k] / (f_lo - f_hi), lo), hi)
     slope = (g * (0.5 * A * T)[:, None])[:, None, :]
     weights = barycentric_weights(n)
     running = None
@@ -893,8 +901,8 @@ def _brackets(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
 
 @functools.lru_cache(maxsize=64)
 def _row_starts(b: int, n: int) -> np.ndarray:
-    """(b, 1): the flat index of each row's first element in a C-ordered (b, n) array."""
-    return _frozen(n * np.arange(b)[:, None])
+    """(b, 2, 1): the flat index of each row's first element in a C-ordered (b, 2, n) array."""
+    return _frozen(n * np.arange(2 * b).reshape(b, 2, 1))
 
 
 def _rate(A: float, D: float, log_pi: np.ndarray, r: np.ndarray) -> np.ndarray:
