@@ -161,7 +161,8 @@ class Quadrature(AbstractSolver):
         T, A = ref.T, ref.A
         A0 = float(A[0])
         if math.isfinite(A0):
-            r_half, r_1e = (_radii(T, A, V, g)[0] ** q).tolist()
+            radii = _radii(T, A, V, g)[0]  # in t; r = t^q (t^1 = t exactly: no power)
+            r_half, r_1e = (radii ** q if q != 1.0 else radii).tolist()
         else:
             r_half = r_1e = math.nan
         D = model.dimension
