@@ -491,7 +491,8 @@ def _scan(model: Model, q: float, a: float, n_kernel: int, phi_ranges: np.ndarra
     wide = band_too_wide(model.dimension, float(np.maximum.reduce(log_p0)))
     if wide is not None:
         raise ValueError(f"quadrature: {wide}")
-    bound = (TRUNCATION / -log_p0) ** (1.0 / a)
+    # -c / x rather than c / -x: the same number (division is sign-symmetric), one call fewer.
+    bound = (-TRUNCATION / log_p0) ** (1.0 / a)
     r_p = model.density.feature_radii()
     B, m = len(bound), r_p.shape[1]
     if constant_log_p0(model):
@@ -509,7 +510,7 @@ def _scan(model: Model, q: float, a: float, n_kernel: int, phi_ranges: np.ndarra
             far = model.p0.log_p0(model.density.phi_inf)  # a number, or (B, 1, 1) in a stack
             # On a (1, 1) or (B, 1) array, as in every stack (a power of a numpy scalar may
             # round differently from the same power in an array's vectorised loop).
-            t = (TRUNCATION / -np.asarray(far).reshape(-1, 1)) ** (1.0 / a)
+            t = (-TRUNCATION / np.reshape(far, (-1, 1))) ** (1.0 / a)
         else:
             t = bound[:, None] * _scan_points()
         k = t.shape[1]
@@ -520,7 +521,7 @@ def _scan(model: Model, q: float, a: float, n_kernel: int, phi_ranges: np.ndarra
         if falls is not None:
             # Where ln p0(phi(r)) rises instead, T_b is reached at infinity: T = T_b.
             T = np.where(falls, np.minimum(
-                t[:, 0] * ((TRUNCATION + 4.0) / -log_pi[:, 0]) ** (1.0 / a), bound), bound)
+                t[:, 0] * (-(TRUNCATION + 4.0) / log_pi[:, 0]) ** (1.0 / a), bound), bound)
         else:
             # ln Pi scanned on 64 points of [0, T_b]: T one scan step past the last point with
             # ln Pi > -(TRUNCATION + 4) (4 is a margin for the scan's coarse kernel rule).
