@@ -683,6 +683,10 @@ def _interpolation_matrix(n: int, x: np.ndarray) -> np.ndarray:
 _TAIL_V = 1e-3
 #: Gauss-Legendre points per panel of :func:`_tail_velocity`.
 _PANEL_POINTS = 8
+#: Beyond a scene's last tail point, :func:`_tail_velocity` sums panels this many at a time
+#: under one rule of this many points.
+_GROUP = 4
+_GROUP_POINTS = 16
 
 
 def _velocity(model: Model, q: float, a: float, T: np.ndarray, A: np.ndarray, V: np.ndarray,
@@ -747,6 +751,12 @@ def _tail_velocity(model: Model, q: float, a: float, n_kernel: int, T: np.ndarra
     values of the panel holding x. Only the panels from each scene's first such panel to T are
     evaluated (the same set whatever the batch); the tail beyond T is
     V(T) = A g(T) T / (a |ln Pi(T)|) from the nodes.
+
+    Beyond a scene's last point (from e_J, J its largest j) only the panels' sum enters V, so
+    there they are taken :data:`_GROUP` at a time under one :data:`_GROUP_POINTS`-point rule
+    (half the evaluations): ln Pi changes by at most ~2 per panel (1.8 measured on the 10^5
+    sweep of cases/sweeps/prescribed_3d_1e5.toml), and the 16-point rule integrates
+    exp(c x) on [-1, 1] to a relative 1e-22 for c = 6 (a change of 12 across the group).
     """
     n = V.shape[1]
     edges = cc_nodes(n)[::max(1, (n - 1) // (_FIRST_NODES - 1))]
@@ -755,12 +765,21 @@ def _tail_velocity(model: Model, q: float, a: float, n_kernel: int, T: np.ndarra
     interpolated = n_kernel > 1
     first = np.full(len(T), m)
     np.minimum.at(first, rows, j - 1 if interpolated else j)
+    last = np.zeros(len(T), dtype=np.intp)  # J: fine panels [first, J), groups from J on
+    np.maximum.at(last, rows, j)
     scenes = np.nonzero(first < m)[0]
-    counts = m - first[scenes]
+    counts = last[scenes] - first[scenes]
     offsets = counts.cumsum() - counts
     p_rows = scenes.repeat(counts)
     p_cols = np.arange(counts.sum()) - (offsets - first[scenes]).repeat(counts)
+    groups = (m - last[scenes] + (_GROUP - 1)) // _GROUP
+    g_rows = scenes.repeat(groups)
+    g_cols = _GROUP * (np.arange(groups.sum()) - (groups.cumsum() - groups).repeat(groups))
+    g_cols += last[scenes].repeat(groups)
     lo, hi = edges[j - 1], edges[j]
+    _, grouped = _gauss_blocks(model, q, a, n_kernel, T, g_rows, edges[g_cols],
+                               edges[np.minimum(g_cols + _GROUP, m)], keep_log_pi=False,
+                               points=_GROUP_POINTS)
     if interpolated:
         log_pi, pieces = _gauss_blocks(model, q, a, n_kernel, T, p_rows, edges[p_cols],
                                        edges[p_cols + 1])
@@ -776,6 +795,7 @@ def _tail_velocity(model: Model, q: float, a: float, n_kernel: int, T: np.ndarra
         pieces, tail = pieces[:len(p_rows)], pieces[len(p_rows):]
     panels = np.zeros((len(T), m + 1))
     panels[p_rows, p_cols] = pieces
+    panels[g_rows, g_cols] = grouped  # at each group's first panel: the sums from j <= J agree
     # Sums from the far end inward (each scene's own panels only: its numbers do not depend on
     # its batch); column m holds the tail beyond T.
     panels[:, -1] = V[:, -1] / A
@@ -816,26 +836,27 @@ _GAUSS_BLOCK = 2048
 
 
 def _gauss_blocks(model: Model, q: float, a: float, n_kernel: int, T: np.ndarray,
-                  rows: np.ndarray, lo: np.ndarray, hi: np.ndarray, keep_log_pi: bool = True
-                  ) -> tuple[np.ndarray | None, np.ndarray]:
+                  rows: np.ndarray, lo: np.ndarray, hi: np.ndarray, keep_log_pi: bool = True,
+                  points: int = _PANEL_POINTS) -> tuple[np.ndarray | None, np.ndarray]:
     """:func:`_gauss` on the panels in blocks of :data:`_GAUSS_BLOCK` (the same numbers: every
     panel is computed on its own, elementwise and by its own dot product). ln Pi at the rule's
     points is gathered only when ``keep_log_pi`` (else None)."""
     if len(rows) <= _GAUSS_BLOCK:
-        log_pi, pieces = _gauss(model, q, a, n_kernel, T, rows, lo, hi)
+        log_pi, pieces = _gauss(model, q, a, n_kernel, T, rows, lo, hi, points)
         return (log_pi if keep_log_pi else None), pieces
     parts = [_gauss(model, q, a, n_kernel, T, rows[i:i + _GAUSS_BLOCK], lo[i:i + _GAUSS_BLOCK],
-                    hi[i:i + _GAUSS_BLOCK]) for i in range(0, len(rows), _GAUSS_BLOCK)]
+                    hi[i:i + _GAUSS_BLOCK], points) for i in range(0, len(rows), _GAUSS_BLOCK)]
     log_pi = np.concatenate([p[0] for p in parts]) if keep_log_pi else None
     return log_pi, np.concatenate([p[1] for p in parts])
 
 
 def _gauss(model: Model, q: float, a: float, n_kernel: int, T: np.ndarray, rows: np.ndarray,
-           lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(ln Pi at the rule's points (P, 8), Integral g dt (P,)), t = T (1 + x) / 2, from x = lo
-    to hi (P,) for the scenes ``rows`` of the stack ``model``, by Gauss-Legendre on the model's
-    own g (see :func:`_tail_velocity`)."""
-    xg, wg = gauss_legendre(_PANEL_POINTS)
+           lo: np.ndarray, hi: np.ndarray, points: int = _PANEL_POINTS
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """(ln Pi at the rule's points (P, ``points``), Integral g dt (P,)), t = T (1 + x) / 2, from
+    x = lo to hi (P,) for the scenes ``rows`` of the stack ``model``, by Gauss-Legendre of
+    ``points`` points on the model's own g (see :func:`_tail_velocity`)."""
+    xg, wg = gauss_legendre(points)
     half = 0.5 * (hi - lo)
     half_T = 0.5 * T[rows]
     t = half_T[:, None] * (1.0 + ((0.5 * (hi + lo))[:, None] + half[:, None] * xg))
