@@ -754,9 +754,12 @@ def _tail_velocity(model: Model, q: float, a: float, n_kernel: int, T: np.ndarra
 
     Beyond a scene's last point (from e_J, J its largest j) only the panels' sum enters V, so
     there they are taken :data:`_GROUP` at a time under one :data:`_GROUP_POINTS`-point rule
-    (half the evaluations): ln Pi changes by at most ~2 per panel (1.8 measured on the 10^5
-    sweep of cases/sweeps/prescribed_3d_1e5.toml), and the 16-point rule integrates
-    exp(c x) on [-1, 1] to a relative 1e-22 for c = 6 (a change of 12 across the group).
+    (half the evaluations). The 16-point rule integrates exp(c x) on [-1, 1] to 2e-15 relative
+    (the round-off of its float64 nodes and weights) for every c <= 10, a change of ln Pi by 20
+    across the group; measured with mpmath. The largest change over four consecutive panels
+    found on 336 scenes (D 1.01-4, the three kernels, p0_ref 0.3-0.999, wall layers of 0.5-30
+    grains, dilated and compacted): 11.4 (D = 1.2, uniform kernel, p0_ref = 0.3); on the 10^5
+    points of cases/sweeps/prescribed_3d_1e5.toml one panel changes ln Pi by at most 1.8.
     """
     n = V.shape[1]
     edges = cc_nodes(n)[::max(1, (n - 1) // (_FIRST_NODES - 1))]
