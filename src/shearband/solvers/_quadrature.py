@@ -780,9 +780,6 @@ def _tail_velocity(model: Model, q: float, a: float, n_kernel: int, T: np.ndarra
     g_cols = _GROUP * (np.arange(groups.sum()) - (groups.cumsum() - groups).repeat(groups))
     g_cols += last[scenes].repeat(groups)
     lo, hi = edges[j - 1], edges[j]
-    _, grouped = _gauss_blocks(model, q, a, n_kernel, T, g_rows, edges[g_cols],
-                               edges[np.minimum(g_cols + _GROUP, m)], keep_log_pi=False,
-                               points=_GROUP_POINTS)
     if interpolated:
         log_pi, pieces = _gauss_blocks(model, q, a, n_kernel, T, p_rows, edges[p_cols],
                                        edges[p_cols + 1])
@@ -798,7 +795,10 @@ def _tail_velocity(model: Model, q: float, a: float, n_kernel: int, T: np.ndarra
         pieces, tail = pieces[:len(p_rows)], pieces[len(p_rows):]
     panels = np.zeros((len(T), m + 1))
     panels[p_rows, p_cols] = pieces
-    panels[g_rows, g_cols] = grouped  # at each group's first panel: the sums from j <= J agree
+    if len(g_rows):  # at each group's first panel: the sums from every j <= J agree
+        panels[g_rows, g_cols] = _gauss_blocks(
+            model, q, a, n_kernel, T, g_rows, edges[g_cols], edges[np.minimum(g_cols + _GROUP, m)],
+            keep_log_pi=False, points=_GROUP_POINTS)[1]
     # Sums from the far end inward (each scene's own panels only: its numbers do not depend on
     # its batch); column m holds the tail beyond T.
     panels[:, -1] = V[:, -1] / A
