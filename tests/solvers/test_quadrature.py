@@ -241,28 +241,30 @@ def test_tail_to_relative_accuracy(D, p0):
 def test_grouped_far_panels_match_single_panels(D, kernel, p0, density, monkeypatch):
     """Beyond the last tail point the panels are summed four at a time under a 16-point rule;
     with one panel per 8-point rule (the former sums, checked against mpmath and QUADPACK by
-    the tests above) V agrees to 1e-13 relative wherever V >= 1e-12."""
+    the tests above) V agrees to 1e-13 relative wherever V >= 1e-12. The reference comes from
+    the same solve with one more radius near the band's end, which leaves no panel beyond it to
+    group (every V depends only on the panels from its own on)."""
     from shearband.solvers import _quadrature
 
     model = Model(D, kernel, FreeVolumeP0(p0, 0.6, 0.64), density)
     solver = Quadrature(rtol=1e-10)
     q, a = _quadrature.radial_power(D)
+    T = _quadrature.truncation_radius(model, q, a, 1)
     # Up to 0.8 of the band's end in t (r = t^q): groups of panels lie beyond the last radius.
-    r = (np.linspace(0.02, 0.8, 60) * _quadrature.truncation_radius(model, q, a, 1)) ** q
+    r = (np.linspace(0.02, 0.8, 60) * T) ** q
     groups = []
     gauss = _quadrature._gauss
 
     def counted(*args, gauss=gauss, groups=groups):
-        if args[8] == _quadrature._GROUP_POINTS:
-            groups.append(len(args[5]))
+        groups.append(int(np.count_nonzero(args[8])))
         return gauss(*args)
 
     monkeypatch.setattr(_quadrature, "_gauss", counted)
     grouped = solver.solve(model, OutputGrid(r=tuple(r))).V
-    assert sum(groups) >= 3  # the grouped rule was used
-    monkeypatch.setattr(_quadrature, "_GROUP", 1)
-    monkeypatch.setattr(_quadrature, "_GROUP_POINTS", _quadrature._PANEL_POINTS)
-    single = solver.solve(model, OutputGrid(r=tuple(r))).V
+    assert sum(groups) >= 6  # the grouped rule was used (two rows a group)
+    groups.clear()
+    single = solver.solve(model, OutputGrid(r=(*r, (0.9999 * T) ** q))).V[:-1]
+    assert sum(groups) == 0
     check = single >= 1e-12
     assert check.sum() >= 20 and np.any(single[check] < 1e-5)
     assert np.max(np.abs(grouped[check] / single[check] - 1.0)) / 1e-13 <= 1.0

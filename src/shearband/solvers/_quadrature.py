@@ -684,9 +684,18 @@ _TAIL_V = 1e-3
 #: Gauss-Legendre points per panel of :func:`_tail_velocity`.
 _PANEL_POINTS = 8
 #: Beyond a scene's last tail point, :func:`_tail_velocity` sums panels this many at a time
-#: under one rule of this many points.
+#: under one rule of twice :data:`_PANEL_POINTS` points.
 _GROUP = 4
-_GROUP_POINTS = 16
+
+
+@functools.cache
+def _rules() -> tuple[np.ndarray, np.ndarray]:
+    """(nodes, weights), each (3, 8): the 8-point Gauss-Legendre rule, then the first and
+    the second half of the 16-point rule (a rule of twice the points in two rows of 8)."""
+    x8, w8 = gauss_legendre(_PANEL_POINTS)
+    x16, w16 = gauss_legendre(2 * _PANEL_POINTS)
+    h = _PANEL_POINTS
+    return (_frozen(np.stack([x8, x16[:h], x16[h:]])), _frozen(np.stack([w8, w16[:h], w16[h:]])))
 
 
 def _velocity(model: Model, q: float, a: float, T: np.ndarray, A: np.ndarray, V: np.ndarray,
@@ -753,8 +762,8 @@ def _tail_velocity(model: Model, q: float, a: float, n_kernel: int, T: np.ndarra
     V(T) = A g(T) T / (a |ln Pi(T)|) from the nodes.
 
     Beyond a scene's last point (from e_J, J its largest j) only the panels' sum enters V, so
-    there they are taken :data:`_GROUP` at a time under one :data:`_GROUP_POINTS`-point rule
-    (half the evaluations). The 16-point rule integrates exp(c x) on [-1, 1] to 2e-15 relative
+    there they are taken :data:`_GROUP` at a time under one 16-point rule (half the
+    evaluations). The 16-point rule integrates exp(c x) on [-1, 1] to 2e-15 relative
     (the round-off of its float64 nodes and weights) for every c <= 10, a change of ln Pi by 20
     across the group; measured with mpmath. The largest change over four consecutive panels
     found on 336 scenes (D 1.01-4, the three kernels, p0_ref 0.3-0.999, wall layers of 0.5-30
@@ -779,26 +788,35 @@ def _tail_velocity(model: Model, q: float, a: float, n_kernel: int, T: np.ndarra
     g_rows = scenes.repeat(groups)
     g_cols = _GROUP * (np.arange(groups.sum()) - (groups.cumsum() - groups).repeat(groups))
     g_cols += last[scenes].repeat(groups)
+    g_lo, g_hi = edges[g_cols], edges[np.minimum(g_cols + _GROUP, m)]
+    # One Gauss-Legendre evaluation for everything: the panels, each group as two rows (the
+    # two halves of its 16-point rule, :func:`_rules`), and with the flat kernel the pieces
+    # from each x; the panels come first (the interpolated pieces index them).
+    g = len(g_rows)
+    ends = [edges[p_cols], g_lo, g_lo], [edges[p_cols + 1], g_hi, g_hi]
+    parts = [p_rows, g_rows, g_rows]
+    if not interpolated:
+        parts.append(rows)
+        ends[0].append(x)
+        ends[1].append(edges[j])
+    rule = np.zeros(sum(map(len, parts)), dtype=np.intp)
+    rule[len(p_rows):len(p_rows) + g], rule[len(p_rows) + g:len(p_rows) + 2 * g] = 1, 2
+    log_pi, pieces = _gauss_blocks(model, q, a, n_kernel, T, np.concatenate(parts),
+                                   np.concatenate(ends[0]), np.concatenate(ends[1]),
+                                   keep_log_pi=interpolated, rule=rule)
     lo, hi = edges[j - 1], edges[j]
     if interpolated:
-        log_pi, pieces = _gauss_blocks(model, q, a, n_kernel, T, p_rows, edges[p_cols],
-                                       edges[p_cols + 1])
         own = np.zeros(len(T), dtype=np.intp)
         own[scenes] = offsets
         tail = _interpolated_piece(log_pi[own[rows] + (j - 1) - first[rows]], q, a, T[rows],
                                    lo, hi, x)
     else:
-        # One Gauss-Legendre evaluation for the panels and the pieces from each x.
-        _, pieces = _gauss_blocks(model, q, a, n_kernel, T, np.concatenate([p_rows, rows]),
-                                  np.concatenate([edges[p_cols], x]),
-                                  np.concatenate([edges[p_cols + 1], hi]), keep_log_pi=False)
-        pieces, tail = pieces[:len(p_rows)], pieces[len(p_rows):]
+        tail = pieces[len(p_rows) + 2 * g:]
     panels = np.zeros((len(T), m + 1))
-    panels[p_rows, p_cols] = pieces
-    if len(g_rows):  # at each group's first panel: the sums from every j <= J agree
-        panels[g_rows, g_cols] = _gauss_blocks(
-            model, q, a, n_kernel, T, g_rows, edges[g_cols], edges[np.minimum(g_cols + _GROUP, m)],
-            keep_log_pi=False, points=_GROUP_POINTS)[1]
+    panels[p_rows, p_cols] = pieces[:len(p_rows)]
+    # At each group's first panel: the sums from every j <= J agree.
+    panels[g_rows, g_cols] = pieces[len(p_rows):len(p_rows) + g] + pieces[len(p_rows) + g:
+                                                                          len(p_rows) + 2 * g]
     # Sums from the far end inward (each scene's own panels only: its numbers do not depend on
     # its batch); column m holds the tail beyond T.
     panels[:, -1] = V[:, -1] / A
@@ -840,26 +858,33 @@ _GAUSS_BLOCK = 2048
 
 def _gauss_blocks(model: Model, q: float, a: float, n_kernel: int, T: np.ndarray,
                   rows: np.ndarray, lo: np.ndarray, hi: np.ndarray, keep_log_pi: bool = True,
-                  points: int = _PANEL_POINTS) -> tuple[np.ndarray | None, np.ndarray]:
+                  rule: np.ndarray | None = None) -> tuple[np.ndarray | None, np.ndarray]:
     """:func:`_gauss` on the panels in blocks of :data:`_GAUSS_BLOCK` (the same numbers: every
     panel is computed on its own, elementwise and by its own dot product). ln Pi at the rule's
     points is gathered only when ``keep_log_pi`` (else None)."""
     if len(rows) <= _GAUSS_BLOCK:
-        log_pi, pieces = _gauss(model, q, a, n_kernel, T, rows, lo, hi, points)
+        log_pi, pieces = _gauss(model, q, a, n_kernel, T, rows, lo, hi, rule)
         return (log_pi if keep_log_pi else None), pieces
     parts = [_gauss(model, q, a, n_kernel, T, rows[i:i + _GAUSS_BLOCK], lo[i:i + _GAUSS_BLOCK],
-                    hi[i:i + _GAUSS_BLOCK], points) for i in range(0, len(rows), _GAUSS_BLOCK)]
+                    hi[i:i + _GAUSS_BLOCK], None if rule is None else rule[i:i + _GAUSS_BLOCK])
+             for i in range(0, len(rows), _GAUSS_BLOCK)]
     log_pi = np.concatenate([p[0] for p in parts]) if keep_log_pi else None
     return log_pi, np.concatenate([p[1] for p in parts])
 
 
 def _gauss(model: Model, q: float, a: float, n_kernel: int, T: np.ndarray, rows: np.ndarray,
-           lo: np.ndarray, hi: np.ndarray, points: int = _PANEL_POINTS
+           lo: np.ndarray, hi: np.ndarray, rule: np.ndarray | None = None
            ) -> tuple[np.ndarray, np.ndarray]:
-    """(ln Pi at the rule's points (P, ``points``), Integral g dt (P,)), t = T (1 + x) / 2, from
-    x = lo to hi (P,) for the scenes ``rows`` of the stack ``model``, by Gauss-Legendre of
-    ``points`` points on the model's own g (see :func:`_tail_velocity`)."""
-    xg, wg = gauss_legendre(points)
+    """(ln Pi at the rule's points (P, 8), Integral g dt (P,)), t = T (1 + x) / 2, from x = lo
+    to hi (P,) for the scenes ``rows`` of the stack ``model``, by Gauss-Legendre on the model's
+    own g (see :func:`_tail_velocity`): the 8-point rule, or per row the rule ``rule`` (P,)
+    of :func:`_rules` (0: 8 points; 1 and 2: the two halves of the 16-point rule, whose two
+    rows sum to it). Row 0 of :func:`_rules` is the 8-point rule itself: the same numbers."""
+    if rule is None:
+        xg, wg = gauss_legendre(_PANEL_POINTS)
+    else:
+        nodes, weights = _rules()
+        xg, wg = nodes.take(rule, axis=0), weights.take(rule, axis=0)
     half = 0.5 * (hi - lo)
     half_T = 0.5 * T[rows]
     t = half_T[:, None] * (1.0 + ((0.5 * (hi + lo))[:, None] + half[:, None] * xg))
