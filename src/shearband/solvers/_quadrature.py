@@ -161,7 +161,8 @@ class Quadrature(AbstractSolver):
         T, A = ref.T, ref.A
         A0 = float(A[0])
         if math.isfinite(A0):
-            r_half, r_1e = (_radii(T, A, V, g)[0] ** q).tolist()
+            radii = _radii(T, A, V, g)[0]  # in t; r = t^q (t^1 = t exactly: no power)
+            r_half, r_1e = (radii ** q if q != 1.0 else radii).tolist()
         else:
             r_half = r_1e = math.nan
         D = model.dimension
@@ -176,9 +177,11 @@ class Quadrature(AbstractSolver):
                 return _rate(A0, D, model.log_pi(r, n_s), r)
 
         code, err = int(ref.code[0]), float(ref.err[0])
-        r_scale = float(T[0] ** q) / TRUNCATION ** (1.0 / (D - 1.0))
         check_interrupt()
-        r = grid.points(velocity, r_scale)
+        if grid.r is not None:  # fresh and owned: the Solution keeps it (read-only) uncopied
+            r = np.array(grid.r, dtype=float)
+        else:
+            r = grid.points(velocity, float(T[0] ** q) / TRUNCATION ** (1.0 / (D - 1.0)))
         # Far radii (r = 1e200) overflow intermediate powers such as r^2 to inf, whose limits
         # (phi = phi_inf, V = P = 0) are the right values (see finish).
         with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
@@ -488,7 +491,8 @@ def _scan(model: Model, q: float, a: float, n_kernel: int, phi_ranges: np.ndarra
     wide = band_too_wide(model.dimension, float(np.maximum.reduce(log_p0)))
     if wide is not None:
         raise ValueError(f"quadrature: {wide}")
-    bound = (TRUNCATION / -log_p0) ** (1.0 / a)
+    # -c / x rather than c / -x: the same number (division is sign-symmetric), one call fewer.
+    bound = (-TRUNCATION / log_p0) ** (1.0 / a)
     r_p = model.density.feature_radii()
     B, m = len(bound), r_p.shape[1]
     if constant_log_p0(model):
@@ -506,7 +510,7 @@ def _scan(model: Model, q: float, a: float, n_kernel: int, phi_ranges: np.ndarra
             far = model.p0.log_p0(model.density.phi_inf)  # a number, or (B, 1, 1) in a stack
             # On a (1, 1) or (B, 1) array, as in every stack (a power of a numpy scalar may
             # round differently from the same power in an array's vectorised loop).
-            t = (TRUNCATION / -np.asarray(far).reshape(-1, 1)) ** (1.0 / a)
+            t = (-TRUNCATION / np.reshape(far, (-1, 1))) ** (1.0 / a)
         else:
             t = bound[:, None] * _scan_points()
         k = t.shape[1]
@@ -517,7 +521,7 @@ def _scan(model: Model, q: float, a: float, n_kernel: int, phi_ranges: np.ndarra
         if falls is not None:
             # Where ln p0(phi(r)) rises instead, T_b is reached at infinity: T = T_b.
             T = np.where(falls, np.minimum(
-                t[:, 0] * ((TRUNCATION + 4.0) / -log_pi[:, 0]) ** (1.0 / a), bound), bound)
+                t[:, 0] * (-(TRUNCATION + 4.0) / log_pi[:, 0]) ** (1.0 / a), bound), bound)
         else:
             # ln Pi scanned on 64 points of [0, T_b]: T one scan step past the last point with
             # ln Pi > -(TRUNCATION + 4) (4 is a margin for the scan's coarse kernel rule).
@@ -679,6 +683,19 @@ def _interpolation_matrix(n: int, x: np.ndarray) -> np.ndarray:
 _TAIL_V = 1e-3
 #: Gauss-Legendre points per panel of :func:`_tail_velocity`.
 _PANEL_POINTS = 8
+#: Beyond a scene's last tail point, :func:`_tail_velocity` sums panels this many at a time
+#: under one rule of twice :data:`_PANEL_POINTS` points.
+_GROUP = 4
+
+
+@functools.cache
+def _rules() -> tuple[np.ndarray, np.ndarray]:
+    """(nodes, weights), each (3, 8): the 8-point Gauss-Legendre rule, then the first and
+    the second half of the 16-point rule (a rule of twice the points in two rows of 8)."""
+    x8, w8 = gauss_legendre(_PANEL_POINTS)
+    x16, w16 = gauss_legendre(2 * _PANEL_POINTS)
+    h = _PANEL_POINTS
+    return (_frozen(np.stack([x8, x16[:h], x16[h:]])), _frozen(np.stack([w8, w16[:h], w16[h:]])))
 
 
 def _velocity(model: Model, q: float, a: float, T: np.ndarray, A: np.ndarray, V: np.ndarray,
@@ -693,7 +710,7 @@ def _velocity(model: Model, q: float, a: float, T: np.ndarray, A: np.ndarray, V:
     """
     tr = r ** (1.0 / q) if q != 1.0 else r  # q >= 1: no overflow
     if len(T) == 1:
-        values, which = T, np.zeros(1, dtype=np.intp)
+        values = which = T
     else:
         values, which = np.unique(T, return_inverse=True)
     x = np.minimum(2.0 * tr[None, :] / values[:, None] - 1.0, 1.0)
@@ -704,11 +721,17 @@ def _velocity(model: Model, q: float, a: float, T: np.ndarray, A: np.ndarray, V:
         for j in range(len(values)):
             rows = np.nonzero(which == j)[0]
             out[rows] = _interpolate(V[rows], x[j:j + 1], shared=True)
+    # Beyond T the interpolant gives V(T) (x clipped to 1), about e^-40 < 1e-3: where no V is
+    # below 1e-3, neither the tail integral nor the asymptote is needed.
+    low = out < _TAIL_V
+    if not low.any():
+        return out
     outside = tr[None, :] > T[:, None]
-    tail = ~outside & (out < _TAIL_V)
+    tail = ~outside & low
     if tail.any():
         i, k = np.nonzero(tail)
-        out[i, k] = _tail_velocity(model, q, a, n_kernel, T, A, V, i, x[which[i], k])
+        out[i, k] = _tail_velocity(model, q, a, n_kernel, T, A, V, i,
+                                   x[which[i] if len(T) > 1 else 0, k])
     if outside.any():
         with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
             lp = model.log_pi(np.where(outside, r, 0.0), n_kernel)
@@ -737,6 +760,15 @@ def _tail_velocity(model: Model, q: float, a: float, n_kernel: int, T: np.ndarra
     values of the panel holding x. Only the panels from each scene's first such panel to T are
     evaluated (the same set whatever the batch); the tail beyond T is
     V(T) = A g(T) T / (a |ln Pi(T)|) from the nodes.
+
+    Beyond a scene's last point (from e_J, J its largest j) only the panels' sum enters V, so
+    there they are taken :data:`_GROUP` at a time under one 16-point rule (half the
+    evaluations). The 16-point rule integrates exp(c x) on [-1, 1] to 2e-15 relative
+    (the round-off of its float64 nodes and weights) for every c <= 10, a change of ln Pi by 20
+    across the group; measured with mpmath. The largest change over four consecutive panels
+    found on 336 scenes (D 1.01-4, the three kernels, p0_ref 0.3-0.999, wall layers of 0.5-30
+    grains, dilated and compacted): 11.4 (D = 1.2, uniform kernel, p0_ref = 0.3); on the 10^5
+    points of cases/sweeps/prescribed_3d_1e5.toml one panel changes ln Pi by at most 1.8.
     """
     n = V.shape[1]
     edges = cc_nodes(n)[::max(1, (n - 1) // (_FIRST_NODES - 1))]
@@ -745,27 +777,46 @@ def _tail_velocity(model: Model, q: float, a: float, n_kernel: int, T: np.ndarra
     interpolated = n_kernel > 1
     first = np.full(len(T), m)
     np.minimum.at(first, rows, j - 1 if interpolated else j)
+    last = np.zeros(len(T), dtype=np.intp)  # J: fine panels [first, J), groups from J on
+    np.maximum.at(last, rows, j)
     scenes = np.nonzero(first < m)[0]
-    counts = m - first[scenes]
+    counts = last[scenes] - first[scenes]
     offsets = counts.cumsum() - counts
     p_rows = scenes.repeat(counts)
     p_cols = np.arange(counts.sum()) - (offsets - first[scenes]).repeat(counts)
+    groups = (m - last[scenes] + (_GROUP - 1)) // _GROUP
+    g_rows = scenes.repeat(groups)
+    g_cols = _GROUP * (np.arange(groups.sum()) - (groups.cumsum() - groups).repeat(groups))
+    g_cols += last[scenes].repeat(groups)
+    g_lo, g_hi = edges[g_cols], edges[np.minimum(g_cols + _GROUP, m)]
+    # One Gauss-Legendre evaluation for everything: the panels, each group as two rows (the
+    # two halves of its 16-point rule, :func:`_rules`), and with the flat kernel the pieces
+    # from each x; the panels come first (the interpolated pieces index them).
+    g = len(g_rows)
+    ends = [edges[p_cols], g_lo, g_lo], [edges[p_cols + 1], g_hi, g_hi]
+    parts = [p_rows, g_rows, g_rows]
+    if not interpolated:
+        parts.append(rows)
+        ends[0].append(x)
+        ends[1].append(edges[j])
+    rule = np.zeros(sum(map(len, parts)), dtype=np.intp)
+    rule[len(p_rows):len(p_rows) + g], rule[len(p_rows) + g:len(p_rows) + 2 * g] = 1, 2
+    log_pi, pieces = _gauss_blocks(model, q, a, n_kernel, T, np.concatenate(parts),
+                                   np.concatenate(ends[0]), np.concatenate(ends[1]),
+                                   keep_log_pi=interpolated, rule=rule)
     lo, hi = edges[j - 1], edges[j]
     if interpolated:
-        log_pi, pieces = _gauss_blocks(model, q, a, n_kernel, T, p_rows, edges[p_cols],
-                                       edges[p_cols + 1])
         own = np.zeros(len(T), dtype=np.intp)
         own[scenes] = offsets
         tail = _interpolated_piece(log_pi[own[rows] + (j - 1) - first[rows]], q, a, T[rows],
                                    lo, hi, x)
     else:
-        # One Gauss-Legendre evaluation for the panels and the pieces from each x.
-        _, pieces = _gauss_blocks(model, q, a, n_kernel, T, np.concatenate([p_rows, rows]),
-                                  np.concatenate([edges[p_cols], x]),
-                                  np.concatenate([edges[p_cols + 1], hi]), keep_log_pi=False)
-        pieces, tail = pieces[:len(p_rows)], pieces[len(p_rows):]
+        tail = pieces[len(p_rows) + 2 * g:]
     panels = np.zeros((len(T), m + 1))
-    panels[p_rows, p_cols] = pieces
+    panels[p_rows, p_cols] = pieces[:len(p_rows)]
+    # At each group's first panel: the sums from every j <= J agree.
+    panels[g_rows, g_cols] = pieces[len(p_rows):len(p_rows) + g] + pieces[len(p_rows) + g:
+                                                                          len(p_rows) + 2 * g]
     # Sums from the far end inward (each scene's own panels only: its numbers do not depend on
     # its batch); column m holds the tail beyond T.
     panels[:, -1] = V[:, -1] / A
@@ -806,26 +857,34 @@ _GAUSS_BLOCK = 2048
 
 
 def _gauss_blocks(model: Model, q: float, a: float, n_kernel: int, T: np.ndarray,
-                  rows: np.ndarray, lo: np.ndarray, hi: np.ndarray, keep_log_pi: bool = True
-                  ) -> tuple[np.ndarray | None, np.ndarray]:
+                  rows: np.ndarray, lo: np.ndarray, hi: np.ndarray, keep_log_pi: bool = True,
+                  rule: np.ndarray | None = None) -> tuple[np.ndarray | None, np.ndarray]:
     """:func:`_gauss` on the panels in blocks of :data:`_GAUSS_BLOCK` (the same numbers: every
     panel is computed on its own, elementwise and by its own dot product). ln Pi at the rule's
     points is gathered only when ``keep_log_pi`` (else None)."""
     if len(rows) <= _GAUSS_BLOCK:
-        log_pi, pieces = _gauss(model, q, a, n_kernel, T, rows, lo, hi)
+        log_pi, pieces = _gauss(model, q, a, n_kernel, T, rows, lo, hi, rule)
         return (log_pi if keep_log_pi else None), pieces
     parts = [_gauss(model, q, a, n_kernel, T, rows[i:i + _GAUSS_BLOCK], lo[i:i + _GAUSS_BLOCK],
-                    hi[i:i + _GAUSS_BLOCK]) for i in range(0, len(rows), _GAUSS_BLOCK)]
+                    hi[i:i + _GAUSS_BLOCK], None if rule is None else rule[i:i + _GAUSS_BLOCK])
+             for i in range(0, len(rows), _GAUSS_BLOCK)]
     log_pi = np.concatenate([p[0] for p in parts]) if keep_log_pi else None
     return log_pi, np.concatenate([p[1] for p in parts])
 
 
 def _gauss(model: Model, q: float, a: float, n_kernel: int, T: np.ndarray, rows: np.ndarray,
-           lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+           lo: np.ndarray, hi: np.ndarray, rule: np.ndarray | None = None
+           ) -> tuple[np.ndarray, np.ndarray]:
     """(ln Pi at the rule's points (P, 8), Integral g dt (P,)), t = T (1 + x) / 2, from x = lo
     to hi (P,) for the scenes ``rows`` of the stack ``model``, by Gauss-Legendre on the model's
-    own g (see :func:`_tail_velocity`)."""
-    xg, wg = gauss_legendre(_PANEL_POINTS)
+    own g (see :func:`_tail_velocity`): the 8-point rule, or per row the rule ``rule`` (P,)
+    of :func:`_rules` (0: 8 points; 1 and 2: the two halves of the 16-point rule, whose two
+    rows sum to it). Row 0 of :func:`_rules` is the 8-point rule itself: the same numbers."""
+    if rule is None:
+        xg, wg = gauss_legendre(_PANEL_POINTS)
+    else:
+        nodes, weights = _rules()
+        xg, wg = nodes.take(rule, axis=0), weights.take(rule, axis=0)
     half = 0.5 * (hi - lo)
     half_T = 0.5 * T[rows]
     t = half_T[:, None] * (1.0 + ((0.5 * (hi + lo))[:, None] + half[:, None] * xg))
@@ -851,14 +910,14 @@ def _radii(T: np.ndarray, A: np.ndarray, V: np.ndarray, g: np.ndarray) -> np.nda
     """
     b, n = V.shape
     nodes, lo_n, hi_n, width_n = _brackets(n)
-    k = np.maximum((V[:, None, :] <= _LEVEL_COLUMN).argmax(axis=2), 1) - 1  # (b, 2): bracket
-    start, flat = k + _row_starts(b, n), V.reshape(-1)  # the brackets' low ends in V, flat
-    v_lo, v_hi, lo, hi = flat[start], flat[start + 1], lo_n[k], hi_n[k]
-    x = np.minimum(np.maximum(lo + (v_lo - _LEVELS_ARRAY) * width_n[k] / (v_lo - v_hi), lo), hi)
     # (b, 2, 1) iterates against (b, 2, n) values of V - level and (b, 1, n) of -dV/dx: the
-    # Newton step is the ratio of two row-by-row dot products with the same terms.
-    x, lo, hi = x[:, :, None], lo[:, :, None], hi[:, :, None]
+    # Newton step is the ratio of two row-by-row dot products with the same terms. The
+    # brackets k (b, 2, 1) and their ends come in that shape, from V - level itself.
     shifted = V[:, None, :] - _LEVEL_COLUMN
+    k = np.maximum((shifted <= 0.0).argmax(axis=2, keepdims=True), 1) - 1
+    start, flat = k + _row_starts(b, n), shifted.reshape(-1)  # the brackets' low ends, flat
+    f_lo, f_hi, lo, hi = flat[start], flat[start + 1], lo_n[k], hi_n[k]
+    x = np.minimum(np.maximum(lo + f_lo * width_n[k] / (f_lo - f_hi), lo), hi)
     slope = (g * (0.5 * A * T)[:, None])[:, None, :]
     weights = barycentric_weights(n)
     running = None
@@ -893,8 +952,8 @@ def _brackets(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
 
 @functools.lru_cache(maxsize=64)
 def _row_starts(b: int, n: int) -> np.ndarray:
-    """(b, 1): the flat index of each row's first element in a C-ordered (b, n) array."""
-    return _frozen(n * np.arange(b)[:, None])
+    """(b, 2, 1): the flat index of each row's first element in a C-ordered (b, 2, n) array."""
+    return _frozen(n * np.arange(2 * b).reshape(b, 2, 1))
 
 
 def _rate(A: float, D: float, log_pi: np.ndarray, r: np.ndarray) -> np.ndarray:
