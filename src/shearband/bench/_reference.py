@@ -32,7 +32,7 @@ from ..numerics._output import band_radius
 from ..solvers import METHODS, OutputGrid, make_solver
 
 __all__ = ["N_POINTS", "REFERENCE_ORDER", "Reference", "closed_form", "method_reference",
-           "prescribed_reference", "reference_for"]
+           "prescribed_reference", "reference_for", "smoothed_reference"]
 
 N_POINTS = 100
 #: The band ends, for the error points, where V_ref falls to this.
@@ -227,6 +227,77 @@ def _attempt(model: Model, name: str, rtol: float) -> Solution | None:
         return None
 
 
+#: The smoothed D < 2 reference: solve_bvp's tolerance, its mesh cap, and its end of the band
+#: (ln Pi <= -SMOOTHED_TRUNCATION: the solvers' bound is 40, so the end is not shared).
+SMOOTHED_BVP_TOL, SMOOTHED_BVP_NODES, SMOOTHED_TRUNCATION = 1e-12, 100_000, 45.0
+
+
+def smoothed_reference(model: Model, tol: float = SMOOTHED_BVP_TOL) -> Reference | None:
+    """The smoothed coupled density at D < 2 (flat kernel) by ``scipy.integrate.solve_bvp`` in
+    t = r^(1/q) (r = t^q, N_g = t^a, ``radial_power``: D = 1.5 is r = t^2, N_g = t), with
+    u = phi - phi_inf, chi = du/dr and A a parameter:
+
+        dV/dt   = -A q t^(a-1) Pi,   Pi = exp(t^a ln p0(phi_inf + u))
+        du/dt   = q t^(q-1) chi
+        dchi/dt = q t^(q-1) (u - f) / smoothing^2,   f = -delta_phi A Pi / (A Pi + rate_scale t^(q-a))
+        V(0) = 1,  chi(0) = 0,  V(T) = 0,  smoothing chi(T) + u(T) = 0   (the decaying mode)
+
+    (P = A t^(a-q) Pi is infinite at the wall for D < 2, f is not). T: ln Pi(T) <= -45 for every
+    phi in the density's range. An independent discretisation of the spectral Green's-function
+    route's equations (4th-order collocation on its own adaptive mesh, no Chebyshev operator,
+    no kernel of G); None when solve_bvp does not reach ``tol``. Bench only (the stability map's
+    reference for these cells, and the tests'), checked against the closed form at delta_phi = 0.
+    """
+    from scipy.integrate import solve_bvp
+
+    from ..model import CoupledDensity
+    from ..numerics._radial import max_log_p0, radial_power
+
+    density = model.density
+    if not (isinstance(density, CoupledDensity) and density.smoothing > 0.0
+            and model.kernel == "flat" and model.dimension < 2.0):
+        raise ValueError("smoothed_reference: a smoothed coupled density at D < 2 with the flat "
+                         "kernel expected")
+    q, a = radial_power(model.dimension)
+    l2, dphi, rs = density.smoothing**2, density.delta_phi, density.rate_scale
+    phi_inf, law = density.phi_inf, model.p0
+    T = (SMOOTHED_TRUNCATION / -max_log_p0(model)) ** (1.0 / a)
+
+    def rhs(t, y, p):
+        V, u, chi = y
+        A = p[0]
+        Pi = np.exp(t**a * law.log_p0(phi_inf + u))
+        f = -dphi * A * Pi / (A * Pi + rs * t ** (q - a))
+        w = q * t ** (q - 1.0)
+        return np.vstack([-A * q * t ** (a - 1.0) * Pi, w * chi, w * (u - f) / l2])
+
+    def bc(y0, yT, p):
+        return np.array([y0[0] - 1.0, y0[2], yT[0], density.smoothing * yT[2] + yT[1]])
+
+    # Start: the uniform state at phi_inf (V closed form, u from the unsmoothed forcing), on a
+    # mesh graded toward the wall (t^q layers) and dense over the band.
+    log_p0 = float(law.log_p0(np.float64(phi_inf)))
+    A0 = -(model.dimension - 1.0) * log_p0
+    t = T * np.linspace(0.0, 1.0, 2001) ** 2
+    Pi0 = np.exp(t**a * log_p0)
+    u0 = -dphi * A0 * Pi0 / (A0 * Pi0 + rs * t ** (q - a))
+    y0 = np.vstack([Pi0, u0, np.zeros_like(t)])
+    with np.errstate(all="ignore"):
+        sol = solve_bvp(rhs, bc, t, y0, p=[A0], tol=tol, max_nodes=SMOOTHED_BVP_NODES)
+    if sol.status != 0:
+        return None
+    A = float(sol.p[0])
+    V_of_t = sol.sol
+    # The end of the error points: V = V_END, on the solution's own mesh.
+    V_mesh = sol.y[0]
+    below = np.nonzero(V_mesh <= V_END)[0]
+    t_end = float(sol.x[below[0]]) if below.size else float(sol.x[-1])
+    r = np.linspace(0.0, t_end**q, N_POINTS)
+    V = V_of_t(r ** (1.0 / q))[0]
+    return Reference(r=r, V=V, A=A, label=(f"solve_bvp in t = r^(1/{q:g}) at tol {tol:.0e} "
+                                             f"({sol.x.size} mesh nodes)"), tolerance=tol)
+
+
 def reference_for(model: Model, method: str | None = None, skip: Iterable[str] = ()) -> Reference | None:
     """The best reference for ``model`` that is independent of ``method`` (None if there is
     none); ``skip``: methods not tried as the reference (see :func:`method_reference`)."""
@@ -234,4 +305,7 @@ def reference_for(model: Model, method: str | None = None, skip: Iterable[str] =
         return closed_form(model)
     if model.density.prescribed:
         return prescribed_reference(model)
+    if (getattr(model.density, "smoothing", 0.0) > 0.0 and model.dimension < 2.0
+            and model.kernel == "flat"):
+        return smoothed_reference(model)
     return method_reference(model, exclude=() if method is None else (method,), skip=skip)

@@ -746,7 +746,9 @@ def _forcing(model: Model, grid: CoupledGrid, A: float, phi_of_t):
         t = np.asarray(t, dtype=float)
         r = t**grid.q
         mean = model.p0.log_p0(phi_of_t(t[..., None] * u)) @ grid.w
-        return density.phi_ss(A * r ** (model.dimension - 2.0) * np.exp(r ** (model.dimension - 1.0) * mean))
+        with np.errstate(divide="ignore", invalid="ignore"):  # D < 2: P(0) = inf
+            out = density.phi_ss(A * r ** (model.dimension - 2.0) * np.exp(r ** (model.dimension - 1.0) * mean))
+        return np.where(r > 0.0, out, density.phi_inf - density.delta_phi) if model.dimension < 2.0 else out
 
     return forcing
 
@@ -936,10 +938,10 @@ def coupled_unsupported(model: Model) -> str | None:
     density = model.density
     if not isinstance(density, CoupledDensity):
         return f"the {density.name!r} density is not the coupled one (use quadrature)"
-    if (density.smoothing > 0.0 and density.delta_phi != 0.0
+    if (density.smoothing > 0.0 and density.delta_phi != 0.0 and model.dimension > 2.0
             and radial_power(model.dimension)[0] != 1.0):
-        return ("smoothing > 0 needs an integer dimension (D - 1 integer), where r is the "
-                "collocation coordinate itself")
+        return ("smoothing > 0 needs an integer dimension or D < 2 (where it is solved by its "
+                "Green's function, _smoothed_green), not a non-integer D > 2")
     return None
 
 
@@ -1033,7 +1035,9 @@ def finish_coupled(method: str, model: Model, grid: OutputGrid, T: float, run: L
     density = model.density
     assert isinstance(density, CoupledDensity)
     status, estimate = run.status, run.estimate
-    if density.smoothing > 0.0 and level.ok:
+    from ._smoothed_green import green_route  # its round-off is in the level's floor
+
+    if density.smoothing > 0.0 and level.ok and not green_route(model):
         # The noise floor of phi is the larger of the solver's own (Newton's last step, which
         # shows the same rounding where Newton stalls on it; Picard's increment, which does
         # not) and the sampled round-off of the smoothed solve.

@@ -30,6 +30,7 @@ from ..numerics._coupled import (
 from ..numerics._levels import Level, check_nodes, run_levels
 from ..numerics._map import NodeMap
 from ..numerics._output import OutputGrid
+from ..numerics._smoothed_green import green_operator, green_route
 from ._base import AbstractSolver
 
 __all__ = ["Picard"]
@@ -185,6 +186,10 @@ def _sweep(model: Model, grid: CoupledGrid, T: float):
     if density.smoothing == 0.0:
         return lambda phi: np.asarray(
             node_rates(phi, grid, model.p0, density, T, profile=False).phi_target)
+    if green_route(model):  # D < 2: u = G (phi_ss(P) - phi_inf), the Green's function
+        G = green_operator(grid, density.smoothing, T)
+        return lambda phi: density.phi_inf + G @ (np.asarray(
+            node_rates(phi, grid, model.p0, density, T, profile=False).phi_target) - density.phi_inf)
     from scipy.linalg import lu_factor, lu_solve
 
     lu = lu_factor(smoothing_operator(grid, density.smoothing, T))

@@ -33,6 +33,7 @@ from ..numerics._map import NodeMap
 from ..numerics._newton import collocation_newton
 from ..numerics._output import OutputGrid
 from ..numerics._radial import TRUNCATION
+from ..numerics._smoothed_green import green_level, green_route
 from ._base import AbstractSolver
 
 __all__ = ["Spectral"]
@@ -134,6 +135,8 @@ class Spectral(AbstractSolver):
             smoothed = model.density.smoothing > 0.0  # type: ignore[attr-defined]
             route = "collocation Newton" + (" with smoothing" if smoothed else "")
             solve_level = _newton_level
+            if green_route(model):  # D < 2 smoothed: the Green's function, not L (_smoothed_green)
+                route, solve_level = "Green's-function Newton with smoothing", green_level
             first = None if self.nodes is not None else predicted_nodes(model, T, tol,
                                                                         self.max_nodes)
         run = run_levels(lambda n, prev, node_map: solve_level(model, T, n, prev, node_map),
