@@ -229,10 +229,14 @@ def _attempt(model: Model, name: str, rtol: float) -> Solution | None:
 
 #: The smoothed D < 2 reference: solve_bvp's tolerance, its mesh cap, and its end of the band
 #: (ln Pi <= -SMOOTHED_TRUNCATION: the solvers' bound is 40, so the end is not shared).
-SMOOTHED_BVP_TOL, SMOOTHED_BVP_NODES, SMOOTHED_TRUNCATION = 1e-12, 100_000, 45.0
+#: Tolerances tried, tightest first (1e-11 where 1e-12 runs out of mesh, as the smoothed 2-D and
+#: 3-D cells' scipy_bvp references do).
+SMOOTHED_BVP_TOLS, SMOOTHED_BVP_NODES, SMOOTHED_TRUNCATION = (1e-12, 1e-11), 100_000, 45.0
+#: The fractions of delta_phi of its continuation stages (where the direct solve fails).
+SMOOTHED_CONTINUATION = (0.25, 0.5, 0.75)
 
 
-def smoothed_reference(model: Model, tol: float = SMOOTHED_BVP_TOL) -> Reference | None:
+def smoothed_reference(model: Model, tolerances: Iterable[float] = SMOOTHED_BVP_TOLS) -> Reference | None:
     """The smoothed coupled density at D < 2 (flat kernel) by ``scipy.integrate.solve_bvp`` in
     t = r^(1/q) (r = t^q, N_g = t^a, ``radial_power``: D = 1.5 is r = t^2, N_g = t), with
     u = phi - phi_inf, chi = du/dr and A a parameter:
@@ -245,7 +249,7 @@ def smoothed_reference(model: Model, tol: float = SMOOTHED_BVP_TOL) -> Reference
     (P = A t^(a-q) Pi is infinite at the wall for D < 2, f is not). T: ln Pi(T) <= -45 for every
     phi in the density's range. An independent discretisation of the spectral Green's-function
     route's equations (4th-order collocation on its own adaptive mesh, no Chebyshev operator,
-    no kernel of G); None when solve_bvp does not reach ``tol``. Bench only (the stability map's
+    no kernel of G), at the first of ``tolerances`` solve_bvp reaches (None: none). Bench only (the stability map's
     reference for these cells, and the tests'), checked against the closed form at delta_phi = 0.
     """
     from scipy.integrate import solve_bvp
@@ -263,28 +267,47 @@ def smoothed_reference(model: Model, tol: float = SMOOTHED_BVP_TOL) -> Reference
     phi_inf, law = density.phi_inf, model.p0
     T = (SMOOTHED_TRUNCATION / -max_log_p0(model)) ** (1.0 / a)
 
-    def rhs(t, y, p):
-        V, u, chi = y
-        A = p[0]
-        Pi = np.exp(t**a * law.log_p0(phi_inf + u))
-        f = -dphi * A * Pi / (A * Pi + rs * t ** (q - a))
-        w = q * t ** (q - 1.0)
-        return np.vstack([-A * q * t ** (a - 1.0) * Pi, w * chi, w * (u - f) / l2])
+    def attempt(tol, t, y, p, delta):
+        def rhs(t, y, p):
+            _, u, chi = y
+            A = p[0]
+            Pi = np.exp(t**a * law.log_p0(phi_inf + u))
+            f = -delta * A * Pi / (A * Pi + rs * t ** (q - a))
+            w = q * t ** (q - 1.0)
+            return np.vstack([-A * q * t ** (a - 1.0) * Pi, w * chi, w * (u - f) / l2])
 
-    def bc(y0, yT, p):
-        return np.array([y0[0] - 1.0, y0[2], yT[0], density.smoothing * yT[2] + yT[1]])
+        def bc(y0, yT, p):
+            return np.array([y0[0] - 1.0, y0[2], yT[0], density.smoothing * yT[2] + yT[1]])
 
-    # Start: the uniform state at phi_inf (V closed form, u from the unsmoothed forcing), on a
-    # mesh graded toward the wall (t^q layers) and dense over the band.
+        with np.errstate(all="ignore"):
+            return solve_bvp(rhs, bc, t, y, p=p, tol=tol, max_nodes=SMOOTHED_BVP_NODES)
+
+    # Start: the uniform state at phi_inf (V closed form, u from the unsmoothed forcing) on a
+    # uniform mesh (measured: a mesh graded toward the wall as t = T s^2 ran out of 150,000
+    # nodes at tol 1e-12, refining next to the wall; the uniform one needs 8,000).
     log_p0 = float(law.log_p0(np.float64(phi_inf)))
     A0 = -(model.dimension - 1.0) * log_p0
-    t = T * np.linspace(0.0, 1.0, 2001) ** 2
+    t = np.linspace(0.0, T, 2001)
     Pi0 = np.exp(t**a * log_p0)
     u0 = -dphi * A0 * Pi0 / (A0 * Pi0 + rs * t ** (q - a))
     y0 = np.vstack([Pi0, u0, np.zeros_like(t)])
-    with np.errstate(all="ignore"):
-        sol = solve_bvp(rhs, bc, t, y0, p=[A0], tol=tol, max_nodes=SMOOTHED_BVP_NODES)
-    if sol.status != 0:
+    for tol in tolerances:
+        sol = attempt(tol, t, y0, [A0], dphi)
+        if sol.status == 2:
+            # A singular collocation Jacobian from the uniform start (the strongest front,
+            # delta_phi 0.08 at rate_scale 1e-3): continuation in delta_phi at a loose tolerance,
+            # each stage from the last, then the full delta_phi at tol.
+            x, y, p = t, y0, [A0]
+            for frac in SMOOTHED_CONTINUATION:
+                stage = attempt(1e-6, x, y, p, frac * dphi)
+                if stage.status != 0:
+                    break
+                x, y, p = stage.x, stage.y, stage.p
+            else:
+                sol = attempt(tol, x, y, p, dphi)
+        if sol.status == 0:
+            break
+    else:
         return None
     A = float(sol.p[0])
     V_of_t = sol.sol

@@ -42,6 +42,7 @@ level's ``floor``) instead of the smoothing operator's.
 from __future__ import annotations
 
 import functools
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -66,6 +67,8 @@ GAUSS_POINTS = 20
 BLOCK_POINTS = 8192
 #: The most continuation steps in delta_phi tried when a plain Newton solve fails (as spectral).
 MAX_CONTINUATION = 32
+#: Halvings of a fresh Newton step that raises the residual (far from the root).
+BACKTRACKS = 6
 #: Random-sign samples of :func:`_roundoff` and their seed (reproducible).
 ROUNDOFF_SAMPLES = 2
 ROUNDOFF_SEED = 20261215
@@ -118,7 +121,7 @@ def _panels(t_end: np.ndarray, width: np.ndarray, q: float, l: float, toward_lef
     exponent_of = _exponent_left if toward_left else _exponent_right
     span = exponent_of(t_end, q, width) / l  # x at the interval's far end
     index, ts, weights = [], [], []
-    for lo, hi in zip(PANEL_EDGES[:-1], PANEL_EDGES[1:], strict=True):
+    for lo, hi in itertools.pairwise(PANEL_EDGES):
         use = span > lo
         if not use.any():
             break
@@ -236,25 +239,42 @@ def green_newton(model: Model, grid: CoupledGrid, T: float, phi0: np.ndarray,
     step = last = math.inf
     lu = None
     fresh = converged = False
+    lo, hi = sorted((phi_inf, phi_inf - dphi))
     with np.errstate(all="ignore"):  # a wild iterate shows up as a non-finite step below
         state, R = residual(phi)
+        norm = float(np.abs(R).max())
         while k < MAX_NEWTON:
             if lu is None:
                 lu = dgetrf(jacobian(phi, state))
                 jacobians += 1
                 fresh = True
             delta = dgetrs(lu[0], lu[1], R)[0]
-            step, last = float(np.abs(delta).max()), step
-            if not math.isfinite(step):
+            if not np.all(np.isfinite(delta)):
+                step = math.inf
                 break
-            phi = phi - delta
+            # Every solution lies in [phi_inf - delta_phi, phi_inf] (G > 0, Integral G <= 1,
+            # f between -delta_phi and 0): iterates are kept there. Far from the root (a step
+            # above STALL_TOL) a step that raises max |R| is not taken: after a chord step the
+            # Jacobian is refreshed, after a fresh one the step is halved (up to BACKTRACKS times).
+            lam = 1.0
+            for _ in range(BACKTRACKS + 1):
+                trial = np.clip(phi - lam * delta, lo, hi)
+                trial_state, trial_R = residual(trial)
+                trial_norm = float(np.abs(trial_R).max())
+                if (trial_norm < norm or lam * np.abs(delta).max() <= STALL_TOL or not fresh):
+                    break
+                lam *= 0.5
+            if not fresh and not trial_norm < norm and np.abs(delta).max() > STALL_TOL:
+                lu = None
+                continue
+            step, last = float(np.abs(trial - phi).max()), step
+            phi, state, R, norm = trial, trial_state, trial_R, trial_norm
             k += 1
-            state, R = residual(phi)
             if step <= STEP_TOL or (fresh and step < STALL_TOL and step > 0.1 * last):
                 converged = True
                 break
             fresh = False
-            if step > REFRESH * last:
+            if step > REFRESH * last or lam < 1.0:
                 lu = None
         res = float(np.abs(R).max())
         Pi, A, P, f = state
