@@ -105,6 +105,7 @@ def _fail(case: Case, key: str, message: str) -> CaseFileError:
 
 def _check(case: Case, key: str, to: float) -> float:
     """Validate (key, to) for ``case``; return the start value of ``key``."""
+    from .numerics._smoothed_green import green_route
     from .solvers._spectral import JAX_LAWS, Spectral
 
     density = case.model.density
@@ -137,6 +138,9 @@ def _check(case: Case, key: str, to: float) -> float:
         detail = str(exc).removeprefix(f"{case.source}: ")
         raise _fail(case, key, f"target {to!r} is outside the valid range ({detail})") from None
     why = Spectral.unsupported(case.model)
+    if why is None and green_route(case.model):
+        why = ("smoothing > 0 at D < 2, which it solves by its Green's function (_smoothed_green), "
+               "not by the collocation residual the continuation follows")
     if why is None and not isinstance(case.model.p0, JAX_LAWS):
         why = f"the {case.model.p0.name!r} p0 law is numpy-only (its Newton Jacobian needs a JAX law)"
     if why is not None:

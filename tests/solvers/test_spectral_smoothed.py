@@ -82,7 +82,9 @@ def test_inert_smoothing_at_d_1_5_is_the_closed_form(kernel, smoothing):
         assert "smoothing is inert" in sol.message
         assert abs(sol.A / A_exact - 1.0) <= TOL, (name, sol.A)
         assert float(np.max(np.abs(sol.V - V_exact))) / TOL <= 1.0, name
-    smoothed = Model(1.5, kernel, law, CoupledDensity(0.60, 0.01, 0.01, smoothing))
+    # delta_phi > 0 at D = 1.5 is the Green's-function route (test_spectral_smoothed_d15.py);
+    # a non-integer D > 2 is still refused.
+    smoothed = Model(2.5, kernel, law, CoupledDensity(0.60, 0.01, 0.01, smoothing))
     assert "integer dimension" in METHODS["spectral"].unsupported(smoothed)
 
 
