@@ -69,7 +69,8 @@ class Grid:
     dimension: tuple[float, ...]
     kernel: tuple[str, ...]
     smoothing: tuple[float, ...] = (0.0,)
-    """Coupled family only. smoothing > 0 needs D - 1 integer: no method runs it at D = 1.5."""
+    """Coupled family only. At D = 1.5 smoothing > 0 is spectral's and picard's Green's-function
+    route, checked against ``smoothed_reference``."""
     smoothed_p0: tuple[float, ...] | None = None
     """The p0 values of the smoothed coupled cells (None: all of ``p0``), to keep the budget."""
     smoothed_kernels: tuple[str, ...] | None = None

@@ -63,8 +63,6 @@ PANEL_EDGES = (0.0, 1.0, 3.0, 7.0, 15.0, 31.0, 47.0)
 #: Gauss-Legendre points per panel: exp(-x) on the widest panel (16 units) to ~1e-18 of its
 #: largest value there.
 GAUSS_POINTS = 20
-#: Quadrature points per block when :func:`green_operator` forms its interpolation rows.
-BLOCK_POINTS = 8192
 #: The most continuation steps in delta_phi tried when a plain Newton solve fails (as spectral).
 MAX_CONTINUATION = 32
 #: Halvings of a fresh Newton step that raises the residual (far from the root).
@@ -111,21 +109,21 @@ def _exponent_right(t_end: np.ndarray, q: float, gap: np.ndarray) -> np.ndarray:
 
 
 def _panels(t_end: np.ndarray, width: np.ndarray, q: float, l: float, toward_left: bool
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(interval index, t, weight) of the rule for Integral exp(-|s - r_end| / l) f(s) ds over the
-    node intervals, f's factor excluded: Gauss-Legendre in the t gap from the interval's end
-    t_end (into the interval: leftwards from its right end or rightwards from its left end), on
-    the panels of ``PANEL_EDGES`` in x = |s - r_end| / l, clipped at the interval's width."""
+            ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """The rule for Integral exp(-|s - r_end| / l) f(s) ds over each node interval, f's factor
+    excluded, one (interval indices k, t (k, m), weights (k, m)) per panel: Gauss-Legendre in
+    the t gap from the interval's end t_end (into the interval: leftwards from its right end or
+    rightwards from its left end), on the panels of ``PANEL_EDGES`` in x = |s - r_end| / l,
+    clipped at the interval's width."""
     y, w = gauss_legendre(GAUSS_POINTS)
     gap_of = _gap_left if toward_left else _gap_right
     exponent_of = _exponent_left if toward_left else _exponent_right
     span = exponent_of(t_end, q, width) / l  # x at the interval's far end
-    index, ts, weights = [], [], []
+    out = []
     for lo, hi in itertools.pairwise(PANEL_EDGES):
-        use = span > lo
-        if not use.any():
+        k = np.nonzero(span > lo)[0]
+        if not k.size:
             break
-        k = np.nonzero(use)[0]
         te = t_end[k]
         g_lo = gap_of(te, q, l * lo)
         g_hi = np.where(span[k] > hi, gap_of(te, q, l * np.minimum(hi, span[k])), width[k])
@@ -133,11 +131,9 @@ def _panels(t_end: np.ndarray, width: np.ndarray, q: float, l: float, toward_lef
         x = exponent_of(te[:, None], q, gap) / l
         t = te[:, None] - gap if toward_left else te[:, None] + gap
         # ds = q t^(q-1) dt; dt = d gap (either direction).
-        wt = (0.5 * (g_hi - g_lo))[:, None] * w[None, :] * q * t ** (q - 1.0) * np.exp(-x)
-        index.append(np.repeat(k, GAUSS_POINTS))
-        ts.append(t.ravel())
-        weights.append(wt.ravel())
-    return np.concatenate(index), np.concatenate(ts), np.concatenate(weights)
+        out.append((k, t, (0.5 * (g_hi - g_lo))[:, None] * w[None, :] * q * t ** (q - 1.0)
+                    * np.exp(-x)))
+    return out
 
 
 @functools.lru_cache(maxsize=16)
@@ -152,14 +148,12 @@ def green_operator(grid: CoupledGrid, smoothing: float, T: float) -> np.ndarray:
     step = np.exp(-_exponent_right(left, q, width) / l)  # exp(-(r_(k+1) - r_k) / l)
     pieces = []
     for toward_left, t_end in ((True, right), (False, left)):
-        k, tp, wp = _panels(t_end, width, q, l, toward_left)
         M = np.zeros((n - 1, n))
-        for start in range(0, len(tp), BLOCK_POINTS):
-            block = slice(start, start + BLOCK_POINTS)
-            xi = 2.0 * tp[block] / T
+        for k, tp, wp in _panels(t_end, width, q, l, toward_left):
+            xi = 2.0 * tp.ravel() / T
             y = np.clip((xi if grid.node_map.identity else grid.node_map.eta(xi)) - 1.0, -1.0, 1.0)
-            E = interpolation_matrix(n, y)
-            np.add.at(M, k[block], wp[block, None] * E)
+            E = interpolation_matrix(n, y).reshape(*tp.shape, n)
+            M[k] += np.einsum("km,kmj->kj", wp, E)  # k: distinct intervals within a panel
         pieces.append(M)
     M_minus, M_plus = pieces
     I_minus, I_plus = np.zeros((n, n)), np.zeros((n, n))

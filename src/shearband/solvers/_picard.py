@@ -54,7 +54,8 @@ class Picard(AbstractSolver):
         P = P[phi_k] at the nodes,
         G(phi_k) = phi_ss(P)                                       (smoothing = 0)
         G(phi_k) solves smoothing^2 phi'' - phi = -phi_ss(P),
-                 phi'(0) = 0, smoothing phi'(T) + phi(T) = phi_inf (smoothing > 0, one LU solve)
+                 phi'(0) = 0, smoothing phi'(T) + phi(T) = phi_inf (smoothing > 0, one LU solve;
+                 at D < 2 phi_inf + G (phi_ss(P) - phi_inf), G its Green's function, _smoothed_green)
         phi_{k+1} = phi_k + damping (G(phi_k) - phi_k)             (or Anderson mixing)
 
     Converges linearly, at the rate of the map's contraction (the coupling strength: delta_phi,

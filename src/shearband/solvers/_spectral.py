@@ -82,7 +82,9 @@ class Spectral(AbstractSolver):
     (``_coupled.coupled_kernel_rule``: phi(s r) = phi(u t) is analytic in u, also at D < 2);
     smoothing > 0 by Chebyshev
     differentiation matrices with the rows phi'(0) = 0 and smoothing phi'(T) + phi(T) = phi_inf
-    (the decaying mode: P(T) ~ 0). Newton in numpy with the Jacobian assembled analytically
+    (the decaying mode: P(T) ~ 0); at D < 2 (q > 1) instead by the Green's function of
+    smoothing^2 d^2/dr^2 - 1, phi - phi_inf = G (phi_ss(P) - phi_inf), no derivative matrices
+    (``_smoothed_green``). Newton in numpy with the Jacobian assembled analytically
     (chain rule through the kernel averages and A) and LAPACK LU, its factors reused as chord
     steps while they converge fast (``_newton.collocation_newton``: no compile); when a plain
     Newton solve fails, continuation in delta_phi (2, 4, ..., 32 steps). Error estimate: the
