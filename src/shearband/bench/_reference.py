@@ -231,7 +231,7 @@ def _attempt(model: Model, name: str, rtol: float) -> Solution | None:
 #: (ln Pi <= -SMOOTHED_TRUNCATION: the solvers' bound is 40, so the end is not shared).
 #: Tolerances tried, tightest first (1e-11 where 1e-12 runs out of mesh, as the smoothed 2-D and
 #: 3-D cells' scipy_bvp references do).
-SMOOTHED_BVP_TOLS, SMOOTHED_BVP_NODES, SMOOTHED_TRUNCATION = (1e-12, 1e-11), 100_000, 45.0
+SMOOTHED_BVP_TOLS, SMOOTHED_BVP_NODES, SMOOTHED_TRUNCATION = (1e-12, 1e-11), 40_000, 45.0
 #: The fractions of delta_phi of its continuation stages (where the direct solve fails).
 SMOOTHED_CONTINUATION = (0.25, 0.5, 0.75)
 
@@ -282,33 +282,40 @@ def smoothed_reference(model: Model, tolerances: Iterable[float] = SMOOTHED_BVP_
         with np.errstate(all="ignore"):
             return solve_bvp(rhs, bc, t, y, p=p, tol=tol, max_nodes=SMOOTHED_BVP_NODES)
 
-    # Start: the uniform state at phi_inf (V closed form, u from the unsmoothed forcing) on a
-    # uniform mesh (measured: a mesh graded toward the wall as t = T s^2 ran out of 150,000
-    # nodes at tol 1e-12, refining next to the wall; the uniform one needs 8,000).
-    log_p0 = float(law.log_p0(np.float64(phi_inf)))
-    A0 = -(model.dimension - 1.0) * log_p0
-    t = np.linspace(0.0, T, 2001)
-    Pi0 = np.exp(t**a * log_p0)
-    u0 = -dphi * A0 * Pi0 / (A0 * Pi0 + rs * t ** (q - a))
-    y0 = np.vstack([Pi0, u0, np.zeros_like(t)])
-    for tol in tolerances:
-        sol = attempt(tol, t, y0, [A0], dphi)
-        if sol.status == 2:
-            # A singular collocation Jacobian from the uniform start (the strongest front,
-            # delta_phi 0.08 at rate_scale 1e-3): continuation in delta_phi at a loose tolerance,
-            # each stage from the last, then the full delta_phi at tol.
-            x, y, p = t, y0, [A0]
-            for frac in SMOOTHED_CONTINUATION:
-                stage = attempt(1e-6, x, y, p, frac * dphi)
-                if stage.status != 0:
-                    break
-                x, y, p = stage.x, stage.y, stage.p
-            else:
-                sol = attempt(tol, x, y, p, dphi)
-        if sol.status == 0:
-            break
-    else:
+    def start(t):
+        # The uniform state at phi_inf: V closed form, u from the unsmoothed forcing.
+        log_p0 = float(law.log_p0(np.float64(phi_inf)))
+        A0 = -(model.dimension - 1.0) * log_p0
+        Pi0 = np.exp(t**a * log_p0)
+        u0 = -dphi * A0 * Pi0 / (A0 * Pi0 + rs * t ** (q - a))
+        return t, np.vstack([Pi0, u0, np.zeros_like(t)]), [A0]
+
+    def solve(tol, mesh):
+        t, y0, p0 = start(mesh)
+        sol = attempt(tol, t, y0, p0, dphi)
+        if sol.status != 2:
+            return sol
+        # A singular collocation Jacobian from the uniform start (the strongest fronts):
+        # continuation in delta_phi at a loose tolerance, each stage from the last.
+        x, y, p = t, y0, p0
+        for frac in SMOOTHED_CONTINUATION:
+            stage = attempt(1e-6, x, y, p, frac * dphi)
+            if stage.status != 0:
+                return stage
+            x, y, p = stage.x, stage.y, stage.p
+        return attempt(tol, x, y, p, dphi)
+
+    # Start meshes, tried in turn: uniform (a mesh graded to the wall as t = T s^2 ran out of
+    # 150,000 nodes at tol 1e-12 refining next to the wall, p0 0.3, where the uniform one needs
+    # 8,000), and uniform plus geometric from t = 0.01 (the uniform one of 2,001 points misses
+    # the wall layer at p0 = 0.99, T ~ 1e4: a singular Jacobian at every stage).
+    meshes = (np.linspace(0.0, T, 2001),
+              np.unique(np.concatenate([[0.0], np.geomspace(1e-2, T, 1500), np.linspace(0.0, T, 1000)])))
+    found = next(((tol, sol) for tol in tolerances for mesh in meshes
+                  if (sol := solve(tol, mesh)).status == 0), None)
+    if found is None:
         return None
+    tol, sol = found
     A = float(sol.p[0])
     V_of_t = sol.sol
     # The end of the error points: V = V_END, on the solution's own mesh.
