@@ -65,6 +65,8 @@ PANEL_EDGES = (0.0, 1.0, 3.0, 7.0, 15.0, 31.0, 47.0)
 GAUSS_POINTS = 20
 #: The most continuation steps in delta_phi tried when a plain Newton solve fails (as spectral).
 MAX_CONTINUATION = 32
+#: Newton steps over which max |R| must halve (far from the root), else it gives up.
+STALL_STEPS = 8
 #: Halvings of a fresh Newton step that raises the residual (far from the root).
 BACKTRACKS = 6
 #: Random-sign samples of :func:`_roundoff` and their seed (reproducible).
@@ -187,13 +189,15 @@ class GreenResult:
 
 
 def green_newton(model: Model, grid: CoupledGrid, T: float, phi0: np.ndarray,
-                 delta_phi: float | None = None) -> GreenResult:
+                 delta_phi: float | None = None, roundoff: bool = True) -> GreenResult:
     """Newton's method on R(phi) = (phi - phi_inf) - G (phi_ss(P[phi]) - phi_inf) (module doc).
 
     The rate operator (A = 1 / Integral K, P = A K, V) is ``_newton``'s, term for term; the
     Jacobian I - G diag(phi_ss'(P) P) d ln P / d phi, with d ln P / d phi = diag(t^a) Q
     diag(ln p0') - 1 (A dI Pi t^a)^T Q diag(ln p0') (Q = I for the flat kernel). Stops as
-    ``collocation_newton`` does; ``floor`` is the larger of the last step and :func:`_roundoff`.
+    ``collocation_newton`` does; ``floor`` is the larger of the last step and :func:`_roundoff`
+    (the last step alone with ``roundoff`` False: an intermediate continuation stage). Gives up
+    (not converged) when, far from the root, max |R| has not halved over ``STALL_STEPS`` steps.
     """
     from scipy.linalg.lapack import dgetrf, dgetrs
 
@@ -237,6 +241,7 @@ def green_newton(model: Model, grid: CoupledGrid, T: float, phi0: np.ndarray,
     with np.errstate(all="ignore"):  # a wild iterate shows up as a non-finite step below
         state, R = residual(phi)
         norm = float(np.abs(R).max())
+        norms = [norm]
         while k < MAX_NEWTON:
             if lu is None:
                 lu = dgetrf(jacobian(phi, state))
@@ -264,9 +269,12 @@ def green_newton(model: Model, grid: CoupledGrid, T: float, phi0: np.ndarray,
             step, last = float(np.abs(trial - phi).max()), step
             phi, state, R, norm = trial, trial_state, trial_R, trial_norm
             k += 1
+            norms.append(norm)
             if step <= STEP_TOL or (fresh and step < STALL_TOL and step > 0.1 * last):
                 converged = True
                 break
+            if k > STALL_STEPS and step > STALL_TOL and norm > 0.5 * norms[-1 - STALL_STEPS]:
+                break  # stalled far from the root: the caller continues in delta_phi
             fresh = False
             if step > REFRESH * last or lam < 1.0:
                 lu = None
@@ -276,7 +284,8 @@ def green_newton(model: Model, grid: CoupledGrid, T: float, phi0: np.ndarray,
         P[0] = np.inf  # as node_rates reports it
         V = A * (ops.tail @ Pi)
     converged = converged and math.isfinite(res) and lu is not None
-    floor = max(step, _roundoff(G, lu, f, phi - phi_inf)) if converged else math.inf
+    floor = math.inf if not converged else (
+        max(step, _roundoff(G, lu, f, phi - phi_inf)) if roundoff else step)
     return GreenResult(phi=phi, converged=bool(converged), iterations=k,
                        evaluations=(k + 1 + 2 * jacobians) * n, residual=res, floor=floor,
                        A=float(A), V=V, P=P, target=phi_inf + f)
@@ -307,7 +316,8 @@ def green_level(model: Model, T: float, n: int, previous: Level | None, node_map
 
     def attempt(phi0, delta):
         nonlocal iterations, evaluations
-        out = green_newton(model, grid, T, phi0, delta)
+        out = green_newton(model, grid, T, phi0, delta,
+                           roundoff=delta is None or delta == density.delta_phi)
         iterations += out.iterations
         evaluations += out.evaluations
         return out
