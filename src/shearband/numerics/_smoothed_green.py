@@ -209,7 +209,11 @@ def green_newton(model: Model, grid: CoupledGrid, T: float, phi0: np.ndarray,
     G = green_operator(grid, float(density.smoothing), float(T))
     flat = grid.kernel == "flat"
 
+    calls = 0
+
     def residual(phi):
+        nonlocal calls
+        calls += 1
         lp = p0.log_p0(phi)
         Pi = np.exp(ops.t_a * (lp if flat else grid.average @ lp))
         A = 1.0 / (ops.dI @ Pi)
@@ -260,7 +264,7 @@ def green_newton(model: Model, grid: CoupledGrid, T: float, phi0: np.ndarray,
                 trial = np.clip(phi - lam * delta, lo, hi)
                 trial_state, trial_R = residual(trial)
                 trial_norm = float(np.abs(trial_R).max())
-                if (trial_norm < norm or lam * np.abs(delta).max() <= STALL_TOL or not fresh):
+                if trial_norm < norm or lam * np.abs(delta).max() <= STALL_TOL or not fresh:
                     break
                 lam *= 0.5
             if not fresh and not trial_norm < norm and np.abs(delta).max() > STALL_TOL:
@@ -287,7 +291,7 @@ def green_newton(model: Model, grid: CoupledGrid, T: float, phi0: np.ndarray,
     floor = math.inf if not converged else (
         max(step, _roundoff(G, lu, f, phi - phi_inf)) if roundoff else step)
     return GreenResult(phi=phi, converged=bool(converged), iterations=k,
-                       evaluations=(k + 1 + 2 * jacobians) * n, residual=res, floor=floor,
+                       evaluations=(calls + 2 * jacobians) * n, residual=res, floor=floor,
                        A=float(A), V=V, P=P, target=phi_inf + f)
 
 
