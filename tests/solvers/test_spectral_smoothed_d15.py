@@ -81,6 +81,18 @@ def test_d15_smoothed_case_against_solve_bvp(reference, method):
     assert sol.error_estimate <= TOL
 
 
+@pytest.mark.parametrize("dimension", [1.25, 1.75])
+def test_other_fractional_dimensions_against_solve_bvp(dimension):
+    # r = t^4 (D - 1 = 1/4, 3/4): the same route with q = 4. Measured: 193 nodes, errors
+    # 3.1e-15 and 2.7e-15 (the references at tol 1e-12 and 1e-11).
+    model = _cell(0.3, 0.05, 0.01, 0.5, dimension=dimension)
+    ref = smoothed_reference(model)
+    assert ref is not None
+    sol = METHODS["spectral"](rtol=TOL, atol=0.0).solve(model, GRID)
+    assert sol.status is Status.success, sol.message
+    assert _error(sol, ref) / TOL <= 1.0
+
+
 @pytest.mark.parametrize("n", [49, 65, 97, 129])
 def test_error_estimate_is_honest_at_fixed_nodes(reference, n):
     # On the plain nodes the front is under-resolved: the estimate (coefficient tails of V, phi
