@@ -13,10 +13,11 @@ import math
 import numpy as np
 import pytest
 
-from shearband import Status
+import shearband
+from shearband import CaseFileError, Status, parse_case
 from shearband.bench._reference import smoothed_reference
 from shearband.model import CoupledDensity, FreeVolumeP0, Model
-from shearband.numerics._coupled import coupled_grid, coupled_unsupported, truncation
+from shearband.numerics._coupled import coupled_grid, coupled_unsupported, first_guess, truncation
 from shearband.numerics._map import IDENTITY, NodeMap
 from shearband.numerics._smoothed_green import green_newton, green_operator, green_route
 from shearband.solvers import METHODS, OutputGrid
@@ -156,8 +157,6 @@ def test_green_newton_reports_non_convergence():
     # without continuation: plain Newton stalls (the level then continues in delta_phi).
     model = _cell(0.3, 0.08, 0.001, 0.5)
     grid = coupled_grid(257, 1, 1.5, "flat", 2.0)
-    from shearband.numerics._coupled import first_guess
-
     T = truncation(model)
     out = green_newton(model, grid, T, first_guess(model, grid, T))
     assert not out.converged and out.floor == math.inf
@@ -175,3 +174,14 @@ def test_strongest_front_against_solve_bvp():
         sol = METHODS[name](rtol=TOL, atol=0.0).solve(model, GRID)
         assert sol.status is Status.success, (name, sol.message)
         assert _error(sol, ref) / TOL <= 1.0, name
+
+
+def test_continuation_refuses_the_green_route():
+    # shearband continue follows spectral's collocation residual, not the Green's-function one.
+    data = {"model": {"dimension": 1.5, "kernel": "flat"},
+            "p0": {"law": "free_volume", "p0_ref": 0.3, "phi_ref": 0.60, "phi_max": 0.64},
+            "density": {"profile": "coupled", "phi_inf": 0.60, "delta_phi": 0.05,
+                        "rate_scale": 0.01, "smoothing": 0.5}}
+    case = parse_case(data, source="d15.toml", base_dir=None)
+    with pytest.raises(CaseFileError, match="Green's function"):
+        shearband.continuation(case, "density.delta_phi", 0.06)
