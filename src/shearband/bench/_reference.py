@@ -39,7 +39,7 @@ from ..solvers import METHODS, OutputGrid, make_solver
 
 __all__ = ["N_POINTS", "POINT_ACCURACY", "REFERENCE_ORDER", "Reference", "closed_form",
            "method_reference", "pointwise_applies", "pointwise_reference", "prescribed_reference",
-           "reference_for"]
+           "reference_for", "smoothed_reference"]
 
 N_POINTS = 100
 #: The band ends, for the error points, where V_ref falls to this.
@@ -417,6 +417,107 @@ def _attempt(model: Model, name: str, rtol: float) -> Solution | None:
         return None
 
 
+#: The smoothed D < 2 reference: solve_bvp's tolerance, its mesh cap, and its end of the band
+#: (ln Pi <= -SMOOTHED_TRUNCATION: the solvers' bound is 40, so the end is not shared).
+#: Tolerances tried, tightest first (1e-11 where 1e-12 runs out of mesh, as the smoothed 2-D and
+#: 3-D cells' scipy_bvp references do).
+SMOOTHED_BVP_TOLS, SMOOTHED_BVP_NODES, SMOOTHED_TRUNCATION = (1e-12, 1e-11), 40_000, 45.0
+#: The fractions of delta_phi of its continuation stages (where the direct solve fails).
+SMOOTHED_CONTINUATION = (0.25, 0.5, 0.75)
+
+
+def smoothed_reference(model: Model, tolerances: Iterable[float] = SMOOTHED_BVP_TOLS) -> Reference | None:
+    """The smoothed coupled density at D < 2 (flat kernel) by ``scipy.integrate.solve_bvp`` in
+    t = r^(1/q) (r = t^q, N_g = t^a, ``radial_power``: D = 1.5 is r = t^2, N_g = t), with
+    u = phi - phi_inf, chi = du/dr and A a parameter:
+
+        dV/dt   = -A q t^(a-1) Pi,   Pi = exp(t^a ln p0(phi_inf + u))
+        du/dt   = q t^(q-1) chi
+        dchi/dt = q t^(q-1) (u - f) / smoothing^2,   f = -delta_phi A Pi / (A Pi + rate_scale t^(q-a))
+        V(0) = 1,  chi(0) = 0,  V(T) = 0,  smoothing chi(T) + u(T) = 0   (the decaying mode)
+
+    (P = A t^(a-q) Pi is infinite at the wall for D < 2, f is not). T: ln Pi(T) <= -45 for every
+    phi in the density's range. An independent discretisation of the spectral Green's-function
+    route's equations (4th-order collocation on its own adaptive mesh, no Chebyshev operator,
+    no kernel of G), at the first of ``tolerances`` solve_bvp reaches (None: none). Bench only (the stability map's
+    reference for these cells, and the tests'), checked against the closed form at delta_phi = 0.
+    """
+    from scipy.integrate import solve_bvp
+
+    from ..model import CoupledDensity
+    from ..numerics._radial import max_log_p0, radial_power
+
+    density = model.density
+    if not (isinstance(density, CoupledDensity) and density.smoothing > 0.0
+            and model.kernel == "flat" and model.dimension < 2.0):
+        raise ValueError("smoothed_reference: a smoothed coupled density at D < 2 with the flat "
+                         "kernel expected")
+    q, a = radial_power(model.dimension)
+    l2, dphi, rs = density.smoothing**2, density.delta_phi, density.rate_scale
+    phi_inf, law = density.phi_inf, model.p0
+    T = (SMOOTHED_TRUNCATION / -max_log_p0(model)) ** (1.0 / a)
+
+    def attempt(tol, t, y, p, delta):
+        def rhs(t, y, p):
+            _, u, chi = y
+            A = p[0]
+            Pi = np.exp(t**a * law.log_p0(phi_inf + u))
+            f = -delta * A * Pi / (A * Pi + rs * t ** (q - a))
+            w = q * t ** (q - 1.0)
+            return np.vstack([-A * q * t ** (a - 1.0) * Pi, w * chi, w * (u - f) / l2])
+
+        def bc(y0, yT, p):
+            return np.array([y0[0] - 1.0, y0[2], yT[0], density.smoothing * yT[2] + yT[1]])
+
+        with np.errstate(all="ignore"):
+            return solve_bvp(rhs, bc, t, y, p=p, tol=tol, max_nodes=SMOOTHED_BVP_NODES)
+
+    def start(t):
+        # The uniform state at phi_inf: V closed form, u from the unsmoothed forcing.
+        log_p0 = float(law.log_p0(np.float64(phi_inf)))
+        A0 = -(model.dimension - 1.0) * log_p0
+        Pi0 = np.exp(t**a * log_p0)
+        u0 = -dphi * A0 * Pi0 / (A0 * Pi0 + rs * t ** (q - a))
+        return t, np.vstack([Pi0, u0, np.zeros_like(t)]), [A0]
+
+    def solve(tol, mesh):
+        t, y0, p0 = start(mesh)
+        sol = attempt(tol, t, y0, p0, dphi)
+        if sol.status != 2:
+            return sol
+        # A singular collocation Jacobian from the uniform start (the strongest fronts):
+        # continuation in delta_phi at a loose tolerance, each stage from the last.
+        x, y, p = t, y0, p0
+        for frac in SMOOTHED_CONTINUATION:
+            stage = attempt(1e-6, x, y, p, frac * dphi)
+            if stage.status != 0:
+                return stage
+            x, y, p = stage.x, stage.y, stage.p
+        return attempt(tol, x, y, p, dphi)
+
+    # Start meshes, tried in turn: uniform (a mesh graded to the wall as t = T s^2 ran out of
+    # 150,000 nodes at tol 1e-12 refining next to the wall, p0 0.3, where the uniform one needs
+    # 8,000), and uniform plus geometric from t = 0.01 (the uniform one of 2,001 points misses
+    # the wall layer at p0 = 0.99, T ~ 1e4: a singular Jacobian at every stage).
+    meshes = (np.linspace(0.0, T, 2001),
+              np.unique(np.concatenate([[0.0], np.geomspace(1e-2, T, 1500), np.linspace(0.0, T, 1000)])))
+    found = next(((tol, sol) for tol in tolerances for mesh in meshes
+                  if (sol := solve(tol, mesh)).status == 0), None)
+    if found is None:
+        return None
+    tol, sol = found
+    A = float(sol.p[0])
+    V_of_t = sol.sol
+    # The end of the error points: V = V_END, on the solution's own mesh.
+    V_mesh = sol.y[0]
+    below = np.nonzero(V_mesh <= V_END)[0]
+    t_end = float(sol.x[below[0]]) if below.size else float(sol.x[-1])
+    r = np.linspace(0.0, t_end**q, N_POINTS)
+    V = V_of_t(r ** (1.0 / q))[0]
+    return Reference(r=r, V=V, A=A, label=(f"solve_bvp in t = r^(1/{q:g}) at tol {tol:.0e} "
+                                             f"({sol.x.size} mesh nodes)"), tolerance=tol)
+
+
 def reference_for(model: Model, method: str | None = None, skip: Iterable[str] = ()) -> Reference | None:
     """The best reference for ``model`` that is independent of ``method`` (None if there is
     none); ``skip``: methods not tried as the reference (see :func:`method_reference`)."""
@@ -428,4 +529,7 @@ def reference_for(model: Model, method: str | None = None, skip: Iterable[str] =
         ref = pointwise_reference(model)
         if ref is not None:
             return ref
+    if (getattr(model.density, "smoothing", 0.0) > 0.0 and model.dimension < 2.0
+            and model.kernel == "flat"):
+        return smoothed_reference(model)
     return method_reference(model, exclude=() if method is None else (method,), skip=skip)
