@@ -10,7 +10,10 @@ In order of preference:
    pieces), with a graded composite kernel rule (:func:`graded_kernel_rule`, which resolves the
    density's layer at s ~ length / r however wide the band). It shares only the model's formulas with
    the solvers: not their variable, rule, truncation or refinement;
-3. otherwise (coupled densities) another registered method run at rtol = 1e-15 (or the
+3. for a smoothed flat-kernel coupled density at D in {2, 3}, the Green's-function integral
+   equation on graded Gauss-Legendre panels (:mod:`._green`: no differentiation matrix, its
+   own panel-halving estimate at most ``GREEN_TOLERANCE``), independent of every solver;
+4. otherwise (coupled densities) another registered method run at rtol = 1e-15 (or the
    tightest it reaches), never the method being measured.
 
 Every reference is reported on ``N_POINTS`` fixed radii from the wall to where V_ref = 1e-10.
@@ -32,7 +35,7 @@ from ..numerics._output import band_radius
 from ..solvers import METHODS, OutputGrid, make_solver
 
 __all__ = ["N_POINTS", "REFERENCE_ORDER", "Reference", "closed_form", "method_reference",
-           "prescribed_reference", "reference_for"]
+           "prescribed_reference", "reference_for", "smoothed_reference"]
 
 N_POINTS = 100
 #: The band ends, for the error points, where V_ref falls to this.
@@ -60,6 +63,9 @@ SMOOTHED_TOLERANCES = {"scipy_bvp": (1e-12,)}
 #: (Not Gauss-Jacobi: scipy's roots_jacobi is off by ~1e-13 in the moments for D = 1.5, and by
 #: 1e-13 to 5e-13 beyond ~150 nodes for D = 2.)
 S_MIN, PANEL_NODES, END_NODES = 1e-14, 16, 48
+#: The largest self-estimate (A relative, V absolute) at which the Green's-function reference
+#: of a smoothed cell is used; above it the method references are tried.
+GREEN_TOLERANCE = 1e-13
 
 
 def graded_kernel_rule(kernel: str, dimension: float, s_min: float = S_MIN) -> tuple[np.ndarray, np.ndarray]:
@@ -181,6 +187,25 @@ def prescribed_reference(model: Model) -> Reference:
     return Reference(r=r, V=V_unnorm / total_all, A=dm1 / total_all, label=label)
 
 
+def smoothed_reference(model: Model) -> Reference | None:
+    """The Green's-function reference of a smoothed flat-kernel coupled cell (:mod:`._green`),
+    or None where it does not apply, breaks down or estimates itself above ``GREEN_TOLERANCE``."""
+    from . import _green
+
+    if not _green.supports(model):
+        return None
+    try:
+        solution, estimate = _green.smoothed_reference_solution(model)
+    except (RuntimeError, FloatingPointError):
+        return None
+    if not estimate <= GREEN_TOLERANCE:
+        return None
+    r = np.linspace(0.0, band_radius(solution.velocity, V_END, 1.0), N_POINTS)
+    return Reference(r=r, V=solution.velocity(r), A=solution.A,
+                     label=(f"Green's-function integral equation, {solution.panels.r.size} "
+                            f"Gauss-Legendre panel nodes, self-estimate {estimate:.1e}"))
+
+
 def method_reference(model: Model, exclude: Iterable[str] = (), skip: Iterable[str] = ()) -> Reference | None:
     """Another registered method at the tightest tolerance it reaches, or None when none can.
 
@@ -234,4 +259,7 @@ def reference_for(model: Model, method: str | None = None, skip: Iterable[str] =
         return closed_form(model)
     if model.density.prescribed:
         return prescribed_reference(model)
+    green = smoothed_reference(model)
+    if green is not None:
+        return green
     return method_reference(model, exclude=() if method is None else (method,), skip=skip)
