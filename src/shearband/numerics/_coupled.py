@@ -1024,8 +1024,14 @@ def predicted_nodes(model: Model, T: float, tol: float, max_nodes: int) -> int:
 
 
 def finish_coupled(method: str, model: Model, grid: OutputGrid, T: float, run: LevelRun,
-                   route: str, started: float) -> Solution:
-    """Wrap a coupled solve in a :class:`Solution` (shared by spectral, picard)."""
+                   route: str, started: float, differential: bool = True) -> Solution:
+    """Wrap a coupled solve in a :class:`Solution` (shared by spectral, picard).
+
+    ``differential``: the smoothed equations were solved with the differentiation rows of
+    :func:`smoothing_operator` (picard), whose round-off the estimate samples
+    (:func:`smoothing_roundoff`); spectral solves them integrated (``_newton.integral_newton``),
+    whose rounding its Newton floor shows.
+    """
     level, tol_text = run.level, ""
     q, _ = coupled_power(model)
     cgrid = coupled_grid(level.n, kernel_size(model.kernel, level.n), model.dimension,
@@ -1033,7 +1039,7 @@ def finish_coupled(method: str, model: Model, grid: OutputGrid, T: float, run: L
     density = model.density
     assert isinstance(density, CoupledDensity)
     status, estimate = run.status, run.estimate
-    if density.smoothing > 0.0 and level.ok:
+    if density.smoothing > 0.0 and level.ok and differential:
         # The noise floor of phi is the larger of the solver's own (Newton's last step, which
         # shows the same rounding where Newton stalls on it; Picard's increment, which does
         # not) and the sampled round-off of the smoothed solve.

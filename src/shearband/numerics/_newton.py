@@ -27,7 +27,7 @@ from ._coupled import (
 from ._radial import TRUNCATION
 
 __all__ = ["MAX_NEWTON", "STEP_TOL", "NewtonResult", "collocation_newton", "collocation_system",
-           "model_params"]
+           "integral_newton", "model_params"]
 
 #: Newton stops when the largest update of phi falls below this (phi is O(1)).
 STEP_TOL = 1e-13
@@ -257,3 +257,97 @@ def collocation_newton(model: Model, grid: CoupledGrid, T: float, phi0: np.ndarr
     return NewtonResult(phi=phi, converged=bool(converged), iterations=k, jacobians=jacobians,
                         evaluations=(k + 1 + 2 * jacobians) * n, residual=res, floor=floor,
                         A=float(A), V=V, P=P, target=target)
+
+
+@functools.lru_cache(maxsize=32)
+def _integration(grid: CoupledGrid, T: float) -> tuple[np.ndarray, np.ndarray]:
+    """(F, B): F psi = Integral_0^t psi dt' and B psi = Integral_0^t Integral_0^t' psi at the
+    nodes, of the interpolant of psi in the grid's Chebyshev variable (r = t, q = 1)."""
+    F = 0.5 * T * (grid.cum[:1] - grid.cum)
+    B = F @ F
+    for arr in (F, B):
+        arr.setflags(write=False)
+    return F, B
+
+
+def integral_newton(model: Model, grid: CoupledGrid, T: float, phi0: np.ndarray,
+                    delta_phi: float | None = None) -> NewtonResult:
+    """The smoothed collocation equations in integrated form, solved by Newton's method (q = 1).
+
+    The unknowns are psi = u'' (u = phi - phi_inf, r = t in grain diameters) at the n nodes and
+    c = u(0); u = c + B psi (B the double cumulative integral of psi's interpolant, from the
+    wall: u'(0) = 0 holds exactly). The n + 1 equations
+
+        smoothing^2 psi_i - u_i + (phi_ss(P_i[phi]) - phi_inf) = 0   at every node,
+        smoothing u'(T) + u(T) = 0                                   (the decaying mode),
+
+    with the rate operator of :func:`collocation_system` (smoothing 0: R = phi - phi_ss(P), so
+    d phi_ss(P) / d phi = I - its Jacobian J0). Jacobian: d/dpsi = smoothing^2 I - J0 B,
+    d/dc = -J0 1; the far row F[-1] smoothing + B[-1], 1. Integration matrices have entries of
+    the size of the quadrature weights, where the differentiation rows of
+    :func:`~._coupled.smoothing_operator` have O(n^4 / eps^2) (eps the map's wall width): the
+    residual rounds like a sum of its terms, not like their cancellation (measured: D = 3,
+    p0 0.3, rate_scale 1e-3, smoothing 2, 257 nodes on a wall map of the layer width, A off by
+    1.9e-9 in the differential form, see docs/methods.md). LU by LAPACK, refreshed at every
+    step that shrinks by less than ``REFRESH``; stops as :func:`collocation_newton` does.
+    """
+    from scipy.linalg.lapack import dgetrf, dgetrs
+
+    density = _density(model, delta_phi)
+    if grid.q != 1.0:
+        raise ValueError(f"the integrated smoothed equations need q = 1, not {grid.q:g}")
+    local = dataclasses.replace(model, density=dataclasses.replace(density, smoothing=0.0))
+    residual0, jacobian0 = collocation_system(local, grid, T)
+    F, B = _integration(grid, float(T))
+    n, s2 = grid.n, density.smoothing**2
+    far = np.append(density.smoothing * F[-1] + B[-1], 1.0)
+    u0 = np.asarray(phi0, dtype=float) - density.phi_inf
+    state, _ = residual0(density.phi_inf + u0)
+    x = np.append((u0 - (state[4] - density.phi_inf)) / s2, u0[0])  # (psi, c) from the equation
+
+    def evaluate(x):
+        u = x[n] + B @ x[:n]
+        state, _ = residual0(density.phi_inf + u)
+        R = np.append(s2 * x[:n] - u + (state[4] - density.phi_inf), far @ x)
+        return u, state, R
+
+    k = jacobians = 0
+    step = last = np.inf
+    lu = None
+    fresh = converged = False
+    with np.errstate(all="ignore"):  # a wild iterate shows up as a non-finite step below
+        u, state, R = evaluate(x)
+        while k < MAX_NEWTON:
+            if lu is None:
+                J0 = jacobian0(state)
+                J = np.empty((n + 1, n + 1))
+                J[:n, :n] = -(J0 @ B)
+                J[:n, :n][np.diag_indices(n)] += s2
+                J[:n, n] = -J0.sum(axis=1)
+                J[n] = far
+                lu = dgetrf(J, overwrite_a=True)
+                jacobians += 1
+                fresh = True
+            delta = dgetrs(lu[0], lu[1], R)[0]
+            du = delta[n] + B @ delta[:n]
+            step, last = float(np.abs(du).max()), step
+            if not math.isfinite(step):
+                break
+            x = x - delta
+            k += 1
+            u, state, R = evaluate(x)
+            if step <= STEP_TOL or (fresh and step < STALL_TOL and step > 0.1 * last):
+                converged = True
+                break
+            fresh = False
+            if step > REFRESH * last:
+                lu = None
+        res = float(np.abs(R).max())
+        _, Pi, A, P, target = state
+        ops = _operators(grid, float(T), 0.0)
+        V = A * (ops.tail @ Pi)
+        floor = step if math.isfinite(step) else math.inf
+    converged = converged and math.isfinite(res)
+    return NewtonResult(phi=density.phi_inf + u, converged=bool(converged), iterations=k,
+                        jacobians=jacobians, evaluations=(k + 1 + 2 * jacobians) * n,
+                        residual=res, floor=floor, A=float(A), V=V, P=P, target=target)

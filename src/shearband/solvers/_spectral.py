@@ -30,7 +30,7 @@ from ..numerics._coupled import (
 )
 from ..numerics._levels import Level, check_nodes, run_levels
 from ..numerics._map import NodeMap
-from ..numerics._newton import collocation_newton
+from ..numerics._newton import collocation_newton, integral_newton
 from ..numerics._output import OutputGrid
 from ..numerics._radial import TRUNCATION
 from ._base import AbstractSolver
@@ -140,7 +140,7 @@ class Spectral(AbstractSolver):
                          tol, self.nodes, self.max_nodes,
                          remap=lambda level: level_map(model, T, level), first=first)
         return finish_coupled(self.name, model, grid, T, run, route + map_note(run.level) + inert,
-                              start)
+                              start, differential=False)
 
 
 def _pointwise(model: Model) -> bool:
@@ -159,10 +159,11 @@ def _newton_level(model: Model, T: float, n: int, previous: Level | None,
     guess = (first_guess(model, grid, T) if previous is None
              else resample(previous.phi, n, previous.node_map, node_map))
     iterations = evaluations = 0
+    newton = integral_newton if density.smoothing > 0.0 else collocation_newton
 
     def attempt(phi0, delta):
         nonlocal iterations, evaluations
-        out = collocation_newton(model, grid, T, phi0, delta)
+        out = newton(model, grid, T, phi0, delta)
         iterations += out.iterations
         evaluations += out.evaluations
         return out, out.converged
