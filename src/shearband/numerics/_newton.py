@@ -301,9 +301,9 @@ def integral_newton(model: Model, grid: CoupledGrid, T: float, phi0: np.ndarray,
     F, B = _integration(grid, float(T))
     n, s2 = grid.n, density.smoothing**2
     far = np.append(density.smoothing * F[-1] + B[-1], 1.0)
+    # (psi, c) of the start: psi = u0'' by differentiation, so that u = c + B psi follows u0.
     u0 = np.asarray(phi0, dtype=float) - density.phi_inf
-    state, _ = residual0(density.phi_inf + u0)
-    x = np.append((u0 - (state[4] - density.phi_inf)) / s2, u0[0])  # (psi, c) from the equation
+    x = np.append((2.0 / T) ** 2 * (grid.d2 @ u0), u0[0])
 
     def evaluate(x):
         u = x[n] + B @ x[:n]

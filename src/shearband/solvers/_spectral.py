@@ -159,13 +159,21 @@ def _newton_level(model: Model, T: float, n: int, previous: Level | None,
     guess = (first_guess(model, grid, T) if previous is None
              else resample(previous.phi, n, previous.node_map, node_map))
     iterations = evaluations = 0
-    newton = integral_newton if density.smoothing > 0.0 else collocation_newton
+    smoothed = density.smoothing > 0.0
 
     def attempt(phi0, delta):
         nonlocal iterations, evaluations
-        out = newton(model, grid, T, phi0, delta)
-        iterations += out.iterations
-        evaluations += out.evaluations
+        runs = [(integral_newton if smoothed else collocation_newton)(model, grid, T, phi0, delta)]
+        if smoothed and not runs[0].converged:
+            # The differential form converges from farther off on a steep front (D = 3, p0
+            # 0.99, delta_phi 0.08, rate_scale 1e-3, smoothing 0.5: the integrated form fails
+            # at 129 and 193 nodes); its root, within its round-off, starts the integrated one.
+            runs.append(collocation_newton(model, grid, T, phi0, delta))
+            if runs[-1].converged:
+                runs.append(integral_newton(model, grid, T, runs[-1].phi, delta))
+        out = runs[-1]
+        iterations += sum(run.iterations for run in runs)
+        evaluations += sum(run.evaluations for run in runs)
         return out, out.converged
 
     out, ok = attempt(guess, None)
