@@ -3,8 +3,9 @@
 Free-volume law (phi_ref = phi_inf = 0.60, phi_max = 0.64), flat kernel, D = 3. With smoothing > 0
 the forcing phi_ss(P) of smoothing^2 phi'' = phi - phi_ss(P) has a wall layer of ~rate_scale / A
 grains (P ~ A r) and a front where P falls through rate_scale in the band's tail; the smoothed
-phi hides both. References: scipy_bvp at rtol 1e-12 (its own adaptive mesh, no Chebyshev nodes),
-and the closed form at delta_phi = 0.
+phi hides both. References: scipy_bvp at rtol 1e-12 (its own adaptive mesh, no Chebyshev nodes), the
+Green's-function integral equation on graded Gauss panels (``bench._green``, no differentiation
+matrix) and the closed form at delta_phi = 0.
 """
 
 import math
@@ -13,9 +14,11 @@ import numpy as np
 import pytest
 
 from shearband import Status
+from shearband.bench._green import smoothed_reference_solution
 from shearband.model import CoupledDensity, FreeVolumeP0, Model
 from shearband.numerics._coupled import coupled_grid, smoothing_roundoff, truncation
 from shearband.numerics._map import NodeMap
+from shearband.numerics._newton import collocation_newton
 from shearband.solvers import METHODS, OutputGrid
 from shearband.solvers import _spectral as spectral
 
@@ -89,18 +92,72 @@ def test_inert_smoothing_at_d_1_5_is_the_closed_form(kernel, smoothing):
 @pytest.mark.parametrize("widening", [1.0, 9.0])
 def test_roundoff_sample_against_the_measured_round_off(widening):
     # D = 3, smoothing 2, p0 0.3, delta_phi 0.01, rate_scale 1e-3 at 257 nodes on a wall map of
-    # (widening x) the layer width 2 rate_scale / (A T): discretised to below 1e-12, so phi's
-    # error against scipy_bvp (rtol 1e-11: its 1e-12 runs out of mesh) is round-off, which the
-    # sample must be of the size of (measured: error 1.9e-10, 1.4e-11; samples 1.0e-10, 1.4e-11).
+    # (widening x) the layer width 2 rate_scale / (A T): discretised to below 1e-12, so the
+    # differential solves' errors (picard's, and the differential Newton's that starts spectral
+    # where its integrated form fails) against the Green's-function reference (self-estimate
+    # ~1e-15) are round-off, which the sample must be of the size of. spectral's integrated
+    # solve on the same nodes is free of it: its error is below 1e-13 (the differential Newton
+    # it used before: 1.9e-10 at 1x).
     model = _cell(0.3, 0.01, 0.001, 2.0)
     T = truncation(model)
     node_map = NodeMap(((0.0, widening * 2.0 * 0.001 / 2.031 / T),))
     grid = coupled_grid(257, 1, 3.0, "flat", 1.0, node_map)
-    ref = METHODS["scipy_bvp"](rtol=1e-11, atol=0.0).solve(model, OutputGrid(r=tuple(0.5 * T * grid.xi)))
-    assert ref.status is Status.success, ref.message
+    ref, ref_estimate = smoothed_reference_solution(model)
+    assert ref_estimate <= 1e-14
+    exact = ref.phi(0.5 * T * grid.xi)
     level = spectral._newton_level(model, T, 257, None, node_map)
     picard = METHODS["picard"]()._level(model, T, 257, None, TOL, node_map)
-    measured = max(float(np.max(np.abs(phi - ref.phi))) for phi in (level.phi, picard.phi))
-    sample = smoothing_roundoff(grid, 2.0, T, level.phi - 0.60)
+    differential = collocation_newton(model, grid, T, level.phi)
+    assert differential.converged
+    measured = max(float(np.max(np.abs(phi - exact))) for phi in (differential.phi, picard.phi))
+    sample = smoothing_roundoff(grid, 2.0, T, picard.phi - 0.60)
     assert 0.2 <= sample / measured <= 5.0, (sample, measured)
     assert smoothing_roundoff(grid, 2.0, T, np.zeros(257)) == 0.0
+    assert float(np.max(np.abs(level.phi - exact))) <= 1e-13
+    assert abs(level.A / ref.A - 1.0) <= 1e-13
+
+
+#: The 8 smoothed 3-D cells at rate_scale 1e-3 that spectral did not solve correctly on 2dda490
+#: (p0, delta_phi, smoothing; its status and estimate there, error against this reference).
+WALL_LAYER_CELLS = [
+    (0.3, 0.01, 0.5),   # success 2.2e-11 (no reference reached 1e-12)
+    (0.3, 0.01, 2.0),   # success 6.3e-11, error 3.3e-11
+    (0.3, 0.05, 0.5),   # max_refinements 3.2e-10 at 193 nodes, error 6.4e-12
+    (0.3, 0.05, 2.0),   # max_refinements 2.1e-9 at 257 nodes, error 1.9e-9
+    (0.3, 0.08, 0.5),   # max_refinements 2.5e-10 at 257 nodes, error 2.7e-12
+    (0.3, 0.08, 2.0),   # max_refinements 9.9e-10 at 257 nodes, error 1.3e-10
+    (0.99, 0.05, 0.5),  # success 1e-11 (no reference)
+]
+
+
+@pytest.mark.parametrize("cell", WALL_LAYER_CELLS)
+def test_wall_layer_cells_against_the_green_reference(cell):
+    p0, delta_phi, smoothing = cell
+    model = _cell(p0, delta_phi, 0.001, smoothing)
+    ref, ref_estimate = smoothed_reference_solution(model)
+    assert ref_estimate <= 1e-14
+    r = np.linspace(0.0, 6.0 if p0 < 0.5 else 60.0, 61)
+    sol = METHODS["spectral"](rtol=TOL, atol=0.0).solve(model, OutputGrid(r=tuple(r)))
+    assert sol.status is Status.success, sol.message
+    assert sol.error_estimate <= TOL
+    error = max(abs(sol.A / ref.A - 1.0), float(np.max(np.abs(sol.V - ref.velocity(r)))))
+    assert error / max(sol.error_estimate, 1e-14) <= 1.0, (error, sol.error_estimate)
+
+
+def test_green_reference_against_scipy_bvp_and_its_refinement():
+    # The reference is independent of the collocation solvers: scipy_bvp (4th-order collocation
+    # on its own mesh, rtol 1e-12) agrees with it to 1e-13 in A and V, and the panel halving
+    # behind its self-estimate converges (the coarse panels are already at round-off).
+    from shearband.bench import _green
+
+    model = _cell(0.3, 0.01, 0.001, 2.0)
+    r = np.linspace(0.0, 6.0, 61)
+    ref, estimate = smoothed_reference_solution(model)
+    bvp = METHODS["scipy_bvp"](rtol=1e-12, atol=0.0, max_mesh=60_000).solve(model, OutputGrid(r=tuple(r)))
+    error = max(abs(bvp.A / ref.A - 1.0), float(np.max(np.abs(bvp.V - ref.velocity(r)))))
+    assert error <= 1e-13, error
+    coarse = _green._solve(model, 0, None)
+    assert abs(coarse.A / ref.A - 1.0) <= 1e-14
+    assert estimate <= 1e-14
+    with pytest.raises(ValueError, match="smoothing > 0"):
+        smoothed_reference_solution(_cell(0.3, 0.01, 0.001, 0.0))
