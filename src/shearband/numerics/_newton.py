@@ -27,7 +27,7 @@ from ._coupled import (
 from ._radial import TRUNCATION
 
 __all__ = ["MAX_NEWTON", "STEP_TOL", "NewtonResult", "collocation_newton", "collocation_system",
-           "integral_newton", "model_params"]
+           "integral_newton", "model_params", "smoothed_deviation"]
 
 #: Newton stops when the largest update of phi falls below this (phi is O(1)).
 STEP_TOL = 1e-13
@@ -351,3 +351,34 @@ def integral_newton(model: Model, grid: CoupledGrid, T: float, phi0: np.ndarray,
     return NewtonResult(phi=density.phi_inf + u, converged=bool(converged), iterations=k,
                         jacobians=jacobians, evaluations=(k + 1 + 2 * jacobians) * n,
                         residual=res, floor=floor, A=float(A), V=V, P=P, target=target)
+
+
+@functools.lru_cache(maxsize=16)
+def _integrated_operator(grid: CoupledGrid, T: float, smoothing: float
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """B and the LU factors of the linear part of :func:`integral_newton`'s equations,
+    [[smoothing^2 I - B, -1], [smoothing F[-1] + B[-1], 1]] (cached per grid, T, smoothing)."""
+    from scipy.linalg.lapack import dgetrf
+
+    F, B = _integration(grid, T)
+    n = grid.n
+    M = np.empty((n + 1, n + 1))
+    M[:n, :n] = -B
+    M[:n, :n][np.diag_indices(n)] += smoothing**2
+    M[:n, n] = -1.0
+    M[n] = np.append(smoothing * F[-1] + B[-1], 1.0)
+    lu, piv, _ = dgetrf(M, overwrite_a=True)
+    for arr in (lu, piv):
+        arr.setflags(write=False)
+    return B, lu, piv
+
+
+def smoothed_deviation(grid: CoupledGrid, T: float, smoothing: float, forcing: np.ndarray) -> np.ndarray:
+    """u at the nodes with u - smoothing^2 u'' = ``forcing``, u'(0) = 0, smoothing u'(T) + u(T) =
+    0, in the integrated form of :func:`integral_newton` (u = c + B psi, psi = u''): Picard's
+    sweep with the forcing phi_ss(P) - phi_inf (u = phi - phi_inf, r = t in grain diameters)."""
+    from scipy.linalg.lapack import dgetrs
+
+    B, lu, piv = _integrated_operator(grid, float(T), float(smoothing))
+    x = dgetrs(lu, piv, np.append(-np.asarray(forcing, dtype=float), 0.0))[0]
+    return x[-1] + B @ x[:-1]

@@ -23,12 +23,11 @@ from ..numerics._coupled import (
     map_note,
     node_rates,
     resample,
-    smoothing_operator,
-    smoothing_weight,
     truncation,
 )
 from ..numerics._levels import Level, check_nodes, run_levels
 from ..numerics._map import NodeMap
+from ..numerics._newton import smoothed_deviation
 from ..numerics._output import OutputGrid
 from ._base import AbstractSolver
 
@@ -53,7 +52,8 @@ class Picard(AbstractSolver):
         P = P[phi_k] at the nodes,
         G(phi_k) = phi_ss(P)                                       (smoothing = 0)
         G(phi_k) solves smoothing^2 phi'' - phi = -phi_ss(P),
-                 phi'(0) = 0, smoothing phi'(T) + phi(T) = phi_inf (smoothing > 0, one LU solve)
+                 phi'(0) = 0, smoothing phi'(T) + phi(T) = phi_inf (smoothing > 0: one LU solve
+                 of the integrated form, unknowns phi'' and phi(0), ``_newton.integral_newton``)
         phi_{k+1} = phi_k + damping (G(phi_k) - phi_k)             (or Anderson mixing)
 
     Converges linearly, at the rate of the map's contraction (the coupling strength: delta_phi,
@@ -103,7 +103,8 @@ class Picard(AbstractSolver):
                          remap=lambda level: level_map(model, T, level))
         mixing = f"Anderson({self.anderson})" if self.anderson else f"damping {self.damping:g}"
         return finish_coupled(self.name, model, grid, T, run,
-                              f"Picard, {mixing}{map_note(run.level)}{inert}", start)
+                              f"Picard, {mixing}{map_note(run.level)}{inert}", start,
+                              differential=False)
 
     def _level(self, model: Model, T: float, n: int, previous: Level | None,
                tol: float, node_map: NodeMap) -> Level:
@@ -185,18 +186,13 @@ def _sweep(model: Model, grid: CoupledGrid, T: float):
     if density.smoothing == 0.0:
         return lambda phi: np.asarray(
             node_rates(phi, grid, model.p0, density, T, profile=False).phi_target)
-    from scipy.linalg import lu_factor, lu_solve
-
-    lu = lu_factor(smoothing_operator(grid, density.smoothing, T))
-    weight = smoothing_weight(grid, T)
 
     def sweep(phi: np.ndarray) -> np.ndarray:
-        # Solved for phi - phi_inf (rows 0 and n-1 homogeneous then): the LU's round-off scales
-        # with the deviation, not with phi (measured at delta_phi = 0, 385 nodes: phi off by
-        # 1e-9 solving for phi itself, exact for the deviation).
+        # In the integrated form and for phi - phi_inf (``_newton.smoothed_deviation``): the
+        # differentiation rows of the smoothing operator round like O(n^4 / eps^2) x |phi -
+        # phi_inf| on a wall map of width eps (D = 3, p0 0.3, delta_phi 0.01, rate_scale 1e-3,
+        # smoothing 2, 257 nodes: phi off by 1.9e-11 that way, to 1e-15 integrated).
         target = np.asarray(node_rates(phi, grid, model.p0, density, T, profile=False).phi_target)
-        rhs = -weight * (target - density.phi_inf)
-        rhs[0] = rhs[-1] = 0.0
-        return density.phi_inf + lu_solve(lu, rhs)
+        return density.phi_inf + smoothed_deviation(grid, T, density.smoothing, target - density.phi_inf)
 
     return sweep
