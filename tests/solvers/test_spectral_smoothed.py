@@ -16,7 +16,7 @@ import pytest
 from shearband import Status
 from shearband.bench._green import smoothed_reference_solution
 from shearband.model import CoupledDensity, FreeVolumeP0, Model
-from shearband.numerics._coupled import coupled_grid, smoothing_roundoff, truncation
+from shearband.numerics._coupled import coupled_grid, first_guess, smoothing_roundoff, truncation
 from shearband.numerics._map import NodeMap
 from shearband.numerics._newton import collocation_newton
 from shearband.solvers import METHODS, OutputGrid
@@ -93,11 +93,11 @@ def test_inert_smoothing_at_d_1_5_is_the_closed_form(kernel, smoothing):
 def test_roundoff_sample_against_the_measured_round_off(widening):
     # D = 3, smoothing 2, p0 0.3, delta_phi 0.01, rate_scale 1e-3 at 257 nodes on a wall map of
     # (widening x) the layer width 2 rate_scale / (A T): discretised to below 1e-12, so the
-    # differential solves' errors (picard's, and the differential Newton's that starts spectral
-    # where its integrated form fails) against the Green's-function reference (self-estimate
-    # ~1e-15) are round-off, which the sample must be of the size of. spectral's integrated
-    # solve on the same nodes is free of it: its error is below 1e-13 (the differential Newton
-    # it used before: 1.9e-10 at 1x).
+    # differential Newton's error (the continuation's residual; it starts spectral where the
+    # integrated form fails) against the Green's-function reference (self-estimate ~1e-15) is
+    # round-off, which the sample must be of the size of (the continuation uses it). spectral's
+    # and picard's integrated solves on the same nodes are free of it: errors below 1e-13
+    # (their differential forms before: 1.9e-10 and 1.9e-11 at 1x).
     model = _cell(0.3, 0.01, 0.001, 2.0)
     T = truncation(model)
     node_map = NodeMap(((0.0, widening * 2.0 * 0.001 / 2.031 / T),))
@@ -106,15 +106,16 @@ def test_roundoff_sample_against_the_measured_round_off(widening):
     assert ref_estimate <= 1e-14
     exact = ref.phi(0.5 * T * grid.xi)
     level = spectral._newton_level(model, T, 257, None, node_map)
-    picard = METHODS["picard"]()._level(model, T, 257, None, TOL, node_map)
-    differential = collocation_newton(model, grid, T, level.phi)
+    picard = METHODS["picard"]()._level(model, T, 257, None, 1e-12, node_map)  # iterated to 1e-15
+    differential = collocation_newton(model, grid, T, first_guess(model, grid, T))
     assert differential.converged
-    measured = max(float(np.max(np.abs(phi - exact))) for phi in (differential.phi, picard.phi))
-    sample = smoothing_roundoff(grid, 2.0, T, picard.phi - 0.60)
+    measured = float(np.max(np.abs(differential.phi - exact)))
+    sample = smoothing_roundoff(grid, 2.0, T, differential.phi - 0.60)
     assert 0.2 <= sample / measured <= 5.0, (sample, measured)
     assert smoothing_roundoff(grid, 2.0, T, np.zeros(257)) == 0.0
-    assert float(np.max(np.abs(level.phi - exact))) <= 1e-13
-    assert abs(level.A / ref.A - 1.0) <= 1e-13
+    for integrated in (level, picard):
+        assert float(np.max(np.abs(integrated.phi - exact))) <= 1e-13
+        assert abs(integrated.A / ref.A - 1.0) <= 1e-13
 
 
 #: The 8 smoothed 3-D cells at rate_scale 1e-3 that spectral did not solve correctly on 2dda490

@@ -415,7 +415,10 @@ def smoothing_operator(grid: CoupledGrid, smoothing: Any, T: Any, xp: Any = np) 
 
 def smoothing_roundoff(grid: CoupledGrid, smoothing: float, T: float,
                        deviation: np.ndarray) -> float:
-    """The round-off of phi in the smoothed collocation solve (a sample, not a bound).
+    """The round-off of phi in the differential smoothed collocation solve (a sample, not a bound).
+
+    Used with the continuation's residual (``_coupled_branch``), which keeps the differentiation
+    rows; spectral and picard solve the integrated form (``_newton.integral_newton``).
 
     The solves work in deviations u = phi - phi_inf at the nodes. Applying the rows of L
     (:func:`smoothing_operator`, entries O(n^4), larger on a clustered map) to u rounds row i by
@@ -1024,13 +1027,13 @@ def predicted_nodes(model: Model, T: float, tol: float, max_nodes: int) -> int:
 
 
 def finish_coupled(method: str, model: Model, grid: OutputGrid, T: float, run: LevelRun,
-                   route: str, started: float, differential: bool = True) -> Solution:
+                   route: str, started: float) -> Solution:
     """Wrap a coupled solve in a :class:`Solution` (shared by spectral, picard).
 
-    ``differential``: the smoothed equations were solved with the differentiation rows of
-    :func:`smoothing_operator` (picard), whose round-off the estimate samples
-    (:func:`smoothing_roundoff`); spectral solves them integrated (``_newton.integral_newton``),
-    whose rounding its Newton floor shows.
+    Both solve the smoothed equations in the integrated form (``_newton.integral_newton``,
+    ``_newton.smoothed_deviation``), whose rounding the solver's own floor (Newton's last step,
+    Picard's increment) shows: no round-off sample of the differentiation rows
+    (:func:`smoothing_roundoff`, which the continuation's differential residual still needs).
     """
     level, tol_text = run.level, ""
     q, _ = coupled_power(model)
@@ -1039,17 +1042,6 @@ def finish_coupled(method: str, model: Model, grid: OutputGrid, T: float, run: L
     density = model.density
     assert isinstance(density, CoupledDensity)
     status, estimate = run.status, run.estimate
-    if density.smoothing > 0.0 and level.ok and differential:
-        # The noise floor of phi is the larger of the solver's own (Newton's last step, which
-        # shows the same rounding where Newton stalls on it; Picard's increment, which does
-        # not) and the sampled round-off of the smoothed solve.
-        roundoff = smoothing_roundoff(cgrid, density.smoothing, T, level.phi - density.phi_inf)
-        # The estimate is 10 (tails + floor) (_levels.tail_estimate): the floor replaced.
-        estimate += 10.0 * max(roundoff - level.floor, 0.0)
-        if status is Status.success and estimate > run.tolerance:
-            status = Status.max_refinements
-            tol_text = (f"error estimate {estimate:.3g} at {level.n} nodes, the round-off of "
-                        f"the smoothing operator ({roundoff:.3g} in phi) included. ")
     if status is Status.max_refinements and not tol_text:
         tol_text = f"error estimate {estimate:.3g} at {level.n} nodes. "
     note = f"; {level.note}" if level.note else ""

@@ -103,8 +103,7 @@ class Picard(AbstractSolver):
                          remap=lambda level: level_map(model, T, level))
         mixing = f"Anderson({self.anderson})" if self.anderson else f"damping {self.damping:g}"
         return finish_coupled(self.name, model, grid, T, run,
-                              f"Picard, {mixing}{map_note(run.level)}{inert}", start,
-                              differential=False)
+                              f"Picard, {mixing}{map_note(run.level)}{inert}", start)
 
     def _level(self, model: Model, T: float, n: int, previous: Level | None,
                tol: float, node_map: NodeMap) -> Level:

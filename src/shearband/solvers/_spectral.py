@@ -140,7 +140,7 @@ class Spectral(AbstractSolver):
                          tol, self.nodes, self.max_nodes,
                          remap=lambda level: level_map(model, T, level), first=first)
         return finish_coupled(self.name, model, grid, T, run, route + map_note(run.level) + inert,
-                              start, differential=False)
+                              start)
 
 
 def _pointwise(model: Model) -> bool:
