@@ -301,9 +301,13 @@ def integral_newton(model: Model, grid: CoupledGrid, T: float, phi0: np.ndarray,
     F, B = _integration(grid, float(T))
     n, s2 = grid.n, density.smoothing**2
     far = np.append(density.smoothing * F[-1] + B[-1], 1.0)
-    # (psi, c) of the start: psi = u0'' by differentiation, so that u = c + B psi follows u0.
+    # (psi, c) of the start from the equation itself, psi = (u0 - phi_ss(P[phi0]) + phi_inf) /
+    # smoothing^2: at a root of the differential form (spectral's start) this is its u'' at the
+    # nodes, and u = c + B psi follows u0 (u0'' by differentiation instead left the p0 law's
+    # domain on a 33-node wall map: D = 3, p0 0.99, delta_phi 0.05, smoothing 0.5).
     u0 = np.asarray(phi0, dtype=float) - density.phi_inf
-    x = np.append((2.0 / T) ** 2 * (grid.d2 @ u0), u0[0])
+    state, _ = residual0(density.phi_inf + u0)
+    x = np.append((u0 - (state[4] - density.phi_inf)) / s2, u0[0])
 
     def evaluate(x):
         u = x[n] + B @ x[:n]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -26,6 +27,7 @@ from ..numerics._coupled import (
     node_rates,
     predicted_nodes,
     resample,
+    smoothing_roundoff,
     truncation,
 )
 from ..numerics._levels import Level, check_nodes, run_levels
@@ -163,17 +165,20 @@ def _newton_level(model: Model, T: float, n: int, previous: Level | None,
 
     def attempt(phi0, delta):
         nonlocal iterations, evaluations
-        runs = [(integral_newton if smoothed else collocation_newton)(model, grid, T, phi0, delta)]
-        if smoothed and not runs[0].converged:
-            # The differential form converges from farther off on a steep front (D = 3, p0
-            # 0.99, delta_phi 0.08, rate_scale 1e-3, smoothing 0.5: the integrated form fails
-            # at 129 and 193 nodes); its root, within its round-off, starts the integrated one.
-            runs.append(collocation_newton(model, grid, T, phi0, delta))
-            if runs[-1].converged:
-                runs.append(integral_newton(model, grid, T, runs[-1].phi, delta))
-        out = runs[-1]
+        runs = [collocation_newton(model, grid, T, phi0, delta)]
+        if smoothed and runs[0].converged:
+            # The differential form (robust from afar) finds the root to its round-off; the
+            # integrated form (``integral_newton``, well conditioned) takes it from there to its
+            # own in a few steps. Where that fails (an under-resolved map at 33 nodes, whose
+            # integration weights are inexact), the differential root stands, its floor the
+            # sampled round-off of its differentiation rows.
+            runs.append(integral_newton(model, grid, T, runs[0].phi, delta))
         iterations += sum(run.iterations for run in runs)
         evaluations += sum(run.evaluations for run in runs)
+        out = runs[-1]
+        if not out.converged and len(runs) == 2:
+            out = dataclasses.replace(runs[0], floor=max(runs[0].floor, smoothing_roundoff(
+                grid, density.smoothing, T, runs[0].phi - density.phi_inf)))
         return out, out.converged
 
     out, ok = attempt(guess, None)
