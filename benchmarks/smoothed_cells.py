@@ -7,8 +7,10 @@ p0 at phi_ref = phi_inf = 0.60, phi_max = 0.64, flat kernel, p0 in {0.3, 0.99}, 
 {0, 0.01, 0.05, 0.08}, rate_scale in {1e-3, 1e-2, 0.1, 1}, smoothing in {0.5, 2}: 128 cells.
 Each method at its default options (rtol = 1e-10, atol = 0), classified as the stability map
 does (``bench._stability.classify``: correct when the error is at most max(100 x estimate,
-tolerance)) against scipy_bvp at rtol = 1e-12, or at 1e-11 where 1e-12 runs out of mesh nodes
-(an independent collocation on its own adaptive mesh); no reference where neither succeeds.
+tolerance)) against the Green's-function reference (``bench._green``: the integral equation on
+graded Gauss panels, self-estimate at most 1e-13) where it applies (delta_phi > 0), else
+scipy_bvp at rtol = 1e-12, or at 1e-11 where 1e-12 runs out of mesh nodes (an independent
+collocation on its own adaptive mesh); no reference where none succeeds.
 Error = max(|A / A_ref - 1|, max |V - V_ref|) on 100 radii from the wall to V_ref = 1e-10.
 References take ~1 minute on two workers; ``--refs`` keeps them in a JSON file between runs.
 Prints one line per cell and the counts per method, with the final node counts.
@@ -47,10 +49,14 @@ def _model(cell):
 
 
 def _reference(cell) -> dict | None:
+    from shearband.bench._reference import smoothed_reference
     from shearband.numerics._output import band_radius
     from shearband.solvers import METHODS, OutputGrid
 
     model = _model(cell)
+    green = smoothed_reference(model)
+    if green is not None:
+        return {"rtol": "green", "A": green.A, "r": green.r.tolist(), "V": green.V.tolist()}
     for rtol in REF_TOLERANCES:
         sol = METHODS["scipy_bvp"](rtol=rtol, atol=0.0).solve(model, OutputGrid(r=(0.0,)))
         if sol.success:
