@@ -15,6 +15,7 @@ import pytest
 
 from shearband import Status
 from shearband.bench._green import smoothed_reference_solution
+from shearband.bench._reference import reference_for, smoothed_reference
 from shearband.model import CoupledDensity, FreeVolumeP0, Model
 from shearband.numerics._coupled import coupled_grid, first_guess, smoothing_roundoff, truncation
 from shearband.numerics._map import NodeMap
@@ -162,3 +163,9 @@ def test_green_reference_against_scipy_bvp_and_its_refinement():
     assert estimate <= 1e-14
     with pytest.raises(ValueError, match="smoothing > 0"):
         smoothed_reference_solution(_cell(0.3, 0.01, 0.001, 0.0))
+    # The benchmarks and the stability map take it for every method (it is none of them).
+    shared = reference_for(model, "spectral")
+    assert shared.label.startswith("Green's-function") and shared.method is None
+    assert abs(shared.A / ref.A - 1.0) == 0.0
+    hemisphere = Model(3.0, "hemisphere", model.p0, model.density)
+    assert smoothed_reference(hemisphere) is None
