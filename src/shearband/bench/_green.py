@@ -43,6 +43,10 @@ PANEL_NODES = 24
 #: The reference's own error estimate (A relative, V absolute) it refines to.
 TARGET = 1e-14
 MAX_HALVINGS = 3
+#: The most panel nodes of a solve (GMRES keeps 200 vectors of this length): a 2-D band of
+#: ~4000 grains at p0 = 0.99 with smoothing 0.5 needs 190,000 on the first panels, 1.5 million
+#: after three halvings (2.3 GB); such cells get no Green's-function reference.
+MAX_NODES = 100_000
 #: Newton on u = G f(u): steps, and the step size that ends it.
 NEWTON_STEPS = 40
 STEP_TOL = 1e-15
@@ -249,14 +253,21 @@ def _solve(model: Model, halvings: int, start: SmoothedSolution | None) -> Smoot
 def smoothed_reference_solution(model: Model) -> tuple[SmoothedSolution, float]:
     """(solution, its error estimate): solved on the panels, halved until two agree to TARGET.
 
-    The estimate is max(|A_h / A_h/2 - 1|, max |V_h - V_h/2| at the finer nodes).
+    The estimate is max(|A_h / A_h/2 - 1|, max |V_h - V_h/2| at the finer nodes); the halving
+    stops before a solve of more than ``MAX_NODES`` (RuntimeError when even the first halving
+    would need more: no estimate).
     """
     if not supports(model):
         raise ValueError("the Green's-function reference needs a flat-kernel coupled density with "
                          "smoothing > 0, delta_phi > 0 and D in {2, 3}")
+    if PANEL_NODES * (len(_edges(model, 1)) - 1) > MAX_NODES:
+        raise RuntimeError(f"more than {MAX_NODES} panel nodes (the band is too wide for the "
+                           "smoothing)")
     coarse = _solve(model, 0, None)
     estimate = math.inf
     for halvings in range(1, MAX_HALVINGS + 1):
+        if PANEL_NODES * (len(_edges(model, halvings)) - 1) > MAX_NODES:
+            break
         fine = _solve(model, halvings, coarse)
         r = fine.panels.r.ravel()
         estimate = max(abs(coarse.A / fine.A - 1.0),
