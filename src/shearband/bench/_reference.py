@@ -15,7 +15,11 @@ In order of preference:
    phi = phi_ss(A K(r, phi)) at each node of an adaptive composite Gauss-Legendre rule in
    u = r^(D-1), and A by Brent's method on A Integral K dr = 1. It shares no route with the
    methods (no Chebyshev nodes, map, truncation or Newton of theirs), only the model's formulas;
-4. otherwise (the other coupled densities, or where 3. does not reach ``POINT_ACCURACY``)
+4. for a smoothed flat-kernel coupled density at D in {2, 3}, the Green's-function integral
+   equation on graded Gauss-Legendre panels (:func:`green_reference`, :mod:`._green`: no
+   differentiation matrix, its own panel-halving estimate at most ``GREEN_TOLERANCE``),
+   independent of every solver; at D < 2, ``solve_bvp`` in t (:func:`smoothed_reference`);
+5. otherwise (the other coupled densities, or where 3. and 4. do not reach their accuracy)
    another registered method run at rtol = 1e-15 (or the tightest it reaches), never the
    method being measured.
 
@@ -38,8 +42,8 @@ from ..numerics._output import band_radius
 from ..solvers import METHODS, OutputGrid, make_solver
 
 __all__ = ["N_POINTS", "POINT_ACCURACY", "REFERENCE_ORDER", "Reference", "closed_form",
-           "method_reference", "pointwise_applies", "pointwise_reference", "prescribed_reference",
-           "reference_for", "smoothed_reference"]
+           "green_reference", "method_reference", "pointwise_applies", "pointwise_reference",
+           "prescribed_reference", "reference_for", "smoothed_reference"]
 
 N_POINTS = 100
 #: The band ends, for the error points, where V_ref falls to this.
@@ -67,6 +71,9 @@ SMOOTHED_TOLERANCES = {"scipy_bvp": (1e-12,)}
 #: (Not Gauss-Jacobi: scipy's roots_jacobi is off by ~1e-13 in the moments for D = 1.5, and by
 #: 1e-13 to 5e-13 beyond ~150 nodes for D = 2.)
 S_MIN, PANEL_NODES, END_NODES = 1e-14, 16, 48
+#: The largest self-estimate (A relative, V absolute) at which the Green's-function reference
+#: of a smoothed cell is used; above it the method references are tried.
+GREEN_TOLERANCE = 1e-13
 
 
 def graded_kernel_rule(kernel: str, dimension: float, s_min: float = S_MIN) -> tuple[np.ndarray, np.ndarray]:
@@ -371,6 +378,25 @@ def pointwise_reference(model: Model, r: np.ndarray | None = None) -> Reference 
                             f"({edges.size - 1} panels; change {est:.1e} when halved)"))
 
 
+def green_reference(model: Model) -> Reference | None:
+    """The Green's-function reference of a smoothed flat-kernel coupled cell (:mod:`._green`),
+    or None where it does not apply, breaks down or estimates itself above ``GREEN_TOLERANCE``."""
+    from . import _green
+
+    if not _green.supports(model):
+        return None
+    try:
+        solution, estimate = _green.smoothed_reference_solution(model)
+    except (RuntimeError, FloatingPointError):
+        return None
+    if not estimate <= GREEN_TOLERANCE:
+        return None
+    r = np.linspace(0.0, band_radius(solution.velocity, V_END, 1.0), N_POINTS)
+    return Reference(r=r, V=solution.velocity(r), A=solution.A,
+                     label=(f"Green's-function integral equation, {solution.panels.r.size} "
+                            f"Gauss-Legendre panel nodes, self-estimate {estimate:.1e}"))
+
+
 def method_reference(model: Model, exclude: Iterable[str] = (), skip: Iterable[str] = ()) -> Reference | None:
     """Another registered method at the tightest tolerance it reaches, or None when none can.
 
@@ -532,4 +558,7 @@ def reference_for(model: Model, method: str | None = None, skip: Iterable[str] =
     if (getattr(model.density, "smoothing", 0.0) > 0.0 and model.dimension < 2.0
             and model.kernel == "flat"):
         return smoothed_reference(model)
+    green = green_reference(model)
+    if green is not None:
+        return green
     return method_reference(model, exclude=() if method is None else (method,), skip=skip)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -26,11 +27,12 @@ from ..numerics._coupled import (
     node_rates,
     predicted_nodes,
     resample,
+    smoothing_roundoff,
     truncation,
 )
 from ..numerics._levels import Level, check_nodes, run_levels
 from ..numerics._map import NodeMap
-from ..numerics._newton import collocation_newton
+from ..numerics._newton import collocation_newton, integral_newton
 from ..numerics._output import OutputGrid
 from ..numerics._radial import TRUNCATION
 from ..numerics._smoothed_green import green_level, green_route
@@ -164,12 +166,24 @@ def _newton_level(model: Model, T: float, n: int, previous: Level | None,
     guess = (first_guess(model, grid, T) if previous is None
              else resample(previous.phi, n, previous.node_map, node_map))
     iterations = evaluations = 0
+    smoothed = density.smoothing > 0.0
 
     def attempt(phi0, delta):
         nonlocal iterations, evaluations
-        out = collocation_newton(model, grid, T, phi0, delta)
-        iterations += out.iterations
-        evaluations += out.evaluations
+        runs = [collocation_newton(model, grid, T, phi0, delta)]
+        if smoothed and runs[0].converged:
+            # The differential form (robust from afar) finds the root to its round-off; the
+            # integrated form (``integral_newton``, well conditioned) takes it from there to its
+            # own in a few steps. Where that fails (an under-resolved map at 33 nodes, whose
+            # integration weights are inexact), the differential root stands, its floor the
+            # sampled round-off of its differentiation rows.
+            runs.append(integral_newton(model, grid, T, runs[0].phi, delta))
+        iterations += sum(run.iterations for run in runs)
+        evaluations += sum(run.evaluations for run in runs)
+        out = runs[-1]
+        if not out.converged and len(runs) == 2:
+            out = dataclasses.replace(runs[0], floor=max(runs[0].floor, smoothing_roundoff(
+                grid, density.smoothing, T, runs[0].phi - density.phi_inf)))
         return out, out.converged
 
     out, ok = attempt(guess, None)
