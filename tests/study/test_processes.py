@@ -42,8 +42,11 @@ def test_interrupt_on_processes_writes_the_running_batches_and_resumes(write_swe
 
     with handling_signals(), pytest.raises(Interrupted):
         run_sweep(sweep, out, progress=False, processes=2, on_batch=on_batch)
-    # At most workers + 1 = 3 batches were in flight when the signal came.
-    assert 2 <= len(written) <= 2 + 3
+    # The batches in flight when the signal came were written, no other: while the store was
+    # laid out, the read-ahead; afterwards workers + 1 = 3.
+    ahead = _engine._read_ahead(2, _engine.plan_jobs(sweep))
+    assert ahead == 6
+    assert 2 <= len(written) <= max(ahead, 2 + 3) < sweep.size // 2
     ds = _load(out)
     assert int(ds.done.sum()) == 2 * len(written)
     assert np.all(ds.status.values[~ds.done.values] == -1)

@@ -17,6 +17,7 @@ bit for bit.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import itertools
 import math
@@ -350,6 +351,11 @@ def _start_processes() -> Any:
     return context
 
 
+#: The most bytes of result slots :func:`_in_processes` fills while the store is laid out
+#: (the batches are solved meanwhile, their results wait in the slots): 14 batches of 8192
+#: points at 31 radii, 3 at 161 (:func:`_read_ahead`).
+READ_AHEAD_BYTES = 64 * 2**20
+
 #: How often a worker checks that the main process is still alive, in seconds.
 _PARENT_POLL_S = 0.5
 
@@ -451,66 +457,97 @@ def _run_in_worker(job: Job, path: str, capacity: int) -> list[str]:
     return blas_limited(run_job, job, out)["method_names"]
 
 
-def _in_processes(jobs: Sequence[Job], workers: int, context: Any
+def _read_ahead(workers: int, jobs: Sequence[Job]) -> int:
+    """How many batches :func:`_in_processes` keeps in flight while the store is laid out: at
+    least ``workers + 1`` (as afterwards), up to ``3 * workers`` (the layout takes 0.1-0.3 s, a
+    batch of 8192 quadrature points 0.1-0.2 s on a worker) when their results fit in
+    :data:`READ_AHEAD_BYTES` of slots, and never more than the batches."""
+    capacity = max(job.size for job in jobs)
+    size = _slot_layout(capacity, len(jobs[0].r))[1]
+    return min(len(jobs), max(workers + 1, min(3 * workers, READ_AHEAD_BYTES // size)))
+
+
+def _in_processes(jobs: Sequence[Job], workers: int, context: Any,
+                  prepare: Callable[[], None] | None = None
                   ) -> Iterator[tuple[Job, dict[str, Any]]]:
     """The batches solved by ``workers`` processes, yielded as they finish.
 
-    At most ``workers + 1`` batches are in flight, the next one submitted before a finished one
-    is yielded, so the workers keep busy while the main thread writes; each has a slot of
+    ``prepare`` (the store's creation) runs on a thread of its own while the pool starts and
+    the first batches are submitted: the layout's imports and writes (0.5-0.7 s of CPU) overlap
+    the forkserver's start-up and the first solves instead of preceding them. Until it has
+    returned, :func:`_read_ahead` batches are kept in flight, their results waiting in slots;
+    from the first yield on, ``workers + 1``, the next one submitted before a finished one is
+    yielded, so the workers keep busy while the main thread writes. Each batch has a slot of
     :class:`_Slots` of its own, and the one yielded is reused only once the consumer is done
     with it. After a signal no batch is submitted and the queued ones are cancelled; those
-    already running finish and are yielded (they are written: a resume need not redo them),
-    then :class:`Interrupted` is raised. An exception in the consumer cancels what has not
-    started and waits for the rest.
+    finished or running finish and are yielded (they are written: a resume need not redo
+    them), then :class:`Interrupted` is raised. An exception in the consumer or in ``prepare``
+    cancels what has not started and waits for the rest.
     """
     from concurrent.futures import ProcessPoolExecutor
     from concurrent.futures.process import BrokenProcessPool
 
-    if not jobs:
-        return
-    capacity = max(job.size for job in jobs)
-    with _Slots(workers + 2, capacity, len(jobs[0].r)) as slots, \
-            ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker,
-                                initargs=(os.getpid(),)) as pool:
-        running: dict[Future[list[str]], tuple[Job, str]] = {}
-        todo = iter(jobs)
+    with ThreadPoolExecutor(1, thread_name_prefix="sweep-layout") as side:
+        layout = side.submit(prepare) if prepare is not None else None
+        if not jobs:
+            if layout is not None:
+                layout.result()
+            return
+        capacity = max(job.size for job in jobs)
+        ahead = _read_ahead(workers, jobs)
+        with _Slots(ahead + 1, capacity, len(jobs[0].r)) as slots, \
+                ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker,
+                                    initargs=(os.getpid(),)) as pool:
+            running: dict[Future[list[str]], tuple[Job, str]] = {}
+            todo = iter(jobs)
+            limit, unsubmitted = ahead, len(jobs)
 
-        def submit() -> None:
-            job = None if interrupt_pending() else next(todo, None)
-            if job is not None:
-                path = slots.free.pop()
-                running[pool.submit(_run_in_worker, job, path, capacity)] = (job, path)
+            def submit() -> None:
+                nonlocal unsubmitted
+                job = None if interrupt_pending() else next(todo, None)
+                if job is not None:
+                    unsubmitted -= 1
+                    path = slots.free.pop()
+                    running[pool.submit(_run_in_worker, job, path, capacity)] = (job, path)
 
-        def finished(future: Future[list[str]]) -> Iterator[tuple[Job, dict[str, Any]]]:
-            job, path = running.pop(future)
-            names = future.result()
-            submit()
-            yield job, slots.values(path, job, names)
-            slots.free.append(path)
+            def finished(future: Future[list[str]]) -> Iterator[tuple[Job, dict[str, Any]]]:
+                job, path = running.pop(future)
+                names = future.result()
+                if len(running) < limit:
+                    submit()
+                yield job, slots.values(path, job, names)
+                slots.free.append(path)
 
-        try:
-            for _ in range(workers + 1):
-                submit()
-            while running:
-                if interrupt_pending():
-                    for future in running:
-                        future.cancel()
-                    for future in [f for f in running if not f.cancelled()]:
+            try:
+                for _ in range(ahead):
+                    submit()
+                if layout is not None:
+                    layout.result()
+                limit = workers + 1
+                while running:
+                    if interrupt_pending():
+                        for future in running:
+                            future.cancel()
+                        for future in [f for f in running if not f.cancelled()]:
+                            yield from finished(future)
+                        check_interrupt()
+                    ready, _ = wait(running, timeout=_POLL_S, return_when=FIRST_COMPLETED)
+                    for future in ready:
                         yield from finished(future)
+                if unsubmitted:  # a signal came while the last batches in flight were yielded
                     check_interrupt()
-                ready, _ = wait(running, timeout=_POLL_S, return_when=FIRST_COMPLETED)
-                for future in ready:
-                    yield from finished(future)
-        except BrokenProcessPool as exc:
-            # The pool stops its other workers with SIGTERM, which they block (signals are the
-            # parent's to handle), and then waits for them: kill them, or the wait never ends.
-            for process in list((getattr(pool, "_processes", None) or {}).values()):
-                process.kill()
-            raise WorkerError("a worker process of the sweep died (killed, or out of memory); the "
-                              "store keeps its finished batches (continue with --resume)") from exc
-        finally:
-            for future in running:
-                future.cancel()
+            except BrokenProcessPool as exc:
+                # The pool stops its other workers with SIGTERM, which they block (signals are
+                # the parent's to handle), and then waits for them: kill them, or the wait
+                # never ends.
+                for process in list((getattr(pool, "_processes", None) or {}).values()):
+                    process.kill()
+                raise WorkerError("a worker process of the sweep died (killed, or out of "
+                                  "memory); the store keeps its finished batches (continue "
+                                  "with --resume)") from exc
+            finally:
+                for future in running:
+                    future.cancel()
 
 
 def _on_dask(jobs: list[Job], client: Any) -> Iterator[tuple[Job, dict[str, Any]]]:
@@ -604,17 +641,24 @@ def run_sweep(
     kind, workers = choose_workers(sweep.size - already, len(jobs), threads=threads,
                                    processes=processes)
     context = _start_processes() if client is None and kind == "processes" else None
-    if fresh:
-        create_store(out, sweep)
+    # On processes the store is laid out while the first batches are solved (_in_processes).
+    prepare = functools.partial(create_store, out, sweep) if fresh else None
+    if prepare is not None and context is None:
+        prepare()
     computed = failed = non_unique = 0
 
-    def run(writer: RegionWriter, results: Iterator[tuple[Job, dict[str, Any]]]) -> None:
+    def run(results: Iterator[tuple[Job, dict[str, Any]]]) -> None:
         nonlocal computed, failed, non_unique
-        with tqdm(total=sweep.size, initial=already, unit="pt", file=sys.stderr,
-                  disable=not progress, desc=Path(sweep.source).stem,
-                  dynamic_ncols=True) as bar:
-            # The main thread writes each batch while the workers go on.
+        with contextlib.ExitStack() as stack:
+            bar = stack.enter_context(tqdm(total=sweep.size, initial=already, unit="pt",
+                                           file=sys.stderr, disable=not progress,
+                                           desc=Path(sweep.source).stem, dynamic_ncols=True))
+            writer = None
+            # The main thread writes each batch while the workers go on; the writer opens the
+            # store at the first one (on processes it is laid out until then).
             for job, values in results:
+                if writer is None:
+                    writer = stack.enter_context(RegionWriter(out))
                 writer.write(job.region, values)
                 computed += job.size
                 several = int(np.sum(values["status"] == status_code(Status.non_unique)))
@@ -624,16 +668,15 @@ def run_sweep(
                 if on_batch is not None:
                     on_batch(job.size)
 
-    with RegionWriter(out) as writer:
-        if client is not None:
-            run(writer, _on_dask(jobs, client))
-        elif context is not None:
-            run(writer, _in_processes(jobs, workers, context))
-        else:
-            # One BLAS thread (small dense linear algebra) for the whole run, set once: the
-            # limit is process-wide, so limits set and restored per batch on several threads
-            # would race.
-            blas_limited(run, writer, _in_threads(jobs, workers))
+    if client is not None:
+        run(_on_dask(jobs, client))
+    elif context is not None:
+        run(_in_processes(jobs, workers, context, prepare))
+    else:
+        # One BLAS thread (small dense linear algebra) for the whole run, set once: the
+        # limit is process-wide, so limits set and restored per batch on several threads
+        # would race.
+        blas_limited(run, _in_threads(jobs, workers))
     consolidate(out)
     if netcdf is not None:
         export_netcdf(out, Path(netcdf))

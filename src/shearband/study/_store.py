@@ -77,8 +77,14 @@ def create_store(path: Path, sweep: Sweep) -> None:
 
 
 def _lay_out(path: Path, sweep: Sweep) -> None:
-    """The coordinates and attributes through xarray, the (empty) variables through zarr."""
-    import xarray as xr
+    """The group, its coordinates and its (empty) variables, through zarr alone.
+
+    The coordinates are what ``xarray.Dataset.to_zarr`` writes for them (one chunk each,
+    zarr's default compressor, NaN the fill value of a float, none of the others,
+    ``_ARRAY_DIMENSIONS`` their own name; ``tests/study/test_store.py`` checks it against
+    xarray), without importing xarray: its import (pandas, and dask.array, which it loads to
+    check for duck arrays) cost 0.5 s of the command's 1.1 s start-up.
+    """
     import zarr
 
     from .. import __version__
@@ -86,11 +92,8 @@ def _lay_out(path: Path, sweep: Sweep) -> None:
     dims = list(sweep.axes)
     shape = sweep.shape
     chunks = chunk_shape(shape, sweep.batch_size)
-    coords = {key: np.asarray(values) for key, values in sweep.axes.items()}
-    coords["r"] = sweep.r
-    ds = xr.Dataset(coords=coords)
-    ds["r"].attrs.update(long_name="distance from the moving wall", units="grain diameters")
-    ds.attrs.update(
+    group = zarr.open_group(path, mode="w-", zarr_format=2)
+    group.attrs.update(
         title=f"shearband sweep {Path(sweep.source).name}",
         base_case=sweep.base_text,
         sweep_file=read_text(sweep.source, "sweep file")
@@ -99,9 +102,15 @@ def _lay_out(path: Path, sweep: Sweep) -> None:
         axes=json.dumps(list(sweep.axes)),
         shearband_version=__version__,
     )
-    ds.to_zarr(path, mode="w-", consolidated=False, zarr_format=2)
-
-    group = zarr.open_group(path, mode="r+", zarr_format=2)
+    coords = {key: np.asarray(values) for key, values in sweep.axes.items()}
+    coords["r"] = np.asarray(sweep.r)
+    coord_attrs = {"r": {"long_name": "distance from the moving wall", "units": "grain diameters"}}
+    for name, values in coords.items():
+        array = group.create_array(
+            name, shape=values.shape, chunks=values.shape, dtype=values.dtype,
+            fill_value=np.nan if values.dtype.kind == "f" else None,
+            attributes={**coord_attrs.get(name, {}), "_ARRAY_DIMENSIONS": [name]})
+        array[...] = values
     names = _method_names()
     attrs: dict[str, dict[str, Any]] = {
         name: {"long_name": long_name, "units": units}
