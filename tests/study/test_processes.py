@@ -232,3 +232,32 @@ def test_slots_fall_back_to_the_temporary_directory_when_dev_shm_is_full(monkeyp
             assert os.path.getsize(path) == _engine._slot_layout(100, 7)[1]
         where = os.path.dirname(slots.free[0])
     assert not os.path.exists(where)
+
+
+def test_tasks_of_one_batch_on_several_workers_give_the_one_thread_store(write_sweep, tmp_path,
+                                                                          monkeypatch):
+    # Pieces of 2 points: each batch of 6 (two methods, 3 points each) is 4 tasks, spread over
+    # the workers and finishing in any order; their method names are merged into the batch's.
+    # The pieces are made in the main process, so the one-thread run makes the same ones.
+    monkeypatch.setattr(_engine, "SOLVE_BATCH", 2)
+    sweep = load_sweep(write_sweep("""
+        [axes]
+        "density.length" = [0.7, 1.3, 2.0, 3.0]
+        "density.delta_phi" = [0.004, 0.01, 0.02]
+        "solver.rtol" = [1e-6]
+        "solver.method" = ["quadrature", "scipy_ivp"]
+        [sweep]
+        r = { linspace = [0.0, 20.0, 9] }
+        batch_size = 6
+        """))
+    jobs = _engine.plan_jobs(sweep)
+    assert [len(_engine._tasks(job)) for job in jobs] == [4] * 4
+    one = run_sweep(sweep, tmp_path / "one.zarr", progress=False, threads=1)
+    two = run_sweep(sweep, tmp_path / "two.zarr", progress=False, processes=2)
+    assert (one.computed, two.computed, two.failed) == (24, 24, 0)
+    ds = _load(tmp_path / "two.zarr")
+    assert_identical(_load(tmp_path / "one.zarr"), ds)
+    names = ds.method.attrs["flag_meanings"].split()[1:]
+    assert sorted({names[int(c)] for c in np.unique(ds.method.values)}) == ["quadrature",
+                                                                           "scipy_ivp"]
+    assert np.all(ds.method.values[..., 0] != ds.method.values[..., 1])

@@ -207,21 +207,38 @@ def run_job(job: Job, out: dict[str, np.ndarray] | None = None) -> dict[str, Any
     for name, (_, _, initial) in RESULT_ARRAYS.items():
         out[name][...] = initial
     names: list[str] = []
-    for key, group, group_pos, auto in job.groups:
-        for models, pos in _pieces(group, group_pos):
-            batch = _solve_group(key, models, job.r)
-            if batch.method not in names:
-                names.append(batch.method)
-            at = _as_slice(pos)
-            for name in FLOAT_VARS:
-                out[name][at] = getattr(batch, name)
-            out["V"][at], out["phi"][at] = batch.V, batch.phi
-            out["status"][at] = batch.status
-            out["nodes"][at] = batch.nodes
-            out["method_index"][at] = names.index(batch.method)
-            if auto:
-                _fall_back(key, models, pos, batch, job.r, out, names)
+    _solve_pieces(_job_pieces(job), job.r, out, names)
     return _shaped(job, out, names)
+
+
+#: One ``solve_batch`` call of a batch: (solver key, models, positions in the batch, auto).
+Piece = tuple[tuple[Any, ...], Sequence[Model], np.ndarray, bool]
+
+
+def _job_pieces(job: Job) -> list[Piece]:
+    """The ``solve_batch`` calls of a batch, in order: its groups in even pieces of at most
+    :data:`SOLVE_BATCH` points (they depend only on the batch: every path makes the same)."""
+    return [(key, models, pos, auto) for key, group, group_pos, auto in job.groups
+            for models, pos in _pieces(group, group_pos)]
+
+
+def _solve_pieces(pieces: Sequence[Piece], r: np.ndarray, out: dict[str, np.ndarray],
+                  names: list[str]) -> None:
+    """Solve ``pieces`` into ``out`` at their positions; ``out["method_index"]`` points into
+    ``names``, which gets each method name the first time it answers."""
+    for key, models, pos, auto in pieces:
+        batch = _solve_group(key, models, r)
+        if batch.method not in names:
+            names.append(batch.method)
+        at = _as_slice(pos)
+        for name in FLOAT_VARS:
+            out[name][at] = getattr(batch, name)
+        out["V"][at], out["phi"][at] = batch.V, batch.phi
+        out["status"][at] = batch.status
+        out["nodes"][at] = batch.nodes
+        out["method_index"][at] = names.index(batch.method)
+        if auto:
+            _fall_back(key, models, pos, batch, r, out, names)
 
 
 def _shaped(job: Job, out: dict[str, np.ndarray], names: list[str]) -> dict[str, Any]:
@@ -449,12 +466,38 @@ class _Slots:
         return _shaped(job, {name: a[:job.size] for name, a in arrays.items()}, names)
 
 
-def _run_in_worker(job: Job, path: str, capacity: int) -> list[str]:
-    """One batch in a worker process, with one BLAS thread, its results into the slot ``path``;
-    returns the batch's method names."""
-    arrays = _slot_arrays(path, capacity, len(job.r))
-    out = {name: a[:job.size] for name, a in arrays.items()}
-    return blas_limited(run_job, job, out)["method_names"]
+def _tasks(job: Job) -> list[tuple[Piece, ...]]:
+    """A batch's pieces (:func:`_job_pieces`) packed in order into tasks of at most
+    :data:`SOLVE_BATCH` points (a piece alone when larger): the unit a worker process gets.
+    The 10^5-point sweep's batches of 8000 are 4 tasks of 2000, so the two workers end within
+    a task of each other instead of half a batch (50 ms of a core at 20 us a point)."""
+    tasks: list[tuple[Piece, ...]] = []
+    current: list[Piece] = []
+    size = 0
+    for piece in _job_pieces(job):
+        if current and size + len(piece[2]) > SOLVE_BATCH:
+            tasks.append(tuple(current))
+            current, size = [], 0
+        current.append(piece)
+        size += len(piece[2])
+    if current:
+        tasks.append(tuple(current))
+    return tasks
+
+
+def _run_in_worker(pieces: tuple[Piece, ...], r: np.ndarray, path: str, capacity: int
+                   ) -> list[str]:
+    """A task in a worker process, with one BLAS thread: its pieces solved into their
+    positions of the slot ``path`` (the other tasks of the batch fill the rest); returns the
+    task's method names, which its ``method_index`` values point into."""
+    arrays = _slot_arrays(path, capacity, len(r))
+    for _, _, pos, _ in pieces:
+        at = _as_slice(pos)
+        for name, (_, _, initial) in RESULT_ARRAYS.items():
+            arrays[name][at] = initial
+    names: list[str] = []
+    blas_limited(_solve_pieces, pieces, r, arrays, names)
+    return names
 
 
 def _read_ahead(workers: int, jobs: Sequence[Job]) -> int:
@@ -472,17 +515,19 @@ def _in_processes(jobs: Sequence[Job], workers: int, context: Any,
                   ) -> Iterator[tuple[Job, dict[str, Any]]]:
     """The batches solved by ``workers`` processes, yielded as they finish.
 
-    ``prepare`` (the store's creation) runs on a thread of its own while the pool starts and
-    the first batches are submitted: the layout's imports and writes (0.5-0.7 s of CPU) overlap
-    the forkserver's start-up and the first solves instead of preceding them. Until it has
-    returned, :func:`_read_ahead` batches are kept in flight, their results waiting in slots;
-    from the first yield on, ``workers + 1``, the next one submitted before a finished one is
-    yielded, so the workers keep busy while the main thread writes. Each batch has a slot of
-    :class:`_Slots` of its own, and the one yielded is reused only once the consumer is done
-    with it. After a signal no batch is submitted and the queued ones are cancelled; those
-    finished or running finish and are yielded (they are written: a resume need not redo
-    them), then :class:`Interrupted` is raised. An exception in the consumer or in ``prepare``
-    cancels what has not started and waits for the rest.
+    A worker gets a task (:func:`_tasks`: a batch's pieces, at most :data:`SOLVE_BATCH`
+    points), not a whole batch, so the workers end together. ``prepare`` (the store's
+    creation) runs on a thread of its own while the pool starts and the first tasks are
+    submitted: the layout's imports and writes overlap the forkserver's start-up and the first
+    solves instead of preceding them. Until it has returned, every task of :func:`_read_ahead`
+    batches is submitted, their results waiting in slots; from then on ``workers + 1`` tasks are
+    in flight, the next submitted before a finished batch is yielded, so the workers keep busy
+    while the main thread writes. Each batch has a slot of :class:`_Slots` of its own, which its
+    tasks fill at their positions, and which is reused only once the consumer is done with it.
+    After a signal no batch is started; the tasks of those started are all solved and the
+    batches yielded (they are written: a resume need not redo them), then
+    :class:`Interrupted` is raised. An exception in the consumer or in ``prepare`` cancels the
+    tasks not started and waits for the rest.
     """
     from concurrent.futures import ProcessPoolExecutor
     from concurrent.futures.process import BrokenProcessPool
@@ -493,48 +538,50 @@ def _in_processes(jobs: Sequence[Job], workers: int, context: Any,
             if layout is not None:
                 layout.result()
             return
-        capacity = max(job.size for job in jobs)
+        capacity, r = max(job.size for job in jobs), jobs[0].r
         ahead = _read_ahead(workers, jobs)
-        with _Slots(ahead + 1, capacity, len(jobs[0].r)) as slots, \
+        queue = deque((i, task) for i, job in enumerate(jobs) for task in _tasks(job))
+        tasks_left = [0] * len(jobs)
+        for i, _ in queue:
+            tasks_left[i] += 1
+        with _Slots(ahead + 1, capacity, len(r)) as slots, \
                 ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker,
                                     initargs=(os.getpid(),)) as pool:
-            running: dict[Future[list[str]], tuple[Job, str]] = {}
-            todo = iter(jobs)
-            limit, unsubmitted = ahead, len(jobs)
+            running: dict[Future[list[str]], tuple[int, tuple[Piece, ...]]] = {}
+            slot_of: dict[int, str] = {}
+            names_of: dict[int, list[str]] = {}
 
-            def submit() -> None:
-                nonlocal unsubmitted
-                job = None if interrupt_pending() else next(todo, None)
-                if job is not None:
-                    unsubmitted -= 1
-                    path = slots.free.pop()
-                    running[pool.submit(_run_in_worker, job, path, capacity)] = (job, path)
+            def fill(tasks: float, batches: int) -> None:
+                """Submit tasks while fewer than ``tasks`` are in flight; a new batch only
+                while fewer than ``batches`` have a slot, a slot is free, and no signal came."""
+                while queue and len(running) < tasks:
+                    i, task = queue[0]
+                    if i not in slot_of:
+                        if interrupt_pending() or len(slot_of) >= batches or not slots.free:
+                            return
+                        slot_of[i], names_of[i] = slots.free.pop(), []
+                    queue.popleft()
+                    running[pool.submit(_run_in_worker, task, r, slot_of[i], capacity)] = (i, task)
 
             def finished(future: Future[list[str]]) -> Iterator[tuple[Job, dict[str, Any]]]:
-                job, path = running.pop(future)
-                names = future.result()
-                if len(running) < limit:
-                    submit()
-                yield job, slots.values(path, job, names)
-                slots.free.append(path)
+                i, task = running.pop(future)
+                _merge_names(slots, slot_of[i], task, future.result(), names_of[i])
+                tasks_left[i] -= 1
+                fill(workers + 1, ahead + 1)
+                if not tasks_left[i]:
+                    path = slot_of.pop(i)
+                    yield jobs[i], slots.values(path, jobs[i], names_of.pop(i))
+                    slots.free.append(path)
 
             try:
-                for _ in range(ahead):
-                    submit()
+                fill(math.inf, ahead)
                 if layout is not None:
                     layout.result()
-                limit = workers + 1
                 while running:
-                    if interrupt_pending():
-                        for future in running:
-                            future.cancel()
-                        for future in [f for f in running if not f.cancelled()]:
-                            yield from finished(future)
-                        check_interrupt()
                     ready, _ = wait(running, timeout=_POLL_S, return_when=FIRST_COMPLETED)
                     for future in ready:
                         yield from finished(future)
-                if unsubmitted:  # a signal came while the last batches in flight were yielded
+                if queue:  # a signal stopped the batches not started
                     check_interrupt()
             except BrokenProcessPool as exc:
                 # The pool stops its other workers with SIGTERM, which they block (signals are
@@ -548,6 +595,24 @@ def _in_processes(jobs: Sequence[Job], workers: int, context: Any,
             finally:
                 for future in running:
                     future.cancel()
+
+
+def _merge_names(slots: _Slots, path: str, task: tuple[Piece, ...], names: list[str],
+                 batch: list[str]) -> None:
+    """A finished task's method names into its batch's (``batch``, in order of first answer):
+    its ``method_index`` values in the slot, which point into ``names``, are renumbered."""
+    lookup = []
+    for name in names:
+        if name not in batch:
+            batch.append(name)
+        lookup.append(batch.index(name))
+    if lookup == list(range(len(lookup))):
+        return
+    index = _slot_arrays(path, slots.capacity, slots.nr)["method_index"]
+    table = np.array(lookup, dtype=index.dtype)
+    for _, _, pos, _ in task:
+        at = _as_slice(pos)
+        index[at] = table[index[at]]
 
 
 def _on_dask(jobs: list[Job], client: Any) -> Iterator[tuple[Job, dict[str, Any]]]:
