@@ -21,11 +21,11 @@ on a fixed grid of R radii. Rows:
   10^5 points, the default batch of 8192), timed as a command by default (one worker process
   per core), with ``--threads`` per core and with ``--threads 1``, and a one-point sweep of the
   same base, grid and batch for the start-up (imports, validation, store creation); the rate
-  beyond start-up is points / (difference). Beside it, for the thread runs, the rate the
-  command's CPU time allows on every core (cores / CPU per point beyond start-up): on a machine
-  shared with other jobs, the wall-clock rate is what the others leave, the CPU time is the
-  command's own (the worker processes' CPU is not the command's children's: see the in-process
-  rows for it).
+  beyond start-up is points / (difference). Beside each, the CPU time of all the command's
+  processes (the worker processes and their forkserver included: the command runs under a
+  child subreaper) and its CPU per point beyond start-up. ``--baseline SRC`` times the default
+  command and the one-point sweep from another source tree too (``src/`` of a checkout of
+  main), alternated with this one; ``--cli-only`` runs these rows alone.
 - ``--stages``: where the time of one in-process sweep of ``--cli-points`` points goes: each
   stage's wall time and CPU time (summed over threads), on 1 thread and on every core, and the
   top of a cProfile of the 1-thread run.
@@ -35,7 +35,7 @@ times (this process's threads and its ``shearband`` children) beside the wall ti
 may be shared: compare rows of one run, not runs; the load average is printed.
 
 Usage: python benchmarks/sweep_speed.py [--points N] [--radii R] [--batch B] [--repeats K]
-[--cli-points N] [--batches 512,2048,8192] [--stages]
+[--cli-points N] [--batches 512,2048,8192] [--stages] [--baseline SRC] [--cli-only]
 """
 
 from __future__ import annotations
@@ -97,14 +97,101 @@ def one_point(sweep_file: Path, path: Path) -> Path:
     return path
 
 
-def time_cli(sweep_file: Path, out: Path, *flags: str) -> float:
-    """Wall time of one ``shearband sweep`` command (a fresh process), seconds."""
+#: Runs a command as a child subreaper (Linux ``prctl(PR_SET_CHILD_SUBREAPER)``) and prints
+#: its wall time and the CPU time of all its descendants: the sweep's worker processes are
+#: children of its forkserver, which the command does not wait for, so a plain
+#: ``getrusage(RUSAGE_CHILDREN)`` of the caller misses them.
+SUBREAPER = """
+import ctypes, os, resource, subprocess, sys, time
+ctypes.CDLL(None).prctl(36, 1, 0, 0, 0)
+start = time.perf_counter()
+subprocess.run(sys.argv[1:], check=True, stdout=subprocess.DEVNULL)
+wall = time.perf_counter() - start
+while True:
+    try:
+        os.wait()
+    except ChildProcessError:
+        break
+usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+print(wall, usage.ru_utime + usage.ru_stime)
+"""
+
+
+def time_cli(sweep_file: Path, out: Path, *flags: str, src: Path = ROOT / "src"
+             ) -> tuple[float, float]:
+    """(wall, CPU) seconds of one ``shearband sweep`` command (a fresh process) run from the
+    source tree ``src``; the CPU is that of the command and of every process below it (its
+    workers included) on Linux, else the main process's alone."""
     shutil.rmtree(out, ignore_errors=True)
-    env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
+    env = {**os.environ, "PYTHONPATH": str(src)}
+    cmd = [sys.executable, "-m", "shearband", "sweep", str(sweep_file), "-o", str(out),
+           "--no-progress", *flags]
+    if sys.platform == "linux":
+        text = subprocess.run([sys.executable, "-c", SUBREAPER, *cmd], check=True, env=env,
+                              capture_output=True, text=True).stdout
+        wall, cpu = (float(x) for x in text.split())
+        return wall, cpu
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "shearband", "sweep", str(sweep_file), "-o", str(out),
-                    "--no-progress", *flags], check=True, env=env, stdout=subprocess.DEVNULL)
-    return time.perf_counter() - start
+    subprocess.run(cmd, check=True, env=env, stdout=subprocess.DEVNULL)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return (time.perf_counter() - start, after.ru_utime + after.ru_stime - before.ru_utime
+            - before.ru_stime)
+
+
+def measure_cli(calls: dict[Any, Any], repeats: int) -> dict[Any, tuple[float, float]]:
+    """(min wall, min CPU) of each ``time_cli`` call over ``repeats`` rounds, round-robin."""
+    times: dict[Any, list[tuple[float, float]]] = {name: [] for name in calls}
+    for _ in range(repeats):
+        for name, fn in calls.items():
+            times[name].append(fn())
+    return {name: (min(w for w, _ in t), min(c for _, c in t)) for name, t in times.items()}
+
+
+def cli_rows(args, tmp: Path, cores: int) -> None:
+    """``shearband sweep`` of ``--cli-sweep`` and of its one-point start-up, as commands; with
+    ``--baseline SRC`` the default command from that source tree too, alternated with these."""
+    from shearband.study import load_sweep
+    from shearband.study._engine import choose_workers
+
+    big = args.cli_sweep.resolve()
+    one = one_point(big, tmp / "one.toml")
+    loaded = load_sweep(big)
+    n_cli = loaded.size
+    trees = {"this tree": ROOT / "src"}
+    if args.baseline is not None:
+        trees = {"baseline": args.baseline.resolve(), **trees}
+    calls: dict[tuple[str, str], Any] = {}
+    for label, src in trees.items():
+        calls[label, "one"] = lambda src=src: time_cli(one, tmp / "one.zarr", src=src)
+        calls[label, "big"] = lambda src=src: time_cli(big, tmp / "big.zarr", src=src)
+        if args.baseline is None:
+            calls[label, "bigt"] = lambda src=src: time_cli(big, tmp / "big.zarr", "--threads",
+                                                            str(cores), src=src)
+            calls[label, "big1"] = lambda src=src: time_cli(big, tmp / "big.zarr", "--threads",
+                                                            "1", src=src)
+    load = os.getloadavg()[0]
+    rounds = max(2, args.repeats)
+    cli = measure_cli(calls, rounds)
+    kind = choose_workers(n_cli, -(-n_cli // loaded.batch_size))[0]
+    print(f"shearband sweep {big.name} ({n_cli} points) and its one-point start-up as "
+          f"commands, min of {rounds} alternated runs (load average {load:.1f} before, "
+          f"{os.getloadavg()[0]:.1f} after); CPU of all the command's processes, workers "
+          "included")
+    if args.baseline is not None:
+        print(f"baseline: {trees['baseline']}")
+    print(f"{'tree':<11}{'run':<28}{'wall s':>8}{'CPU s':>8}{'solves/s beyond start-up':>26}"
+          f"{'CPU us/pt beyond':>18}")
+    for label in trees:
+        w1, c1 = cli[label, "one"]
+        print(f"{label:<11}{'1 point (start-up)':<28}{w1:>8.2f}{c1:>8.2f}")
+        for key, run in (("big", f"{n_cli} points ({cores} {kind})"),
+                         ("bigt", f"{n_cli} points, --threads {cores}"),
+                         ("big1", f"{n_cli} points, --threads 1")):
+            if (label, key) in cli:
+                w, c = cli[label, key]
+                print(f"{label:<11}{run:<28}{w:>8.2f}{c:>8.2f}{n_cli / (w - w1):>26.0f}"
+                      f"{(c - c1) / n_cli * 1e6:>18.2f}")
 
 
 def cli_side(n_points: int) -> tuple[int, int, int]:
@@ -283,7 +370,19 @@ def main() -> None:
                     help="batch sizes of the per-point cost table ('' for none)")
     ap.add_argument("--stages", action="store_true",
                     help="also the stage breakdown and profile of a --cli-points sweep")
+    ap.add_argument("--baseline", type=Path, default=None, metavar="SRC",
+                    help="also time the command from this source tree (another checkout's "
+                    "src/), alternated with this one")
+    ap.add_argument("--cli-only", action="store_true",
+                    help="only the command-line rows (no in-process rows)")
     args = ap.parse_args()
+    if args.cli_only:
+        from shearband.study import available_cores
+
+        tmp = Path(tempfile.mkdtemp())
+        cli_rows(args, tmp, available_cores())
+        shutil.rmtree(tmp, ignore_errors=True)
+        return
 
     from distributed import Client, LocalCluster
 
@@ -358,15 +457,6 @@ def main() -> None:
                       "engine": lambda s=sized: engine(s)}, args.repeats)
         by_size.append((size, ts["whole"], ts["engine"]))
 
-    big = args.cli_sweep.resolve()
-    one = one_point(big, tmp / "one.toml")
-    n_cli = load_sweep(big).size
-    cli = measure({"one": lambda: time_cli(one, tmp / "one.zarr"),
-                   "big": lambda: time_cli(big, tmp / "big.zarr"),
-                   "bigt": lambda: time_cli(big, tmp / "big.zarr", "--threads", str(cores)),
-                   "big1": lambda: time_cli(big, tmp / "big.zarr", "--threads", "1")},
-                  max(2, args.repeats - 1), children=True)
-
     default = choose_workers(n, len(jobs))
     print(f"{n} prescribed-profile points ({CASE.name}, rtol 1e-10), V and phi at {args.radii} "
           f"radii, batch {args.batch}, {cores} cores; load average {load_before:.1f} before, "
@@ -407,16 +497,8 @@ def main() -> None:
         for size, (w1, c1), (w2, c2) in by_size:
             print(f"{size:>10}{w1 / n * 1e6:>22.2f}{c1 / n * 1e6:>10.2f}"
                   f"{w2 / n * 1e6:>26.2f}{c2 / n * 1e6:>10.2f}")
-    t_one, t_big, t_bigt, t_big1 = (cli[k][0] for k in ("one", "big", "bigt", "big1"))
-    cpu_bigt, cpu_big1 = ((cli[k][1] - cli["one"][1]) / n_cli for k in ("bigt", "big1"))
-    kind = choose_workers(n_cli, -(-n_cli // load_sweep(big).batch_size))[0]
-    print(f"shearband sweep {big.name} ({n_cli} points): {t_big:.2f} s (default: {cores} "
-          f"{kind}), {t_bigt:.2f} s (--threads {cores}), {t_big1:.2f} s (--threads 1); of 1 "
-          f"point (start-up): {t_one:.2f} s; beyond start-up {n_cli / (t_big - t_one):.0f} "
-          f"solves/s ({n_cli / (t_bigt - t_one):.0f} on {cores} threads, "
-          f"{n_cli / (t_big1 - t_one):.0f} on 1 thread); CPU beyond start-up on threads "
-          f"{cpu_bigt * 1e6:.2f} us/point ({cpu_big1 * 1e6:.2f} on 1 thread)")
     print(f"batched vs single solves: max |dV|, |dA/A| = {agree:.1e}")
+    cli_rows(args, tmp, cores)
     if args.stages:
         stages(tmp, args)
     shutil.rmtree(tmp, ignore_errors=True)
