@@ -681,8 +681,6 @@ def run_sweep(
     :func:`choose_workers` decides). ``netcdf`` exports the finished store atomically.
     ``on_batch`` is called with the number of points of each written batch.
     """
-    from tqdm import tqdm
-
     from ..errors import DataFileError
 
     start = time.perf_counter()
@@ -715,9 +713,13 @@ def run_sweep(
     def run(results: Iterator[tuple[Job, dict[str, Any]]]) -> None:
         nonlocal computed, failed, non_unique
         with contextlib.ExitStack() as stack:
-            bar = stack.enter_context(tqdm(total=sweep.size, initial=already, unit="pt",
-                                           file=sys.stderr, disable=not progress,
-                                           desc=Path(sweep.source).stem, dynamic_ncols=True))
+            bar = None
+            if progress:  # tqdm only then: its import took 0.06 s (a loaded machine)
+                from tqdm import tqdm
+
+                bar = stack.enter_context(tqdm(total=sweep.size, initial=already, unit="pt",
+                                               file=sys.stderr, desc=Path(sweep.source).stem,
+                                               dynamic_ncols=True))
             writer = None
             # The main thread writes each batch while the workers go on; the writer opens the
             # store at the first one (on processes it is laid out until then).
@@ -729,7 +731,8 @@ def run_sweep(
                 several = int(np.sum(values["status"] == status_code(Status.non_unique)))
                 non_unique += several
                 failed += int(np.sum(values["status"] != status_code(Status.success))) - several
-                bar.update(job.size)
+                if bar is not None:
+                    bar.update(job.size)
                 if on_batch is not None:
                     on_batch(job.size)
 
