@@ -520,9 +520,9 @@ def _in_processes(jobs: Sequence[Job], workers: int, context: Any,
     creation) runs on a thread of its own while the pool starts and the first tasks are
     submitted: the layout's imports and writes overlap the forkserver's start-up and the first
     solves instead of preceding them. Until it has returned, every task of :func:`_read_ahead`
-    batches is submitted, their results waiting in slots; from then on ``workers + 1`` tasks are
-    in flight, the next submitted before a finished batch is yielded, so the workers keep busy
-    while the main thread writes. Each batch has a slot of :class:`_Slots` of its own, which its
+    batches is submitted, their results waiting in slots; from then on ``workers + 1`` batches'
+    worth of tasks are in flight, the next submitted before a finished batch is yielded, so the
+    workers keep busy while the main thread writes. Each batch has a slot of :class:`_Slots` of its own, which its
     tasks fill at their positions, and which is reused only once the consumer is done with it.
     After a signal no batch is started; the tasks of those started are all solved and the
     batches yielded (they are written: a resume need not redo them), then
@@ -544,6 +544,9 @@ def _in_processes(jobs: Sequence[Job], workers: int, context: Any,
         tasks_left = [0] * len(jobs)
         for i, _ in queue:
             tasks_left[i] += 1
+        # In flight afterwards: workers + 1 batches' worth of tasks, so that a main process
+        # that a loaded machine leaves waiting for a core does not leave the workers idle.
+        depth = (workers + 1) * max(tasks_left)
         with _Slots(ahead + 1, capacity, len(r)) as slots, \
                 ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker,
                                     initargs=(os.getpid(),)) as pool:
@@ -567,7 +570,7 @@ def _in_processes(jobs: Sequence[Job], workers: int, context: Any,
                 i, task = running.pop(future)
                 _merge_names(slots, slot_of[i], task, future.result(), names_of[i])
                 tasks_left[i] -= 1
-                fill(workers + 1, ahead + 1)
+                fill(depth, ahead + 1)
                 if not tasks_left[i]:
                     path = slot_of.pop(i)
                     yield jobs[i], slots.values(path, jobs[i], names_of.pop(i))
