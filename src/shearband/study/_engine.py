@@ -415,9 +415,10 @@ def _slot_layout(capacity: int, nr: int) -> tuple[dict[str, tuple[type, tuple[in
     return layout, offset
 
 
-@functools.lru_cache(maxsize=16)
+@functools.lru_cache(maxsize=64)
 def _slot_arrays(path: str, capacity: int, nr: int) -> dict[str, np.ndarray]:
-    """The arrays of the slot file ``path``, mapped into memory (once per process and slot)."""
+    """The arrays of the slot file ``path``, mapped into memory (once per process and slot:
+    a run has up to ``3 * workers + 1`` slots, :func:`_read_ahead`)."""
     layout, size = _slot_layout(capacity, nr)
     mapped = np.memmap(path, dtype=np.uint8, mode="r+", shape=(size,))
     return {name: np.ndarray(shape, dtype=dtype, buffer=mapped, offset=offset)
