@@ -261,3 +261,29 @@ def test_tasks_of_one_batch_on_several_workers_give_the_one_thread_store(write_s
     assert sorted({names[int(c)] for c in np.unique(ds.method.values)}) == ["quadrature",
                                                                            "scipy_ivp"]
     assert np.all(ds.method.values[..., 0] != ds.method.values[..., 1])
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="finds the workers through /proc")
+def test_a_failed_layout_on_processes_is_the_error_and_leaves_nothing(write_sweep, tmp_path,
+                                                                       monkeypatch):
+    # The store is laid out on a thread while the workers already solve: its failure is the
+    # sweep's error (exit 2 from the command), nothing is written, and the pool ends with it.
+    from shearband.errors import DataFileError
+
+    sweep = load_sweep(write_sweep(SLOW_SWEEP, base="dilatancy_gaussian_2d_hemisphere.toml"))
+    calls = []
+
+    def fails(path, sweep):
+        calls.append(len(_grandchildren()))
+        time.sleep(0.5)  # the workers start meanwhile
+        raise DataFileError(f"{path}: cannot create the sweep store (No space left on device)")
+
+    monkeypatch.setattr(_engine, "create_store", fails)
+    out = tmp_path / "o.zarr"
+    with pytest.raises(DataFileError, match="No space left on device"):
+        run_sweep(sweep, out, progress=False, processes=2)
+    assert calls and not out.exists() and list(tmp_path.glob("*.zarr")) == []
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline and _grandchildren():
+        time.sleep(0.05)
+    assert _grandchildren() == []
