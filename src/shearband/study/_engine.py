@@ -523,8 +523,9 @@ def _in_processes(jobs: Sequence[Job], workers: int, context: Any,
     solves instead of preceding them. Until it has returned, every task of :func:`_read_ahead`
     batches is submitted, their results waiting in slots; from then on ``workers + 1`` batches'
     worth of tasks are in flight, the next submitted before a finished batch is yielded, so the
-    workers keep busy while the main thread writes. Each batch has a slot of :class:`_Slots` of its own, which its
-    tasks fill at their positions, and which is reused only once the consumer is done with it.
+    workers keep busy while the main thread writes. Each batch has a slot of :class:`_Slots` of
+    its own, which its tasks fill at their positions, and which is reused only once the
+    consumer is done with it.
     After a signal no batch is started; the tasks of those started are all solved and the
     batches yielded (they are written: a resume need not redo them), then
     :class:`Interrupted` is raised. An exception in the consumer or in ``prepare`` cancels the
