@@ -42,8 +42,11 @@ def test_interrupt_on_processes_writes_the_running_batches_and_resumes(write_swe
 
     with handling_signals(), pytest.raises(Interrupted):
         run_sweep(sweep, out, progress=False, processes=2, on_batch=on_batch)
-    # At most workers + 1 = 3 batches were in flight when the signal came.
-    assert 2 <= len(written) <= 2 + 3
+    # The batches in flight when the signal came were written, no other: while the store was
+    # laid out, the read-ahead; afterwards workers + 1 = 3.
+    ahead = _engine._read_ahead(2, _engine.plan_jobs(sweep))
+    assert ahead == 6
+    assert 2 <= len(written) <= max(ahead, 2 + 3) < sweep.size // 2
     ds = _load(out)
     assert int(ds.done.sum()) == 2 * len(written)
     assert np.all(ds.status.values[~ds.done.values] == -1)
@@ -229,3 +232,58 @@ def test_slots_fall_back_to_the_temporary_directory_when_dev_shm_is_full(monkeyp
             assert os.path.getsize(path) == _engine._slot_layout(100, 7)[1]
         where = os.path.dirname(slots.free[0])
     assert not os.path.exists(where)
+
+
+def test_tasks_of_one_batch_on_several_workers_give_the_one_thread_store(write_sweep, tmp_path,
+                                                                          monkeypatch):
+    # Pieces of 2 points: each batch of 6 (two methods, 3 points each) is 4 tasks, spread over
+    # the workers and finishing in any order; their method names are merged into the batch's.
+    # The pieces are made in the main process, so the one-thread run makes the same ones.
+    monkeypatch.setattr(_engine, "SOLVE_BATCH", 2)
+    sweep = load_sweep(write_sweep("""
+        [axes]
+        "density.length" = [0.7, 1.3, 2.0, 3.0]
+        "density.delta_phi" = [0.004, 0.01, 0.02]
+        "solver.rtol" = [1e-6]
+        "solver.method" = ["quadrature", "scipy_ivp"]
+        [sweep]
+        r = { linspace = [0.0, 20.0, 9] }
+        batch_size = 6
+        """))
+    jobs = _engine.plan_jobs(sweep)
+    assert [len(_engine._tasks(job)) for job in jobs] == [4] * 4
+    one = run_sweep(sweep, tmp_path / "one.zarr", progress=False, threads=1)
+    two = run_sweep(sweep, tmp_path / "two.zarr", progress=False, processes=2)
+    assert (one.computed, two.computed, two.failed) == (24, 24, 0)
+    ds = _load(tmp_path / "two.zarr")
+    assert_identical(_load(tmp_path / "one.zarr"), ds)
+    names = ds.method.attrs["flag_meanings"].split()[1:]
+    assert sorted({names[int(c)] for c in np.unique(ds.method.values)}) == ["quadrature",
+                                                                           "scipy_ivp"]
+    assert np.all(ds.method.values[..., 0] != ds.method.values[..., 1])
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="finds the workers through /proc")
+def test_a_failed_layout_on_processes_is_the_error_and_leaves_nothing(write_sweep, tmp_path,
+                                                                       monkeypatch):
+    # The store is laid out on a thread while the workers already solve: its failure is the
+    # sweep's error (exit 2 from the command), nothing is written, and the pool ends with it.
+    from shearband.errors import DataFileError
+
+    sweep = load_sweep(write_sweep(SLOW_SWEEP, base="dilatancy_gaussian_2d_hemisphere.toml"))
+    calls = []
+
+    def fails(path, sweep):
+        calls.append(len(_grandchildren()))
+        time.sleep(0.5)  # the workers start meanwhile
+        raise DataFileError(f"{path}: cannot create the sweep store (No space left on device)")
+
+    monkeypatch.setattr(_engine, "create_store", fails)
+    out = tmp_path / "o.zarr"
+    with pytest.raises(DataFileError, match="No space left on device"):
+        run_sweep(sweep, out, progress=False, processes=2)
+    assert calls and not out.exists() and list(tmp_path.glob("*.zarr")) == []
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline and _grandchildren():
+        time.sleep(0.05)
+    assert _grandchildren() == []

@@ -17,6 +17,7 @@ bit for bit.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import itertools
 import math
@@ -206,21 +207,38 @@ def run_job(job: Job, out: dict[str, np.ndarray] | None = None) -> dict[str, Any
     for name, (_, _, initial) in RESULT_ARRAYS.items():
         out[name][...] = initial
     names: list[str] = []
-    for key, group, group_pos, auto in job.groups:
-        for models, pos in _pieces(group, group_pos):
-            batch = _solve_group(key, models, job.r)
-            if batch.method not in names:
-                names.append(batch.method)
-            at = _as_slice(pos)
-            for name in FLOAT_VARS:
-                out[name][at] = getattr(batch, name)
-            out["V"][at], out["phi"][at] = batch.V, batch.phi
-            out["status"][at] = batch.status
-            out["nodes"][at] = batch.nodes
-            out["method_index"][at] = names.index(batch.method)
-            if auto:
-                _fall_back(key, models, pos, batch, job.r, out, names)
+    _solve_pieces(_job_pieces(job), job.r, out, names)
     return _shaped(job, out, names)
+
+
+#: One ``solve_batch`` call of a batch: (solver key, models, positions in the batch, auto).
+Piece = tuple[tuple[Any, ...], Sequence[Model], np.ndarray, bool]
+
+
+def _job_pieces(job: Job) -> list[Piece]:
+    """The ``solve_batch`` calls of a batch, in order: its groups in even pieces of at most
+    :data:`SOLVE_BATCH` points (they depend only on the batch: every path makes the same)."""
+    return [(key, models, pos, auto) for key, group, group_pos, auto in job.groups
+            for models, pos in _pieces(group, group_pos)]
+
+
+def _solve_pieces(pieces: Sequence[Piece], r: np.ndarray, out: dict[str, np.ndarray],
+                  names: list[str]) -> None:
+    """Solve ``pieces`` into ``out`` at their positions; ``out["method_index"]`` points into
+    ``names``, which gets each method name the first time it answers."""
+    for key, models, pos, auto in pieces:
+        batch = _solve_group(key, models, r)
+        if batch.method not in names:
+            names.append(batch.method)
+        at = _as_slice(pos)
+        for name in FLOAT_VARS:
+            out[name][at] = getattr(batch, name)
+        out["V"][at], out["phi"][at] = batch.V, batch.phi
+        out["status"][at] = batch.status
+        out["nodes"][at] = batch.nodes
+        out["method_index"][at] = names.index(batch.method)
+        if auto:
+            _fall_back(key, models, pos, batch, r, out, names)
 
 
 def _shaped(job: Job, out: dict[str, np.ndarray], names: list[str]) -> dict[str, Any]:
@@ -350,6 +368,11 @@ def _start_processes() -> Any:
     return context
 
 
+#: The most bytes of result slots :func:`_in_processes` fills while the store is laid out
+#: (the batches are solved meanwhile, their results wait in the slots): 14 batches of 8192
+#: points at 31 radii, 3 at 161 (:func:`_read_ahead`).
+READ_AHEAD_BYTES = 64 * 2**20
+
 #: How often a worker checks that the main process is still alive, in seconds.
 _PARENT_POLL_S = 0.5
 
@@ -392,9 +415,10 @@ def _slot_layout(capacity: int, nr: int) -> tuple[dict[str, tuple[type, tuple[in
     return layout, offset
 
 
-@functools.lru_cache(maxsize=16)
+@functools.lru_cache(maxsize=64)
 def _slot_arrays(path: str, capacity: int, nr: int) -> dict[str, np.ndarray]:
-    """The arrays of the slot file ``path``, mapped into memory (once per process and slot)."""
+    """The arrays of the slot file ``path``, mapped into memory (once per process and slot:
+    a run has up to ``3 * workers + 1`` slots, :func:`_read_ahead`)."""
     layout, size = _slot_layout(capacity, nr)
     mapped = np.memmap(path, dtype=np.uint8, mode="r+", shape=(size,))
     return {name: np.ndarray(shape, dtype=dtype, buffer=mapped, offset=offset)
@@ -443,74 +467,157 @@ class _Slots:
         return _shaped(job, {name: a[:job.size] for name, a in arrays.items()}, names)
 
 
-def _run_in_worker(job: Job, path: str, capacity: int) -> list[str]:
-    """One batch in a worker process, with one BLAS thread, its results into the slot ``path``;
-    returns the batch's method names."""
-    arrays = _slot_arrays(path, capacity, len(job.r))
-    out = {name: a[:job.size] for name, a in arrays.items()}
-    return blas_limited(run_job, job, out)["method_names"]
+def _tasks(job: Job) -> list[tuple[Piece, ...]]:
+    """A batch's pieces (:func:`_job_pieces`) packed in order into tasks of at most
+    :data:`SOLVE_BATCH` points (a piece alone when larger): the unit a worker process gets.
+    The 10^5-point sweep's batches of 8000 are 4 tasks of 2000, so the two workers end within
+    a task of each other instead of half a batch (50 ms of a core at 20 us a point)."""
+    tasks: list[tuple[Piece, ...]] = []
+    current: list[Piece] = []
+    size = 0
+    for piece in _job_pieces(job):
+        if current and size + len(piece[2]) > SOLVE_BATCH:
+            tasks.append(tuple(current))
+            current, size = [], 0
+        current.append(piece)
+        size += len(piece[2])
+    if current:
+        tasks.append(tuple(current))
+    return tasks
 
 
-def _in_processes(jobs: Sequence[Job], workers: int, context: Any
+def _run_in_worker(pieces: tuple[Piece, ...], r: np.ndarray, path: str, capacity: int
+                   ) -> list[str]:
+    """A task in a worker process, with one BLAS thread: its pieces solved into their
+    positions of the slot ``path`` (the other tasks of the batch fill the rest); returns the
+    task's method names, which its ``method_index`` values point into."""
+    arrays = _slot_arrays(path, capacity, len(r))
+    for _, _, pos, _ in pieces:
+        at = _as_slice(pos)
+        for name, (_, _, initial) in RESULT_ARRAYS.items():
+            arrays[name][at] = initial
+    names: list[str] = []
+    blas_limited(_solve_pieces, pieces, r, arrays, names)
+    return names
+
+
+def _read_ahead(workers: int, jobs: Sequence[Job]) -> int:
+    """How many batches :func:`_in_processes` keeps in flight while the store is laid out: at
+    least ``workers + 1`` (as afterwards), up to ``3 * workers`` (the layout takes 0.1-0.3 s, a
+    batch of 8192 quadrature points 0.1-0.2 s on a worker) when their results fit in
+    :data:`READ_AHEAD_BYTES` of slots, and never more than the batches."""
+    capacity = max(job.size for job in jobs)
+    size = _slot_layout(capacity, len(jobs[0].r))[1]
+    return min(len(jobs), max(workers + 1, min(3 * workers, READ_AHEAD_BYTES // size)))
+
+
+def _in_processes(jobs: Sequence[Job], workers: int, context: Any,
+                  prepare: Callable[[], None] | None = None
                   ) -> Iterator[tuple[Job, dict[str, Any]]]:
     """The batches solved by ``workers`` processes, yielded as they finish.
 
-    At most ``workers + 1`` batches are in flight, the next one submitted before a finished one
-    is yielded, so the workers keep busy while the main thread writes; each has a slot of
-    :class:`_Slots` of its own, and the one yielded is reused only once the consumer is done
-    with it. After a signal no batch is submitted and the queued ones are cancelled; those
-    already running finish and are yielded (they are written: a resume need not redo them),
-    then :class:`Interrupted` is raised. An exception in the consumer cancels what has not
-    started and waits for the rest.
+    A worker gets a task (:func:`_tasks`: a batch's pieces, at most :data:`SOLVE_BATCH`
+    points), not a whole batch, so the workers end together. ``prepare`` (the store's
+    creation) runs on a thread of its own while the pool starts and the first tasks are
+    submitted: the layout's imports and writes overlap the forkserver's start-up and the first
+    solves instead of preceding them. Until it has returned, every task of :func:`_read_ahead`
+    batches is submitted, their results waiting in slots; from then on ``workers + 1`` batches'
+    worth of tasks are in flight, the next submitted before a finished batch is yielded, so the
+    workers keep busy while the main thread writes. Each batch has a slot of :class:`_Slots` of
+    its own, which its tasks fill at their positions, and which is reused only once the
+    consumer is done with it.
+    After a signal no batch is started; the tasks of those started are all solved and the
+    batches yielded (they are written: a resume need not redo them), then
+    :class:`Interrupted` is raised. An exception in the consumer or in ``prepare`` cancels the
+    tasks not started and waits for the rest.
     """
     from concurrent.futures import ProcessPoolExecutor
     from concurrent.futures.process import BrokenProcessPool
 
-    if not jobs:
-        return
-    capacity = max(job.size for job in jobs)
-    with _Slots(workers + 2, capacity, len(jobs[0].r)) as slots, \
-            ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker,
-                                initargs=(os.getpid(),)) as pool:
-        running: dict[Future[list[str]], tuple[Job, str]] = {}
-        todo = iter(jobs)
+    with ThreadPoolExecutor(1, thread_name_prefix="sweep-layout") as side:
+        layout = side.submit(prepare) if prepare is not None else None
+        if not jobs:
+            if layout is not None:
+                layout.result()
+            return
+        capacity, r = max(job.size for job in jobs), jobs[0].r
+        ahead = _read_ahead(workers, jobs)
+        queue = deque((i, task) for i, job in enumerate(jobs) for task in _tasks(job))
+        tasks_left = [0] * len(jobs)
+        for i, _ in queue:
+            tasks_left[i] += 1
+        # In flight afterwards: workers + 1 batches' worth of tasks, so that a main process
+        # that a loaded machine leaves waiting for a core does not leave the workers idle.
+        depth = (workers + 1) * max(tasks_left)
+        with _Slots(ahead + 1, capacity, len(r)) as slots, \
+                ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker,
+                                    initargs=(os.getpid(),)) as pool:
+            running: dict[Future[list[str]], tuple[int, tuple[Piece, ...]]] = {}
+            slot_of: dict[int, str] = {}
+            names_of: dict[int, list[str]] = {}
 
-        def submit() -> None:
-            job = None if interrupt_pending() else next(todo, None)
-            if job is not None:
-                path = slots.free.pop()
-                running[pool.submit(_run_in_worker, job, path, capacity)] = (job, path)
+            def fill(tasks: float, batches: int) -> None:
+                """Submit tasks while fewer than ``tasks`` are in flight; a new batch only
+                while fewer than ``batches`` have a slot, a slot is free, and no signal came."""
+                while queue and len(running) < tasks:
+                    i, task = queue[0]
+                    if i not in slot_of:
+                        if interrupt_pending() or len(slot_of) >= batches or not slots.free:
+                            return
+                        slot_of[i], names_of[i] = slots.free.pop(), []
+                    queue.popleft()
+                    running[pool.submit(_run_in_worker, task, r, slot_of[i], capacity)] = (i, task)
 
-        def finished(future: Future[list[str]]) -> Iterator[tuple[Job, dict[str, Any]]]:
-            job, path = running.pop(future)
-            names = future.result()
-            submit()
-            yield job, slots.values(path, job, names)
-            slots.free.append(path)
+            def finished(future: Future[list[str]]) -> Iterator[tuple[Job, dict[str, Any]]]:
+                i, task = running.pop(future)
+                _merge_names(slots, slot_of[i], task, future.result(), names_of[i])
+                tasks_left[i] -= 1
+                fill(depth, ahead + 1)
+                if not tasks_left[i]:
+                    path = slot_of.pop(i)
+                    yield jobs[i], slots.values(path, jobs[i], names_of.pop(i))
+                    slots.free.append(path)
 
-        try:
-            for _ in range(workers + 1):
-                submit()
-            while running:
-                if interrupt_pending():
-                    for future in running:
-                        future.cancel()
-                    for future in [f for f in running if not f.cancelled()]:
+            try:
+                fill(math.inf, ahead)
+                if layout is not None:
+                    layout.result()
+                while running:
+                    ready, _ = wait(running, timeout=_POLL_S, return_when=FIRST_COMPLETED)
+                    for future in ready:
                         yield from finished(future)
+                if queue:  # a signal stopped the batches not started
                     check_interrupt()
-                ready, _ = wait(running, timeout=_POLL_S, return_when=FIRST_COMPLETED)
-                for future in ready:
-                    yield from finished(future)
-        except BrokenProcessPool as exc:
-            # The pool stops its other workers with SIGTERM, which they block (signals are the
-            # parent's to handle), and then waits for them: kill them, or the wait never ends.
-            for process in list((getattr(pool, "_processes", None) or {}).values()):
-                process.kill()
-            raise WorkerError("a worker process of the sweep died (killed, or out of memory); the "
-                              "store keeps its finished batches (continue with --resume)") from exc
-        finally:
-            for future in running:
-                future.cancel()
+            except BrokenProcessPool as exc:
+                # The pool stops its other workers with SIGTERM, which they block (signals are
+                # the parent's to handle), and then waits for them: kill them, or the wait
+                # never ends.
+                for process in list((getattr(pool, "_processes", None) or {}).values()):
+                    process.kill()
+                raise WorkerError("a worker process of the sweep died (killed, or out of "
+                                  "memory); the store keeps its finished batches (continue "
+                                  "with --resume)") from exc
+            finally:
+                for future in running:
+                    future.cancel()
+
+
+def _merge_names(slots: _Slots, path: str, task: tuple[Piece, ...], names: list[str],
+                 batch: list[str]) -> None:
+    """A finished task's method names into its batch's (``batch``, in order of first answer):
+    its ``method_index`` values in the slot, which point into ``names``, are renumbered."""
+    lookup = []
+    for name in names:
+        if name not in batch:
+            batch.append(name)
+        lookup.append(batch.index(name))
+    if lookup == list(range(len(lookup))):
+        return
+    index = _slot_arrays(path, slots.capacity, slots.nr)["method_index"]
+    table = np.array(lookup, dtype=index.dtype)
+    for _, _, pos, _ in task:
+        at = _as_slice(pos)
+        index[at] = table[index[at]]
 
 
 def _on_dask(jobs: list[Job], client: Any) -> Iterator[tuple[Job, dict[str, Any]]]:
@@ -579,8 +686,6 @@ def run_sweep(
     :func:`choose_workers` decides). ``netcdf`` exports the finished store atomically.
     ``on_batch`` is called with the number of points of each written batch.
     """
-    from tqdm import tqdm
-
     from ..errors import DataFileError
 
     start = time.perf_counter()
@@ -604,36 +709,47 @@ def run_sweep(
     kind, workers = choose_workers(sweep.size - already, len(jobs), threads=threads,
                                    processes=processes)
     context = _start_processes() if client is None and kind == "processes" else None
-    if fresh:
-        create_store(out, sweep)
+    # On processes the store is laid out while the first batches are solved (_in_processes).
+    prepare = functools.partial(create_store, out, sweep) if fresh else None
+    if prepare is not None and context is None:
+        prepare()
     computed = failed = non_unique = 0
 
-    def run(writer: RegionWriter, results: Iterator[tuple[Job, dict[str, Any]]]) -> None:
+    def run(results: Iterator[tuple[Job, dict[str, Any]]]) -> None:
         nonlocal computed, failed, non_unique
-        with tqdm(total=sweep.size, initial=already, unit="pt", file=sys.stderr,
-                  disable=not progress, desc=Path(sweep.source).stem,
-                  dynamic_ncols=True) as bar:
-            # The main thread writes each batch while the workers go on.
+        with contextlib.ExitStack() as stack:
+            bar = None
+            if progress:  # tqdm only then: its import took 0.06 s (a loaded machine)
+                from tqdm import tqdm
+
+                bar = stack.enter_context(tqdm(total=sweep.size, initial=already, unit="pt",
+                                               file=sys.stderr, desc=Path(sweep.source).stem,
+                                               dynamic_ncols=True))
+            writer = None
+            # The main thread writes each batch while the workers go on; the writer opens the
+            # store at the first one (on processes it is laid out until then).
             for job, values in results:
+                if writer is None:
+                    writer = stack.enter_context(RegionWriter(out))
                 writer.write(job.region, values)
                 computed += job.size
                 several = int(np.sum(values["status"] == status_code(Status.non_unique)))
                 non_unique += several
                 failed += int(np.sum(values["status"] != status_code(Status.success))) - several
-                bar.update(job.size)
+                if bar is not None:
+                    bar.update(job.size)
                 if on_batch is not None:
                     on_batch(job.size)
 
-    with RegionWriter(out) as writer:
-        if client is not None:
-            run(writer, _on_dask(jobs, client))
-        elif context is not None:
-            run(writer, _in_processes(jobs, workers, context))
-        else:
-            # One BLAS thread (small dense linear algebra) for the whole run, set once: the
-            # limit is process-wide, so limits set and restored per batch on several threads
-            # would race.
-            blas_limited(run, writer, _in_threads(jobs, workers))
+    if client is not None:
+        run(_on_dask(jobs, client))
+    elif context is not None:
+        run(_in_processes(jobs, workers, context, prepare))
+    else:
+        # One BLAS thread (small dense linear algebra) for the whole run, set once: the
+        # limit is process-wide, so limits set and restored per batch on several threads
+        # would race.
+        blas_limited(run, _in_threads(jobs, workers))
     consolidate(out)
     if netcdf is not None:
         export_netcdf(out, Path(netcdf))
