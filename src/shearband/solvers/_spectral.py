@@ -56,6 +56,14 @@ DIFF_PHI = 1e-6
 BISTABLE = "the local equation phi = phi_ss(P(phi))"
 
 
+#: The integrated polish of a smoothed level runs unless the differential root's sampled
+#: round-off, times this margin, is below Newton's own floor (the sample is not a bound: Skeel's
+#: worst case was 2x-9x above it, ``smoothing_roundoff``). On the speed scenes
+#: (cases/dilatancy_coupled_smoothed_2d.toml, _3d.toml) the samples are 1.3e-15 and 2.6e-15 under
+#: floors of 4.3e-14 and 6.5e-14, and the polish cost 0.59 and 0.31 ms of ~1 ms solves.
+ROUNDOFF_MARGIN = 10.0
+
+
 @dataclass(frozen=True, kw_only=True)
 class Spectral(AbstractSolver):
     """Chebyshev collocation of the steady coupled density, solved by Newton's method.
@@ -171,19 +179,22 @@ def _newton_level(model: Model, T: float, n: int, previous: Level | None,
     def attempt(phi0, delta):
         nonlocal iterations, evaluations
         runs = [collocation_newton(model, grid, T, phi0, delta)]
+        roundoff = 0.0
         if smoothed and runs[0].converged:
             # The differential form (robust from afar) finds the root to its round-off; the
             # integrated form (``integral_newton``, well conditioned) takes it from there to its
-            # own in a few steps. Where that fails (an under-resolved map at 33 nodes, whose
+            # own in a few steps, where that round-off (sampled) can exceed Newton's own floor.
+            # Where the integrated step fails (an under-resolved map at 33 nodes, whose
             # integration weights are inexact), the differential root stands, its floor the
             # sampled round-off of its differentiation rows.
-            runs.append(integral_newton(model, grid, T, runs[0].phi, delta))
+            roundoff = smoothing_roundoff(grid, density.smoothing, T, runs[0].phi - density.phi_inf)
+            if ROUNDOFF_MARGIN * roundoff > runs[0].floor:
+                runs.append(integral_newton(model, grid, T, runs[0].phi, delta))
         iterations += sum(run.iterations for run in runs)
         evaluations += sum(run.evaluations for run in runs)
         out = runs[-1]
         if not out.converged and len(runs) == 2:
-            out = dataclasses.replace(runs[0], floor=max(runs[0].floor, smoothing_roundoff(
-                grid, density.smoothing, T, runs[0].phi - density.phi_inf)))
+            out = dataclasses.replace(runs[0], floor=max(runs[0].floor, roundoff))
         return out, out.converged
 
     out, ok = attempt(guess, None)
