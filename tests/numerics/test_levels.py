@@ -95,9 +95,9 @@ def _levels_and_solution(model, grid, monkeypatch, plain):
     seen = []
     newton_level = spectral._newton_level
 
-    def counting(model, T, n, previous, node_map, **options):
+    def counting(model, T, n, previous, node_map):
         seen.append(n)
-        return newton_level(model, T, n, previous, node_map, **options)
+        return newton_level(model, T, n, previous, node_map)
 
     with monkeypatch.context() as m:
         m.setattr(spectral, "_newton_level", counting)
