@@ -95,9 +95,9 @@ def _levels_and_solution(model, grid, monkeypatch, plain):
     seen = []
     newton_level = spectral._newton_level
 
-    def counting(model, T, n, previous, node_map):
+    def counting(model, T, n, previous, node_map, **options):
         seen.append(n)
-        return newton_level(model, T, n, previous, node_map)
+        return newton_level(model, T, n, previous, node_map, **options)
 
     with monkeypatch.context() as m:
         m.setattr(spectral, "_newton_level", counting)

@@ -9,6 +9,7 @@ matrix) and the closed form at delta_phi = 0.
 """
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -171,3 +172,30 @@ def test_green_reference_against_scipy_bvp_and_its_refinement():
     assert abs(shared.A / ref.A - 1.0) == 0.0
     hemisphere = Model(3.0, "hemisphere", model.p0, model.density)
     assert green_reference(hemisphere) is None
+
+
+def test_the_integrated_polish_is_skipped_only_on_plain_levels_with_negligible_round_off(monkeypatch):
+    # The 2-D speed scene is solved on one plain 129-node level, whose differential round-off
+    # (sampled 1.3e-15) is far below Newton's floor: no polish, and the answer still agrees with
+    # the Green's-function reference. A 3-D wall-layer cell at rate_scale 1e-3 is solved on
+    # clustered maps: polished there.
+    from shearband import load_case
+
+    calls = []
+    polish = spectral.integral_newton
+
+    def counting(*args, **kwargs):
+        calls.append(args[1].n)
+        return polish(*args, **kwargs)
+
+    monkeypatch.setattr(spectral, "integral_newton", counting)
+    model = load_case(Path(__file__).parents[2] / "cases" / "dilatancy_coupled_smoothed_2d.toml").model
+    ref = green_reference(model)
+    assert ref is not None
+    sol = METHODS["spectral"](rtol=TOL, atol=0.0).solve(model, OutputGrid(r=tuple(ref.r)))
+    assert sol.status is Status.success and calls == []
+    assert abs(sol.A / ref.A - 1.0) / TOL <= 1.0
+    assert float(np.max(np.abs(sol.V - ref.V))) / TOL <= 1.0
+    wall = _cell(0.3, 0.05, 0.001, 2.0)
+    assert METHODS["spectral"](rtol=TOL, atol=0.0).solve(wall, GRID).status is Status.success
+    assert calls, "the wall-layer cell's mapped levels were not polished"

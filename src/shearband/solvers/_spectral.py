@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -31,7 +32,7 @@ from ..numerics._coupled import (
     truncation,
 )
 from ..numerics._levels import Level, check_nodes, run_levels
-from ..numerics._map import NodeMap
+from ..numerics._map import IDENTITY, NodeMap
 from ..numerics._newton import collocation_newton, integral_newton
 from ..numerics._output import OutputGrid
 from ..numerics._radial import TRUNCATION
@@ -54,6 +55,21 @@ STALL_TOL = 1e-9
 DIFF_PHI = 1e-6
 #: How a non-unique local root is reported (both pointwise routes).
 BISTABLE = "the local equation phi = phi_ss(P(phi))"
+
+
+#: The integrated polish of a smoothed level (``integral_newton``) is skipped only on a level of
+#: plain nodes (no map, so no 1/xi'^2 amplification of the differentiation rows) whose
+#: differential root has a sampled round-off below Newton's own floor by ROUNDOFF_MARGIN (the
+#: sample is not a bound: Skeel's worst case was 2x-9x above it, ``smoothing_roundoff``) and a
+#: floor below NEGLIGIBLE_FLOOR x the tolerance (the estimate adds 10 x floor). On the coupled
+#: speed scenes (cases/dilatancy_coupled_smoothed_2d.toml, _3d.toml: plain 129 and 97 nodes) the
+#: samples are 1.3e-15 and 2.6e-15 under floors of 4.3e-14 and 6.5e-14, and the polish cost 0.42
+#: ms of a 1.3 ms solve. Skipped on every level instead, 7 of the 128 smoothed flat cells of the
+#: stability grid changed ladders; with the map condition 6 do (the next map is scored from the
+#: plain level's phi, and the two forms differ by their discretisation error there): three end at
+#: 257 nodes instead of 97, three at fewer; all 128 keep their class (127 correct, 1 reported
+#: failure; `benchmarks/smoothed_cells.py`).
+ROUNDOFF_MARGIN, NEGLIGIBLE_FLOOR = 10.0, 1e-2
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -138,7 +154,7 @@ class Spectral(AbstractSolver):
         else:
             smoothed = model.density.smoothing > 0.0  # type: ignore[attr-defined]
             route = "collocation Newton" + (" with smoothing" if smoothed else "")
-            solve_level = _newton_level
+            solve_level = functools.partial(_newton_level, tol=tol)
             if green_route(model):  # D < 2 smoothed: the Green's function, not L (_smoothed_green)
                 route, solve_level = "Green's-function Newton with smoothing", green_level
             first = None if self.nodes is not None else predicted_nodes(model, T, tol,
@@ -157,8 +173,11 @@ def _pointwise(model: Model) -> bool:
 
 
 def _newton_level(model: Model, T: float, n: int, previous: Level | None,
-                  node_map: NodeMap) -> Level:
-    """One collocation Newton solve at n nodes (continuation in delta_phi if plain Newton fails)."""
+                  node_map: NodeMap, tol: float | None = None) -> Level:
+    """One collocation Newton solve at n nodes (continuation in delta_phi if plain Newton fails).
+
+    ``tol`` (atol + rtol of the solve, or None): with smoothing, the integrated polish is skipped
+    where it cannot change the level's estimate (``ROUNDOFF_MARGIN``)."""
     density = model.density
     assert isinstance(density, CoupledDensity)
     q, _ = coupled_power(model)
@@ -171,19 +190,23 @@ def _newton_level(model: Model, T: float, n: int, previous: Level | None,
     def attempt(phi0, delta):
         nonlocal iterations, evaluations
         runs = [collocation_newton(model, grid, T, phi0, delta)]
+        roundoff = 0.0
         if smoothed and runs[0].converged:
             # The differential form (robust from afar) finds the root to its round-off; the
             # integrated form (``integral_newton``, well conditioned) takes it from there to its
-            # own in a few steps. Where that fails (an under-resolved map at 33 nodes, whose
+            # own in a few steps, where that round-off (sampled) can exceed Newton's own floor.
+            # Where the integrated step fails (an under-resolved map at 33 nodes, whose
             # integration weights are inexact), the differential root stands, its floor the
             # sampled round-off of its differentiation rows.
-            runs.append(integral_newton(model, grid, T, runs[0].phi, delta))
+            roundoff = smoothing_roundoff(grid, density.smoothing, T, runs[0].phi - density.phi_inf)
+            if (tol is None or node_map != IDENTITY or ROUNDOFF_MARGIN * roundoff > runs[0].floor
+                    or runs[0].floor > NEGLIGIBLE_FLOOR * tol):
+                runs.append(integral_newton(model, grid, T, runs[0].phi, delta))
         iterations += sum(run.iterations for run in runs)
         evaluations += sum(run.evaluations for run in runs)
         out = runs[-1]
         if not out.converged and len(runs) == 2:
-            out = dataclasses.replace(runs[0], floor=max(runs[0].floor, smoothing_roundoff(
-                grid, density.smoothing, T, runs[0].phi - density.phi_inf)))
+            out = dataclasses.replace(runs[0], floor=max(runs[0].floor, roundoff))
         return out, out.converged
 
     out, ok = attempt(guess, None)
