@@ -49,6 +49,7 @@ from ._uniqueness import check_unique
 __all__ = [
     "CoupledGrid",
     "NodeRates",
+    "continued_level",
     "coupled_grid",
     "coupled_kernel_rule",
     "coupled_power",
@@ -73,6 +74,8 @@ __all__ = [
 ]
 
 
+#: The most continuation steps in delta_phi tried when a plain Newton solve fails (2, 4, ...).
+MAX_CONTINUATION = 32
 #: Fronts wider than half this (in xi = 2 t / T in [0, 2]) get no clustering.
 MAP_WIDTH = 0.1
 #: The node count at which :func:`layer_map` scores its candidate maps.
@@ -985,6 +988,54 @@ def first_guess(model: Model, grid: CoupledGrid, T: float) -> np.ndarray:
     assert isinstance(density, CoupledDensity)
     rates = node_rates(np.full(grid.n, density.phi_inf), grid, model.p0, density, T, profile=False)
     return np.asarray(rates.phi_target)
+
+
+def continued_level(model: Model, T: float, n: int, previous: Level | None, node_map: NodeMap,
+                    attempt: Any, what: str = "Newton") -> Level:
+    """One Newton level of a coupled collocation at n nodes, with continuation in delta_phi.
+
+    ``attempt(grid, phi0, delta_phi)`` (delta_phi None: the model's own) returns a Newton result
+    (``phi``, ``converged``, ``iterations``, ``evaluations``, ``residual``, ``A``, ``V``, ``P``,
+    ``floor``, ``target``). It starts from ``previous`` resampled on this level's nodes, or from
+    :func:`first_guess`; where that fails, from phi_inf over 2, 4, ..., ``MAX_CONTINUATION``
+    stages of delta_phi, each stage started from the last (shared by spectral's collocation
+    level and the Green's-function level at D < 2).
+    """
+    density = model.density
+    assert isinstance(density, CoupledDensity)
+    q, _ = coupled_power(model)
+    grid = coupled_grid(n, kernel_size(model.kernel, n), model.dimension, model.kernel, q, node_map)
+    guess = (first_guess(model, grid, T) if previous is None
+             else resample(previous.phi, n, previous.node_map, node_map))
+    iterations = evaluations = 0
+
+    def counted(phi0, delta):
+        nonlocal iterations, evaluations
+        out = attempt(grid, phi0, delta)
+        iterations += out.iterations
+        evaluations += out.evaluations
+        return out
+
+    out = counted(guess, None)
+    note, steps = "", 2
+    while not out.converged and steps <= MAX_CONTINUATION:
+        phi = np.full(n, density.phi_inf)
+        for frac in np.arange(1, steps + 1) / steps:
+            out = counted(phi, frac * density.delta_phi)
+            phi = out.phi
+            if not out.converged:
+                break
+        if out.converged:
+            note = f"Newton needed continuation in delta_phi over {steps} steps"
+        steps *= 2
+    if not out.converged:
+        return Level(n, out.phi, np.nan, np.full(n, np.nan), False, iterations, evaluations,
+                     out.residual,
+                     note=(f"{what} did not converge at {n} nodes (residual {out.residual:.3g}), "
+                           f"not even with continuation in delta_phi over {MAX_CONTINUATION} steps"),
+                     node_map=node_map)
+    return Level(n, out.phi, out.A, out.V, True, iterations, evaluations, out.residual,
+                 floor=out.floor, note=note, P=out.P, node_map=node_map, target=out.target)
 
 
 def predicted_nodes(model: Model, T: float, tol: float, max_nodes: int) -> int:

@@ -50,7 +50,7 @@ import numpy as np
 
 from ..model import CoupledDensity, Model
 from ._chebyshev import gauss_legendre, interpolation_matrix
-from ._coupled import CoupledGrid, coupled_grid, coupled_power, first_guess, kernel_size, resample
+from ._coupled import CoupledGrid, continued_level
 from ._levels import Level
 from ._map import NodeMap
 from ._newton import DIFF_PHI, MAX_NEWTON, REFRESH, STALL_TOL, STEP_TOL, _operators
@@ -63,8 +63,6 @@ PANEL_EDGES = (0.0, 1.0, 3.0, 7.0, 15.0, 31.0, 47.0)
 #: Gauss-Legendre points per panel: exp(-x) on the widest panel (16 units) to ~1e-18 of its
 #: largest value there.
 GAUSS_POINTS = 20
-#: The most continuation steps in delta_phi tried when a plain Newton solve fails (as spectral).
-MAX_CONTINUATION = 32
 #: Newton steps over which max |R| must halve (far from the root), else it gives up.
 STALL_STEPS = 8
 #: Halvings of a fresh Newton step that raises the residual (far from the root).
@@ -308,42 +306,14 @@ def _roundoff(G: np.ndarray, lu, f: np.ndarray, u: np.ndarray) -> float:
 
 
 def green_level(model: Model, T: float, n: int, previous: Level | None, node_map: NodeMap) -> Level:
-    """One Green's-function Newton solve at n nodes (continuation in delta_phi over 2, 4, ...,
-    ``MAX_CONTINUATION`` steps where plain Newton fails, as spectral's collocation level)."""
+    """One Green's-function Newton solve at n nodes (continuation in delta_phi where plain Newton
+    fails, as spectral's collocation level: ``continued_level``)."""
     density = model.density
     assert isinstance(density, CoupledDensity)
-    q, _ = coupled_power(model)
-    grid = coupled_grid(n, kernel_size(model.kernel, n), model.dimension, model.kernel, q, node_map)
-    guess = (first_guess(model, grid, T) if previous is None
-             else resample(previous.phi, n, previous.node_map, node_map))
-    iterations = evaluations = 0
 
-    def attempt(phi0, delta):
-        nonlocal iterations, evaluations
-        out = green_newton(model, grid, T, phi0, delta,
-                           roundoff=delta is None or delta == density.delta_phi)
-        iterations += out.iterations
-        evaluations += out.evaluations
-        return out
+    def attempt(grid, phi0, delta):
+        return green_newton(model, grid, T, phi0, delta,
+                            roundoff=delta is None or delta == density.delta_phi)
 
-    out = attempt(guess, None)
-    note, steps = "", 2
-    while not out.converged and steps <= MAX_CONTINUATION:
-        phi = np.full(n, density.phi_inf)
-        for frac in np.arange(1, steps + 1) / steps:
-            out = attempt(phi, frac * density.delta_phi)
-            phi = out.phi
-            if not out.converged:
-                break
-        if out.converged:
-            note = f"Newton needed continuation in delta_phi over {steps} steps"
-        steps *= 2
-    if not out.converged:
-        return Level(n, out.phi, np.nan, np.full(n, np.nan), False, iterations, evaluations,
-                     out.residual,
-                     note=(f"Newton on the Green's-function equations did not converge at {n} "
-                           f"nodes (residual {out.residual:.3g}), not even with continuation in "
-                           f"delta_phi over {MAX_CONTINUATION} steps"),
-                     node_map=node_map)
-    return Level(n, out.phi, out.A, out.V, True, iterations, evaluations, out.residual,
-                 floor=out.floor, note=note, P=out.P, node_map=node_map, target=out.target)
+    return continued_level(model, T, n, previous, node_map, attempt,
+                           what="Newton on the Green's-function equations")

@@ -16,13 +16,13 @@ from ..model import ConstantP0, CoupledDensity, FreeVolumeP0, Model
 from ..model._coupled import local_phi, local_slope
 from ..numerics._coupled import (
     CoupledGrid,
+    continued_level,
     coupled_grid,
     coupled_power,
     coupled_unsupported,
     finish_coupled,
     first_guess,
     inert_smoothing_removed,
-    kernel_size,
     level_map,
     map_note,
     node_rates,
@@ -41,8 +41,6 @@ from ._base import AbstractSolver
 
 __all__ = ["Spectral"]
 
-#: The most continuation steps in delta_phi tried when a plain Newton solve fails (2, 4, ...).
-MAX_CONTINUATION = 32
 #: Laws whose ln p0 is analytic in phi and written for any array namespace (the continuation's
 #: JAX Jacobian needs the latter). The table law's PCHIP interpolant is only C1 at its knots.
 JAX_LAWS = (ConstantP0, FreeVolumeP0)
@@ -174,21 +172,16 @@ def _pointwise(model: Model) -> bool:
 
 def _newton_level(model: Model, T: float, n: int, previous: Level | None,
                   node_map: NodeMap, tol: float | None = None) -> Level:
-    """One collocation Newton solve at n nodes (continuation in delta_phi if plain Newton fails).
+    """One collocation Newton solve at n nodes (continuation in delta_phi if plain Newton fails,
+    ``continued_level``).
 
     ``tol`` (atol + rtol of the solve, or None): with smoothing, the integrated polish is skipped
     where it cannot change the level's estimate (``ROUNDOFF_MARGIN``)."""
     density = model.density
     assert isinstance(density, CoupledDensity)
-    q, _ = coupled_power(model)
-    grid = coupled_grid(n, kernel_size(model.kernel, n), model.dimension, model.kernel, q, node_map)
-    guess = (first_guess(model, grid, T) if previous is None
-             else resample(previous.phi, n, previous.node_map, node_map))
-    iterations = evaluations = 0
     smoothed = density.smoothing > 0.0
 
-    def attempt(phi0, delta):
-        nonlocal iterations, evaluations
+    def attempt(grid, phi0, delta):
         runs = [collocation_newton(model, grid, T, phi0, delta)]
         roundoff = 0.0
         if smoothed and runs[0].converged:
@@ -202,34 +195,13 @@ def _newton_level(model: Model, T: float, n: int, previous: Level | None,
             if (tol is None or node_map != IDENTITY or ROUNDOFF_MARGIN * roundoff > runs[0].floor
                     or runs[0].floor > NEGLIGIBLE_FLOOR * tol):
                 runs.append(integral_newton(model, grid, T, runs[0].phi, delta))
-        iterations += sum(run.iterations for run in runs)
-        evaluations += sum(run.evaluations for run in runs)
         out = runs[-1]
         if not out.converged and len(runs) == 2:
             out = dataclasses.replace(runs[0], floor=max(runs[0].floor, roundoff))
-        return out, out.converged
+        return dataclasses.replace(out, iterations=sum(run.iterations for run in runs),
+                                   evaluations=sum(run.evaluations for run in runs))
 
-    out, ok = attempt(guess, None)
-    note, steps = "", 2
-    while not ok and steps <= MAX_CONTINUATION:
-        # Continuation in delta_phi from the uniform state, each stage started from the last.
-        phi = np.full(n, density.phi_inf)
-        for frac in np.arange(1, steps + 1) / steps:
-            out, ok = attempt(phi, frac * density.delta_phi)
-            phi = out.phi
-            if not ok:
-                break
-        if ok:
-            note = f"Newton needed continuation in delta_phi over {steps} steps"
-        steps *= 2
-    if not ok:
-        return Level(n, out.phi, np.nan, np.full(n, np.nan), False, iterations, evaluations,
-                     out.residual,
-                     note=(f"Newton did not converge at {n} nodes (residual {out.residual:.3g}), "
-                           f"not even with continuation in delta_phi over {MAX_CONTINUATION} steps"),
-                     node_map=node_map)
-    return Level(n, out.phi, out.A, out.V, True, iterations, evaluations, out.residual,
-                 floor=out.floor, note=note, P=out.P, node_map=node_map, target=out.target)
+    return continued_level(model, T, n, previous, node_map, attempt)
 
 
 def pointwise_A_bracket(model: Model) -> tuple[float, float]:
