@@ -8,7 +8,15 @@ import time
 
 import numpy as np
 import pytest
-from test_sweep import MIXED, SLOW_SWEEP, _assert_equal_single_solves, _done_count, _load, assert_identical
+from test_sweep import (
+    MIXED,
+    SLOW_SWEEP,
+    _assert_equal_single_solves,
+    _done_count,
+    _load,
+    assert_identical,
+    interrupt_and_resume,
+)
 
 from shearband._interrupt import Interrupted, handling_signals
 from shearband.study import _engine, load_sweep, run_sweep
@@ -164,27 +172,8 @@ def test_cli_signal_to_the_process_group_on_processes(write_sweep, tmp_path, sub
     # their batch, the command writes it and exits 128 + signal with no traceback; --resume
     # completes the store.
     path = write_sweep(SLOW_SWEEP, base="dilatancy_gaussian_2d_hemisphere.toml")
-    out = tmp_path / "o.zarr"
-    cmd = [sys.executable, "-m", "shearband", "sweep", str(path), "-o", str(out),
-           "--no-progress", "--processes", "2"]
-    proc = subprocess.Popen(cmd, env=subprocess_env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
-    deadline = time.monotonic() + 60.0
-    while time.monotonic() < deadline and proc.poll() is None and _done_count(out) < 4:
-        time.sleep(0.005)
-    assert proc.poll() is None, "the sweep finished before it could be interrupted"
-    os.killpg(proc.pid, signum)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == code, err
-    assert "Traceback" not in err and "interrupted" in err.strip().splitlines()[-1]
-    done = _done_count(out)
-    assert 4 <= done < 96
-    result = subprocess.run([*cmd, "--resume"], env=subprocess_env, capture_output=True,
-                            text=True)
-    assert result.returncode == 0, result.stderr
-    assert f"{done} already done" in result.stdout
-    run_sweep(load_sweep(path), tmp_path / "whole.zarr", progress=False, threads=1)
-    assert_identical(_load(out), _load(tmp_path / "whole.zarr"))
+    interrupt_and_resume(path, tmp_path, subprocess_env, ["--processes", "2"],
+                         lambda proc: os.killpg(proc.pid, signum), code, new_session=True)
 
 
 @pytest.mark.parametrize(("points", "batches", "kw", "expected"), [

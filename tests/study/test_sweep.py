@@ -551,27 +551,35 @@ def test_interrupt_on_threads_stops_cleanly_and_resumes(write_sweep, tmp_path, m
     assert_identical(_load(out), _load(tmp_path / "whole.zarr"))
 
 
-def test_cli_sigint_exits_130_and_resumes(write_sweep, tmp_path, subprocess_env):
-    # The command on its default threads: SIGINT once batches are done exits 130 with no
-    # traceback, the store keeps what was written, and --resume completes it.
-    path = write_sweep(SLOW_SWEEP, base="dilatancy_gaussian_2d_hemisphere.toml")
+def interrupt_and_resume(path, tmp_path, env, extra_args, send, code, new_session=False):
+    """Run ``shearband sweep path`` (plus ``extra_args``) as a command, call ``send(proc)`` once 4
+    points are done, and check: exit ``code`` with no traceback and an "interrupted" last line,
+    4 <= points done < 96, and ``--resume`` finishing a store identical to one uninterrupted run."""
     out = tmp_path / "o.zarr"
-    cmd = [sys.executable, "-m", "shearband", "sweep", str(path), "-o", str(out), "--no-progress"]
-    proc = subprocess.Popen(cmd, env=subprocess_env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
+    cmd = [sys.executable, "-m", "shearband", "sweep", str(path), "-o", str(out), "--no-progress",
+           *extra_args]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True, start_new_session=new_session)
     deadline = time.monotonic() + 60.0
     while time.monotonic() < deadline and proc.poll() is None and _done_count(out) < 4:
         time.sleep(0.005)
     assert proc.poll() is None, "the sweep finished before it could be interrupted"
-    proc.send_signal(signal.SIGINT)
+    send(proc)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
+    assert proc.returncode == code, err
     assert "Traceback" not in err and "interrupted" in err.strip().splitlines()[-1]
     done = _done_count(out)
     assert 4 <= done < 96
-    result = subprocess.run([*cmd, "--resume"], env=subprocess_env, capture_output=True,
-                            text=True)
+    result = subprocess.run([*cmd, "--resume"], env=env, capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
     assert f"{done} already done" in result.stdout
-    run_sweep(load_sweep(path), tmp_path / "whole.zarr", progress=False)
+    run_sweep(load_sweep(path), tmp_path / "whole.zarr", progress=False, threads=1)
     assert_identical(_load(out), _load(tmp_path / "whole.zarr"))
+
+
+def test_cli_sigint_exits_130_and_resumes(write_sweep, tmp_path, subprocess_env):
+    # The command on its default threads: SIGINT once batches are done exits 130 with no
+    # traceback, the store keeps what was written, and --resume completes it.
+    path = write_sweep(SLOW_SWEEP, base="dilatancy_gaussian_2d_hemisphere.toml")
+    interrupt_and_resume(path, tmp_path, subprocess_env, [],
+                         lambda proc: proc.send_signal(signal.SIGINT), 130)
